@@ -1,0 +1,5 @@
+import sys
+
+from fcservice.cli import main
+
+sys.exit(main())
