@@ -1,0 +1,66 @@
+"""The registry of control laws: name ↔ ``FC_CTRL`` id ↔ module (``interfaces.md``).
+
+Every law module follows the contract of ``docs/architecture.md``: a frozen ``Gains`` with
+``thesis()`` / ``tuned()`` / ``select(idx)``, a frozen ``State``, ``initial_state(gains, inputs,
+previous_u)`` and a pure ``step(gains, state, inputs, dt) -> (State, U, LawDiagnostics)``.
+"""
+
+from __future__ import annotations
+
+import importlib
+from types import ModuleType
+from typing import Any, Protocol
+
+import numpy as np
+
+from fcservice.control.types import LawDiagnostics
+
+#: Law names in ``FC_CTRL`` order: the index is the parameter's value.
+LAWS: tuple[str, ...] = ("pid", "bc", "fobc", "nnbc", "nnfobc", "afnn_dbc", "sosmc", "afcn_csosmc")
+
+#: Preset names in ``FC_PRESET`` order.
+PRESETS: tuple[str, ...] = ("thesis", "tuned")
+
+
+class UnknownLawError(ValueError):
+    """A law or preset name (or ``FC_CTRL`` id) that the library does not know."""
+
+
+class LawModule(Protocol):
+    """What a law module provides (checked by ``tests/fcservice/control/test_laws.py``)."""
+
+    Gains: Any
+    State: Any
+
+    def initial_state(self, gains: Any, inputs: Any, previous_u: np.ndarray) -> Any: ...
+
+    def step(self, gains: Any, state: Any, inputs: Any, dt: float) -> tuple[Any, np.ndarray, LawDiagnostics]: ...
+
+
+def law_id(name: str) -> int:
+    """The ``FC_CTRL`` value of a law name."""
+    try:
+        return LAWS.index(name)
+    except ValueError:
+        raise UnknownLawError(f"unknown law {name!r}; choose one of {', '.join(LAWS)}") from None
+
+
+def law_name(fc_ctrl: int) -> str:
+    """The law name of an ``FC_CTRL`` value."""
+    if not isinstance(fc_ctrl, (int, np.integer)) or not 0 <= fc_ctrl < len(LAWS):
+        raise UnknownLawError(f"FC_CTRL must be an integer 0..{len(LAWS) - 1}, got {fc_ctrl!r}")
+    return LAWS[int(fc_ctrl)]
+
+
+def law_module(name: str) -> LawModule:
+    """The module implementing a law, e.g. ``law_module("bc") is fcservice.control.bc``."""
+    law_id(name)
+    module: ModuleType = importlib.import_module(f"fcservice.control.{name}")
+    return module  # type: ignore[return-value]
+
+
+def preset_gains(name: str, preset: str) -> Any:
+    """The gains of a law for a named preset (``"thesis"`` or ``"tuned"``)."""
+    if preset not in PRESETS:
+        raise UnknownLawError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
+    return getattr(law_module(name).Gains, preset)()

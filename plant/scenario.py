@@ -1,0 +1,247 @@
+"""Scenarios as data: the thesis's simulation cases (`scenarios.md`) and any a user adds.
+
+A scenario is one TOML file: its references (what the service tracks), its initial state, the
+rig, and the world the plant simulates (additive disturbances p_i(t), wind, parameter changes).
+Both processes load the same file — the plant takes the world, the service the references —
+so they agree on what is flown. The catalogue is `plant/scenarios/*.toml`; a path to a `.toml`
+file works everywhere a name does.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from plant.signals import Signal, SignalError
+
+CATALOGUE = Path(__file__).with_name("scenarios")
+AXES = ("x", "y", "z", "roll", "pitch", "yaw")
+RIGS = ("free", "gimbal")
+PARAMETERS = ("mass", "ixx", "iyy", "izz", "rotor_efficiency")
+REFERENCE_AXES = {"free": ("x", "y", "z", "yaw"), "gimbal": ("roll", "pitch", "yaw")}
+_TOP_KEYS = {"name", "title", "chapter", "rig", "duration", "source", "initial", "reference",
+             "disturbance", "wind", "change", "thesis"}
+
+
+class ScenarioError(ValueError):
+    """A scenario that does not exist or whose file is wrong; the message says where."""
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """Where the vehicle starts (in process) or is taken to before t = 0 (over MAVLink)."""
+
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    euler: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    body_rates: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """An additive acceleration p_i(t) (m/s² or rad/s²) on each named subsystem (II.25)."""
+
+    axes: tuple[str, ...]
+    signal: Signal
+
+    def accelerations(self, t: float) -> np.ndarray:
+        """p(t) as a 6-vector over AXES."""
+        p = np.zeros(len(AXES))
+        value = self.signal(t)
+        for axis in self.axes:
+            p[AXES.index(axis)] += value
+        return p
+
+
+@dataclass(frozen=True)
+class Wind:
+    """A physical disturbance: a force in the world frame [N] and a torque in the body frame [N m]."""
+
+    force_world: tuple[Signal, Signal, Signal]
+    torque_body: tuple[Signal, Signal, Signal]
+
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        return (np.array([s(t) for s in self.force_world]),
+                np.array([s(t) for s in self.torque_body]))
+
+
+@dataclass(frozen=True)
+class ParameterChange:
+    """A vehicle parameter multiplied by `factor` while t_from ≤ t < t_to (scenario time)."""
+
+    what: str
+    factor: float
+    t_from: float = 0.0
+    t_to: float = math.inf
+    rotor: int | None = None  # 1..4, for rotor_efficiency
+
+    def active(self, t: float) -> bool:
+        return self.t_from <= t < self.t_to
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    title: str
+    chapter: int
+    rig: str
+    duration: float
+    initial: InitialState
+    references: Mapping[str, Signal]
+    disturbances: tuple[Disturbance, ...] = ()
+    winds: tuple[Wind, ...] = ()
+    changes: tuple[ParameterChange, ...] = ()
+    thesis: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
+    source: str = ""
+
+    def reference(self, axis: str, t: Any) -> tuple[Any, Any, Any]:
+        """(y_d, ẏ_d, ÿ_d) of one axis; an axis the scenario does not name is held at 0."""
+        return self.references.get(axis, _ZERO).evaluate(t)
+
+    def accelerations(self, t: float) -> np.ndarray:
+        """Sum of the additive disturbances p_i(t) over AXES at scenario time t."""
+        total = np.zeros(len(AXES))
+        for disturbance in self.disturbances:
+            total += disturbance.accelerations(t)
+        return total
+
+    def parameter_factors(self, t: float) -> dict[str, float]:
+        """Multipliers of the vehicle parameters active at t (1.0 where none is).
+
+        Rotor efficiencies are keyed `rotor_efficiency_1` … `rotor_efficiency_4`.
+        """
+        factors: dict[str, float] = {}
+        for change in self.changes:
+            if change.active(t):
+                key = change.what if change.rotor is None else f"{change.what}_{change.rotor}"
+                factors[key] = factors.get(key, 1.0) * change.factor
+        return factors
+
+
+_ZERO = Signal()
+
+
+def scenario_names() -> list[str]:
+    """The catalogue, sorted; a name's index here is its FC_SCENARIO / SIM_SCENARIO value."""
+    return sorted(path.stem for path in CATALOGUE.glob("*.toml"))
+
+
+def scenario_index(name: str) -> int:
+    names = scenario_names()
+    if name not in names:
+        raise ScenarioError(_unknown(name))
+    return names.index(name)
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """A scenario by catalogue name (`iv-eight`) or by path to a TOML file."""
+    return _load(str(name_or_path))
+
+
+@lru_cache(maxsize=64)
+def _load(name_or_path: str) -> Scenario:
+    path = Path(name_or_path)
+    if path.suffix != ".toml":
+        path = CATALOGUE / f"{name_or_path}.toml"
+        if not path.is_file():
+            raise ScenarioError(_unknown(name_or_path))
+    elif not path.is_file():
+        raise ScenarioError(f"scenario file {name_or_path} does not exist")
+    try:
+        with path.open("rb") as handle:
+            data = tomllib.load(handle)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    try:
+        return _parse(data, default_name=path.stem)
+    except (ScenarioError, SignalError, TypeError, ValueError) as exc:
+        raise ScenarioError(f"{path}: {exc}") from None
+
+
+def _unknown(name: str) -> str:
+    return f"unknown scenario {name!r}; known: {', '.join(scenario_names())} (or a path to a .toml file)"
+
+
+def _parse(data: Mapping[str, Any], default_name: str) -> Scenario:
+    unknown = set(data) - _TOP_KEYS
+    if unknown:
+        raise ScenarioError(f"unknown key(s) {', '.join(sorted(unknown))}")
+    rig = data.get("rig", "free")
+    if rig not in RIGS:
+        raise ScenarioError(f"rig must be one of {', '.join(RIGS)}, not {rig!r}")
+    duration = float(data.get("duration", 60.0))
+    if not (duration > 0 and math.isfinite(duration)):
+        raise ScenarioError(f"duration must be a positive number of seconds, not {duration}")
+
+    references = {}
+    allowed_axes = REFERENCE_AXES[rig]
+    for axis, spec in data.get("reference", {}).items():
+        if axis not in allowed_axes:
+            raise ScenarioError(
+                f"reference axis {axis!r} is not one of {', '.join(allowed_axes)} on the {rig} rig")
+        references[axis] = Signal.from_toml(spec)
+
+    disturbances = []
+    for table in data.get("disturbance", []):
+        axes = tuple(table.get("axes", ()))
+        bad = [a for a in axes if a not in AXES]
+        if not axes or bad:
+            raise ScenarioError(f"disturbance axes must be a non-empty subset of {', '.join(AXES)}")
+        disturbances.append(Disturbance(axes=axes, signal=Signal.from_toml(table["signal"])))
+
+    winds = []
+    for table in data.get("wind", []):
+        force = tuple(Signal.from_toml(s) for s in table.get("force", [0.0, 0.0, 0.0]))
+        torque = tuple(Signal.from_toml(s) for s in table.get("torque", [0.0, 0.0, 0.0]))
+        if len(force) != 3 or len(torque) != 3:
+            raise ScenarioError("wind force and torque are lists of three signals (x, y, z)")
+        winds.append(Wind(force_world=force, torque_body=torque))  # type: ignore[arg-type]
+
+    changes = []
+    for table in data.get("change", []):
+        what = table.get("what")
+        if what not in PARAMETERS:
+            raise ScenarioError(f"change 'what' must be one of {', '.join(PARAMETERS)}, not {what!r}")
+        rotor = table.get("rotor")
+        if (what == "rotor_efficiency") != (rotor is not None) or rotor not in (None, 1, 2, 3, 4):
+            raise ScenarioError("rotor_efficiency changes name a rotor 1..4; other changes name none")
+        factor = float(table["factor"])
+        if not (factor > 0 or (what == "rotor_efficiency" and factor >= 0)):
+            raise ScenarioError(f"change factor must be positive, not {factor}")
+        changes.append(ParameterChange(what=what, factor=factor,
+                                       t_from=float(table.get("t_from", 0.0)),
+                                       t_to=float(table.get("t_to", math.inf)), rotor=rotor))
+
+    initial = data.get("initial", {})
+    unknown = set(initial) - {"position", "velocity", "euler", "body_rates"}
+    if unknown:
+        raise ScenarioError(f"unknown initial key(s) {', '.join(sorted(unknown))}")
+    initial_state = InitialState(**{k: _vector3(k, v) for k, v in initial.items()})
+
+    return Scenario(
+        name=str(data.get("name", default_name)),
+        title=str(data.get("title", default_name)),
+        chapter=int(data.get("chapter", 0)),
+        rig=rig,
+        duration=duration,
+        initial=initial_state,
+        references=references,
+        disturbances=tuple(disturbances),
+        winds=tuple(winds),
+        changes=tuple(changes),
+        thesis={law: dict(cells) for law, cells in data.get("thesis", {}).items()},
+        source=str(data.get("source", "")),
+    )
+
+
+def _vector3(key: str, value: Any) -> tuple[float, float, float]:
+    vector = tuple(float(v) for v in value)
+    if len(vector) != 3 or not all(math.isfinite(v) for v in vector):
+        raise ScenarioError(f"initial {key} must be three finite numbers, not {value!r}")
+    return vector  # type: ignore[return-value]

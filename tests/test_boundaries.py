@@ -1,0 +1,51 @@
+"""The import rules of docs/architecture.md, checked on the source itself."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+# What fcservice may use of plant outside evaluation and the demo: pure, simulator-free pieces.
+SHARED = {"plant.frames", "plant.signals", "plant.scenario", "plant.link"}
+MAY_IMPORT_SIMULATOR = ("fcservice/evaluation/", "fcservice/demo.py", "fcservice/bench")
+
+
+def imports(path: Path) -> set[str]:
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            found.add(node.module)
+            found.update(f"{node.module}.{alias.name}" for alias in node.names)
+    return found
+
+
+def sources(package: str) -> list[Path]:
+    return sorted((ROOT / package).rglob("*.py"))
+
+
+@pytest.mark.parametrize("path", sources("plant"), ids=lambda p: str(p.relative_to(ROOT)))
+def test_plant_never_imports_fcservice(path):
+    assert not {m for m in imports(path) if m.split(".")[0] == "fcservice"}
+
+
+@pytest.mark.parametrize("path", sources("fcservice"), ids=lambda p: str(p.relative_to(ROOT)))
+def test_fcservice_uses_only_the_shared_plant_modules(path):
+    relative = path.relative_to(ROOT).as_posix()
+    if relative.startswith(MAY_IMPORT_SIMULATOR):
+        return
+    plant_modules = {m for m in imports(path) if m.split(".")[0] == "plant"}
+    allowed = {m for m in plant_modules if any(m == s or m.startswith(s + ".") for s in SHARED)}
+    allowed |= {"plant"} if any(m.startswith("plant.") for m in allowed) else set()
+    assert plant_modules <= allowed, f"{relative} imports {sorted(plant_modules - allowed)}"
+
+
+@pytest.mark.parametrize("path", sources("fcservice/control"), ids=lambda p: str(p.relative_to(ROOT)))
+def test_controller_library_is_pure(path):
+    forbidden = {"asyncio", "socket", "time", "os", "pymavlink", "aiomqtt", "random", "threading"}
+    used = {m.split(".")[0] for m in imports(path)}
+    assert not used & forbidden
+    plant_modules = {m for m in imports(path) if m.startswith("plant")}
+    assert all(m == "plant.frames" or m.startswith("plant.frames.") for m in plant_modules)
