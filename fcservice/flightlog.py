@@ -222,8 +222,8 @@ class FlightLogRecorder:
 def flight_log_from_messages(messages: Iterable[Any]) -> FlightLog:
     """A `FlightLog` from decoded MAVLink messages (FCTICK / FCMETA; others are ignored).
 
-    A second FCMETA starts a new flight of the same run (e.g. after a reconnect): the ticks
-    are kept in order, and the last FCMETA's settings are the ones reported.
+    Each FCMETA starts scenario time again (the service restarts a scenario after a link
+    loss): the log is the last attempt, from its FCMETA on.
     """
     recorder = FlightLogRecorder()
     for msg in messages:
@@ -235,6 +235,7 @@ def flight_log_from_messages(messages: Iterable[Any]) -> FlightLog:
             recorder.append_row(msg.time_usec * 1e-6, int(msg.array_id),
                                 np.asarray(msg.data[:ROW_WIDTH], dtype=float))
         elif name == META_NAME:
+            recorder = FlightLogRecorder()
             recorder.set_meta(int(msg.data[0]), int(msg.data[1]), int(msg.data[2]),
                               float(msg.data[3]))
     if len(recorder) == 0:

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from plant.signals import Signal, SignalError
 
@@ -50,14 +51,6 @@ class Disturbance:
     axes: tuple[str, ...]
     signal: Signal
 
-    def accelerations(self, t: float) -> np.ndarray:
-        """p(t) as a 6-vector over AXES."""
-        p = np.zeros(len(AXES))
-        value = self.signal(t)
-        for axis in self.axes:
-            p[AXES.index(axis)] += value
-        return p
-
 
 @dataclass(frozen=True)
 class Wind:
@@ -65,10 +58,6 @@ class Wind:
 
     force_world: tuple[Signal, Signal, Signal]
     torque_body: tuple[Signal, Signal, Signal]
-
-    def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        return (np.array([s(t) for s in self.force_world]),
-                np.array([s(t) for s in self.torque_body]))
 
 
 @dataclass(frozen=True)
@@ -81,12 +70,23 @@ class ParameterChange:
     t_to: float = math.inf
     rotor: int | None = None  # 1..4, for rotor_efficiency
 
-    def active(self, t: float) -> bool:
-        return self.t_from <= t < self.t_to
+
+@dataclass(frozen=True)
+class Multipliers:
+    """Factors on the nominal vehicle parameters at some scenario times (1 where none applies)."""
+
+    mass: np.ndarray              # (...)
+    inertia: np.ndarray           # (..., 3): I_x, I_y, I_z
+    rotor_efficiency: np.ndarray  # (..., 4)
 
 
 @dataclass(frozen=True)
 class Scenario:
+    """One scenario. The world methods take a scenario time or an array of them.
+
+    Before scenario time 0 none of the world applies (the vehicle is taken to its start).
+    """
+
     name: str
     title: str
     chapter: int
@@ -104,24 +104,43 @@ class Scenario:
         """(y_d, ẏ_d, ÿ_d) of one axis; an axis the scenario does not name is held at 0."""
         return self.references.get(axis, _ZERO).evaluate(t)
 
-    def accelerations(self, t: float) -> np.ndarray:
-        """Sum of the additive disturbances p_i(t) over AXES at scenario time t."""
-        total = np.zeros(len(AXES))
+    def accelerations(self, t: ArrayLike) -> np.ndarray:
+        """The additive disturbances p_i(t) summed, shape t.shape + (6,) over AXES."""
+        t = np.asarray(t, dtype=float)
+        total = np.zeros(t.shape + (len(AXES),))
         for disturbance in self.disturbances:
-            total += disturbance.accelerations(t)
-        return total
+            value = disturbance.signal.evaluate(t)[0]
+            for axis in disturbance.axes:
+                total[..., AXES.index(axis)] += value
+        return np.where((t >= 0.0)[..., None], total, 0.0)
 
-    def parameter_factors(self, t: float) -> dict[str, float]:
-        """Multipliers of the vehicle parameters active at t (1.0 where none is).
+    def wind(self, t: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """(force in W [N], torque in B [N m]) of all winds, each shape t.shape + (3,)."""
+        t = np.asarray(t, dtype=float)
+        force = np.zeros(t.shape + (3,))
+        torque = np.zeros(t.shape + (3,))
+        for wind in self.winds:
+            force += np.stack([np.asarray(s(t)) for s in wind.force_world], axis=-1)
+            torque += np.stack([np.asarray(s(t)) for s in wind.torque_body], axis=-1)
+        started = (t >= 0.0)[..., None]
+        return np.where(started, force, 0.0), np.where(started, torque, 0.0)
 
-        Rotor efficiencies are keyed `rotor_efficiency_1` … `rotor_efficiency_4`.
-        """
-        factors: dict[str, float] = {}
+    def multipliers(self, t: ArrayLike) -> Multipliers:
+        """The parameter changes in force at scenario time(s) t."""
+        t = np.asarray(t, dtype=float)
+        mass = np.ones(t.shape)
+        inertia = np.ones(t.shape + (3,))
+        efficiency = np.ones(t.shape + (4,))
         for change in self.changes:
-            if change.active(t):
-                key = change.what if change.rotor is None else f"{change.what}_{change.rotor}"
-                factors[key] = factors.get(key, 1.0) * change.factor
-        return factors
+            factor = np.where((t >= 0.0) & (t >= change.t_from) & (t < change.t_to),
+                              change.factor, 1.0)
+            if change.what == "mass":
+                mass = mass * factor
+            elif change.what == "rotor_efficiency":
+                efficiency[..., change.rotor - 1] *= factor
+            else:
+                inertia[..., ("ixx", "iyy", "izz").index(change.what)] *= factor
+        return Multipliers(mass=mass, inertia=inertia, rotor_efficiency=efficiency)
 
 
 _ZERO = Signal()

@@ -85,7 +85,9 @@ def _clipped_ratio(
     Where `valid` is False (no positive thrust) the ratio is +-limit in the numerator's sign.
     """
     bound = limit * denominator
-    ratio = np.where(valid, np.clip(numerator, -bound, bound) / denominator, np.sign(numerator) * limit)
+    # The outer clip only matters for subnormal thrust, where limit * denominator rounds.
+    inside = np.clip(np.clip(numerator, -bound, bound) / denominator, -limit, limit)
+    ratio = np.where(valid, inside, np.sign(numerator) * limit)
     clipped = np.where(valid, np.abs(numerator) > bound, numerator != 0.0)
     return ratio, clipped
 

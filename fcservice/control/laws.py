@@ -8,11 +8,13 @@ previous_u)`` and a pure ``step(gains, state, inputs, dt) -> (State, U, LawDiagn
 from __future__ import annotations
 
 import importlib
+from dataclasses import fields, replace
 from types import ModuleType
 from typing import Any, Protocol
 
 import numpy as np
 
+from fcservice.control.subsystems import AXES, axis_indices
 from fcservice.control.types import LawDiagnostics
 
 #: Law names in ``FC_CTRL`` order: the index is the parameter's value.
@@ -24,6 +26,10 @@ PRESETS: tuple[str, ...] = ("thesis", "tuned")
 
 class UnknownLawError(ValueError):
     """A law or preset name (or ``FC_CTRL`` id) that the library does not know."""
+
+
+class GainError(ValueError):
+    """A gain that is not finite or outside its allowed range."""
 
 
 class LawModule(Protocol):
@@ -64,3 +70,36 @@ def preset_gains(name: str, preset: str) -> Any:
     if preset not in PRESETS:
         raise UnknownLawError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
     return getattr(law_module(name).Gains, preset)()
+
+
+def select_axes(gains: Any, index: Any) -> Any:
+    """``gains`` with every per-subsystem array field (last axis = subsystems) cut to ``index``.
+
+    ``index`` is what ``subsystems.axis_indices`` takes (names, a slice, positions in AXES);
+    scalar fields are kept. This is the shared body of every law's ``Gains.select``.
+    """
+    idx = axis_indices(index)
+    changes = {}
+    for f in fields(gains):
+        value = getattr(gains, f.name)
+        if isinstance(value, np.ndarray) and value.ndim >= 1 and value.shape[-1] == len(AXES):
+            changes[f.name] = value[..., idx]
+    return replace(gains, **changes)
+
+
+def gain_array(name: str, value: Any, *, positive: bool = True) -> np.ndarray:
+    """A per-subsystem gain as a float array (..., n), checked finite and > 0 (or >= 0).
+
+    Every law's ``Gains.__post_init__`` normalises its fields through this.
+    """
+    array = np.array(value, dtype=float)
+    if array.ndim == 0:
+        array = np.full(len(AXES), float(array))
+    if not np.all(np.isfinite(array)):
+        raise GainError(f"gain {name} must be finite, got {array}")
+    if positive and np.any(array <= 0.0):
+        raise GainError(f"gain {name} must be > 0, got {array}")
+    if not positive and np.any(array < 0.0):
+        raise GainError(f"gain {name} must be >= 0, got {array}")
+    array.setflags(write=False)
+    return array

@@ -44,7 +44,12 @@ def axis_indices(index: SubsystemIndex, n: int = len(AXES)) -> np.ndarray:
     """
     if isinstance(index, slice):
         return np.arange(n)[index]
-    items = [index] if isinstance(index, (int, np.integer, str)) else list(index)
+    if isinstance(index, (int, np.integer, str)):
+        items = [index]
+    elif isinstance(index, (Sequence, np.ndarray)):
+        items = list(index)
+    else:
+        raise SubsystemShapeError(f"subsystem index {index!r} is not a name, slice, int or sequence")
     positions = []
     for item in items:
         if isinstance(item, str):

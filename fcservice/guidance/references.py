@@ -8,7 +8,7 @@ An axis a scenario does not name is held at zero.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike
 from fcservice.control.types import Reference
 from plant.scenario import Scenario
 
-__all__ = ["reference_at", "hold_reference", "POSITION_AXES", "ATTITUDE_AXES"]
+__all__ = ["reference_at", "reference_series", "hold_reference", "POSITION_AXES", "ATTITUDE_AXES"]
 
 POSITION_AXES = ("x", "y", "z")
 ATTITUDE_AXES = ("roll", "pitch", "yaw")
@@ -44,6 +44,24 @@ def reference_at(scenario: Scenario, t: ArrayLike) -> Reference:
     yaw, yaw_rate, yaw_acceleration = scenario.reference("yaw", times)
     return Reference(position=position, velocity=velocity, acceleration=acceleration,
                      yaw=yaw, yaw_rate=yaw_rate, yaw_acceleration=yaw_acceleration)
+
+
+def reference_series(scenario: Scenario, times: ArrayLike) -> Iterator[Reference]:
+    """The references at each of `times`, one `Reference` per time, in order.
+
+    The signals are evaluated once, vectorised over all times, which is what a simulation loop
+    wants (per-step evaluation of every term costs as much as a control step).
+    """
+    batch = reference_at(scenario, np.asarray(times, dtype=float).reshape(-1))
+    if batch.is_attitude_only:
+        for k in range(batch.batch_shape[0]):
+            yield Reference(attitude=batch.attitude[k], attitude_rate=batch.attitude_rate[k],
+                            attitude_acceleration=batch.attitude_acceleration[k])
+        return
+    for k in range(batch.batch_shape[0]):
+        yield Reference(position=batch.position[k], velocity=batch.velocity[k],
+                        acceleration=batch.acceleration[k], yaw=batch.yaw[k],
+                        yaw_rate=batch.yaw_rate[k], yaw_acceleration=batch.yaw_acceleration[k])
 
 
 def hold_reference(position: ArrayLike, yaw: float = 0.0) -> Reference:

@@ -35,12 +35,13 @@ def test_wind_of_iv_6_starts_after_30s_on_all_six_axes():
 
 def test_parameter_changes_follow_their_times():
     s = load_scenario("iv-circle")
-    assert s.parameter_factors(11.9) == {}
-    assert s.parameter_factors(14.5) == {"ixx": 1.5, "iyy": 1.5}
-    assert s.parameter_factors(16.0) == {"ixx": 1.5, "iyy": 1.5, "izz": 1.5}
+    inertia = s.multipliers(np.array([-1.0, 11.9, 14.5, 16.0])).inertia
+    np.testing.assert_allclose(inertia, [[1, 1, 1], [1, 1, 1], [1.5, 1.5, 1], [1.5, 1.5, 1.5]])
     step = load_scenario("iii-step")
-    assert step.parameter_factors(39.9)["izz"] == 1.3 and step.parameter_factors(40.0) == {}
+    assert step.multipliers(39.9).inertia[2] == 1.3
+    np.testing.assert_allclose(step.multipliers(40.0).inertia, [1, 1, 1])
     np.testing.assert_allclose(step.accelerations(30.0), [0, 0, 0, 6, 6, 6])
+    np.testing.assert_allclose(step.accelerations([-5.0, 30.0])[:, 3], [0, 6])
 
 
 def test_ramp_and_chapter_three_references():
@@ -61,7 +62,8 @@ def test_user_scenario_from_a_toml_file(tmp_path):
     )
     s = load_scenario(path)
     assert s.name == "my-hop" and s.duration == 12.5
-    assert s.parameter_factors(6.0) == {"rotor_efficiency_2": 0.7}
+    np.testing.assert_allclose(s.multipliers(6.0).rotor_efficiency, [1, 0.7, 1, 1])
+    assert s.multipliers(4.0).mass == 1.0
     assert load_scenario(str(path)) is s  # cached by path
 
 

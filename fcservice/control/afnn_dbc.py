@@ -1,0 +1,180 @@
+"""AFNN-DBC — adaptive fuzzy-neural decentralised backstepping (III.11, III.21–III.30).
+
+Per subsystem, with e1 = y_d − x1 (``controllers.md``):
+
+    Q  = ẏ_d + λ1 e1,   e2 = x2 − Q                                              (III.11, III.13)
+    U  = −λ2 e2 − (1/(2τ²)) e2 π̂ Φᵀ(X)Φ(X)  [+ U_nominal]                         (III.29)
+    π̂̇ = (γ/(2τ²)) e2² Φᵀ(X)Φ(X) − γ σ π̂                                          (III.30)
+    X  = [x1, x2, y_d, ẏ_d, ÿ_d],   Φ = [fuzzy basis ; RBF basis]                  (III.22)
+
+The fuzzy part is the 25-rule product basis of the five III.2.4 sets on x1 × x2 (III.23); the
+RBF part five Gaussians on X with centres c·1, c in linspace(−3, 3, 5), width 0.03 (III.24).
+π̂ is one scalar per subsystem, the estimate of ‖W‖²/G: the network's weights are never formed,
+only the bound ‖W‖‖Φ‖ (III.35) is, which is what makes the law cheap.
+
+The thesis law uses no model: the network absorbs h = F − ÿ_d − e1 − λ1 ė1 (III.33). Ours, as
+a documented option (``nominal_feedforward`` ν ∈ [0, 1]): U_nominal = ν (−F + e1 + ÿ_d + λ1 ė1)/G
+with the nominal F, G, i.e. BC's model part, so the network only has to dominate the residual
+(ν = 0 is III.29 verbatim). Without it a pure −λ2 e2 cannot hold gravity on z.
+
+Guard (ours, None = off): π̂ ≤ ``pi_max``. The gain (1/(2τ²)) π̂ ΦᵀΦ is a high gain; in discrete
+time the loop is stable only while G dt (λ2 + π̂ΦᵀΦ/(2τ²)) < 2, which the thesis's τ = 0.0017
+(1/(2τ²) ≈ 1.7e5) breaks within a sample; ``stable_pi_max`` gives the bound that keeps it.
+Discretisation: forward Euler on π̂. π̂ has no role as an offset, so there is nothing to make a
+switch bumpless with: ``initial_state`` starts π̂ at ``pi_initial``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from fcservice.control.fuzzy import MembershipFunctions, product_basis
+from fcservice.control.laws import gain_array, select_axes
+from fcservice.control.rbf import RbfLayer, rbf_basis
+from fcservice.control.subsystems import SubsystemInputs, nominal_model
+from fcservice.control.types import LawDiagnostics, _readable_repr
+from fcservice.control.vehicle import NominalVehicle
+
+__all__ = ["Gains", "State", "AfnnDiagnostics", "initial_state", "step", "basis", "stable_pi_max"]
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class Gains:
+    """Per-subsystem arrays (n,) in AXES order, plus the network.
+
+    lambda1, lambda2 (backstepping gains), gamma γ, tau τ, sigma σ (III.29–III.30),
+    pi_initial (π̂ at start, ≥ 0), nominal_feedforward ν (0..1, see module doc), pi_max (guard,
+    None = off). membership: the fuzzy sets on x1 and x2; rbf: the RBF layer on X (5 inputs).
+    """
+
+    lambda1: np.ndarray
+    lambda2: np.ndarray
+    gamma: np.ndarray
+    tau: np.ndarray
+    sigma: np.ndarray
+    pi_initial: np.ndarray
+    nominal_feedforward: np.ndarray
+    pi_max: np.ndarray | None = None
+    membership: MembershipFunctions = field(default_factory=MembershipFunctions.thesis)
+    rbf: RbfLayer = field(default_factory=lambda: RbfLayer.on_diagonal(5, 5, 3.0, width=0.03))
+
+    def __post_init__(self) -> None:
+        for name in ("lambda1", "lambda2", "gamma", "tau", "sigma"):
+            object.__setattr__(self, name, gain_array(name, getattr(self, name)))
+        for name in ("pi_initial", "nominal_feedforward"):
+            object.__setattr__(self, name, gain_array(name, getattr(self, name), positive=False))
+        if self.pi_max is not None:
+            object.__setattr__(self, "pi_max", gain_array("pi_max", self.pi_max))
+
+    @classmethod
+    def thesis(cls) -> Gains:
+        """III.2.4 verbatim for φ, θ, ψ: λ1 = 1, 0.9, 0.6; λ2 = 0.3, 0.6, 0.5; γ = 1;
+        τ = 0.0017; σ = 1; no model (ν = 0).
+
+        Ours for x, y, z (the thesis has none): λ1 = 1; λ2 = 6 so that G λ2 ≈ 9.2/s as for
+        roll (G_x = 1/m is 20 times smaller than G_φ = l/I_x); γ, τ, σ as for the attitude;
+        ν = 1 (gravity is fed forward from the nominal model). π̂(0) = 0, no guard.
+        """
+        return cls(
+            lambda1=[1.0, 1.0, 1.0, 1.0, 0.9, 0.6],
+            lambda2=[6.0, 6.0, 6.0, 0.3, 0.6, 0.5],
+            gamma=1.0,
+            tau=0.0017,
+            sigma=1.0,
+            pi_initial=0.0,
+            nominal_feedforward=[1.0, 1.0, 1.0, 0.0, 0.0, 0.0],
+        )
+
+    @classmethod
+    def tuned(cls) -> Gains:
+        """Ours, for this plant at 250 Hz.
+
+        With ν = 1 the loop without π̂ is BC with Č = λ2 G: ė1 = −λ1 e1 − e2,
+        ė2 = e1 − λ2 G e2; λ1 and λ2 G are BC's tuned C, Č (attitude ω ≈ 12 rad/s, yaw 5,
+        position 2). τ = 0.1 (1/(2τ²) = 50), γ = 5 and σ = 0.2 let π̂ rise within a second
+        of a disturbance and decay after it. pi_max holds the whole e2 gain at half the
+        discrete-time limit at 250 Hz with ΦᵀΦ ≤ 2 (``stable_pi_max``): the adaptive gain is
+        a high gain, and this is as high as it may go.
+        """
+        _, hover_g = nominal_model(NominalVehicle(), np.zeros(6), np.zeros(6))
+        c_check = np.array([2.0, 2.0, 3.0, 14.0, 14.0, 6.0])
+        unbounded = cls(
+            lambda1=[1.5, 1.5, 2.0, 10.0, 10.0, 4.0],
+            lambda2=c_check / hover_g,
+            gamma=5.0,
+            tau=0.1,
+            sigma=0.2,
+            pi_initial=0.0,
+            nominal_feedforward=1.0,
+        )
+        return replace(unbounded, pi_max=0.5 * stable_pi_max(unbounded, hover_g, 2.0, 1.0 / 250.0))
+
+    def select(self, index: object) -> Gains:
+        """The gains of a subset of AXES (names, slice or positions)."""
+        return select_axes(self, index)
+
+    __repr__ = _readable_repr
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class State:
+    """pi_hat (…, n): the scalar estimate π̂ of ‖W‖²/G per subsystem."""
+
+    pi_hat: np.ndarray
+
+    __repr__ = _readable_repr
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class AfnnDiagnostics(LawDiagnostics):
+    """LawDiagnostics (adaptive_norm = |π̂|) plus robust_gain (…, n) = π̂ΦᵀΦ/(2τ²), the
+    adaptive part of the feedback gain on e2, and pi_clipped (…, n), True where pi_max bit."""
+
+    robust_gain: np.ndarray
+    pi_clipped: np.ndarray
+
+    __repr__ = _readable_repr
+
+
+def basis(gains: Gains, inputs: SubsystemInputs) -> np.ndarray:
+    """Φ(X) (…, n, 30): the 25 fuzzy rules on (x1, x2) then the 5 RBF nodes on X (III.22–III.24)."""
+    fuzzy = product_basis(gains.membership, inputs.x1, gains.membership, inputs.x2)
+    network_input = np.stack([inputs.x1, inputs.x2, inputs.yd, inputs.yd_dot, inputs.yd_ddot], axis=-1)
+    return np.concatenate([fuzzy, rbf_basis(gains.rbf, network_input)], axis=-1)
+
+
+def stable_pi_max(gains: Gains, g_nominal: np.ndarray, phi_norm2: float | np.ndarray, dt: float) -> np.ndarray:
+    """The π̂ above which the e2 loop of III.29 is unstable in discrete time.
+
+    Near the sliding of e2 the loop is e2[k+1] ≈ (1 − G dt k_e2) e2[k] with
+    k_e2 = λ2 + π̂ ΦᵀΦ/(2τ²); it needs G dt k_e2 < 2.
+    """
+    return (2.0 / (g_nominal * dt) - gains.lambda2) * 2.0 * gains.tau**2 / phi_norm2
+
+
+def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray) -> State:
+    """π̂ = pi_initial; the law has no integrator to carry ``previous_u`` (see module doc)."""
+    return State(pi_hat=np.broadcast_to(gains.pi_initial, inputs.shape).copy())
+
+
+def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tuple[State, np.ndarray, AfnnDiagnostics]:
+    """One sample of III.29 (with the optional nominal part) and III.30."""
+    g = gains
+    e1 = inputs.e1
+    e2 = inputs.x2 - (inputs.yd_dot + g.lambda1 * e1)
+    phi = basis(g, inputs)
+    phi_norm2 = np.sum(phi * phi, axis=-1)
+    inv_2tau2 = 1.0 / (2.0 * g.tau**2)
+    robust_gain = inv_2tau2 * state.pi_hat * phi_norm2
+    model = (-inputs.f_nominal + e1 + inputs.yd_ddot + g.lambda1 * inputs.e1_dot) / inputs.g_nominal
+    u = -g.lambda2 * e2 - robust_gain * e2 + g.nominal_feedforward * model
+
+    pi_hat = state.pi_hat + dt * g.gamma * (inv_2tau2 * e2**2 * phi_norm2 - g.sigma * state.pi_hat)
+    pi_clipped = np.zeros(pi_hat.shape, dtype=bool)
+    if g.pi_max is not None:
+        pi_clipped = pi_hat > g.pi_max
+        pi_hat = np.minimum(pi_hat, g.pi_max)
+    diagnostics = AfnnDiagnostics(adaptive_norm=np.abs(pi_hat), robust_gain=robust_gain, pi_clipped=pi_clipped)
+    return State(pi_hat=pi_hat), u, diagnostics

@@ -1,0 +1,436 @@
+"""The cascade and the public API of the controller library: `FlightController`.
+
+One control step (``controllers.md``, ``model.md`` II.28–II.29):
+
+    x, y, z laws → U_x, U_y, U_z → II.29 → φ_d, θ_d (+ ψ_d) → command filter (φ_d, θ_d and their
+    first two derivatives) → either an attitude target (quaternion, body-rate feed-forward,
+    thrust U_z) — ``output="attitude"`` — or the φ, θ, ψ laws → torques [l U_φ, l U_θ, U_ψ] —
+    ``output="torque"``.
+
+On the attitude-only test rig (chapter III) the `Reference` carries the attitude and only the
+three attitude laws run (torque output, thrust held at the nominal weight).
+
+The numeric core is the pure `cascade_step(config, state, t, vehicle_state, reference)`;
+`FlightController` is the thin stateful shell around it. Switching law in flight is bumpless:
+the new law's state is built from the current signals and the previous command
+(``initial_state(gains, inputs, previous_u)``), and the difference between the last command and
+the new law's first output is carried as an offset that decays with ``transfer_time_constant``,
+so thrust, attitude and torque commands continue without a jump.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from fcservice.control import command_filter
+from fcservice.control.attitude import clip_thrust, virtual_inputs_to_attitude
+from fcservice.control.laws import LAWS, PRESETS, UnknownLawError, law_module, preset_gains
+from fcservice.control.subsystems import ATTITUDE, AXES, POSITION, SubsystemInputs, nominal_model
+from fcservice.control.types import (
+    Command,
+    ControlInputError,
+    Diagnostics,
+    Reference,
+    VehicleState,
+)
+from fcservice.control.vehicle import NominalVehicle
+from plant.frames import (
+    body_rates_to_euler_rates,
+    euler_rates_to_body_rates,
+    euler_to_quat,
+    quat_to_euler,
+    wrap_angle,
+)
+
+__all__ = ["CascadeConfig", "CascadeState", "FlightController", "OUTPUTS", "cascade_step", "initial_cascade_state"]
+
+#: Output modes in ``FC_OUTPUT`` order.
+OUTPUTS: tuple[str, ...] = ("attitude", "torque")
+
+
+class ControllerConfigError(ValueError):
+    """A FlightController option that does not make sense (output mode, rate, time constant)."""
+
+
+@dataclass(frozen=True, eq=False)
+class CascadeConfig:
+    """Everything fixed between two switches.
+
+    law, preset: names (``laws.LAWS``, ``laws.PRESETS``; preset is ``"custom"`` when gains were
+    given). gains: the law's ``Gains`` over the six AXES. output: ``"attitude"`` or
+    ``"torque"``. dt [s]: the control period. vehicle: what the laws may assume.
+    attitude_filter: the command filter giving φ_d, θ_d their derivatives.
+    transfer_time_constant [s]: decay of the bumpless-transfer offset after a switch.
+    tilt_compensation_floor: lower bound on cos φ cos θ in the nominal G_z = cos φ cos θ / m,
+    so the z laws never divide by ~0 when the vehicle is tilted far (PX4 limits its tilt
+    compensation the same way).
+    """
+
+    law: str
+    preset: str
+    gains: Any
+    output: str
+    dt: float
+    vehicle: NominalVehicle
+    attitude_filter: command_filter.CommandFilter
+    transfer_time_constant: float = 0.3
+    tilt_compensation_floor: float = 0.5
+    module: Any = field(init=False, repr=False)
+    position_gains: Any = field(init=False, repr=False)
+    attitude_gains: Any = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        # The law module and the gains of each subsystem group, resolved once, not per step.
+        object.__setattr__(self, "module", law_module(self.law))
+        selected = (None, None) if self.gains is None else (self.gains.select(POSITION), self.gains.select(ATTITUDE))
+        object.__setattr__(self, "position_gains", selected[0])
+        object.__setattr__(self, "attitude_gains", selected[1])
+
+
+@dataclass(frozen=True, eq=False)
+class CascadeState:
+    """The cascade's memory between steps (``None`` before the first step of each part).
+
+    t: time of the last step [s]. batch_shape: fixed by the first step. position_law /
+    attitude_law: the law's State for (x, y, z) and (φ, θ, ψ). attitude_filter: the command
+    filter's state for (φ_d, θ_d). u: the last six U commanded (before limits), AXES order.
+    offset, t_switch: the bumpless-transfer offset (..., 6) and when it was taken.
+    restart: the law changed; its state is rebuilt from the signals at the next step.
+    """
+
+    t: float | None = None
+    batch_shape: tuple[int, ...] | None = None
+    position_law: Any = None
+    attitude_law: Any = None
+    attitude_filter: Any = None
+    u: np.ndarray | None = None
+    offset: np.ndarray | None = None
+    t_switch: float = 0.0
+    restart: bool = False
+
+
+def initial_cascade_state() -> CascadeState:
+    """The state before the first step."""
+    return CascadeState()
+
+
+def _hover_u(vehicle: NominalVehicle, batch_shape: tuple[int, ...]) -> np.ndarray:
+    """The command a hovering vehicle had: U_z = m g, everything else 0."""
+    u = np.zeros((*batch_shape, len(AXES)))
+    u[..., 2] = vehicle.hover_thrust
+    return u
+
+
+def _run_law(
+    config: CascadeConfig,
+    law_state: Any,
+    inputs: SubsystemInputs,
+    axes: slice,
+    previous_u: np.ndarray,
+    restart: bool,
+) -> tuple[Any, np.ndarray, np.ndarray, bool]:
+    """One law step on a group of subsystems; builds the law state first when needed."""
+    module = config.module
+    gains = config.position_gains if axes == POSITION else config.attitude_gains
+    started = law_state is None or restart
+    if started:
+        law_state = module.initial_state(gains, inputs, previous_u[..., axes])
+    law_state, u, diagnostics = module.step(gains, law_state, inputs, config.dt)
+    return law_state, u, np.asarray(diagnostics.adaptive_norm), started
+
+
+def cascade_step(
+    config: CascadeConfig,
+    state: CascadeState,
+    t: float,
+    vehicle_state: VehicleState,
+    reference: Reference,
+) -> tuple[CascadeState, Command]:
+    """One control step: validated inputs in, the new cascade state and the `Command` out."""
+    batch_shape = np.broadcast_shapes(vehicle_state.batch_shape, reference.batch_shape)
+    if state.batch_shape is not None and batch_shape != state.batch_shape:
+        raise ControlInputError(
+            f"batch shape changed from {state.batch_shape} to {batch_shape}; call reset() first"
+        )
+    if state.t is not None and t < state.t:
+        raise ControlInputError(f"time went backwards: {t} after {state.t}")
+    vehicle = config.vehicle
+    euler = quat_to_euler(vehicle_state.quaternion)
+    euler_rates = body_rates_to_euler_rates(euler, vehicle_state.body_rates)
+    position = np.broadcast_to(vehicle_state.position, (*batch_shape, 3))
+    velocity = np.broadcast_to(vehicle_state.velocity, (*batch_shape, 3))
+    euler = np.broadcast_to(euler, (*batch_shape, 3))
+    euler_rates = np.broadcast_to(euler_rates, (*batch_shape, 3))
+    x1 = np.concatenate((position, euler), axis=-1)
+    x2 = np.concatenate((velocity, euler_rates), axis=-1)
+    f_nominal, g_nominal = nominal_model(vehicle, x1, x2)
+    cos_tilt = np.maximum(g_nominal[..., 2] * vehicle.mass, config.tilt_compensation_floor)
+    g_nominal[..., 2] = cos_tilt / vehicle.mass
+
+    previous_u = state.u if state.u is not None else _hover_u(vehicle, batch_shape)
+    u_law = _hover_u(vehicle, batch_shape)
+    adaptive_norm = np.zeros((*batch_shape, len(AXES)))
+    started = np.zeros(len(AXES), dtype=bool)
+    position_law, attitude_law, filter_state = state.position_law, state.attitude_law, state.attitude_filter
+    zeros3 = np.zeros((*batch_shape, 3))
+
+    if reference.is_attitude_only:
+        yd = np.broadcast_to(reference.attitude, (*batch_shape, 3)).copy()
+        yd_dot = np.broadcast_to(reference.attitude_rate, (*batch_shape, 3))
+        yd_ddot = np.broadcast_to(reference.attitude_acceleration, (*batch_shape, 3))
+        tilt_clipped = np.zeros(batch_shape, dtype=bool)
+        output = "torque"
+    else:
+        inputs = SubsystemInputs(
+            x1=position,
+            x2=velocity,
+            yd=np.broadcast_to(reference.position, (*batch_shape, 3)),
+            yd_dot=np.broadcast_to(reference.velocity, (*batch_shape, 3)),
+            yd_ddot=np.broadcast_to(reference.acceleration, (*batch_shape, 3)),
+            f_nominal=f_nominal[..., POSITION],
+            g_nominal=g_nominal[..., POSITION],
+        )
+        position_law, u_xyz, norm, did_start = _run_law(
+            config, position_law, inputs, POSITION, previous_u, state.restart
+        )
+        u_law[..., POSITION] = u_xyz
+        adaptive_norm[..., POSITION] = norm
+        started[POSITION] = did_start
+        yaw_d = np.broadcast_to(reference.yaw, batch_shape)
+        yd = np.stack((euler[..., 0], euler[..., 1], yaw_d), axis=-1)
+        yd_dot = np.stack((zeros3[..., 0], zeros3[..., 1], np.broadcast_to(reference.yaw_rate, batch_shape)), axis=-1)
+        yd_ddot = np.stack(
+            (zeros3[..., 0], zeros3[..., 1], np.broadcast_to(reference.yaw_acceleration, batch_shape)), axis=-1
+        )
+        output = config.output
+
+    u_cmd, offset, t_switch = _bumpless(config, state, t, u_law, previous_u, started)
+
+    thrust, thrust_clipped = clip_thrust(u_cmd[..., 2], vehicle)
+    if not reference.is_attitude_only:
+        roll_d, pitch_d, tilt_clipped = virtual_inputs_to_attitude(
+            u_cmd[..., 0], u_cmd[..., 1], thrust, yd[..., 2], vehicle.tilt_max
+        )
+        if filter_state is None:
+            filter_state = command_filter.initial_state(config.attitude_filter, euler[..., :2])
+        filter_state, tilt = command_filter.step(
+            config.attitude_filter, filter_state, np.stack((roll_d, pitch_d), axis=-1)
+        )
+        yd[..., :2] = tilt.value
+        yd_dot = np.concatenate((tilt.rate, yd_dot[..., 2:]), axis=-1)
+        yd_ddot = np.concatenate((tilt.acceleration, yd_ddot[..., 2:]), axis=-1)
+    attitude_reference = yd.copy()
+
+    torque = attitude = body_rates = None
+    torque_clipped = np.zeros((*batch_shape, 3), dtype=bool)
+    if output == "torque":
+        # e1 = ψ_d − ψ wrapped to (−π, π]: the law sees a reference next to the measured yaw.
+        yd[..., 2] = euler[..., 2] + wrap_angle(yd[..., 2] - euler[..., 2])
+        inputs = SubsystemInputs(
+            x1=euler, x2=euler_rates, yd=yd, yd_dot=yd_dot, yd_ddot=yd_ddot,
+            f_nominal=f_nominal[..., ATTITUDE], g_nominal=g_nominal[..., ATTITUDE],
+        )
+        attitude_law, u_att, norm, did_start = _run_law(
+            config, attitude_law, inputs, ATTITUDE, previous_u, state.restart
+        )
+        u_law[..., ATTITUDE] = u_att
+        adaptive_norm[..., ATTITUDE] = norm
+        started[ATTITUDE] = did_start
+        u_cmd, offset, t_switch = _bumpless(config, state, t, u_law, previous_u, started)
+        torque_wanted = u_cmd[..., ATTITUDE] * np.array([vehicle.arm, vehicle.arm, 1.0])
+        torque = np.clip(torque_wanted, -vehicle.torque_max, vehicle.torque_max)
+        torque_clipped = torque != torque_wanted
+    else:
+        attitude_reference[..., 2] = wrap_angle(attitude_reference[..., 2])
+        attitude = euler_to_quat(attitude_reference)
+        body_rates = euler_rates_to_body_rates(attitude_reference, yd_dot)
+
+    new_state = CascadeState(
+        t=float(t),
+        batch_shape=batch_shape,
+        position_law=position_law,
+        attitude_law=attitude_law,
+        attitude_filter=filter_state,
+        u=u_cmd,
+        offset=offset,
+        t_switch=t_switch,
+        restart=False,
+    )
+    diagnostics = Diagnostics(
+        law=config.law,
+        preset=config.preset,
+        tilt_clipped=np.asarray(tilt_clipped),
+        thrust_clipped=np.asarray(thrust_clipped),
+        torque_clipped=torque_clipped,
+        adaptive_norm=adaptive_norm,
+        switch_offset=offset * _decay(config, t, t_switch),
+    )
+    command = Command(
+        thrust=thrust,
+        torque=torque,
+        attitude=attitude,
+        body_rates=body_rates,
+        u=u_cmd,
+        attitude_reference=attitude_reference,
+        diagnostics=diagnostics,
+    )
+    return new_state, command
+
+
+def _decay(config: CascadeConfig, t: float, t_switch: float) -> float:
+    return float(np.exp(-max(t - t_switch, 0.0) / config.transfer_time_constant))
+
+
+def _bumpless(
+    config: CascadeConfig,
+    state: CascadeState,
+    t: float,
+    u_law: np.ndarray,
+    previous_u: np.ndarray,
+    started: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """The command with the transfer offset: u_law + offset·exp(−(t − t_switch)/τ).
+
+    Where a law group has just (re)started after a switch, the offset is re-taken so that the
+    command equals the previous one; at the very first step there is no previous command and
+    the offset is zero.
+    """
+    offset = np.zeros_like(u_law) if state.offset is None else state.offset
+    t_switch = state.t_switch
+    if state.restart and state.u is not None and np.any(started):
+        decayed = offset * _decay(config, t, t_switch)
+        offset = np.where(started, previous_u - u_law, decayed)
+        t_switch = float(t)
+    return u_law + offset * _decay(config, t, t_switch), offset, t_switch
+
+
+class FlightController:
+    """The controller library's public entry point.
+
+    >>> fc = FlightController(law="nnfobc", output="torque", preset="tuned", rate_hz=250)
+    >>> cmd = fc.update(t, VehicleState(position=p, velocity=v, quaternion=q, body_rates=w),
+    ...                 Reference(position=pd, velocity=vd, acceleration=ad, yaw=psi_d))
+
+    Parameters
+    ----------
+    law : one of ``laws.LAWS`` (``pid bc fobc nnbc nnfobc afnn_dbc sosmc afcn_csosmc``).
+    output : ``"attitude"`` (attitude target quaternion + body-rate feed-forward + thrust) or
+        ``"torque"`` (the attitude laws run here too; body torques + thrust).
+    preset : ``"tuned"`` (ours, for this vehicle at 250 Hz) or ``"thesis"`` (Table IV.1 and the
+        chapter III values verbatim).
+    rate_hz : the rate `update` is called at; the laws are discretised at 1/rate_hz.
+    vehicle : the nominal parameters the laws may assume (the thesis values by default).
+    gains : the law's ``Gains`` (over the six AXES) instead of a preset.
+    transfer_time_constant : [s] decay of the bumpless-transfer offset after `switch`.
+    filter_frequency, filter_damping : ω_n [rad/s] and ζ of the command filter that gives
+        II.29's φ_d, θ_d their first two derivatives (critically damped by default).
+
+    `update` accepts arrays with leading batch axes (e.g. positions (B, 3)): that is the batch
+    entry point for evaluating B independent runs at once. The batch shape is fixed by the first
+    `update` after construction or `reset`.
+    """
+
+    def __init__(
+        self,
+        law: str = "nnfobc",
+        output: str = "attitude",
+        preset: str = "tuned",
+        rate_hz: float = 250.0,
+        vehicle: NominalVehicle | None = None,
+        gains: Any = None,
+        transfer_time_constant: float = 0.3,
+        filter_frequency: float = 25.0,
+        filter_damping: float = 1.0,
+    ) -> None:
+        if output not in OUTPUTS:
+            raise ControllerConfigError(f"output must be one of {', '.join(OUTPUTS)}, got {output!r}")
+        if not (np.isfinite(rate_hz) and rate_hz > 0):
+            raise ControllerConfigError(f"rate_hz must be a positive number, got {rate_hz!r}")
+        if not (np.isfinite(transfer_time_constant) and transfer_time_constant > 0):
+            raise ControllerConfigError(
+                f"transfer_time_constant must be > 0 s, got {transfer_time_constant!r}"
+            )
+        self._config = CascadeConfig(
+            law=law,
+            preset=preset,
+            gains=None,
+            output=output,
+            dt=1.0 / float(rate_hz),
+            vehicle=vehicle if vehicle is not None else NominalVehicle(),
+            attitude_filter=command_filter.CommandFilter(filter_frequency, filter_damping, 1.0 / float(rate_hz)),
+            transfer_time_constant=float(transfer_time_constant),
+        )
+        self._config = self._configured(law, preset, gains)
+        self._state = initial_cascade_state()
+
+    def _configured(self, law: str, preset: str | None, gains: Any) -> CascadeConfig:
+        if law not in LAWS:
+            raise UnknownLawError(f"unknown law {law!r}; choose one of {', '.join(LAWS)}")
+        if gains is not None:
+            if not isinstance(gains, law_module(law).Gains):
+                raise UnknownLawError(f"gains must be fcservice.control.{law}.Gains, got {type(gains).__name__}")
+            return replace(self._config, law=law, preset="custom", gains=gains)
+        preset = preset if preset is not None else self._config.preset
+        if preset not in PRESETS:
+            raise UnknownLawError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
+        return replace(self._config, law=law, preset=preset, gains=preset_gains(law, preset))
+
+    @property
+    def law(self) -> str:
+        """The active law's name."""
+        return self._config.law
+
+    @property
+    def preset(self) -> str:
+        """The active preset (``"custom"`` when gains were given)."""
+        return self._config.preset
+
+    @property
+    def output(self) -> str:
+        """``"attitude"`` or ``"torque"``."""
+        return self._config.output
+
+    @property
+    def gains(self) -> Any:
+        """The active law's gains."""
+        return self._config.gains
+
+    @property
+    def config(self) -> CascadeConfig:
+        """The configuration of the pure core."""
+        return self._config
+
+    @property
+    def state(self) -> CascadeState:
+        """The cascade's current memory (for inspection and replay)."""
+        return self._state
+
+    def update(self, t: float, state: VehicleState, reference: Reference) -> Command:
+        """One control step at time t [s]: the command for the vehicle state and reference."""
+        if not isinstance(state, VehicleState):
+            raise ControlInputError(f"state must be a VehicleState, got {type(state).__name__}")
+        if not isinstance(reference, Reference):
+            raise ControlInputError(f"reference must be a Reference, got {type(reference).__name__}")
+        if not np.isfinite(t):
+            raise ControlInputError(f"t must be a finite time in seconds, got {t!r}")
+        self._state, command = cascade_step(self._config, self._state, float(t), state, reference)
+        return command
+
+    def switch(self, law: str, preset: str | None = None, gains: Any = None) -> None:
+        """Change law in flight, bumplessly (the new law starts from the current state and the
+        previous command at the next `update`). ``preset`` defaults to the current one."""
+        self._config = self._configured(law, preset, gains)
+        self._state = replace(self._state, restart=True)
+
+    def reset(self) -> None:
+        """Forget everything: the next `update` starts as the first one did."""
+        self._state = initial_cascade_state()
+
+    def __repr__(self) -> str:
+        return (
+            f"FlightController(law={self.law!r}, preset={self.preset!r}, output={self.output!r}, "
+            f"rate_hz={1.0 / self._config.dt:g})"
+        )

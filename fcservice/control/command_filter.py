@@ -1,0 +1,126 @@
+"""Second-order command filter: y, y', y'' of a raw command without differencing.
+
+For roll and pitch the reference is II.29's output, which has no analytic derivatives
+(`controllers.md`, common notation). The filter
+
+    y'' = w_n^2 (u - y) - 2 zeta w_n y'
+
+is discretised exactly for a command held over each step (zero-order hold): the transition
+matrix exp(A h) has its eigenvalues inside the unit circle for every h > 0, so the filter is
+stable at any control rate. It starts from the current value with zero derivatives, so
+switching it in causes no step. An optional rate limit clips y' and reports it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import expm
+
+__all__ = [
+    "CommandFilter",
+    "CommandFilterParameterError",
+    "CommandFilterState",
+    "FilteredCommand",
+    "initial_state",
+    "step",
+]
+
+
+class CommandFilterParameterError(ValueError):
+    """Command-filter parameters that do not define a stable filter."""
+
+
+@dataclass(frozen=True, eq=False)
+class CommandFilter:
+    """Natural frequency w_n [rad/s] and damping zeta (scalars or per-subsystem arrays), the
+    step dt [s] and an optional rate limit [unit/s]; holds the discretised coefficients."""
+
+    natural_frequency: np.ndarray | float
+    damping: np.ndarray | float
+    dt: float
+    rate_max: np.ndarray | float | None = None
+    transition: np.ndarray = field(init=False, repr=False)  # exp(A dt), (..., 2, 2)
+    input_gain: np.ndarray = field(init=False, repr=False)  # (I - exp(A dt)) e_1, (..., 2)
+
+    def __post_init__(self) -> None:
+        wn = np.asarray(self.natural_frequency, dtype=float)
+        zeta = np.asarray(self.damping, dtype=float)
+        if not (np.all(np.isfinite(wn)) and np.all(wn > 0.0)):
+            raise CommandFilterParameterError(f"natural_frequency must be finite and > 0 rad/s, got {wn!r}")
+        if not (np.all(np.isfinite(zeta)) and np.all(zeta > 0.0)):
+            raise CommandFilterParameterError(f"damping must be finite and > 0, got {zeta!r}")
+        if not (math.isfinite(self.dt) and self.dt > 0.0):
+            raise CommandFilterParameterError(f"dt must be a finite number > 0 s, got {self.dt!r}")
+        if self.rate_max is not None:
+            rate_max = np.asarray(self.rate_max, dtype=float)
+            if np.any(np.isnan(rate_max)) or np.any(rate_max <= 0.0):
+                raise CommandFilterParameterError(f"rate_max must be > 0 (or None), got {rate_max!r}")
+            object.__setattr__(self, "rate_max", rate_max)
+        wn, zeta = np.broadcast_arrays(wn, zeta)
+        a = np.zeros(wn.shape + (2, 2))
+        a[..., 0, 1] = 1.0
+        a[..., 1, 0] = -(wn**2)
+        a[..., 1, 1] = -2.0 * zeta * wn
+        transition = expm(a * self.dt)
+        # Unit DC gain: for a held command u the state moves to [u, 0], so
+        # s_{k+1} = Phi s_k + (I - Phi) [u, 0]^T.
+        input_gain = np.eye(2)[..., 0] - transition[..., :, 0]
+        object.__setattr__(self, "natural_frequency", wn)
+        object.__setattr__(self, "damping", zeta)
+        object.__setattr__(self, "transition", transition)
+        object.__setattr__(self, "input_gain", input_gain)
+
+
+@dataclass(frozen=True, eq=False)
+class CommandFilterState:
+    """Filter state: output y and its rate y', each (..., n)."""
+
+    value: np.ndarray
+    rate: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class FilteredCommand:
+    """One step's output: y, y', y'' (..., n) and where the rate limit engaged."""
+
+    value: np.ndarray
+    rate: np.ndarray
+    acceleration: np.ndarray
+    rate_limited: np.ndarray
+
+
+def initial_state(command_filter: CommandFilter, value: np.ndarray) -> CommandFilterState:
+    """Start at the current value with zero derivatives (no step on switch-in)."""
+    value = np.asarray(value, dtype=float)
+    return CommandFilterState(value=value, rate=np.zeros_like(value))
+
+
+def step(
+    command_filter: CommandFilter, state: CommandFilterState, command: np.ndarray
+) -> tuple[CommandFilterState, FilteredCommand]:
+    """Advance one step dt with the raw command held; returns the new state and y, y', y''.
+
+    y'' is the mean acceleration over the step, (y'_{k+1} - y'_k)/dt. The end-of-step value
+    w_n^2 (u_k - y) - 2 zeta w_n y' is not used: under a held (staircase) command it is off by
+    about w_n^2 u' dt, which is large for a fast filter; the mean is exact for the sampled
+    filter, sums back to y', and is zero while the rate limit holds y' constant.
+    """
+    command = np.asarray(command, dtype=float)
+    phi = command_filter.transition
+    gain = command_filter.input_gain
+    value = phi[..., 0, 0] * state.value + phi[..., 0, 1] * state.rate + gain[..., 0] * command
+    rate = phi[..., 1, 0] * state.value + phi[..., 1, 1] * state.rate + gain[..., 1] * command
+    if command_filter.rate_max is None:
+        rate_limited = np.zeros(np.shape(rate), dtype=bool)
+    else:
+        limit = command_filter.rate_max
+        rate_limited = np.abs(rate) > limit
+        rate = np.clip(rate, -limit, limit)
+    acceleration = (rate - state.rate) / command_filter.dt
+    return (
+        CommandFilterState(value=value, rate=rate),
+        FilteredCommand(value=value, rate=rate, acceleration=acceleration, rate_limited=rate_limited),
+    )

@@ -1,0 +1,172 @@
+"""FOBC — fractional-order backstepping on the nominal model (IV.5–IV.13, ``controllers.md``).
+
+Per subsystem, with e1 = y_d − x1, ė1 = ẏ_d − x2 measured and the Caputo operators D^q, D^−r
+(``fractional``, Oustaloup, started on the current signal):
+
+    Q  = ẏ_d + η1 D^q e1 + η2 D^−r e1 + C e1                                 (IV.5)
+    Q̇ = ÿ_d + η1 D^q ė1 + η2 D^−r ė1 + C ė1      e2 = x2 − Q                 (IV.6–IV.7)
+    U  = G⁻¹ (−F + e1 − Č e2 + X + Q̇)                                       (IV.8)
+    X  = e2/(e2² + ε²) · (η1 e1 D^q e1 + η2 e1 D^−r e1)
+
+IV.8 writes X with e2⁻¹, unbounded as e2 → 0; ε > 0 bounds it (|X| ≤ |…|/(2ε)) and ε → 0
+gives IV.8 back. ``x_term="off"`` sets X = 0 and leaves the fractional terms to the
+positive-realness of D^q, D^−r instead of cancelling them in V̇.
+
+Default ``x_term="off"``, by measurement (``tests/fcservice/control/test_fobc.py``): in closed
+loop on the plant the regularised X injects a term of size |e1 D e1|/ε whenever e2 crosses
+zero, which at 250 Hz shows up as a large, fast control component (the derivative of a
+near-sign function of e2) while tracking is no better; X = 0 tracks as well with a smooth U.
+
+The operators are built for the step dt on first use (the contract's ``initial_state`` does
+not know dt); those on e1 start from the signal at that first step (Caputo, so Q has no step
+on a switch); those on ė1 start from rest, which makes Q̇ the exact derivative of Q (and
+gives it the t^−q onset of the Caputo derivative of a ramp, smoothed by the finite ω_h).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from fcservice.control import fractional
+from fcservice.control.bc import errors
+from fcservice.control.laws import GainError, gain_array, select_axes
+from fcservice.control.subsystems import SubsystemInputs
+from fcservice.control.types import LawDiagnostics, _readable_repr
+
+__all__ = ["Gains", "State", "GainError", "X_TERMS", "initial_state", "step", "fractional_terms"]
+
+#: How X of IV.8 is formed: ε-regularised, or left out.
+X_TERMS: tuple[str, ...] = ("regularised", "off")
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class Gains:
+    """Per-subsystem gains, arrays (n,) in AXES order (scalars broadcast to all six).
+
+    c, c_check: backstepping gains C, Č; eta1, eta2: weights η1, η2 of D^q e1, D^−r e1; q, r: the
+    orders (0 < q, r < 1); x_term: ``"regularised"`` or ``"off"``; epsilon: ε of X [unit of e2];
+    band (ω_b, ω_h) [rad/s] and order N of the Oustaloup approximation (None: ``fractional``'s
+    defaults).
+    """
+
+    c: np.ndarray
+    c_check: np.ndarray
+    eta1: np.ndarray
+    eta2: np.ndarray
+    q: np.ndarray = 0.3  # type: ignore[assignment]
+    r: np.ndarray = 0.1  # type: ignore[assignment]
+    x_term: str = "off"
+    epsilon: np.ndarray = 0.1  # type: ignore[assignment]
+    band: tuple[float, float] | None = None
+    order: int = fractional.DEFAULT_ORDER
+
+    def __post_init__(self) -> None:
+        for name in ("c", "c_check", "epsilon", "q", "r"):
+            object.__setattr__(self, name, gain_array(name, getattr(self, name)))
+        for name in ("eta1", "eta2"):
+            object.__setattr__(self, name, gain_array(name, getattr(self, name), positive=False))
+        if np.any(self.q >= 1.0) or np.any(self.r >= 1.0):
+            raise GainError(f"the orders q, r must lie in (0, 1), got q={self.q}, r={self.r}")
+        if self.x_term not in X_TERMS:
+            raise GainError(f"x_term must be one of {', '.join(X_TERMS)}, got {self.x_term!r}")
+
+    @classmethod
+    def thesis(cls) -> Gains:
+        """Table IV.1, verbatim (q = 0.3, r = 0.1, N = 3): x, y C = 1.5, Č = 4, η1 = 4.5,
+        η2 = 3.5; z 2.5, 3.5, 4.6, 5.2; φ, θ 5, 5.5, 4.7, 4.6; ψ 6, 5.5, 1.5, 1.5."""
+        return cls(
+            c=[1.5, 1.5, 2.5, 5.0, 5.0, 6.0],
+            c_check=[4.0, 4.0, 3.5, 5.5, 5.5, 5.5],
+            eta1=[4.5, 4.5, 4.6, 4.7, 4.7, 1.5],
+            eta2=[3.5, 3.5, 5.2, 4.6, 4.6, 1.5],
+        )
+
+    @classmethod
+    def tuned(cls) -> Gains:
+        """Ours, for this plant at 250 Hz: BC's tuned pole placement (``bc.Gains.tuned``) with
+        C lowered so that C + η1 + η2 (the first step's gain at ~1 rad/s) keeps BC's bandwidth;
+        the fractional terms then add a weak integral (D^−r) that removes the steady error a
+        constant disturbance leaves, and damping (D^q). Checked in closed loop (hover, step,
+        circle, +30 % mass, +50 % inertia)."""
+        return cls(
+            c=[1.0, 1.0, 1.5, 8.0, 8.0, 2.5],
+            c_check=[2.0, 2.0, 3.0, 14.0, 14.0, 4.0],
+            eta1=[0.3, 0.3, 0.3, 1.0, 1.0, 0.3],
+            eta2=[0.5, 0.5, 0.5, 2.0, 2.0, 0.5],
+        )
+
+    def select(self, index: object) -> Gains:
+        """The gains of a subset of AXES (names, slice or positions)."""
+        return select_axes(self, index)
+
+    __repr__ = _readable_repr
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class State:
+    """The Oustaloup state of D^q and D^−r applied to e1 and to ė1 (``fractional.FractionalState``
+    over (..., 2 signals, 2 orders, n)); None until the first step."""
+
+    operators: fractional.FractionalState | None = None
+
+    __repr__ = _readable_repr
+
+
+@lru_cache(maxsize=64)
+def _operator(orders: tuple[tuple[float, ...], tuple[float, ...]], dt: float, band: tuple[float, float] | None, order: int) -> fractional.FractionalOperator:
+    return fractional.oustaloup(np.array(orders), dt, band, order)
+
+
+def _signals(e1: np.ndarray, e1_dot: np.ndarray) -> np.ndarray:
+    """(..., 2, 2, n): [e1, e1] and [ė1, ė1], one copy per operator order."""
+    return np.stack((np.stack((e1, e1), axis=-2), np.stack((e1_dot, e1_dot), axis=-2)), axis=-3)
+
+
+def fractional_terms(
+    gains: Gains, state: State, inputs: SubsystemInputs, dt: float
+) -> tuple[State, np.ndarray, np.ndarray, np.ndarray]:
+    """Advance the operators one sample; returns (state, fo, fo_dot, X).
+
+    fo = η1 D^q e1 + η2 D^−r e1, fo_dot = η1 D^q ė1 + η2 D^−r ė1 (IV.5, IV.7), X of IV.8 as
+    chosen by ``x_term``. With η1 = η2 = 0 nothing is computed (NNBC, and BC's limit).
+    """
+    zeros = np.zeros(inputs.shape)
+    if not (np.any(gains.eta1) or np.any(gains.eta2)):
+        return state, zeros, zeros, zeros
+    operator = _operator((tuple(gains.q), tuple(-gains.r)), float(dt), gains.band, gains.order)
+    signals = _signals(inputs.e1, inputs.e1_dot)
+    operators = state.operators
+    if operators is None:
+        # Caputo origin e1(t0) for the operators on e1, but 0 for those on ė1: d/dt of
+        # D^α(e1 − e1(t0)) is D^α applied to ė1 from rest (an LTI filter commutes with d/dt
+        # on a signal that starts at 0). With origin ė1(t0) instead, Q̇ would carry
+        # D^−r(−ė1(t0)), a constant bias that is not the derivative of Q.
+        operators = fractional.initial_state(operator, _signals(inputs.e1, np.zeros(inputs.shape)))
+    operators, d = fractional.step(operator, operators, signals)
+    d_q_e1, d_r_e1 = d[..., 0, 0, :], d[..., 0, 1, :]
+    d_q_e1_dot, d_r_e1_dot = d[..., 1, 0, :], d[..., 1, 1, :]
+    fo = gains.eta1 * d_q_e1 + gains.eta2 * d_r_e1
+    fo_dot = gains.eta1 * d_q_e1_dot + gains.eta2 * d_r_e1_dot
+    if gains.x_term == "off":
+        x_term = zeros
+    else:
+        _, e2, _ = errors(gains.c, inputs, fo, fo_dot)
+        e1 = inputs.e1
+        x_term = e2 / (e2**2 + gains.epsilon**2) * (gains.eta1 * e1 * d_q_e1 + gains.eta2 * e1 * d_r_e1)
+    return State(operators), fo, fo_dot, x_term
+
+
+def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray) -> State:
+    """Operators not yet started: they start at the first step from the then-current e1, ė1."""
+    return State()
+
+
+def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tuple[State, np.ndarray, LawDiagnostics]:
+    """U = G⁻¹ (−F + e1 − Č e2 + X + Q̇) with the nominal F, G (IV.8)."""
+    state, fo, fo_dot, x_term = fractional_terms(gains, state, inputs, dt)
+    e1, e2, q_dot = errors(gains.c, inputs, fo, fo_dot)
+    u = (-inputs.f_nominal + e1 - gains.c_check * e2 + x_term + q_dot) / inputs.g_nominal
+    return state, u, LawDiagnostics(adaptive_norm=np.zeros_like(u))

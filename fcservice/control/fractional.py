@@ -1,0 +1,223 @@
+"""Fractional-order operators D^alpha, alpha in (-1, 1), on sampled signals (IV.1-IV.6).
+
+Default: Oustaloup's recursive approximation of s^alpha on [w_b, w_h] in FOMCON's form,
+
+    s^alpha ~ K prod_{k=-N..N} (s + w'_k)/(s + w_k),      K = w_h^alpha
+    w'_k = w_b (w_h/w_b)^((k + N + (1 - alpha)/2)/(2N + 1))      (zeros)
+    w_k  = w_b (w_h/w_b)^((k + N + (1 + alpha)/2)/(2N + 1))      (poles)
+
+2N + 1 first-order sections, each discretised by the bilinear transform at the control step
+h (so every corner must stay below 2/h), run in cascade: O(N) work per sample, independent
+of how long the signal has been running. alpha may differ per subsystem (last axis).
+
+Caputo (IV.3): the operator acts on x - x(t0), where t0 is when `initial_state` was called.
+That is also what makes switching bumpless: the output starts at 0 and the filter never
+sees a step from 0 to x(t0).
+
+Finite DC gain: below w_b the approximation is flat, with gain w_b^alpha. For alpha < 0
+(the integral D^-r) the true operator grows without bound on a constant input
+(c t^r / Gamma(1 + r)), whereas the filter settles at c w_b^-r (about 2c for the default
+w_b = 1e-3 and r = 0.1). For alpha > 0 a constant gives w_b^alpha c instead of 0, a small
+offset (0.13 c at alpha = 0.3) that builds up only over times ~1/w_b.
+
+Reference: Grunwald-Letnikov with memory L (short-memory principle; L = None keeps it all),
+
+    D^alpha x(t_n) ~ h^-alpha sum_{j=0}^{min(n, L)} w_j x(t_{n-j}),   w_0 = 1,
+    w_j = w_{j-1} (1 - (alpha + 1)/j)
+
+which converges O(h) to the Riemann-Liouville (here: Caputo, by the same shift) derivative.
+It costs O(L) per sample and is not the default.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = [
+    "DEFAULT_BAND",
+    "DEFAULT_ORDER",
+    "FractionalOperator",
+    "FractionalParameterError",
+    "FractionalState",
+    "GrunwaldLetnikov",
+    "GrunwaldLetnikovState",
+    "dc_gain",
+    "grunwald_letnikov_weights",
+    "initial_state",
+    "oustaloup",
+    "step",
+]
+
+# rad/s. w_b = 1e-3 keeps the flat low end (time constant 1000 s) out of 20 s signals; w_h =
+# 300 = 1.2/h at 250 Hz puts the upper edge 1.5 decades above 10 rad/s. Measured at h = 1/250
+# s (tests/fcservice/control/test_fractional.py): within 1.6 % (q = 0.3) and 0.6 % (r = 0.1)
+# of the exact response for sines in [0.1, 10] rad/s and t, t^2 over 1-20 s.
+DEFAULT_BAND = (1e-3, 300.0)
+DEFAULT_ORDER = 3  # N: 2N + 1 = 7 zero/pole pairs, "the three-order approximation" of IV.6
+
+
+class FractionalParameterError(ValueError):
+    """A fractional order, band, step or memory that cannot be used."""
+
+
+def _check_alpha(alpha: np.ndarray | float) -> np.ndarray:
+    alpha = np.asarray(alpha, dtype=float)
+    if not (np.all(np.isfinite(alpha)) and np.all(np.abs(alpha) < 1.0)):
+        raise FractionalParameterError(f"the order alpha must lie in (-1, 1), got {alpha!r}")
+    return alpha
+
+
+def _check_dt(dt: float) -> None:
+    if isinstance(dt, bool) or not (isinstance(dt, numbers.Real) and math.isfinite(dt) and dt > 0.0):
+        raise FractionalParameterError(f"dt must be a finite number > 0 s, got {dt!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class FractionalOperator:
+    """A discretised Oustaloup filter: per-section coefficients (alpha.shape + (2N+1,)) of
+    y = b0 x + b1 x[-1] - a1 y[-1], and the gain K. Build it with `oustaloup`."""
+
+    alpha: np.ndarray
+    dt: float
+    band: tuple[float, float]
+    order: int
+    gain: np.ndarray = field(repr=False)
+    b0: np.ndarray = field(repr=False)
+    b1: np.ndarray = field(repr=False)
+    a1: np.ndarray = field(repr=False)
+
+
+def oustaloup(
+    alpha: np.ndarray | float,
+    dt: float,
+    band: tuple[float, float] | None = None,
+    order: int = DEFAULT_ORDER,
+) -> FractionalOperator:
+    """Oustaloup's approximation of s^alpha (FOMCON form, 2N+1 pairs), bilinear at step dt.
+
+    `band` = (w_b, w_h) [rad/s]; the default is `DEFAULT_BAND`, with w_h lowered to 0.6 * 2/dt
+    below 250 Hz (accuracy near 10 rad/s then degrades: the upper edge comes closer). w_h must
+    be below 2/dt, the bilinear map's Nyquist-safe limit.
+    """
+    alpha = _check_alpha(alpha)
+    _check_dt(dt)
+    if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or order < 1:
+        raise FractionalParameterError(f"order N must be an integer >= 1, got {order!r}")
+    if band is None:
+        band = (DEFAULT_BAND[0], min(DEFAULT_BAND[1], 1.2 / dt))
+    low, high = (float(b) for b in band)
+    if not (math.isfinite(low) and math.isfinite(high) and 0.0 < low < high):
+        raise FractionalParameterError(f"band must be 0 < w_b < w_h (finite, rad/s), got {band!r}")
+    if high >= 2.0 / dt:
+        raise FractionalParameterError(
+            f"w_h = {high:g} rad/s must be below 2/dt = {2.0 / dt:g} rad/s for the bilinear map; "
+            "lower the band or raise the control rate"
+        )
+    k = np.arange(-order, order + 1)
+    pairs = 2 * order + 1
+    a = alpha[..., None]
+    zeros = low * (high / low) ** ((k + order + (1.0 - a) / 2.0) / pairs)
+    poles = low * (high / low) ** ((k + order + (1.0 + a) / 2.0) / pairs)
+    c = 2.0 / dt  # s -> c (1 - q^-1)/(1 + q^-1)
+    return FractionalOperator(
+        alpha=alpha,
+        dt=float(dt),
+        band=(low, high),
+        order=int(order),
+        gain=high**alpha,
+        b0=(c + zeros) / (c + poles),
+        b1=(zeros - c) / (c + poles),
+        a1=(poles - c) / (c + poles),
+    )
+
+
+def dc_gain(operator: FractionalOperator) -> np.ndarray:
+    """Gain of the discretised filter at zero frequency, = w_b^alpha (see the module notes)."""
+    return operator.gain * np.prod((operator.b0 + operator.b1) / (1.0 + operator.a1), axis=-1)
+
+
+@dataclass(frozen=True, eq=False)
+class GrunwaldLetnikov:
+    """The Grunwald-Letnikov reference operator: order alpha, step dt [s], memory L samples
+    (None: the whole history, O(n) per sample)."""
+
+    alpha: np.ndarray
+    dt: float
+    memory: int | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "alpha", _check_alpha(self.alpha))
+        _check_dt(self.dt)
+        if self.memory is not None and (
+            isinstance(self.memory, bool) or not isinstance(self.memory, (int, np.integer)) or self.memory < 1
+        ):
+            raise FractionalParameterError(f"memory L must be an integer >= 1 or None, got {self.memory!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class FractionalState:
+    """Oustaloup state: one value per section (..., n, 2N+1) and the Caputo origin x(t0)."""
+
+    sections: np.ndarray
+    origin: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class GrunwaldLetnikovState:
+    """GL state: past samples of x - x(t0), newest first (..., n, m), and the origin x(t0)."""
+
+    history: np.ndarray
+    origin: np.ndarray
+
+
+def initial_state(
+    operator: FractionalOperator | GrunwaldLetnikov, x0: np.ndarray
+) -> FractionalState | GrunwaldLetnikovState:
+    """Start at the current signal x0 (..., n): Caputo origin t0, output 0, no step."""
+    x0 = np.asarray(x0, dtype=float)
+    x0 = np.broadcast_to(x0, np.broadcast_shapes(x0.shape, operator.alpha.shape)).copy()
+    if isinstance(operator, GrunwaldLetnikov):
+        return GrunwaldLetnikovState(history=np.zeros(x0.shape + (1,)), origin=x0)
+    return FractionalState(sections=np.zeros(x0.shape + (2 * operator.order + 1,)), origin=x0)
+
+
+def step(
+    operator: FractionalOperator | GrunwaldLetnikov,
+    state: FractionalState | GrunwaldLetnikovState,
+    x: np.ndarray,
+) -> tuple[FractionalState | GrunwaldLetnikovState, np.ndarray]:
+    """Take the next sample x (..., n); returns the new state and D^alpha (x - x(t0))."""
+    if isinstance(operator, GrunwaldLetnikov):
+        return _step_grunwald_letnikov(operator, state, x)
+    signal = np.asarray(x, dtype=float) - state.origin
+    sections = np.empty_like(state.sections)
+    for j in range(sections.shape[-1]):
+        # transposed direct form II, one state per first-order section
+        out = operator.b0[..., j] * signal + state.sections[..., j]
+        sections[..., j] = operator.b1[..., j] * signal - operator.a1[..., j] * out
+        signal = out
+    return FractionalState(sections=sections, origin=state.origin), operator.gain * signal
+
+
+def grunwald_letnikov_weights(alpha: np.ndarray, count: int) -> np.ndarray:
+    """w_0..w_{count-1} of the GL sum, alpha.shape + (count,)."""
+    j = np.arange(1, count)
+    factors = 1.0 - (np.asarray(alpha)[..., None] + 1.0) / j
+    ones = np.ones(np.shape(alpha) + (1,))
+    return np.concatenate([ones, np.cumprod(factors, axis=-1)], axis=-1)
+
+
+def _step_grunwald_letnikov(
+    operator: GrunwaldLetnikov, state: GrunwaldLetnikovState, x: np.ndarray
+) -> tuple[GrunwaldLetnikovState, np.ndarray]:
+    signal = np.asarray(x, dtype=float) - state.origin
+    history = np.concatenate([signal[..., None], state.history], axis=-1)
+    if operator.memory is not None:
+        history = history[..., : operator.memory + 1]
+    weights = grunwald_letnikov_weights(operator.alpha, history.shape[-1])
+    y = operator.dt ** (-operator.alpha) * np.sum(weights * history, axis=-1)
+    return GrunwaldLetnikovState(history=history, origin=state.origin), y

@@ -1,0 +1,202 @@
+"""PID — the conventional baseline, PX4's multicopter cascade per subsystem.
+
+The same structure for every subsystem i, outer loop on x1, inner loop on x2:
+
+    r   = clip(k_outer e1 + ẏ_d, ±inner_limit)               setpoint of x2 (velocity / rate)
+    ε   = r − x2
+    a_d = clip(k_p ε + I − k_d ẋ2_f + ÿ_d, ±output_limit)     desired ẋ2 (acceleration)
+    İ   = k_i ε, |I| ≤ integral_limit, frozen while a_d is clipped in the direction of ε
+    U   = (a_d − F)/G                                         with the nominal F, G
+
+For x, y, z this is PX4's position P (MPC_XY_P, MPC_Z_P) → velocity PID (MPC_*_VEL_{P,I,D}_ACC,
+outputs in m/s²) with the reference velocity and acceleration fed forward; for φ, θ, ψ the
+attitude P (MC_*_P) → body-rate PID (MC_*RATE_{P,I,D}, MC_R*_INT_LIM). The D term acts on the
+measurement, as PX4's does (−k_d times the rate of x2, here a first-order low-passed backward
+difference with cutoff ``d_cutoff_hz``, MC_DTERM_CUTOFF). PX4's rate gains are in normalised
+torque per rad/s; ours are in rad/s² per rad/s, i.e. PX4's times τ_max/I of this vehicle, so
+the same numbers mean the same loop on any airframe.
+
+Attitude error: this is the Euler-angle (per-axis) form. PX4 uses the quaternion error; a
+cascade that wants it passes, for the three attitude subsystems, x1 = 0 and
+y_d = 2 sgn(q_e,w) q_e,xyz with q_e = q⁻¹ ⊗ q_d (the body-frame attitude error), x2 = the body
+rates, and ẏ_d, ÿ_d in the body frame; the law is unchanged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fcservice.control.laws import gain_array, select_axes
+from fcservice.control.subsystems import SubsystemInputs
+from fcservice.control.types import LawDiagnostics, _readable_repr
+from fcservice.control.vehicle import NominalVehicle
+
+__all__ = ["Gains", "State", "PidDiagnostics", "initial_state", "step", "px4_rate_scale"]
+
+
+def px4_rate_scale(vehicle: NominalVehicle) -> np.ndarray:
+    """τ_max/I [rad/s²] per attitude axis: PX4's normalised-torque gains times this are ours."""
+    return vehicle.torque_max / vehicle.inertia
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class Gains:
+    """Per-subsystem arrays (n,) in AXES order.
+
+    k_outer [1/s] (position / attitude P), inner_limit (max |velocity| [m/s] or |rate| [rad/s]
+    setpoint), k_p [1/s], k_i [1/s²], k_d [1] (inner PID, outputs in m/s² or rad/s²),
+    integral_limit, output_limit (max |I| and |a_d|, m/s² or rad/s²), d_cutoff_hz (D-term
+    low-pass).
+    """
+
+    k_outer: np.ndarray
+    inner_limit: np.ndarray
+    k_p: np.ndarray
+    k_i: np.ndarray
+    k_d: np.ndarray
+    integral_limit: np.ndarray
+    output_limit: np.ndarray
+    d_cutoff_hz: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("k_outer", "inner_limit", "k_p", "integral_limit", "output_limit", "d_cutoff_hz"):
+            object.__setattr__(self, name, gain_array(name, getattr(self, name)))
+        for name in ("k_i", "k_d"):
+            object.__setattr__(self, name, gain_array(name, getattr(self, name), positive=False))
+
+    @classmethod
+    def thesis(cls) -> Gains:
+        """The thesis has no PID: this is PX4's defaults, scaled to this vehicle.
+
+        x, y: MPC_XY_P 0.95, MPC_XY_VEL_P/I/D_ACC 1.8/0.4/0.2, MPC_XY_VEL_MAX 12 m/s;
+        z: MPC_Z_P 1, MPC_Z_VEL_P/I/D_ACC 4/2/0, MPC_Z_VEL_MAX_UP 3 m/s;
+        φ, θ: MC_ROLL_P 6.5, MC_ROLLRATE_P/I/D 0.15/0.2/0.003, MC_RR_INT_LIM 0.3,
+        MC_ROLLRATE_MAX 220°/s; ψ: MC_YAW_P 2.8, MC_YAWRATE_P/I/D 0.2/0.1/0, MC_YR_INT_LIM 0.3,
+        MC_YAWRATE_MAX 200°/s; the rate gains and limits times τ_max/I (``px4_rate_scale``).
+        Acceleration limits: g tan(35°) on x, y (the tilt limit), 6 m/s² on z (MPC_THR_MIN 0.12
+        of this vehicle's thrust), τ_max/I on φ, θ, ψ; the position integrators at the same
+        limits. D-term cutoff 30 Hz.
+        """
+        return cls._scaled(
+            k_outer=[0.95, 0.95, 1.0, 6.5, 6.5, 2.8],
+            inner_limit=[12.0, 12.0, 3.0, np.radians(220.0), np.radians(220.0), np.radians(200.0)],
+            k_p=[1.8, 1.8, 4.0, 0.15, 0.15, 0.2],
+            k_i=[0.4, 0.4, 2.0, 0.2, 0.2, 0.1],
+            k_d=[0.2, 0.2, 0.0, 0.003, 0.003, 0.0],
+            attitude_integral_limit=0.3,
+        )
+
+    @classmethod
+    def tuned(cls) -> Gains:
+        """Ours, for this plant at 250 Hz: PX4's structure with the rate loop raised to the
+        bandwidth this small airframe affords (τ_max/I ≈ 152 rad/s² on roll, pitch).
+
+        Rate P 0.2 (30 rad/s² per rad/s: ~5 Hz rate-loop crossover, below the 20 ms motor
+        lag's 8 Hz corner), I 0.3, D 0.003; attitude P 8; yaw rate P 0.35, I 0.2, P 3.5;
+        position P 1.2, velocity P 2.5, I 0.6, D 0.1 (x, y), P 1.5, 5, 2, 0 (z). Checked on a
+        double integrator with the chapter III references and in the cascade
+        (``tests/fcservice/control/test_pid.py``).
+        """
+        return cls._scaled(
+            k_outer=[1.2, 1.2, 1.5, 8.0, 8.0, 3.5],
+            inner_limit=[12.0, 12.0, 3.0, np.radians(220.0), np.radians(220.0), np.radians(200.0)],
+            k_p=[2.5, 2.5, 5.0, 0.2, 0.2, 0.35],
+            k_i=[0.6, 0.6, 2.0, 0.3, 0.3, 0.2],
+            k_d=[0.1, 0.1, 0.0, 0.003, 0.003, 0.0],
+            attitude_integral_limit=0.3,
+        )
+
+    @classmethod
+    def _scaled(
+        cls,
+        k_outer: list[float],
+        inner_limit: list[float],
+        k_p: list[float],
+        k_i: list[float],
+        k_d: list[float],
+        attitude_integral_limit: float,
+    ) -> Gains:
+        """Gains from PX4-unit values: position ones as they are (m/s² already), attitude rate
+        ones times τ_max/I of the nominal vehicle."""
+        vehicle = NominalVehicle()
+        scale = np.concatenate([np.ones(3), px4_rate_scale(vehicle)])
+        position_accel = np.array([vehicle.gravity * np.tan(vehicle.tilt_max)] * 2 + [6.0])
+        output_limit = np.concatenate([position_accel, px4_rate_scale(vehicle)])
+        integral_limit = np.concatenate([position_accel, attitude_integral_limit * px4_rate_scale(vehicle)])
+        return cls(
+            k_outer=k_outer,
+            inner_limit=inner_limit,
+            k_p=np.asarray(k_p) * scale,
+            k_i=np.asarray(k_i) * scale,
+            k_d=np.asarray(k_d) * scale,
+            integral_limit=integral_limit,
+            output_limit=output_limit,
+            d_cutoff_hz=30.0,
+        )
+
+    def select(self, index: object) -> Gains:
+        """The gains of a subset of AXES (names, slice or positions)."""
+        return select_axes(self, index)
+
+    __repr__ = _readable_repr
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class State:
+    """integral I (…, n) [m/s² or rad/s²], previous_x2 (…, n), x2_rate (…, n): the filtered ẋ2."""
+
+    integral: np.ndarray
+    previous_x2: np.ndarray
+    x2_rate: np.ndarray
+
+    __repr__ = _readable_repr
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class PidDiagnostics(LawDiagnostics):
+    """LawDiagnostics plus integral (…, n), inner_clipped and output_clipped (…, n, bool)."""
+
+    integral: np.ndarray
+    inner_clipped: np.ndarray
+    output_clipped: np.ndarray
+
+    __repr__ = _readable_repr
+
+
+def _inner_error(gains: Gains, inputs: SubsystemInputs) -> tuple[np.ndarray, np.ndarray]:
+    raw = gains.k_outer * inputs.e1 + inputs.yd_dot
+    setpoint = np.clip(raw, -gains.inner_limit, gains.inner_limit)
+    return setpoint - inputs.x2, setpoint != raw
+
+
+def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray) -> State:
+    """Bumpless start: the integrator takes the part of a = F + G u_prev that P and the
+    feed-forward do not give (within its limit); the D filter starts at rest on x2."""
+    previous_u = np.broadcast_to(np.asarray(previous_u, dtype=float), inputs.shape)
+    error, _ = _inner_error(gains, inputs)
+    held = inputs.f_nominal + inputs.g_nominal * previous_u
+    integral = np.clip(held - gains.k_p * error - inputs.yd_ddot, -gains.integral_limit, gains.integral_limit)
+    return State(integral=integral, previous_x2=inputs.x2.copy(), x2_rate=np.zeros(inputs.shape))
+
+
+def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tuple[State, np.ndarray, PidDiagnostics]:
+    """One sample of the cascade; see the module doc for the equations."""
+    g = gains
+    error, inner_clipped = _inner_error(g, inputs)
+    smoothing = dt / (dt + 1.0 / (2.0 * np.pi * g.d_cutoff_hz))
+    x2_rate = state.x2_rate + smoothing * ((inputs.x2 - state.previous_x2) / dt - state.x2_rate)
+    raw = g.k_p * error + state.integral - g.k_d * x2_rate + inputs.yd_ddot
+    accel = np.clip(raw, -g.output_limit, g.output_limit)
+    output_clipped = accel != raw
+    # anti-windup: do not integrate further into a saturated output
+    winding_up = output_clipped & (np.sign(error) == np.sign(raw - accel))
+    integral = np.where(winding_up, state.integral, state.integral + g.k_i * error * dt)
+    integral = np.clip(integral, -g.integral_limit, g.integral_limit)
+    u = (accel - inputs.f_nominal) / inputs.g_nominal
+    new_state = State(integral=integral, previous_x2=inputs.x2.copy(), x2_rate=x2_rate)
+    diagnostics = PidDiagnostics(
+        adaptive_norm=np.zeros_like(u), integral=integral, inner_clipped=inner_clipped, output_clipped=output_clipped
+    )
+    return new_state, u, diagnostics

@@ -1,0 +1,219 @@
+"""SOSMC — second-order sliding mode control with a PID sliding surface (III.44–III.53).
+
+Per subsystem, with e = y_d − x1 and ė = ẏ_d − x2 measured (``controllers.md``):
+
+    σ = k_D ė + k_P e + k_I ∫e,        s is the state of  ṡ = σ − β s,  s(0) = 0      (III.44)
+    U = (1/(k_D G)) [ −β ṡ − k_D F + k_D ÿ_d + k_P ė + k_I e + k1 s + k2 sgn(ṡ) ]      (III.49, III.52)
+
+With the true F, G this gives s̈ = −k1 s − k2 sgn(ṡ) − k_D p, so V = ½ṡ² + ½k1 s² has
+V̇ = −k2|ṡ| − k_D p ṡ ≤ −|ṡ|(k2 − k_D L*) (III.53): the reaching condition is k2 > k_D L*.
+The printed III.52/III.60 have −k1 s; the reaching step needs +k1 s (erratum of
+``controllers.md``). F and G are the nominal ones of ``SubsystemInputs``.
+
+sgn may be smoothed to tanh(ṡ/φ) (``boundary_layer`` φ > 0; φ = 0 is the discontinuous sgn of
+the thesis): a boundary layer trades exact sliding for less chattering at a finite control rate.
+
+Discretisation: e, ė and ṡ are evaluated at the sample; ∫e and s advance by forward Euler.
+AFCN-CSOSMC (``afcn_csosmc``) is this law with F replaced by a learned F̂ and an adaptive k2,
+so the surface, the control and the bumpless start below are shared with it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fcservice.control.laws import gain_array, select_axes
+from fcservice.control.subsystems import SubsystemInputs
+from fcservice.control.types import LawDiagnostics, _readable_repr
+
+__all__ = [
+    "Gains",
+    "State",
+    "SlidingDiagnostics",
+    "initial_state",
+    "step",
+    "smooth_sign",
+    "sliding_rate",
+    "sliding_control",
+    "bumpless_surface",
+]
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class Gains:
+    """Per-subsystem gains, arrays (n,) in AXES order.
+
+    beta β [1/s] (slope of σ = ṡ + β s), k_p, k_d, k_i (the PID surface), k1 (restoring gain on s),
+    k2 (switching gain, > k_D·L* for a disturbance bound L*), boundary_layer φ ≥ 0 of the smooth
+    sign (0 = sgn).
+    """
+
+    beta: np.ndarray
+    k_p: np.ndarray
+    k_d: np.ndarray
+    k_i: np.ndarray
+    k1: np.ndarray
+    k2: np.ndarray
+    boundary_layer: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("beta", "k_p", "k_d", "k_i", "k1", "k2"):
+            object.__setattr__(self, name, gain_array(name, getattr(self, name)))
+        object.__setattr__(
+            self, "boundary_layer", gain_array("boundary_layer", self.boundary_layer, positive=False)
+        )
+
+    @classmethod
+    def thesis(cls) -> Gains:
+        """III.3.3 verbatim for φ, θ, ψ: β = 0.1, k_P = 0.1, k_D = 0.1, k_I = 3, k1 = 2, sgn.
+
+        The thesis gives no fixed k2 (only AFCN-CSOSMC's adaptive one) and nothing for x, y, z.
+        Ours: k2 = 1 for all six, from the reaching condition k2 > k_D·L* with the largest
+        chapter III disturbance L* = 6 rad/s² (k_D L* = 0.6), with margin. x, y, z use the same
+        surface gains as the attitude: the law divides by k_D G, so its error dynamics do not
+        depend on the subsystem's G.
+        """
+        return cls(beta=0.1, k_p=0.1, k_d=0.1, k_i=3.0, k1=2.0, k2=1.0, boundary_layer=0.0)
+
+    @classmethod
+    def tuned(cls) -> Gains:
+        """Ours, for this plant at 250 Hz.
+
+        After sliding (s, ṡ → 0 so σ → 0) the error obeys k_D ë + k_P ė + k_I e = 0, i.e.
+        s² + (k_P/k_D) s + k_I/k_D: the thesis's 0.1, 0.1, 3 give ω = 5.5 rad/s with ζ = 0.09,
+        which rings. We keep k_D = 1 and place ω, ζ ≈ 0.8: attitude ω = 8 rad/s (k_P = 13,
+        k_I = 64), yaw ω = 4 rad/s (its torque authority is ~8 times smaller), position
+        ω = 1.5 rad/s (x, y) and 2 rad/s (z). k1 = 4 and β = 1 make the s dynamics
+        s̈ = −k1 s − k2 sgn(ṡ) slower than the error dynamics; k2 = 2 exceeds k_D·L* for the
+        6 rad/s² disturbance of chapter III with the inertia error on top, and the boundary
+        layer φ = 0.05 (|ṡ| at which tanh reaches 0.76) removes the limit cycle that sgn
+        produces at 250 Hz (amplitude k2·dt/k_D per step). Checked on the chapter III cases
+        (``tests/fcservice/control/test_sosmc.py``).
+        """
+        return cls(
+            beta=1.0,
+            k_p=[2.4, 2.4, 3.2, 13.0, 13.0, 6.4],
+            k_d=1.0,
+            k_i=[2.25, 2.25, 4.0, 64.0, 64.0, 16.0],
+            k1=4.0,
+            k2=10.0,
+            boundary_layer=0.1,
+        )
+
+    def select(self, index: object) -> Gains:
+        """The gains of a subset of AXES (names, slice or positions)."""
+        return select_axes(self, index)
+
+    __repr__ = _readable_repr
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class State:
+    """integral_e = ∫e (…, n) and the sliding state s (…, n) of ṡ = σ − β s."""
+
+    integral_e: np.ndarray
+    s: np.ndarray
+
+    __repr__ = _readable_repr
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class SlidingDiagnostics(LawDiagnostics):
+    """LawDiagnostics plus s_dot (…, n), the sliding rate ṡ, and k2 (…, n), the switching gain used."""
+
+    s_dot: np.ndarray
+    k2: np.ndarray
+
+    __repr__ = _readable_repr
+
+
+def smooth_sign(value: np.ndarray, boundary_layer: np.ndarray) -> np.ndarray:
+    """tanh(value/φ) where φ > 0, sgn(value) where φ = 0 (element-wise)."""
+    layer = np.asarray(boundary_layer, dtype=float)
+    safe = np.where(layer > 0.0, layer, 1.0)
+    return np.where(layer > 0.0, np.tanh(value / safe), np.sign(value))
+
+
+def sliding_rate(
+    beta: np.ndarray, k_p: np.ndarray, k_d: np.ndarray, k_i: np.ndarray, state: State, inputs: SubsystemInputs
+) -> np.ndarray:
+    """ṡ = σ − β s with σ = k_D ė + k_P e + k_I ∫e (III.44)."""
+    sigma = k_d * inputs.e1_dot + k_p * inputs.e1 + k_i * state.integral_e
+    return sigma - beta * state.s
+
+
+def sliding_control(
+    beta: np.ndarray,
+    k_p: np.ndarray,
+    k_d: np.ndarray,
+    k_i: np.ndarray,
+    k1: np.ndarray,
+    f: np.ndarray,
+    switching: np.ndarray,
+    s: np.ndarray,
+    s_dot: np.ndarray,
+    inputs: SubsystemInputs,
+) -> np.ndarray:
+    """U = (1/(k_D G)) [−β ṡ − k_D F + k_D ÿ_d + k_P ė + k_I e + k1 s + switching] (III.60, corrected).
+
+    ``switching`` is k2 sgn(ṡ) (or its smooth version); F is the nominal or the learned one.
+    """
+    bracket = (
+        -beta * s_dot
+        - k_d * f
+        + k_d * inputs.yd_ddot
+        + k_p * inputs.e1_dot
+        + k_i * inputs.e1
+        + k1 * s
+        + switching
+    )
+    return bracket / (k_d * inputs.g_nominal)
+
+
+def bumpless_surface(
+    beta: np.ndarray,
+    k_p: np.ndarray,
+    k_d: np.ndarray,
+    k_i: np.ndarray,
+    k1: np.ndarray,
+    f: np.ndarray,
+    inputs: SubsystemInputs,
+    previous_u: np.ndarray,
+) -> State:
+    """The (∫e, s) for which the first ``sliding_control`` output is exactly ``previous_u``.
+
+    With ṡ = 0 the switching term vanishes (sgn(0) = tanh(0) = 0), so k1 s carries the
+    previous command: k1 s = k_D G u_prev − (−k_D F + k_D ÿ_d + k_P ė + k_I e), and ∫e is then
+    the value that makes σ = β s. With s̈ = −k1 s − k2 sgn(ṡ) − k_D(model error), s stays put
+    when the previous command was already right and drifts off smoothly otherwise.
+    """
+    previous_u = np.broadcast_to(np.asarray(previous_u, dtype=float), inputs.shape)
+    held = k_d * inputs.g_nominal * previous_u - (
+        -k_d * f + k_d * inputs.yd_ddot + k_p * inputs.e1_dot + k_i * inputs.e1
+    )
+    s = held / k1
+    integral_e = (beta * s - k_d * inputs.e1_dot - k_p * inputs.e1) / k_i
+    return State(integral_e=integral_e, s=s)
+
+
+def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray) -> State:
+    """Bumpless start: (∫e, s) chosen so that the first U equals ``previous_u`` (see
+    ``bumpless_surface``). A fresh start from rest is ``previous_u`` = the hover command, or
+    ``State(zeros, zeros)`` for the thesis's s(0) = 0, ∫e(0) = 0."""
+    g = gains
+    return bumpless_surface(g.beta, g.k_p, g.k_d, g.k_i, g.k1, inputs.f_nominal, inputs, previous_u)
+
+
+def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tuple[State, np.ndarray, SlidingDiagnostics]:
+    """One sample of III.44, III.49 + III.52 (with +k1 s) on the nominal F, G."""
+    g = gains
+    s_dot = sliding_rate(g.beta, g.k_p, g.k_d, g.k_i, state, inputs)
+    switching = g.k2 * smooth_sign(s_dot, g.boundary_layer)
+    u = sliding_control(g.beta, g.k_p, g.k_d, g.k_i, g.k1, inputs.f_nominal, switching, state.s, s_dot, inputs)
+    new_state = State(integral_e=state.integral_e + inputs.e1 * dt, s=state.s + s_dot * dt)
+    diagnostics = SlidingDiagnostics(
+        adaptive_norm=np.zeros_like(u), s_dot=s_dot, k2=np.broadcast_to(g.k2, u.shape).copy()
+    )
+    return new_state, u, diagnostics

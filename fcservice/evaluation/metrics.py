@@ -1,0 +1,143 @@
+"""Tracking metrics of a flight (scenarios.md, "Metrics"; thesis IV.6).
+
+One function, `compute_metrics`, turns a `FlightLog` — from an in-process run or read back from
+a MAVLink ``.tlog`` — into a flat dict of floats, so the same numbers go to ``metrics.json``,
+the evaluation CSV and the report tables. Keys:
+
+``rmse_<axis>``, ``maxae_<axis>``
+    J_i = sqrt(mean((y_d,i − y_i)²)) and max |y_d,i − y_i| for each axis of `AXES` (IV.6).
+``rmse_position`` = J_x + J_y + J_z, ``rmse_rotation`` = J_φ + J_θ + J_ψ (IV.6);
+``maxae_position``, ``maxae_rotation``: the same sums of the per-axis MaxAE (ours: the thesis
+    does not define how its MaxAE is summed).
+``rmse_position_euclidean``
+    sqrt(mean(‖p_d − p‖²)), the distance users compare on.
+``effort_rms_<axis>``
+    RMS of U_i (N, or N m for ψ).
+``chattering_<axis>``
+    Σ|ΔU_i| / T: the total variation of U_i per second of flight (N/s). It does not depend on
+    the sampling rate for a smooth U, and grows with every sign flip of a switching law.
+``saturation_pct``
+    share of samples (%) in which the tilt, the thrust or a rotor was clipped.
+``diverged``
+    1.0 if the flight left the envelope (`DIVERGED_POSITION_ERROR`, `DIVERGED_ATTITUDE_ERROR`),
+    produced a non-finite state, or was cut short (``meta["diverged"]``), else 0.0.
+``flight_time`` [s], ``samples``, ``compute_time_mean_ms``, ``compute_time_max_ms``.
+
+Angle errors are wrapped to (−π, π] so a yaw of π − ε against −π + ε counts as 2ε. An axis
+whose reference is not finite (the position of the attitude rig) has NaN metrics and is left
+out of the sums.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from fcservice.flightlog import FlightLog
+from plant.frames import wrap_angle
+
+__all__ = [
+    "AXES",
+    "DIVERGED_POSITION_ERROR",
+    "DIVERGED_ATTITUDE_ERROR",
+    "HEADLINE_KEYS",
+    "compute_metrics",
+    "tracking_errors",
+    "jsonable",
+]
+
+AXES = ("x", "y", "z", "roll", "pitch", "yaw")
+_POSITION = slice(0, 3)
+_ATTITUDE = slice(3, 6)
+
+#: A position error beyond this [m] means the controller lost the vehicle.
+DIVERGED_POSITION_ERROR = 10.0
+#: An attitude error beyond this [rad] (90°) means the vehicle flipped or spun away.
+DIVERGED_ATTITUDE_ERROR = math.pi / 2
+
+#: The four numbers of the thesis's Table IV.2, in its order.
+HEADLINE_KEYS = ("rmse_rotation", "rmse_position", "maxae_rotation", "maxae_position")
+
+
+def tracking_errors(log: FlightLog) -> np.ndarray:
+    """e = y_d − y, (N, 6), with the attitude errors wrapped to (−π, π]."""
+    errors = np.asarray(log.y_ref, dtype=float) - np.asarray(log.y, dtype=float)
+    errors[:, _ATTITUDE] = wrap_angle(errors[:, _ATTITUDE])
+    return errors
+
+
+def _axis_or_nan(values: np.ndarray, reduce: Any) -> np.ndarray:
+    """Reduce each column over time; NaN for a column that holds no finite value."""
+    out = np.full(values.shape[1], np.nan)
+    for k in range(values.shape[1]):
+        column = values[:, k]
+        finite = column[np.isfinite(column)]
+        if finite.size:
+            out[k] = reduce(finite)
+    return out
+
+
+def _sum_finite(values: np.ndarray) -> float:
+    finite = values[np.isfinite(values)]
+    return float(finite.sum()) if finite.size else math.nan
+
+
+def _diverged(log: FlightLog, errors: np.ndarray) -> bool:
+    if bool(log.meta.get("diverged", False)):
+        return True
+    measured = np.asarray(log.y, dtype=float)
+    if not np.all(np.isfinite(measured)):
+        return True
+    with np.errstate(invalid="ignore"):
+        position = np.nan_to_num(np.abs(errors[:, _POSITION]), nan=0.0)
+        attitude = np.nan_to_num(np.abs(errors[:, _ATTITUDE]), nan=0.0)
+    return bool(position.max(initial=0.0) > DIVERGED_POSITION_ERROR
+                or attitude.max(initial=0.0) > DIVERGED_ATTITUDE_ERROR)
+
+
+def compute_metrics(log: FlightLog) -> dict[str, float]:
+    """The metrics of scenarios.md over the whole log (module docstring lists the keys)."""
+    if len(log) == 0:
+        raise ValueError("cannot compute metrics of an empty flight log")
+    errors = tracking_errors(log)
+    rmse = _axis_or_nan(errors, lambda e: math.sqrt(float(np.mean(e * e))))
+    maxae = _axis_or_nan(errors, lambda e: float(np.max(np.abs(e))))
+
+    u = np.asarray(log.u, dtype=float)
+    t = np.asarray(log.t, dtype=float)
+    duration = float(t[-1] - t[0]) if len(t) > 1 else 0.0
+    effort = _axis_or_nan(u, lambda v: math.sqrt(float(np.mean(v * v))))
+    variation = _axis_or_nan(np.diff(u, axis=0), lambda d: float(np.sum(np.abs(d))))
+    chattering = variation / duration if duration > 0 else np.full(len(AXES), np.nan)
+
+    position_errors = errors[:, _POSITION]
+    finite_rows = np.all(np.isfinite(position_errors), axis=1)
+    euclidean = (math.sqrt(float(np.mean(np.sum(position_errors[finite_rows] ** 2, axis=1))))
+                 if finite_rows.any() else math.nan)
+
+    compute_ms = np.asarray(log.compute_time, dtype=float) * 1e3
+    metrics: dict[str, float] = {
+        "rmse_position": _sum_finite(rmse[_POSITION]),
+        "rmse_rotation": _sum_finite(rmse[_ATTITUDE]),
+        "maxae_position": _sum_finite(maxae[_POSITION]),
+        "maxae_rotation": _sum_finite(maxae[_ATTITUDE]),
+        "rmse_position_euclidean": euclidean,
+        "saturation_pct": 100.0 * float(np.mean(np.asarray(log.clipped, dtype=bool))),
+        "diverged": 1.0 if _diverged(log, errors) else 0.0,
+        "flight_time": duration,
+        "samples": float(len(log)),
+        "compute_time_mean_ms": float(np.nanmean(compute_ms)) if np.isfinite(compute_ms).any() else math.nan,
+        "compute_time_max_ms": float(np.nanmax(compute_ms)) if np.isfinite(compute_ms).any() else math.nan,
+    }
+    for name, values in (("rmse", rmse), ("maxae", maxae), ("effort_rms", effort),
+                         ("chattering", chattering)):
+        for axis, value in zip(AXES, values):
+            metrics[f"{name}_{axis}"] = float(value)
+    return metrics
+
+
+def jsonable(metrics: dict[str, float]) -> dict[str, float | None]:
+    """The metrics with NaN/Inf as None, for strict JSON (``json.dumps(allow_nan=False)``)."""
+    return {key: (float(v) if math.isfinite(v) else None) for key, v in metrics.items()}

@@ -1,0 +1,304 @@
+"""`fcservice sim`: one scenario × law in one process, no MAVLink, the same code as a flight.
+
+The loop is the MAVLink flight without its transport: each control period the vehicle's state
+goes into `fcservice.control.cascade.FlightController` with the scenario's reference
+(`fcservice.guidance`), its `Command` becomes the setpoint the service would send (normalised
+the same way), and `plant.autopilot.core.AutopilotCore` — the plant's own inner loop, mixer and
+simulator — flies it for one period. As in the thesis, the scenario starts in its initial state
+with the law active at t = 0 (scenarios.md, "Scenario time over MAVLink").
+
+The run is deterministic: nothing in the loop draws random numbers, so the recorded ``seed``
+is ``None`` and the same settings give the same flight bit for bit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+import dataclasses
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fcservice.control.cascade import OUTPUTS, FlightController
+from fcservice.control.laws import LAWS, PRESETS, UnknownLawError, law_id, preset_gains
+from fcservice.control.types import Command, ControlInputError, VehicleState
+from fcservice.control.vehicle import NominalVehicle
+from fcservice.errors import UserError
+from fcservice.evaluation.metrics import (
+    DIVERGED_ATTITUDE_ERROR,
+    DIVERGED_POSITION_ERROR,
+    compute_metrics,
+)
+from fcservice.evaluation.report import (
+    FLIGHT_FILE,
+    RUN_FILE,
+    format_metrics,
+    metrics_document,
+    save_flight_log,
+    write_report,
+)
+from fcservice.flightlog import FlightLog
+from fcservice.guidance import reference_series
+from fcservice.service.params import lookup
+from plant.autopilot.core import AutopilotCore
+from plant.autopilot.setpoints import AttitudeSetpoint, TorqueSetpoint
+from plant.frames import quat_to_euler, wrap_angle
+from plant.params import VehicleParams
+from plant.scenario import CATALOGUE, Scenario, ScenarioError, load_scenario
+from plant.simulator import Simulator
+
+__all__ = ["RunSettings", "simulate", "simulate_settings", "save_run", "command_to_setpoint",
+           "thrust_limits", "configure", "run"]
+
+MODELS = ("newton-euler", "thesis")
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """Everything that defines an in-process run (saved as ``run.json`` beside its results)."""
+
+    scenario: str
+    law: str
+    preset: str = "tuned"
+    output: str = "torque"
+    rate_hz: float = 250.0
+    physics_dt: float = 1e-3
+    model: str = "newton-euler"
+    duration: float | None = None  # None: the scenario's own
+    seed: int | None = None  # the loop is deterministic; kept so every record has the field
+
+
+def thrust_limits() -> tuple[float, float]:
+    """The service's normalised thrust limits (FC_THR_MIN, FC_THR_MAX defaults)."""
+    return float(lookup("FC_THR_MIN").default), float(lookup("FC_THR_MAX").default)
+
+
+def command_to_setpoint(command: Command, vehicle: NominalVehicle,
+                        thrust_range: tuple[float, float]) -> tuple[AttitudeSetpoint | TorqueSetpoint, bool]:
+    """The setpoint the service sends for a `Command`, and whether its thrust was limited.
+
+    As the service does (interfaces.md): thrust normalised by U_z,max and kept in
+    `thrust_range`, torques normalised by τ_max of the nominal vehicle and clipped to ±1. Only
+    the MAVLink frame conversion (an exact inverse pair) and float32 rounding are left out.
+    """
+    wanted = float(command.thrust) / vehicle.thrust_max
+    thrust_norm = min(max(wanted, thrust_range[0]), thrust_range[1])
+    limited = abs(thrust_norm - wanted) > 1e-9
+    if command.torque is not None:
+        torque_norm = np.clip(np.asarray(command.torque) / vehicle.torque_max, -1.0, 1.0)
+        return TorqueSetpoint(tuple(float(v) for v in torque_norm), thrust_norm), limited  # type: ignore[arg-type]
+    return AttitudeSetpoint(
+        tuple(float(v) for v in command.attitude),  # type: ignore[arg-type, union-attr]
+        thrust_norm,
+        tuple(float(v) for v in command.body_rates),  # type: ignore[arg-type, union-attr]
+    ), limited
+
+
+def _check(settings: RunSettings) -> None:
+    if settings.law not in LAWS:
+        raise UserError(f"unknown law {settings.law!r}; choose one of {', '.join(LAWS)}")
+    if settings.preset not in PRESETS:
+        raise UserError(f"unknown preset {settings.preset!r}; choose one of {', '.join(PRESETS)}")
+    if settings.output not in OUTPUTS:
+        raise UserError(f"unknown output {settings.output!r}; choose one of {', '.join(OUTPUTS)}")
+    if settings.model not in MODELS:
+        raise UserError(f"unknown model {settings.model!r}; choose one of {', '.join(MODELS)}")
+    if not (math.isfinite(settings.rate_hz) and 1.0 <= settings.rate_hz <= 1.0 / settings.physics_dt):
+        raise UserError(f"rate must be between 1 Hz and the physics rate {1.0 / settings.physics_dt:g} Hz")
+    if settings.duration is not None and not (settings.duration > 0 and math.isfinite(settings.duration)):
+        raise UserError(f"duration must be a positive number of seconds, not {settings.duration}")
+
+
+def _load(scenario: str | Scenario) -> Scenario:
+    if isinstance(scenario, Scenario):
+        return scenario
+    try:
+        return load_scenario(scenario)
+    except ScenarioError as exc:
+        raise UserError(str(exc)) from None
+
+
+def simulate(scenario: str | Scenario, law: str, preset: str = "tuned", output: str = "torque",
+             rate_hz: float = 250.0, physics_dt: float = 1e-3, model: str = "newton-euler",
+             duration: float | None = None, params: VehicleParams | None = None) -> FlightLog:
+    """Fly `scenario` with `law` in process and return its `FlightLog` (control-rate samples).
+
+    On the gimbal rig (chapter III) only the attitude laws run, in torque output; the position
+    columns of ``y_ref`` and ``u`` are NaN there. The run stops early, with
+    ``meta["diverged"] = True``, once the state is not finite or the tracking error leaves the
+    envelope of `fcservice.evaluation.metrics` — a diverged run costs little and its log shows
+    the departure.
+    """
+    scenario = _load(scenario)
+    settings = RunSettings(scenario=scenario.name, law=law, preset=preset, output=output,
+                           rate_hz=rate_hz, physics_dt=physics_dt, model=model, duration=duration)
+    _check(settings)
+    gimbal = scenario.rig == "gimbal"
+    simulator = Simulator(params if params is not None else VehicleParams(), scenario,
+                          model=model, dt=physics_dt)
+    # Rotors already at hover speed: the thesis's vehicle has no motor spin-up, and the law is
+    # active from t = 0 (a start on the ground then lifts off as soon as thrust exceeds weight).
+    simulator.reset(rotor_speeds=np.full(4, simulator.params.hover_rotor_speed))
+    core = AutopilotCore(simulator, control_period=1.0 / rate_hz)
+    core.set_armed(True)
+    simulator.start_scenario(0.0)
+    controller = FlightController(law=law, output=output, preset=preset, rate_hz=rate_hz)
+    vehicle = controller.config.vehicle
+    thrust_range = thrust_limits()
+
+    n = int(round((duration if duration is not None else scenario.duration) * rate_hz))
+    t = np.arange(n) / rate_hz
+    y = np.full((n, 6), np.nan)
+    y_ref = np.full((n, 6), np.nan)
+    u = np.full((n, 6), np.nan)
+    clipped = np.zeros(n, dtype=bool)
+    compute_time = np.zeros(n)
+    diverged = False
+    count = 0
+    for k, reference in enumerate(reference_series(scenario, t)):
+        state = simulator.state
+        y[k, :3] = state.position
+        y[k, 3:] = quat_to_euler(state.quaternion)
+        if not gimbal:
+            y_ref[k, :3] = reference.position
+        try:
+            vehicle_state = VehicleState(state.position, state.velocity, state.quaternion,
+                                         state.body_rates)
+            started = time.perf_counter()
+            command = controller.update(float(t[k]), vehicle_state, reference)
+            compute_time[k] = time.perf_counter() - started
+        except ControlInputError:
+            diverged, count = True, k + 1
+            break
+        y_ref[k, 3:] = command.attitude_reference
+        u[k] = command.u
+        if command.torque is None:
+            u[k, 3:] = np.nan  # the autopilot's attitude loop made the torques, not the law
+        if gimbal:
+            u[k, :3] = np.nan
+        saturated_before = simulator.saturation.saturated_steps
+        setpoint, thrust_limited = command_to_setpoint(command, vehicle, thrust_range)
+        core.step(setpoint)
+        diagnostics = command.diagnostics
+        clipped[k] = bool(thrust_limited or np.any(diagnostics.tilt_clipped)
+                          or np.any(diagnostics.thrust_clipped)
+                          or np.any(diagnostics.torque_clipped)
+                          or simulator.saturation.saturated_steps > saturated_before)
+        count = k + 1
+        if _left_envelope(y[k], y_ref[k]):
+            diverged = True
+            break
+    return FlightLog(
+        t=t[:count], y=y[:count], y_ref=y_ref[:count], u=u[:count],
+        law=np.full(count, law_id(law)), clipped=clipped[:count],
+        compute_time=compute_time[:count],
+        meta={"scenario": scenario.name, "laws": [law],
+              "output": "torque" if gimbal else output, "preset": preset,
+              "rate_hz": float(rate_hz), "diverged": diverged, "model": model,
+              "physics_dt": physics_dt, "seed": None},
+    )
+
+
+def _left_envelope(y: np.ndarray, y_ref: np.ndarray) -> bool:
+    """The per-step form of the metrics' divergence test (NaN references: rig position)."""
+    if not math.isfinite(float(y.sum())):
+        return True
+    position = [abs(e) for e in (y_ref[:3] - y[:3]).tolist() if e == e]
+    attitude = [abs(e) for e in wrap_angle(y_ref[3:] - y[3:]).tolist() if e == e]
+    return (max(position, default=0.0) > DIVERGED_POSITION_ERROR
+            or max(attitude, default=0.0) > DIVERGED_ATTITUDE_ERROR)
+
+
+def _plain(value: Any) -> Any:
+    """A gains tree (nested frozen dataclasses of arrays) as JSON-ready lists and numbers."""
+    if dataclasses.is_dataclass(value):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (tuple, list)):
+        return [_plain(v) for v in value]
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    return value
+
+
+def run_settings_record(settings: RunSettings, wall_time: float) -> dict[str, Any]:
+    """What ``run.json`` holds: the settings, the scenario file's hash, the gains the preset
+    gave, the wall-clock cost and the software versions — enough to repeat the run."""
+    import platform
+
+    import fcservice
+
+    scenario = _load(settings.scenario)
+    path = Path(settings.scenario) if settings.scenario.endswith(".toml") else \
+        CATALOGUE / f"{settings.scenario}.toml"
+    return {**dataclasses.asdict(settings), "scenario_name": scenario.name,
+            "scenario_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+            "wall_time_s": round(wall_time, 3), "deterministic": True,
+            "python": platform.python_version(), "numpy": np.__version__,
+            "fcservice": getattr(fcservice, "__version__", "0.1.0"),
+            "gains": _plain(preset_gains(settings.law, settings.preset))}
+
+
+def simulate_settings(settings: RunSettings) -> tuple[FlightLog, dict[str, Any]]:
+    """Run `settings`; return the flight and its ``run.json`` record."""
+    started = time.perf_counter()
+    try:
+        log = simulate(settings.scenario, settings.law, settings.preset, settings.output,
+                       settings.rate_hz, settings.physics_dt, settings.model, settings.duration)
+    except UnknownLawError as exc:
+        raise UserError(str(exc)) from None
+    return log, run_settings_record(settings, time.perf_counter() - started)
+
+
+def save_run(run_dir: Path, log: FlightLog, record: dict[str, Any]) -> None:
+    """Write the flight and ``run.json`` into `run_dir` (what `fcservice report` reads back)."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    save_flight_log(run_dir / FLIGHT_FILE, log)
+    (run_dir / RUN_FILE).write_text(json.dumps(record, indent=2))
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenario", required=True,
+                        help="a catalogue name (e.g. iv-eight) or a path to a scenario .toml")
+    parser.add_argument("--law", required=True, choices=LAWS)
+    parser.add_argument("--preset", default="tuned", choices=PRESETS)
+    parser.add_argument("--output", default="torque", choices=OUTPUTS,
+                        help="torque: all six thesis laws run (default); attitude: the "
+                             "autopilot's inner loop tracks the cascade's attitude")
+    parser.add_argument("--rate", type=float, default=250.0, help="control rate [Hz]")
+    parser.add_argument("--model", default="newton-euler", choices=MODELS, help="plant model")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="seconds to fly (default: the scenario's)")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="run folder to write (flight, run.json, metrics.json, report, plots)")
+    parser.add_argument("--json", action="store_true",
+                        help="print the metrics as one JSON object (the keys of metrics.json)")
+
+
+def run(args: argparse.Namespace) -> int:
+    settings = RunSettings(scenario=args.scenario, law=args.law, preset=args.preset,
+                           output=args.output, rate_hz=args.rate, model=args.model,
+                           duration=args.duration)
+    _check(settings)
+    log, record = simulate_settings(settings)
+    metrics = compute_metrics(log)
+    if args.out is not None:
+        save_run(args.out, log, record)
+        report = write_report(args.out, log, metrics, record)
+        if not args.json:
+            print(f"run folder: {args.out} (report: {report})", file=sys.stderr)
+    if args.json:
+        print(json.dumps(metrics_document(log, metrics), allow_nan=False))
+    else:
+        print(f"{log.meta['scenario']} / {args.law} ({args.preset}, {log.meta['output']}, "
+              f"{args.rate:g} Hz): {record['wall_time_s']:.1f} s wall")
+        print(format_metrics(metrics))
+    return 0

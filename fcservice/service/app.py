@@ -1,0 +1,867 @@
+"""`fcservice run`: the flight-control service, an asyncio MAVLink client of a PX4-like vehicle.
+
+Flow (interfaces.md): wait for the vehicle's heartbeat → set message intervals → stream
+setpoints → OFFBOARD → arm → take off to the scenario's start → hold 2 s → scenario time 0
+(COMMAND_LONG MAV_CMD_USER_1 to the plant) → fly the scenario (or hold, following
+SET_POSITION_TARGET_LOCAL_NED from a ground station) → land → disarm.
+
+Tasks, all named, under one TaskGroup: ``mavlink-rx`` (dispatch of every received message),
+``control`` (one control step per new vehicle state — ODOMETRY — so against a lockstep plant it
+ticks in simulation time; a state that does not come within `_RESEND_AFTER` gets the last
+setpoint again, which keeps a lockstep plant stepping and a real one in OFFBOARD),
+``heartbeat`` (1 Hz), ``params-out`` (paced parameter lists), ``mission`` (the flow above,
+restarted after a link loss) and, when a broker is given, ``mqtt``. Nothing but ``control``
+sends setpoints, and nothing the others do can delay it beyond one await.
+
+Link loss: no vehicle heartbeat for 3 s (wall clock, and 3 s of vehicle time or no telemetry
+at all) stops output and is reported; when the heartbeat is back the flow restarts with a fresh
+setpoint stream before OFFBOARD is requested again (holding where the vehicle is when it is
+still flying). A scenario interrupted by a loss restarts from t = 0; the flight log keeps the
+last complete attempt.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import dataclasses
+import json
+import math
+import signal
+import sys
+import time
+from collections import deque
+from collections.abc import Callable
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from fcservice.control.cascade import FlightController
+from fcservice.control.laws import LAWS, PRESETS, UnknownLawError, law_id, law_name, preset_gains
+from fcservice.control.types import Command, ControlInputError, VehicleState
+from fcservice.control.vehicle import NominalVehicle
+from fcservice.errors import UserError
+from fcservice.flightlog import encode_meta, encode_tick
+from fcservice.service import phases
+from fcservice.service.loop_timing import LoopTiming, record_tick
+from fcservice.service.param_server import handle_param_message
+from fcservice.service.params import PARAMETERS, ParamFileError, ParamStore, load_params, save_params
+from plant.frames import (
+    euler_to_quat,
+    flu_to_frd,
+    frd_to_flu,
+    ned_to_nwu,
+    nwu_to_ned,
+    quat_nwu_flu_to_ned_frd,
+    quat_to_euler,
+    quat_to_rotation,
+)
+from plant.link import LinkUrlError, MavlinkLink, TlogWriter, parse_url
+from plant.scenario import Scenario, ScenarioError, load_scenario, scenario_index, scenario_names
+
+DEFAULT_VEHICLE_URL = "udpin:0.0.0.0:14540"
+HEARTBEAT_LOSS_S = 3.0
+_RESEND_AFTER = 0.05  # s wall without a new state: send the last setpoint again
+_COMMAND_TIMEOUT = 1.0
+_COMMAND_RETRIES = 3
+_STREAM_BEFORE_OFFBOARD = 1.0  # s of setpoints before OFFBOARD (PX4 wants a live stream)
+_SETTLE_BEFORE_SCENARIO = 2.0  # s at the start state before t = 0 (scenarios.md)
+_TOUCHDOWN_HOLD = 0.5  # s on the ground before disarming
+_PX4_OFFBOARD = 6  # PX4 custom main mode
+_MAV_CMD_SCENARIO_START = mavlink.MAV_CMD_USER_1
+
+
+class VehicleLost(Exception):
+    """The vehicle's heartbeat stopped; the mission restarts when it is back."""
+
+
+class FlightAborted(Exception):
+    """The vehicle refused a step of the flow (a command NACKed or never acknowledged)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ServiceOptions:
+    """What `fcservice run` was asked to do (validated)."""
+
+    vehicle_url: str = DEFAULT_VEHICLE_URL
+    scenario: str | None = None  # None: hold
+    law: str | None = None  # overrides FC_CTRL
+    output: str | None = None  # overrides FC_OUTPUT
+    preset: str | None = None  # overrides FC_PRESET
+    rate_hz: int | None = None  # overrides FC_RATE_HZ
+    duration: float | None = None  # scenario seconds to fly (default: the scenario's)
+    mqtt_url: str | None = None
+    vehicle_name: str = "1"
+    params_file: Path | None = None
+    out_dir: Path = Path("runs")
+    quiet: bool = False
+
+
+@dataclasses.dataclass
+class VehicleStatus:
+    """What the vehicle last told us (mutable shell state, written only by mavlink-rx)."""
+
+    system: int | None = None
+    component: int | None = None
+    armed: bool = False
+    custom_mode: int = 0
+    landed_state: int = mavlink.MAV_LANDED_STATE_UNDEFINED
+    heartbeat_wall: float = -math.inf
+    heartbeat_sim: float = -math.inf
+    telemetry_wall: float = -math.inf
+    state: VehicleState | None = None
+    state_time: float = -math.inf  # simulation time of `state` [s]
+
+    @property
+    def offboard(self) -> bool:
+        return (self.custom_mode >> 16) & 0xFF == _PX4_OFFBOARD
+
+
+def odometry_to_state(msg: Any) -> VehicleState:
+    """ODOMETRY (NED/FRD) → VehicleState (NWU/FLU), through plant.frames only."""
+    q_ned_frd = np.asarray(msg.q, dtype=float)
+    velocity = np.array([msg.vx, msg.vy, msg.vz])
+    if msg.child_frame_id == mavlink.MAV_FRAME_BODY_FRD:
+        velocity = quat_to_rotation(q_ned_frd) @ velocity  # body FRD → NED
+    return VehicleState(
+        position=ned_to_nwu([msg.x, msg.y, msg.z]),
+        velocity=ned_to_nwu(velocity),
+        quaternion=quat_nwu_flu_to_ned_frd(q_ned_frd),
+        body_rates=frd_to_flu([msg.rollspeed, msg.pitchspeed, msg.yawspeed]),
+    )
+
+
+class FlightService:
+    """The service's shell: owns the link, the tlog, the parameters and the tasks."""
+
+    def __init__(self, options: ServiceOptions, run_dir: Path,
+                 progress: Callable[[str], None] | None = None) -> None:
+        self.options = options
+        self.run_dir = run_dir
+        self.progress = progress or (lambda text: None)
+        self.store = self._initial_store(options)
+        self.vehicle = NominalVehicle()
+        self.status = VehicleStatus()
+        self.phase: phases.Phase = phases.Idle()
+        self.controller: FlightController | None = None
+        self.scenario: Scenario | None = load_scenario(options.scenario) if options.scenario else None
+        self.output_enabled = False
+        self.timing = LoopTiming(nominal_period=1.0 / int(self.store["FC_RATE_HZ"]))
+        self.last_command: Command | None = None
+        self.last_setpoint: Any = None
+        self.scenario_time: float | None = None
+        self.tick_count = 0
+        self.skipped_ticks = 0
+        self.events: list[dict[str, Any]] = []
+        self.link: MavlinkLink | None = None
+        self.tlog: TlogWriter | None = None
+        self.telemetry: Any = None
+        self._new_state = asyncio.Event()
+        self._lost = False
+        self._acks: dict[int, asyncio.Future[int]] = {}
+        self._param_out: deque[Any] = deque()
+        self._param_ready = asyncio.Event()
+        self._stop = asyncio.Event()
+        self.result: str = "not flown"
+        self._t0 = 0.0  # simulation time of scenario time 0
+        self._controller_store: ParamStore | None = None
+        self._controller_built_from: tuple[Any, ...] = ()
+        self._follow_target: phases.Hold | None = None
+
+    # ------------------------------------------------------------------ setup
+
+    @staticmethod
+    def _initial_store(options: ServiceOptions) -> ParamStore:
+        store = load_params(options.params_file) if options.params_file else ParamStore.defaults()
+        overrides: dict[str, int] = {}
+        if options.preset is not None:
+            overrides["FC_PRESET"] = PRESETS.index(options.preset)
+        if options.law is not None:
+            overrides["FC_CTRL"] = law_id(options.law)
+        if options.output is not None:
+            overrides["FC_OUTPUT"] = ("attitude", "torque").index(options.output)
+        if options.rate_hz is not None:
+            overrides["FC_RATE_HZ"] = int(options.rate_hz)
+        overrides["FC_SCENARIO"] = scenario_index(options.scenario) if options.scenario else -1
+        return store.with_values(overrides)
+
+    def event(self, text: str, **data: Any) -> None:
+        """Something worth telling the user (and the run folder)."""
+        self.events.append({"wall_time": time.time(), "sim_time": self.status.state_time,
+                            "event": text, **data})
+        self.progress(text)
+        if self.telemetry is not None:
+            self.telemetry.status(text)
+
+    def stop(self) -> None:
+        """Ask the service to land (or leave the vehicle holding) and exit."""
+        self._stop.set()
+
+    # ------------------------------------------------------------------ main
+
+    async def run(self) -> int:
+        """Fly; returns the exit code (0: flown and landed, 1: aborted or stopped early)."""
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.tlog = TlogWriter(self.run_dir / "flight.tlog")
+        try:
+            self.link = await MavlinkLink.open(self.options.vehicle_url, system=1, component=191,
+                                               tlog=self.tlog)
+        except LinkUrlError as exc:
+            self.tlog.close()
+            raise UserError(str(exc)) from None
+        self.event(f"listening on {self.options.vehicle_url}; run folder {self.run_dir}")
+        try:
+            async with asyncio.TaskGroup() as group:
+                tasks = [
+                    group.create_task(self._receive(), name="mavlink-rx"),
+                    group.create_task(self._control_loop(), name="control"),
+                    group.create_task(self._heartbeat(), name="heartbeat"),
+                    group.create_task(self._send_params(), name="params-out"),
+                    group.create_task(self._watch_link(), name="link-watchdog"),
+                ]
+                if self.options.mqtt_url:
+                    from fcservice.service.mqtt import Telemetry
+
+                    self.telemetry = Telemetry(self.options.mqtt_url, self.options.vehicle_name,
+                                               rate_hz=float(self.store["FC_TEL_HZ"]))
+                    tasks.append(group.create_task(self.telemetry.run(), name="mqtt"))
+                    self.telemetry.params(dict(self.store.values))
+                await self._supervise()
+                if self.telemetry is not None:
+                    await self.telemetry.close()
+                for task in tasks:
+                    task.cancel()
+        finally:
+            await self.link.close()
+            self.tlog.close()
+            self._write_run_files()
+        return 0 if self.result == "landed" else 1
+
+    async def _supervise(self) -> None:
+        """Run the mission; restart it after a link loss; on a stop request, leave safely."""
+        while True:
+            mission = asyncio.create_task(self._mission(), name="mission")
+            stop = asyncio.create_task(self._stop.wait(), name="stop-request")
+            done, _ = await asyncio.wait({mission, stop}, return_when=asyncio.FIRST_COMPLETED)
+            if stop in done:
+                mission.cancel()
+                with contextlib.suppress(asyncio.CancelledError, VehicleLost, FlightAborted):
+                    await mission
+                await self._leave_safely()
+                return
+            stop.cancel()
+            try:
+                mission.result()
+                return
+            except VehicleLost:
+                self.event("vehicle link lost: output stopped; waiting for the vehicle")
+                while self._lost and not self._stop.is_set():
+                    await asyncio.sleep(0.05)
+                if self._stop.is_set():
+                    self.result = "stopped after link loss"
+                    return
+                self.event("vehicle link back: resuming with a fresh setpoint stream")
+            except FlightAborted as exc:
+                self.event(f"flight aborted: {exc}")
+                self.result = f"aborted: {exc}"
+                await self._leave_safely()
+                return
+
+    async def _leave_safely(self) -> None:
+        """Stopped mid-flight: ask the autopilot to land; if it does not answer, stopping the
+        setpoint stream makes it run its offboard-loss failsafe (hold, or land)."""
+        airborne = self.status.armed and not self._on_ground()
+        if airborne and not self._lost:
+            with contextlib.suppress(FlightAborted, VehicleLost):
+                await self._command(mavlink.MAV_CMD_NAV_LAND, retries=1)
+                self.event("stop requested: the autopilot is landing")
+        self.output_enabled = False
+        if self.result == "not flown":
+            self.result = "stopped"
+
+    # ------------------------------------------------------------------ tasks
+
+    async def _receive(self) -> None:
+        assert self.link is not None
+        async for rx in self.link.messages():
+            self._dispatch(rx.msg)
+
+    def _is_vehicle(self, msg: Any) -> bool:
+        header = msg.get_header()
+        if self.status.system is None:
+            return False
+        return header.srcSystem == self.status.system and header.srcComponent == self.status.component
+
+    def _dispatch(self, msg: Any) -> None:
+        kind = msg.get_type()
+        now = time.monotonic()
+        if kind == "HEARTBEAT":
+            if self.status.system is None and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID \
+                    and msg.type not in (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER):
+                header = msg.get_header()
+                self.status.system, self.status.component = header.srcSystem, header.srcComponent
+            if self._is_vehicle(msg):
+                self.status.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                self.status.custom_mode = msg.custom_mode
+                self.status.heartbeat_wall = now
+                self.status.heartbeat_sim = self.status.state_time
+                self._lost = False
+            return
+        if kind == "ODOMETRY" and self._is_vehicle(msg):
+            self.status.telemetry_wall = now
+            t = msg.time_usec * 1e-6
+            if t < self.status.state_time - 0.5:
+                # A restarted vehicle: treat it as a loss, so the flow restarts from the top.
+                self.event("vehicle clock restarted", sim_time=t)
+                self._declare_lost()
+                self.status.heartbeat_wall = -math.inf
+            if t != self.status.state_time:
+                try:
+                    self.status.state = odometry_to_state(msg)
+                except ValueError:
+                    return  # an invalid state from the vehicle is not flown on
+                self.status.state_time = t
+                self._new_state.set()
+            return
+        if kind == "EXTENDED_SYS_STATE" and self._is_vehicle(msg):
+            self.status.landed_state = msg.landed_state
+            return
+        if kind == "COMMAND_ACK" and self._is_vehicle(msg):
+            future = self._acks.get(msg.command)
+            if future is not None and not future.done():
+                future.set_result(msg.result)
+            return
+        if kind == "STATUSTEXT" and self._is_vehicle(msg):
+            self.event(f"vehicle: {msg.text}")
+            return
+        if kind == "SET_POSITION_TARGET_LOCAL_NED":
+            self._follow(msg)
+            return
+        reply = handle_param_message(self.store, msg, flying=self.controller is not None)
+        if reply is not None:
+            self._apply_params(reply)
+
+    def _apply_params(self, reply: Any) -> None:
+        self.store = reply.store
+        self._param_out.extend(reply.messages)
+        self._param_ready.set()
+        if reply.changed:
+            self.event("parameters set: " + ", ".join(f"{n}={self.store[n]}" for n in reply.changed[:4])
+                       + (" …" if len(reply.changed) > 4 else ""))
+            if self.options.params_file is not None:
+                save_params(self.store, self.options.params_file)
+            if self.telemetry is not None:
+                self.telemetry.params(dict(self.store.values))
+
+    def _follow(self, msg: Any) -> None:
+        """A ground station's position target (NED) becomes the hold target (hold mode only)."""
+        if msg.target_component not in (0, 191) or not isinstance(self.phase, phases.Hold):
+            return
+        if self.scenario is not None or self.phase.position is None:
+            return
+        if msg.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
+            return
+        ignore_position = msg.type_mask & 0b111
+        position = self.phase.position if ignore_position else tuple(ned_to_nwu([msg.x, msg.y, msg.z]))
+        yaw = self.phase.yaw if msg.type_mask & 1024 else -float(msg.yaw)  # ψ_NWU = −ψ_NED
+        if all(map(math.isfinite, (*position, yaw))):
+            target = np.asarray(position, dtype=float)
+            target[2] = max(target[2], 0.3)
+            self.phase = phases.transit(self._position(), target, yaw, self.status.state_time)
+            self._follow_target = phases.Hold(tuple(target), yaw)
+
+    async def _heartbeat(self) -> None:
+        assert self.link is not None
+        while True:
+            self.link.send(self.link.mav.heartbeat_encode(
+                mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                mavlink.MAV_STATE_ACTIVE))
+            await asyncio.sleep(1.0)
+
+    async def _send_params(self) -> None:
+        """Parameter replies, paced so a full list does not overflow a UDP receive buffer."""
+        assert self.link is not None
+        while True:
+            await self._param_ready.wait()
+            self._param_ready.clear()
+            while self._param_out:
+                for _ in range(min(20, len(self._param_out))):
+                    self.link.send(self._param_out.popleft())
+                await asyncio.sleep(0.002)
+
+    async def _watch_link(self) -> None:
+        while True:
+            await asyncio.sleep(0.25)
+            if self.status.system is None or self._lost:
+                continue
+            now = time.monotonic()
+            silent_wall = now - self.status.heartbeat_wall
+            silent_sim = self.status.state_time - self.status.heartbeat_sim
+            if silent_wall > HEARTBEAT_LOSS_S and (silent_sim > HEARTBEAT_LOSS_S
+                                                   or now - self.status.telemetry_wall > 1.0):
+                self._declare_lost()
+
+    def _declare_lost(self) -> None:
+        self._lost = True
+        self.output_enabled = False
+        self._new_state.set()  # wake the control loop, which then sends nothing
+
+    # ------------------------------------------------------------------ control
+
+    async def _control_loop(self) -> None:
+        assert self.link is not None
+        while True:
+            try:
+                async with asyncio.timeout(_RESEND_AFTER):
+                    await self._new_state.wait()
+            except TimeoutError:
+                if self.output_enabled and self.last_setpoint is not None and not self._lost:
+                    self.link.send(self.last_setpoint)
+                continue
+            self._new_state.clear()
+            if not self.output_enabled or self._lost or self.status.state is None:
+                continue
+            self._tick(self.status.state, self.status.state_time)
+
+    def _position(self) -> np.ndarray:
+        assert self.status.state is not None
+        return np.asarray(self.status.state.position, dtype=float)
+
+    def _yaw(self) -> float:
+        assert self.status.state is not None
+        return float(quat_to_euler(self.status.state.quaternion)[2])
+
+    def _controller_for_store(self) -> FlightController:
+        law = law_name(int(self.store["FC_CTRL"]))
+        preset = PRESETS[int(self.store["FC_PRESET"])]
+        output = "torque" if self.scenario is not None and self.scenario.rig == "gimbal" else (
+            "attitude", "torque")[int(self.store["FC_OUTPUT"])]
+        self._controller_store = self.store
+        self._controller_built_from = self._controller_key()
+        return FlightController(
+            law=law, output=output, rate_hz=float(self.store["FC_RATE_HZ"]), vehicle=self.vehicle,
+            gains=self.store.gains(law, preset_gains(law, preset)),
+        )
+
+    def _controller_key(self) -> tuple[Any, ...]:
+        """What the controller was built from: law, preset and that law's gain values."""
+        law = law_name(int(self.store["FC_CTRL"]))
+        gains = tuple(self.store[p.name] for p in PARAMETERS if p.law == law)
+        return (law, int(self.store["FC_PRESET"]), gains)
+
+    def _follow_parameters(self, controller: FlightController) -> None:
+        """A changed FC_CTRL or gain switches the law at this step, bumplessly."""
+        if self.store is self._controller_store:
+            return
+        self._controller_store = self.store
+        key = self._controller_key()
+        if key == self._controller_built_from:
+            return
+        self._controller_built_from = key
+        law = key[0]
+        if law != controller.law:
+            self.event(f"law switched to {law.upper()}", law=law)
+        controller.switch(law, gains=self.store.gains(law, preset_gains(law, PRESETS[key[1]])))
+
+    def _tick(self, state: VehicleState, t: float) -> None:
+        assert self.link is not None
+        self.vehicle = dataclasses.replace(self.vehicle, tilt_max=math.radians(float(self.store["FC_TILT_MAX"])))
+        reference = phases.phase_reference(self.phase, t)
+        started = time.perf_counter()
+        if reference is None or self.controller is None:
+            setpoint, command, clipped = self._idle_setpoint(), None, False
+        else:
+            self._follow_parameters(self.controller)
+            try:
+                command = self.controller.update(t, state, reference)
+            except ControlInputError as exc:
+                self.skipped_ticks += 1
+                if self.skipped_ticks == 1 or self.skipped_ticks % 1000 == 0:
+                    self.event(f"control step skipped ({self.skipped_ticks}): {exc}")
+                return
+            setpoint, clipped = self._setpoint(command)
+        compute_time = time.perf_counter() - started
+        self.link.send(setpoint)
+        self.last_setpoint = setpoint
+        self.last_command = command
+        self.timing = record_tick(self.timing, t, time.monotonic(), compute_time)
+        self.tick_count += 1
+        if command is not None and isinstance(self.phase, (phases.Flying, phases.Hold)) \
+                and self.scenario_time is not None:
+            self._log_tick(t, state, reference, command, clipped, compute_time)
+        if self.telemetry is not None:
+            self.telemetry.tick(self, state, reference, command)
+
+    def _log_tick(self, t: float, state: VehicleState, reference: Any, command: Command,
+                  clipped: bool, compute_time: float) -> None:
+        assert self.link is not None and self.tlog is not None
+        t_scenario = t - self._t0
+        self.scenario_time = t_scenario
+        euler = quat_to_euler(state.quaternion)
+        y = np.concatenate((state.position, euler))
+        y_ref = np.concatenate((reference.position, command.attitude_reference)) \
+            if not reference.is_attitude_only else np.concatenate((np.full(3, np.nan), reference.attitude))
+        u = np.asarray(command.u, dtype=float).copy()
+        if command.torque is None:
+            u[3:] = np.nan  # the vehicle's own attitude loop computed these
+        if reference.is_attitude_only:
+            u[:3] = np.nan
+        law = law_id(self.controller.law) if self.controller is not None else -1
+        self.tlog.write(encode_tick(self.link.mav, t_scenario, law, y, y_ref, u, clipped,
+                                    compute_time).pack(self.link.mav))
+
+    def _idle_setpoint(self) -> Any:
+        assert self.link is not None
+        if int(self.store["FC_OUTPUT"]) == 1:
+            return self.link.mav.set_actuator_control_target_encode(
+                int(self.status.state_time * 1e6), 0, self.status.system or 1, self.status.component or 1,
+                [0.0] * 8)
+        yaw = self.phase.yaw if isinstance(self.phase, phases.Idle) else 0.0
+        q = quat_nwu_flu_to_ned_frd(euler_to_quat([0.0, 0.0, yaw]))
+        return self.link.mav.set_attitude_target_encode(
+            int(self.status.state_time * 1e3), self.status.system or 1, self.status.component or 1,
+            0b111, q.tolist(), 0.0, 0.0, 0.0, 0.0)
+
+    def _setpoint(self, command: Command) -> tuple[Any, bool]:
+        """The MAVLink setpoint of a command; thrust limited to [FC_THR_MIN, FC_THR_MAX]."""
+        assert self.link is not None
+        thrust_wanted = float(command.thrust) / self.vehicle.thrust_max
+        thrust = min(max(thrust_wanted, float(self.store["FC_THR_MIN"])), float(self.store["FC_THR_MAX"]))
+        diag = command.diagnostics
+        clipped = bool(np.any(diag.tilt_clipped) or np.any(diag.thrust_clipped)
+                       or abs(thrust - thrust_wanted) > 1e-9)
+        target = (self.status.system or 1, self.status.component or 1)
+        if command.torque is not None:
+            torque_norm = np.clip(flu_to_frd(command.torque) / self.vehicle.torque_max, -1.0, 1.0)
+            controls = [*torque_norm.tolist(), thrust, 0.0, 0.0, 0.0, 0.0]
+            return self.link.mav.set_actuator_control_target_encode(
+                int(self.status.state_time * 1e6), 0, *target, controls), clipped
+        q = quat_nwu_flu_to_ned_frd(command.attitude)
+        rates = flu_to_frd(command.body_rates)
+        return self.link.mav.set_attitude_target_encode(
+            int(self.status.state_time * 1e3), *target, 0, q.tolist(), *rates.tolist(), thrust), clipped
+
+    # ------------------------------------------------------------------ mission
+
+    async def _command(self, command: int, *params: float, retries: int = _COMMAND_RETRIES) -> int:
+        """COMMAND_LONG to the vehicle; the MAV_RESULT, or FlightAborted when never acknowledged."""
+        assert self.link is not None
+        padded = [*map(float, params), *([0.0] * (7 - len(params)))]
+        for attempt in range(retries):
+            future: asyncio.Future[int] = asyncio.get_running_loop().create_future()
+            self._acks[command] = future
+            self.link.send(self.link.mav.command_long_encode(
+                self.status.system or 1, self.status.component or 1, command, attempt, *padded))
+            try:
+                async with asyncio.timeout(_COMMAND_TIMEOUT):
+                    result = await future
+            except TimeoutError:
+                self._check_link()
+                continue
+            finally:
+                self._acks.pop(command, None)
+            if result == mavlink.MAV_RESULT_IN_PROGRESS:
+                continue
+            return result
+        raise FlightAborted(f"command {command} never acknowledged")
+
+    async def _command_ok(self, what: str, command: int, *params: float) -> None:
+        result = await self._command(command, *params)
+        if result != mavlink.MAV_RESULT_ACCEPTED:
+            raise FlightAborted(f"{what} refused by the vehicle (MAV_RESULT {result})")
+
+    def _check_link(self) -> None:
+        if self._lost:
+            raise VehicleLost()
+
+    async def _until(self, condition: Callable[[], bool], timeout: float) -> None:
+        """Wait (wall clock ≤ timeout) until condition() holds, checked at each new state."""
+        async with asyncio.timeout(timeout):
+            while not condition():
+                self._check_link()
+                await asyncio.sleep(0.005)
+        self._check_link()
+
+    async def _sim_wait(self, seconds: float, timeout: float) -> None:
+        """Wait `seconds` of vehicle time (fast in lockstep), at most `timeout` wall seconds."""
+        start = self.status.state_time
+        await self._until(lambda: self.status.state_time - start >= seconds, timeout)
+
+    def _on_ground(self) -> bool:
+        if self.status.landed_state in (mavlink.MAV_LANDED_STATE_ON_GROUND,):
+            return True
+        if self.status.landed_state == mavlink.MAV_LANDED_STATE_IN_AIR:
+            return False
+        return self.status.state is None or float(self.status.state.position[2]) < 0.15
+
+    async def _mission(self) -> None:
+        """The flow of one attempt (restarted from the top after a link loss)."""
+        self.output_enabled = False
+        self.controller = None
+        await self._until(lambda: self.status.system is not None and not self._lost, timeout=math.inf)
+        self.event(f"vehicle {self.status.system}/{self.status.component} found")
+        rate = int(self.store["FC_RATE_HZ"])
+        for message_id, hz in ((mavlink.MAVLINK_MSG_ID_ODOMETRY, rate),
+                               (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 5)):
+            await self._command_ok("message interval", mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                   message_id, 1e6 / hz)
+        await self._until(lambda: self.status.state is not None, timeout=10.0)
+        self.timing = dataclasses.replace(self.timing, nominal_period=1.0 / rate, last_state_time=None)
+
+        gimbal = self.scenario is not None and self.scenario.rig == "gimbal"
+        if self._on_ground() and not gimbal:
+            self.phase = phases.Idle(self._yaw())
+        else:  # still flying after a link loss (or on the rig): hold where it is
+            self.controller = self._controller_for_store()
+            self.phase = phases.Hold(None if gimbal else tuple(self._position()), 0.0 if gimbal else self._yaw())
+        self.output_enabled = True
+        await self._sim_wait(_STREAM_BEFORE_OFFBOARD, timeout=10.0)
+        await self._command_ok("OFFBOARD", mavlink.MAV_CMD_DO_SET_MODE,
+                               mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, _PX4_OFFBOARD)
+        self.event("OFFBOARD")
+        if not self.status.armed:
+            await self._command_ok("arming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            self.event("armed")
+
+        if gimbal:
+            start, yaw = None, 0.0
+            self.phase = phases.Hold(None, 0.0)
+        else:
+            start, yaw = self._start_pose()
+            if self.controller is None:
+                self.controller = self._controller_for_store()
+            self.phase = phases.transit(self._position(), start, yaw, self.status.state_time)
+            self.event("taking off" if self._on_ground() else "going to the start")
+            await self._until(lambda: phases.transit_done(self.phase, self.status.state_time)
+                              or not isinstance(self.phase, phases.Transit), timeout=120.0)
+            self.phase = phases.Hold(tuple(start), yaw)
+        await self._sim_wait(_SETTLE_BEFORE_SCENARIO, timeout=60.0)
+
+        if self.scenario is None:
+            await self._hold_until_stopped()
+        else:
+            await self._fly_scenario()
+        if not gimbal:
+            await self._land()
+        await self._command_ok("disarming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+        self.output_enabled = False
+        self.event("disarmed")
+        self.result = "landed"
+
+    def _start_pose(self) -> tuple[np.ndarray, float]:
+        if self.scenario is None:
+            position = self._position()
+            position[2] = float(self.store["FC_HOLD_ALT"])
+            return position, self._yaw()
+        return np.asarray(self.scenario.initial.position, dtype=float), float(self.scenario.initial.euler[2])
+
+    def _start_scenario_time(self, index: int) -> None:
+        assert self.link is not None and self.tlog is not None
+        self._t0 = self.status.state_time
+        self.scenario_time = 0.0
+        self.tlog.write(encode_meta(self.link.mav, index, int(self.store["FC_OUTPUT"]),
+                                    int(self.store["FC_PRESET"]), float(self.store["FC_RATE_HZ"]))
+                        .pack(self.link.mav))
+
+    async def _fly_scenario(self) -> None:
+        assert self.scenario is not None
+        index = scenario_index(self.options.scenario) if self.options.scenario in scenario_names() else -1
+        duration = self.options.duration if self.options.duration is not None else self.scenario.duration
+        self._start_scenario_time(index)
+        self.phase = phases.Flying(self.scenario, self._t0)
+        ack = asyncio.create_task(self._command(_MAV_CMD_SCENARIO_START, index, retries=1),
+                                  name="scenario-start")
+        self.event(f"scenario {self.scenario.name}: t = 0", scenario=self.scenario.name)
+        last_report = 0.0
+        async with asyncio.timeout(max(60.0, 20 * duration)):
+            while self.status.state_time - self._t0 < duration:
+                self._check_link()
+                if self._stop.is_set():
+                    break
+                t = self.status.state_time - self._t0
+                if t - last_report >= 5.0:
+                    last_report = t
+                    self.progress(f"  t = {t:5.1f} / {duration:g} s  law {self.controller.law.upper()}")
+                await asyncio.sleep(0.01)
+        with contextlib.suppress(FlightAborted, VehicleLost):
+            result = await ack
+            if result != mavlink.MAV_RESULT_ACCEPTED:
+                self.event(f"the vehicle did not accept the scenario start (MAV_RESULT {result})")
+        self.event(f"scenario done at t = {self.status.state_time - self._t0:.2f} s")
+
+    async def _hold_until_stopped(self) -> None:
+        self._start_scenario_time(-1)
+        self.event("holding; a ground station may send SET_POSITION_TARGET_LOCAL_NED")
+        duration = self.options.duration if self.options.duration is not None else math.inf
+        while self.status.state_time - self._t0 < duration and not self._stop.is_set():
+            self._check_link()
+            if isinstance(self.phase, phases.Transit) and self._follow_target is not None \
+                    and phases.transit_done(self.phase, self.status.state_time):
+                self.phase = self._follow_target
+            await asyncio.sleep(0.01)
+
+    async def _land(self) -> None:
+        self.event("landing")
+        self.phase = phases.Descend(tuple(self._position()), self._yaw(), self.status.state_time)
+        touchdown: list[float] = []
+
+        def landed() -> bool:
+            state = self.status.state
+            grounded = state is not None and float(state.position[2]) < 0.05 and abs(float(state.velocity[2])) < 0.2
+            if not grounded:
+                touchdown.clear()
+                return False
+            touchdown.append(self.status.state_time)
+            return touchdown[-1] - touchdown[0] >= _TOUCHDOWN_HOLD
+        await self._until(landed, timeout=120.0)
+        self.phase = phases.Idle(self._yaw())
+        self.controller = None
+        await self._sim_wait(0.2, timeout=5.0)
+
+    # ------------------------------------------------------------------ run folder
+
+    def _write_run_files(self) -> None:
+        summary = {
+            "result": self.result,
+            "vehicle": self.options.vehicle_url,
+            "scenario": self.options.scenario,
+            "law": law_name(int(self.store["FC_CTRL"])),
+            "output": ("attitude", "torque")[int(self.store["FC_OUTPUT"])],
+            "preset": PRESETS[int(self.store["FC_PRESET"])],
+            "rate_hz": int(self.store["FC_RATE_HZ"]),
+            "timing": self.timing.summary(),
+            "link": dataclasses.asdict(self.link.stats) if self.link is not None else None,
+            "telemetry": self.telemetry.counters() if self.telemetry is not None else None,
+            "events": self.events,
+        }
+        (self.run_dir / "run.json").write_text(json.dumps(summary, indent=1, default=_jsonable))
+        save_params(self.store, self.run_dir / "params.json")
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    return str(value)
+
+
+def evaluate_run(run_dir: Path) -> tuple[dict[str, Any], Path]:
+    """metrics.json and the report of a run folder, from its tlog (fcservice.evaluation)."""
+    from fcservice.evaluation.metrics import compute_metrics, jsonable
+    from fcservice.evaluation.report import RUN_FILE, write_report
+    from fcservice.flightlog import read_flight_log
+
+    log = read_flight_log(run_dir / "flight.tlog")
+    metrics = compute_metrics(log)
+    run_file = run_dir / RUN_FILE
+    settings = json.loads(run_file.read_text()) if run_file.is_file() else {}
+    report = write_report(run_dir, log, metrics, params=settings)
+    values = jsonable(metrics)
+    payload = {**values, "rmse_position_euclid": values.get("rmse_position_euclidean"),
+               "scenario": log.meta.get("scenario"), "laws": log.meta.get("laws"),
+               "output": log.meta.get("output"), "preset": log.meta.get("preset"),
+               "rate_hz": log.meta.get("rate_hz")}
+    (run_dir / "metrics.json").write_text(json.dumps(payload, indent=1))
+    return payload, report
+
+
+# ---------------------------------------------------------------------- CLI
+
+
+def run_folder(out_dir: Path, scenario: str | None, law: str) -> Path:
+    """A new folder per flight: OUT/<UTC time>-<scenario|hold>-<law>."""
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ")
+    return Path(out_dir) / f"{stamp}-{scenario or 'hold'}-{law}"
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--vehicle", default=DEFAULT_VEHICLE_URL, metavar="URL",
+                        help="MAVLink link to the vehicle: udpin:HOST:PORT (default "
+                             f"{DEFAULT_VEHICLE_URL}), udpout:HOST:PORT or tcp:HOST:PORT")
+    what = parser.add_mutually_exclusive_group()
+    what.add_argument("--scenario", metavar="S", help=f"scenario to fly: {', '.join(scenario_names())}")
+    what.add_argument("--hold", action="store_true",
+                      help="take off and hold (following SET_POSITION_TARGET_LOCAL_NED) until stopped")
+    parser.add_argument("--law", choices=LAWS, type=str.lower, help="control law (FC_CTRL)")
+    parser.add_argument("--output", choices=("attitude", "torque"), help="setpoint type (FC_OUTPUT)")
+    parser.add_argument("--preset", choices=PRESETS, help="gain preset (FC_PRESET)")
+    parser.add_argument("--rate", type=int, metavar="HZ", help="control rate (FC_RATE_HZ)")
+    parser.add_argument("--duration", type=float, metavar="S",
+                        help="scenario seconds to fly (default: the whole scenario; hold: until stopped)")
+    parser.add_argument("--mqtt", metavar="URL", help="MQTT broker for telemetry, mqtt://HOST[:PORT]")
+    parser.add_argument("--name", default="1", help="vehicle name in the MQTT topics fcs/<name>/…")
+    parser.add_argument("--params", type=Path, metavar="FILE", help="JSON parameter file, kept up to date")
+    parser.add_argument("--out", type=Path, default=Path("runs"), metavar="DIR", help="where run folders go")
+    parser.add_argument("--quiet", action="store_true", help="print only the result")
+
+
+def options_from_args(args: argparse.Namespace) -> ServiceOptions:
+    """Validated options; UserError (one line) for anything a user got wrong."""
+    try:
+        parse_url(args.vehicle)
+    except LinkUrlError as exc:
+        raise UserError(str(exc)) from None
+    if args.scenario is not None:
+        try:
+            load_scenario(args.scenario)
+        except ScenarioError as exc:
+            raise UserError(str(exc)) from None
+    if args.mqtt is not None:
+        from fcservice.service.mqtt import parse_broker_url
+
+        try:
+            parse_broker_url(args.mqtt)
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
+    if args.duration is not None and not args.duration > 0:
+        raise UserError(f"--duration must be > 0 s, got {args.duration}")
+    options = ServiceOptions(
+        vehicle_url=args.vehicle, scenario=args.scenario, law=args.law, output=args.output,
+        preset=args.preset, rate_hz=args.rate, duration=args.duration, mqtt_url=args.mqtt,
+        vehicle_name=args.name, params_file=args.params, out_dir=args.out, quiet=args.quiet,
+    )
+    try:
+        FlightService._initial_store(options)
+    except (ParamFileError, UnknownLawError, ValueError) as exc:
+        raise UserError(str(exc)) from None
+    return options
+
+
+async def fly(options: ServiceOptions, run_dir: Path, progress: Callable[[str], None] | None = None,
+              on_start: Callable[[FlightService], None] | None = None) -> int:
+    """Run one service until it has flown (or is stopped by SIGINT/SIGTERM)."""
+    service = FlightService(options, run_dir, progress)
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, service.stop)
+    if on_start is not None:
+        on_start(service)
+    try:
+        return await service.run()
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.remove_signal_handler(sig)
+
+
+def run(args: argparse.Namespace) -> int:
+    options = options_from_args(args)
+    law = options.law or law_name(int(FlightService._initial_store(options)["FC_CTRL"]))
+    run_dir = run_folder(options.out_dir, options.scenario, law)
+    progress = None if options.quiet else (lambda text: print(text, flush=True))
+    code = asyncio.run(fly(options, run_dir, progress))
+    if options.scenario is not None and (run_dir / "flight.tlog").exists():
+        try:
+            metrics, report = evaluate_run(run_dir)
+        except ValueError as exc:
+            print(f"no metrics: {exc}", file=sys.stderr)
+        else:
+            print(f"rmse_position {metrics.get('rmse_position')} m, rmse_rotation "
+                  f"{metrics.get('rmse_rotation')} rad; run folder {run_dir}", flush=True)
+    print(f"{json.loads((run_dir / 'run.json').read_text())['result']}; run folder {run_dir}")
+    return code
+

@@ -1,0 +1,621 @@
+"""The plant's asyncio shell: the emulated PX4-like autopilot on its two MAVLink links.
+
+Wiring only; decisions live in the pure modules (`modes`, `setpoints`, `core`, `params`,
+`telemetry`). Like PX4 SITL the vehicle (system 1, component 1) has
+
+- an **API link** sending to 127.0.0.1:14540 (bound at 14580), where an offboard program listens;
+- a **GCS link** sending to 127.0.0.1:14550 (bound at 18570), where a ground station listens;
+
+both answer whoever writes to them, and what is not addressed to the autopilot alone is
+forwarded to the other link (so a ground station talks to the flight-control service).
+
+Clocks: real time (one control period of physics per wall-clock period) or **lockstep**, where
+each valid setpoint advances the physics one control period and ODOMETRY goes out at once on
+the setpoint's link. When no setpoint has come for ``lockstep_wait_s`` of wall time the clock
+runs in real time until they resume, so the offboard-loss failsafe still fires.
+
+Example::
+
+    async with PlantServer(PlantConfig(lockstep=True)) as plant:
+        await plant.wait_closed()
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from dataclasses import dataclass, field, replace
+from typing import Callable
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from plant.autopilot import modes as mode_rules
+from plant.autopilot import params as plant_params
+from plant.autopilot import telemetry
+from plant.autopilot.core import AutopilotCore, Setpoint
+from plant.autopilot.modes import LossAction, Mode, ModeState
+from plant.autopilot.setpoints import (
+    AttitudeSetpoint,
+    InvalidSetpoint,
+    PositionSetpoint,
+    TorqueSetpoint,
+    attitude_setpoint_from_mavlink,
+    torque_setpoint_from_mavlink,
+)
+from plant.link import MavlinkLink, Received, TlogWriter
+from plant.scenario import Scenario, load_scenario, scenario_names
+from plant.simulator import Simulator
+
+__all__ = ["API_DEFAULT", "GCS_DEFAULT", "PlantConfig", "PlantServer", "PlantStats"]
+
+SYSTEM_ID = 1
+COMPONENT_ID = 1
+API_DEFAULT = "udpout:127.0.0.1:14540?bind=0.0.0.0:14580"
+GCS_DEFAULT = "udpout:127.0.0.1:14550?bind=0.0.0.0:18570"
+_HEARTBEAT_PERIOD_S = 1.0
+_REJECT_TEXT_PERIOD_S = 1.0  # wall clock: rejection STATUSTEXTs are for people
+_TAKEOFF_REACHED_M = 0.1
+
+# Default streams [Hz] per link, PX4-like: the API link ("onboard") fast, the GCS link slower.
+_API_RATES = {
+    mavlink.MAVLINK_MSG_ID_ODOMETRY: 50.0,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 50.0,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET: 10.0,
+    mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: 10.0,
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+}
+_GCS_RATES = {
+    mavlink.MAVLINK_MSG_ID_ODOMETRY: 10.0,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 20.0,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10.0,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET: 5.0,
+    mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: 2.0,
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+}
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """How to run the plant (the CLI's options)."""
+
+    api: str | None = API_DEFAULT
+    gcs: str | None = GCS_DEFAULT
+    lockstep: bool = False
+    rate_hz: float = 250.0           # control period = 1 / rate_hz
+    lockstep_wait_s: float = 0.2     # wall time without a setpoint before real time takes over
+    scenario: str | None = None      # catalogue name or a .toml path
+    model: str = "newton-euler"
+    rig: str | None = None           # default: the scenario's rig, else free
+    dt: float = 1e-3
+    disturbances: bool = True
+    tlog: str | None = None
+
+
+@dataclass(frozen=True)
+class PlantStats:
+    """What the plant counted, for tests and the console."""
+
+    rejected_setpoints: int
+    accepted_setpoints: int
+    forwarded: int
+    last_rejection: str
+
+
+@dataclass
+class _Channel:
+    """One link with its own telemetry intervals (SET_MESSAGE_INTERVAL is per link, as in PX4)."""
+
+    name: str
+    link: MavlinkLink
+    intervals: dict[int, float]              # message id → period [s, simulation time]
+    next_due: dict[int, float] = field(default_factory=dict)
+
+
+def _whole(value: float, unused: int = 0) -> int:
+    """A COMMAND_LONG parameter as an integer; NaN (how MAVSDK marks an unused one) is ``unused``."""
+    return int(round(value)) if math.isfinite(value) else unused
+
+
+def _initial_values(config: PlantConfig) -> dict[str, float]:
+    values = plant_params.default_values()
+    names = scenario_names()
+    if config.scenario is not None and config.scenario in names:
+        values["SIM_SCENARIO"] = names.index(config.scenario)
+    values["SIM_MODEL"] = plant_params.MODELS.index(config.model)
+    if config.rig is not None:
+        values["SIM_RIG"] = plant_params.RIGS.index(config.rig)
+    values["SIM_DT"] = config.dt
+    values["SIM_DIST_EN"] = int(config.disturbances)
+    return values
+
+
+class PlantServer:
+    """The emulated autopilot: links, clock, modes, commands, parameters, telemetry.
+
+    Use as an async context manager (it runs in a background task) or ``await serve()``.
+    """
+
+    def __init__(self, config: PlantConfig = PlantConfig(), print_line: Callable[[str], None] | None = None) -> None:
+        if not (math.isfinite(config.rate_hz) and 1.0 <= config.rate_hz <= 1.0 / config.dt):
+            raise ValueError(f"control rate must be 1..{1.0 / config.dt:g} Hz (the physics rate), got {config.rate_hz:g}")
+        self.config = config
+        self._print = print_line or (lambda line: None)
+        self._configured_scenario: Scenario | None = (
+            load_scenario(config.scenario) if config.scenario is not None else None)
+        self.values = _initial_values(config)
+        if config.rig is None and self._configured_scenario is not None:
+            self.values["SIM_RIG"] = plant_params.RIGS.index(self._configured_scenario.rig)
+        self.modes = ModeState()
+        self.core = self._build_core()
+        self.channels: list[_Channel] = []
+        self._offboard_setpoint: AttitudeSetpoint | TorqueSetpoint | None = None
+        self._hold_target: PositionSetpoint | None = None
+        self._setpoint_channel: _Channel | None = None
+        self._last_setpoint_wall = -math.inf
+        self._next_heartbeat = 0.0
+        self._rejected = 0
+        self._accepted = 0
+        self._forwarded = 0
+        self._last_rejection = ""
+        self._last_reject_text_wall = -math.inf
+        self._tlog: TlogWriter | None = None
+        self._task: asyncio.Task[None] | None = None
+        self._stopped = asyncio.Event()
+
+    # ------------------------------------------------------------------ the vehicle
+
+    def _scenario(self) -> Scenario | None:
+        index = int(self.values["SIM_SCENARIO"])
+        return load_scenario(scenario_names()[index]) if index >= 0 else self._configured_scenario
+
+    def _build_core(self) -> AutopilotCore:
+        """A fresh vehicle from the parameters, resting on the ground below its scenario's start."""
+        simulator = Simulator(
+            plant_params.vehicle_params(self.values),
+            scenario=self._scenario(),
+            model=plant_params.MODELS[int(self.values["SIM_MODEL"])],
+            rig=plant_params.RIGS[int(self.values["SIM_RIG"])],
+            dt=float(self.values["SIM_DT"]),
+            disturbances=bool(self.values["SIM_DIST_EN"]),
+        )
+        simulator.reset(on_ground=True)
+        return AutopilotCore(simulator, control_period=1.0 / self.config.rate_hz,
+                             gains=plant_params.attitude_gains(self.values))
+
+    @property
+    def stats(self) -> PlantStats:
+        return PlantStats(self._rejected, self._accepted, self._forwarded, self._last_rejection)
+
+    @property
+    def api_link(self) -> MavlinkLink | None:
+        return next((c.link for c in self.channels if c.name == "api"), None)
+
+    @property
+    def gcs_link(self) -> MavlinkLink | None:
+        return next((c.link for c in self.channels if c.name == "gcs"), None)
+
+    # ------------------------------------------------------------------ lifecycle
+
+    async def open(self) -> None:
+        """Open the links (raises LinkUrlError for a bad or busy address)."""
+        if self.config.tlog is not None:
+            self._tlog = TlogWriter(self.config.tlog)
+        for name, url, rates in (("api", self.config.api, _API_RATES), ("gcs", self.config.gcs, _GCS_RATES)):
+            if url is None:
+                continue
+            link = await MavlinkLink.open(url, system=SYSTEM_ID, component=COMPONENT_ID, tlog=self._tlog)
+            self.channels.append(_Channel(name, link, {k: 1.0 / hz for k, hz in rates.items()}))
+
+    async def serve(self) -> None:
+        """Run until cancelled: receive on every link and keep the clock."""
+        if not self.channels:
+            await self.open()
+        try:
+            async with asyncio.TaskGroup() as group:
+                for channel in self.channels:
+                    group.create_task(self._receive(channel), name=f"plant-rx-{channel.name}")
+                group.create_task(self._clock(), name="plant-clock")
+        finally:
+            for channel in self.channels:
+                await channel.link.close()
+            if self._tlog is not None:
+                self._tlog.close()
+            self._stopped.set()
+
+    async def __aenter__(self) -> PlantServer:
+        await self.open()
+        self._task = asyncio.get_running_loop().create_task(self.serve(), name="plant")
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
+
+    async def close(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            try:
+                await self._task
+            except asyncio.CancelledError:
+                pass
+
+    async def wait_closed(self) -> None:
+        await self._stopped.wait()
+
+    # ------------------------------------------------------------------ clock
+
+    async def _clock(self) -> None:
+        loop = asyncio.get_running_loop()
+        period = self.core.control_period
+        next_tick = loop.time()
+        while True:
+            next_tick += period
+            delay = next_tick - loop.time()
+            if delay < -5 * period:  # fell behind (a slow machine): carry on, do not burst
+                next_tick = loop.time()
+                delay = 0.0
+            await asyncio.sleep(max(delay, 0.0))
+            if self.config.lockstep and loop.time() - self._last_setpoint_wall < self.config.lockstep_wait_s:
+                continue  # the setpoints are the clock
+            self._advance()
+
+    def _physics_setpoint(self) -> Setpoint | None:
+        if not self.modes.armed:
+            return None
+        if self.modes.mode is Mode.OFFBOARD:
+            return self._offboard_setpoint
+        return self._hold_target
+
+    def _advance(self) -> None:
+        """One control period of physics, then modes and telemetry at the new simulation time."""
+        state = self.core.step(self._physics_setpoint())
+        self._update_modes(state.t)
+        self._send_telemetry(state.t)
+
+    # ------------------------------------------------------------------ modes
+
+    def _enter_mode(self, mode: Mode) -> None:
+        """Where the autopilot's own modes fly to, fixed when the mode is entered."""
+        state = self.core.state
+        yaw = float(state.euler[2])
+        position = tuple(float(v) for v in state.position)
+        if mode is Mode.AUTO_TAKEOFF:
+            target = (position[0], position[1], position[2] + float(self.values["MIS_TAKEOFF_ALT"]))
+            self._hold_target = PositionSetpoint(target, yaw)  # type: ignore[arg-type]
+        elif mode is Mode.AUTO_LAND:
+            self._hold_target = PositionSetpoint(position, yaw, -float(self.values["MPC_LAND_SPEED"]))  # type: ignore[arg-type]
+        elif mode in (Mode.POSCTL, Mode.AUTO_LOITER):
+            self._hold_target = PositionSetpoint(position, yaw)  # type: ignore[arg-type]
+
+    def _set_modes(self, new: ModeState) -> None:
+        old = self.modes
+        self.modes = new
+        if new.armed != old.armed:
+            self.core.set_armed(new.armed)
+        if new.mode is not old.mode or (new.armed and not old.armed):
+            self._enter_mode(new.mode)
+
+    def _update_modes(self, now: float) -> None:
+        loss_action = LossAction(int(self.values["COM_OBL_RC_ACT"]))
+        new, text = mode_rules.on_tick(self.modes, now, float(self.values["COM_OF_LOSS_T"]), loss_action)
+        self._set_modes(new)
+        if text:
+            self._statustext(mavlink.MAV_SEVERITY_CRITICAL, text)
+        state = self.core.state
+        if state.landed:
+            new, text = mode_rules.on_landed(self.modes)
+            self._set_modes(new)
+            if text:
+                self._statustext(mavlink.MAV_SEVERITY_INFO, text)
+        if (self.modes.mode is Mode.AUTO_TAKEOFF and self._hold_target is not None
+                and state.position[2] >= self._hold_target.position_nwu[2] - _TAKEOFF_REACHED_M):
+            self._set_modes(replace(self.modes, mode=Mode.AUTO_LOITER))
+            self._statustext(mavlink.MAV_SEVERITY_INFO, "Takeoff complete, holding")
+
+    # ------------------------------------------------------------------ sending
+
+    def _snapshot(self) -> telemetry.Snapshot:
+        stats = [c.link.stats for c in self.channels]
+        return telemetry.Snapshot(
+            state=self.core.state, inner=self.core.status, modes=self.modes,
+            rejected_setpoints=self._rejected,
+            saturated_steps=self.core.simulator.saturation.saturated_steps,
+            rx_bad_bytes=sum(s.rx_bad_bytes for s in stats),
+            rx_dropped=sum(s.rx_dropped for s in stats),
+        )
+
+    def _send_telemetry(self, now: float) -> None:
+        snapshot: telemetry.Snapshot | None = None
+        if now >= self._next_heartbeat:
+            self._next_heartbeat = max(self._next_heartbeat + _HEARTBEAT_PERIOD_S, now)
+            for channel in self.channels:
+                channel.link.send(telemetry.heartbeat(channel.link.mav, self.modes))
+        for channel in self.channels:
+            every_step = self.config.lockstep and (
+                channel is self._setpoint_channel or (self._setpoint_channel is None and channel.name == "api"))
+            for message_id, interval in channel.intervals.items():
+                due = channel.next_due.get(message_id, 0.0)
+                odometry_now = every_step and message_id == mavlink.MAVLINK_MSG_ID_ODOMETRY
+                if not odometry_now and (interval <= 0.0 or now + 1e-9 < due):
+                    continue
+                if not odometry_now:
+                    channel.next_due[message_id] = due + interval if due + interval > now else now + interval
+                snapshot = snapshot or self._snapshot()
+                channel.link.send(telemetry.ENCODERS[message_id](channel.link.mav, snapshot))
+
+    def _statustext(self, severity: int, text: str) -> None:
+        self._print(text)
+        for channel in self.channels:
+            channel.link.send(telemetry.statustext(channel.link.mav, severity, text))
+
+    def _reply(self, channel: _Channel, msg: mavlink.MAVLink_message) -> None:
+        channel.link.send(msg)
+
+    # ------------------------------------------------------------------ receiving
+
+    async def _receive(self, channel: _Channel) -> None:
+        async for rx in channel.link.messages():
+            self._on_message(channel, rx)
+
+    def _on_message(self, channel: _Channel, rx: Received) -> None:
+        msg = rx.msg
+        if isinstance(msg, mavlink.MAVLink_unknown):
+            self._forward(channel, rx)
+            return
+        if msg.get_srcSystem() == SYSTEM_ID and msg.get_srcComponent() == COMPONENT_ID:
+            return  # our own frame come back round
+        target_system = getattr(msg, "target_system", None)
+        target_component = getattr(msg, "target_component", None)
+        # PX4's rule: forward unless addressed to this autopilot alone.
+        if not (target_system == SYSTEM_ID and target_component in (COMPONENT_ID, None)):
+            self._forward(channel, rx)
+        kind = msg.get_type()
+        if kind in ("SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET"):
+            self._on_setpoint(channel, msg)  # a wrong target is counted as a rejection there
+            return
+        if target_system not in (None, 0, SYSTEM_ID) or target_component not in (None, 0, COMPONENT_ID):
+            return
+        handler = self._HANDLERS.get(kind)
+        if handler is None:
+            return
+        try:
+            handler(self, channel, msg)
+        except Exception as exc:  # noqa: BLE001 - one bad request must not take the vehicle down
+            self._statustext(mavlink.MAV_SEVERITY_ERROR, f"Internal error on {kind}: {exc!r}")
+            if kind in ("COMMAND_LONG", "COMMAND_INT"):
+                self._ack(channel, msg, mavlink.MAV_RESULT_FAILED)
+
+    def _forward(self, source: _Channel, rx: Received) -> None:
+        for channel in self.channels:
+            if channel is not source:
+                channel.link.send_raw(rx.raw)
+                self._forwarded += 1
+
+    # ------------------------------------------------------------------ setpoints
+
+    def _on_setpoint(self, channel: _Channel, msg: mavlink.MAVLink_message) -> None:
+        try:
+            if msg.get_type() == "SET_ATTITUDE_TARGET":
+                previous = self._offboard_setpoint if isinstance(self._offboard_setpoint, AttitudeSetpoint) else None
+                setpoint: AttitudeSetpoint | TorqueSetpoint = attitude_setpoint_from_mavlink(
+                    msg, SYSTEM_ID, COMPONENT_ID, previous)
+            else:
+                setpoint = torque_setpoint_from_mavlink(msg, SYSTEM_ID, COMPONENT_ID)
+        except InvalidSetpoint as why:
+            self._reject(str(why))
+            return
+        self._accepted += 1
+        self._offboard_setpoint = setpoint
+        self._setpoint_channel = channel
+        self._last_setpoint_wall = time.monotonic()
+        self.modes = mode_rules.on_setpoint(self.modes, self.core.state.t)
+        if self.config.lockstep:
+            self._advance()
+
+    def _reject(self, reason: str) -> None:
+        self._rejected += 1
+        self._last_rejection = reason
+        wall = time.monotonic()
+        if wall - self._last_reject_text_wall >= _REJECT_TEXT_PERIOD_S:
+            self._last_reject_text_wall = wall
+            self._statustext(mavlink.MAV_SEVERITY_WARNING, f"Setpoint rejected ({self._rejected}): {reason}")
+
+    # ------------------------------------------------------------------ commands
+
+    def _ack(self, channel: _Channel, msg: mavlink.MAVLink_message, result: int) -> None:
+        self._reply(channel, channel.link.mav.command_ack_encode(
+            msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+
+    def _on_command(self, channel: _Channel, msg: mavlink.MAVLink_message) -> None:
+        result = self._command_result(channel, msg)
+        self._ack(channel, msg, result)
+        if msg.command in (mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES) \
+                and result == mavlink.MAV_RESULT_ACCEPTED:
+            self._send_requested(channel, _whole(msg.param1, -1) if msg.command == mavlink.MAV_CMD_REQUEST_MESSAGE
+                                 else mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+
+    def _outcome(self, new: ModeState, outcome: mode_rules.Outcome, refused: int) -> int:
+        if outcome.text:
+            self._statustext(mavlink.MAV_SEVERITY_INFO if outcome.accepted else mavlink.MAV_SEVERITY_WARNING,
+                             outcome.text)
+        if not outcome.accepted:
+            return refused
+        self._set_modes(new)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _request_mode(self, mode: Mode | None) -> int:
+        if mode is None:
+            return mavlink.MAV_RESULT_DENIED  # a mode the plant does not fly
+        new, outcome = mode_rules.request_mode(self.modes, mode, self.core.state.t)
+        return self._outcome(new, outcome, mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
+
+    def _command_result(self, channel: _Channel, msg: mavlink.MAVLink_message) -> int:
+        command = msg.command
+        now = self.core.state.t
+        if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            new, outcome = mode_rules.request_arm(
+                self.modes, _whole(msg.param1) == 1, _whole(msg.param2) == mode_rules.FORCE_DISARM_MAGIC,
+                self.core.state.landed, now)
+            return self._outcome(new, outcome, mavlink.MAV_RESULT_DENIED)
+        if command == mavlink.MAV_CMD_DO_SET_MODE:
+            if not _whole(msg.param1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                return mavlink.MAV_RESULT_DENIED
+            main, sub = _whole(msg.param2) & 0xFF, _whole(msg.param3) & 0xFF
+            return self._request_mode(mode_rules.decode_custom_mode((main << 16) | (sub << 24)))
+        if command == mavlink.MAV_CMD_NAV_TAKEOFF:
+            if not self.core.state.landed:
+                return mavlink.MAV_RESULT_DENIED
+            return self._request_mode(Mode.AUTO_TAKEOFF)
+        if command == mavlink.MAV_CMD_NAV_LAND:
+            if not self.modes.armed:
+                return mavlink.MAV_RESULT_DENIED
+            return self._request_mode(Mode.AUTO_LAND)
+        if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self._set_interval(channel, _whole(msg.param1, -1), msg.param2)
+        if command == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            wanted = _whole(msg.param1, -1)
+            known = wanted in telemetry.ENCODERS or wanted in (
+                mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, mavlink.MAVLINK_MSG_ID_HEARTBEAT)
+            return mavlink.MAV_RESULT_ACCEPTED if known else mavlink.MAV_RESULT_DENIED
+        if command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            return mavlink.MAV_RESULT_ACCEPTED
+        if command == mavlink.MAV_CMD_USER_1:
+            return self._start_scenario(msg.param1)
+        return mavlink.MAV_RESULT_UNSUPPORTED
+
+    def _set_interval(self, channel: _Channel, message_id: int, interval_us: float) -> int:
+        if message_id not in telemetry.ENCODERS or not math.isfinite(interval_us):
+            return mavlink.MAV_RESULT_DENIED
+        if interval_us == 0:
+            defaults = _API_RATES if channel.name == "api" else _GCS_RATES
+            channel.intervals[message_id] = 1.0 / defaults[message_id]
+        elif interval_us < 0:
+            channel.intervals[message_id] = 0.0  # −1: stop the stream
+        else:
+            channel.intervals[message_id] = interval_us * 1e-6
+        channel.next_due[message_id] = self.core.state.t
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _send_requested(self, channel: _Channel, message_id: int) -> None:
+        mav = channel.link.mav
+        if message_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            self._reply(channel, telemetry.autopilot_version(mav))
+        elif message_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+            self._reply(channel, telemetry.heartbeat(mav, self.modes))
+        else:
+            self._reply(channel, telemetry.ENCODERS[message_id](mav, self._snapshot()))
+
+    def _start_scenario(self, index_value: float) -> int:
+        """MAV_CMD_USER_1: scenario time 0 is now; param1 the catalogue index (−1: keep)."""
+        names = scenario_names()
+        index = _whole(index_value, -2)
+        if not -1 <= index < len(names):
+            self._statustext(mavlink.MAV_SEVERITY_WARNING, f"Scenario index {index_value:g} is not in 0..{len(names) - 1}")
+            return mavlink.MAV_RESULT_DENIED
+        simulator = self.core.simulator
+        if index >= 0 and (simulator.scenario is None or simulator.scenario.name != names[index]):
+            scenario = load_scenario(names[index])
+            if scenario.rig != simulator.rig:
+                self._statustext(mavlink.MAV_SEVERITY_WARNING,
+                                 f"Scenario {scenario.name} needs the {scenario.rig} rig")
+                return mavlink.MAV_RESULT_DENIED
+            simulator.scenario = scenario
+            self.values["SIM_SCENARIO"] = index
+        simulator.start_scenario()
+        name = simulator.scenario.name if simulator.scenario is not None else "none"
+        self._statustext(mavlink.MAV_SEVERITY_INFO, f"Scenario {name}: time 0")
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _on_set_mode(self, channel: _Channel, msg: mavlink.MAVLink_message) -> None:
+        if msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            self._request_mode(mode_rules.decode_custom_mode(msg.custom_mode))
+
+    def _on_timesync(self, channel: _Channel, msg: mavlink.MAVLink_message) -> None:
+        if msg.tc1 == 0:  # a request: answer with our (simulation) clock in ns
+            self._reply(channel, channel.link.mav.timesync_encode(int(self.core.state.t * 1e9), msg.ts1))
+
+    # ------------------------------------------------------------------ parameters
+
+    def _param_value(self, channel: _Channel, index: int) -> None:
+        spec = plant_params.PARAMETERS[index]
+        self._reply(channel, channel.link.mav.param_value_encode(
+            spec.name.encode(), plant_params.encode_param_value(spec, self.values[spec.name]),
+            spec.mav_type, len(plant_params.PARAMETERS), index))
+
+    def _param_error(self, channel: _Channel, msg: mavlink.MAVLink_message, name: str, index: int, error: int) -> None:
+        self._reply(channel, channel.link.mav.param_error_encode(
+            msg.get_srcSystem(), msg.get_srcComponent(), name.encode()[:16], index, error))
+
+    @staticmethod
+    def _param_name(raw: bytes | str) -> str:
+        return (raw.decode("utf-8", "replace") if isinstance(raw, bytes) else raw).rstrip("\x00")
+
+    def _on_param_request_list(self, channel: _Channel, msg: mavlink.MAVLink_message) -> None:
+        for index in range(len(plant_params.PARAMETERS)):
+            self._param_value(channel, index)
+
+    def _on_param_request_read(self, channel: _Channel, msg: mavlink.MAVLink_message) -> None:
+        names = [spec.name for spec in plant_params.PARAMETERS]
+        name = self._param_name(msg.param_id)
+        if 0 <= msg.param_index < len(names):
+            self._param_value(channel, msg.param_index)
+        elif msg.param_index < 0 and name in names:
+            self._param_value(channel, names.index(name))
+        else:
+            self._param_error(channel, msg, name, msg.param_index, mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST)
+
+    def _on_param_set(self, channel: _Channel, msg: mavlink.MAVLink_message) -> None:
+        names = [spec.name for spec in plant_params.PARAMETERS]
+        name = self._param_name(msg.param_id)
+        if name not in names:
+            self._param_error(channel, msg, name, -1, mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST)
+            self._statustext(mavlink.MAV_SEVERITY_WARNING, f"Unknown parameter {name}")
+            return
+        index = names.index(name)
+        spec = plant_params.PARAMETERS[index]
+        try:
+            if spec.applies == "rebuild" and self.modes.armed:
+                raise plant_params.ParamError(f"{name} can only be changed while disarmed")
+            new_values = plant_params.set_value(self.values, name, msg.param_value)
+            if spec.applies == "rebuild":
+                self._rebuild(new_values)
+        except ValueError as why:  # ParamError, or a vehicle the physics refuses
+            error = (mavlink.MAV_PARAM_ERROR_PERMISSION_DENIED if self.modes.armed and spec.applies == "rebuild"
+                     else mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE)
+            self._param_value(channel, index)
+            self._param_error(channel, msg, name, index, error)
+            self._statustext(mavlink.MAV_SEVERITY_WARNING, str(why))
+            return
+        self.values = new_values
+        self._apply_live(spec.name)
+        self._param_value(channel, index)
+
+    def _rebuild(self, new_values: dict[str, float]) -> None:
+        old = self.values
+        self.values = new_values
+        try:
+            self.core = self._build_core()
+        except ValueError:
+            self.values = old
+            raise
+
+    def _apply_live(self, name: str) -> None:
+        if name == "SIM_DIST_EN":
+            self.core.simulator.disturbances = bool(self.values[name])
+        elif name.startswith("MC_"):
+            self.core.gains = plant_params.attitude_gains(self.values)
+
+    _HANDLERS: dict[str, Callable[[PlantServer, _Channel, mavlink.MAVLink_message], None]] = {
+        "COMMAND_LONG": _on_command,
+        "COMMAND_INT": _on_command,
+        "SET_MODE": _on_set_mode,
+        "TIMESYNC": _on_timesync,
+        "PARAM_REQUEST_LIST": _on_param_request_list,
+        "PARAM_REQUEST_READ": _on_param_request_read,
+        "PARAM_SET": _on_param_set,
+    }

@@ -1,0 +1,206 @@
+"""Offboard setpoints: what the autopilot core accepts, and their validation at the MAVLink boundary.
+
+Three kinds of setpoint drive :class:`plant.autopilot.core.AutopilotCore`:
+
+- :class:`AttitudeSetpoint` — **attitude mode** (SET_ATTITUDE_TARGET, #82), tracked by the
+  inner attitude/rate loop;
+- :class:`TorqueSetpoint` — **torque mode** (SET_ACTUATOR_CONTROL_TARGET, #139, group 0),
+  straight to the mixer;
+- :class:`PositionSetpoint` — the autopilot's own position hold / takeoff / land.
+
+Inside, everything is in the project's frames (NWU world, FLU body); the ``*_from_mavlink``
+functions are the only place where MAVLink's NED/FRD values come in, converted by
+:mod:`plant.frames`. The shell guards, the core trusts: an invalid setpoint raises
+:class:`InvalidSetpoint` here and never reaches the physics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, Sequence
+
+import numpy as np
+
+from plant import frames
+
+__all__ = [
+    "ATTITUDE_IGNORE",
+    "AttitudeSetpoint",
+    "InvalidSetpoint",
+    "PositionSetpoint",
+    "QUATERNION_TOLERANCE",
+    "RATE_IGNORE",
+    "THROTTLE_IGNORE",
+    "TorqueSetpoint",
+    "attitude_setpoint_from_mavlink",
+    "torque_setpoint_from_mavlink",
+]
+
+RATE_IGNORE = (1, 2, 4)  # ATTITUDE_TARGET_TYPEMASK_BODY_{ROLL,PITCH,YAW}_RATE_IGNORE
+THROTTLE_IGNORE = 64
+ATTITUDE_IGNORE = 128
+QUATERNION_TOLERANCE = 1e-3  # |‖q‖ − 1| above this is a broken sender, not rounding
+
+
+class InvalidSetpoint(ValueError):
+    """A setpoint that must not reach the physics; the message says why (it goes to STATUSTEXT)."""
+
+
+@dataclass(frozen=True)
+class AttitudeSetpoint:
+    """Attitude mode: desired attitude, normalised thrust, body-rate feed-forward.
+
+    Attributes
+    ----------
+    q_nwu_flu
+        Desired attitude, unit quaternion (w, x, y, z) body FLU → world NWU.
+    thrust_norm
+        Collective thrust U_z / U_z,max in [0, 1].
+    body_rates_ff
+        Body rates (p, q, r) FLU [rad/s]: a feed-forward added to the attitude loop's output,
+        or, when ``rates_only``, the rate setpoint itself.
+    rates_only
+        The attitude is ignored (type_mask bit 128): the rate loop tracks ``body_rates_ff``.
+    """
+
+    q_nwu_flu: tuple[float, float, float, float]
+    thrust_norm: float
+    body_rates_ff: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rates_only: bool = False
+
+
+@dataclass(frozen=True)
+class TorqueSetpoint:
+    """Torque mode: body torques normalised by the vehicle's maximum torques, and thrust.
+
+    Attributes
+    ----------
+    torque_norm
+        (τx, τy, τz) FLU divided by ``VehicleParams.torque_max``, each in [−1, 1].
+    thrust_norm
+        Collective thrust U_z / U_z,max in [0, 1].
+    """
+
+    torque_norm: tuple[float, float, float]
+    thrust_norm: float
+
+
+@dataclass(frozen=True)
+class PositionSetpoint:
+    """The autopilot's own position control: hold a point, or move vertically at a speed.
+
+    Attributes
+    ----------
+    position_nwu
+        Point to hold [m]; with ``vertical_speed`` set only its x, y are held.
+    yaw
+        Heading to hold [rad] (NWU, ψ).
+    vertical_speed
+        Climb (+) or descent (−) rate [m/s] instead of holding the height, or None.
+    """
+
+    position_nwu: tuple[float, float, float]
+    yaw: float
+    vertical_speed: float | None = None
+
+
+class _AttitudeTargetFields(Protocol):
+    target_system: int
+    target_component: int
+    type_mask: int
+    q: Sequence[float]
+    body_roll_rate: float
+    body_pitch_rate: float
+    body_yaw_rate: float
+    thrust: float
+
+
+class _ActuatorControlFields(Protocol):
+    target_system: int
+    target_component: int
+    group_mlx: int
+    controls: Sequence[float]
+
+
+def _check_target(msg: _AttitudeTargetFields | _ActuatorControlFields, system: int, component: int) -> None:
+    if msg.target_system != system or msg.target_component not in (component, 0):
+        raise InvalidSetpoint(
+            f"setpoint for {msg.target_system}/{msg.target_component}, this is {system}/{component}")
+
+
+def _finite(values: Sequence[float], what: str) -> np.ndarray:
+    array = np.asarray(values, dtype=float)
+    if not np.all(np.isfinite(array)):
+        raise InvalidSetpoint(f"{what} is not finite: {array.tolist()}")
+    return array
+
+
+def attitude_setpoint_from_mavlink(
+    msg: _AttitudeTargetFields,
+    system: int,
+    component: int,
+    previous: AttitudeSetpoint | None,
+) -> AttitudeSetpoint:
+    """Validate and convert a SET_ATTITUDE_TARGET into an :class:`AttitudeSetpoint`.
+
+    ``previous`` supplies what type_mask says to ignore (attitude, thrust); with none, the
+    attitude falls back to level and the thrust to 0. Ignored rates are zero.
+
+    Raises
+    ------
+    InvalidSetpoint
+        Wrong target, a NaN/Inf, a quaternion off unit length by > 1e-3, thrust outside [0, 1],
+        or everything ignored.
+    """
+    _check_target(msg, system, component)
+    mask = int(msg.type_mask)
+    rates_frd = _finite((msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate), "body rate")
+    rates_frd = np.where([bool(mask & bit) for bit in RATE_IGNORE], 0.0, rates_frd)
+    rates_only = bool(mask & ATTITUDE_IGNORE)
+    if rates_only and all(mask & bit for bit in RATE_IGNORE):
+        raise InvalidSetpoint("type_mask ignores both the attitude and every body rate")
+    if mask & THROTTLE_IGNORE:
+        thrust = previous.thrust_norm if previous is not None else 0.0
+    else:
+        thrust = float(_finite((msg.thrust,), "thrust")[0])
+        if not 0.0 <= thrust <= 1.0:
+            raise InvalidSetpoint(f"thrust {thrust:g} outside 0..1")
+    if rates_only:
+        q = previous.q_nwu_flu if previous is not None else (1.0, 0.0, 0.0, 0.0)
+    else:
+        q_ned_frd = _finite(msg.q, "quaternion")
+        norm = float(np.linalg.norm(q_ned_frd))
+        if abs(norm - 1.0) > QUATERNION_TOLERANCE:
+            raise InvalidSetpoint(f"quaternion norm {norm:.4g} is not 1")
+        q = tuple(float(v) for v in frames.quat_normalize(frames.quat_ned_frd_to_nwu_flu(q_ned_frd)))
+    rates_flu = frames.frd_to_flu(rates_frd)
+    return AttitudeSetpoint(
+        q_nwu_flu=q,  # type: ignore[arg-type]
+        thrust_norm=thrust,
+        body_rates_ff=tuple(float(v) for v in rates_flu),  # type: ignore[arg-type]
+        rates_only=rates_only,
+    )
+
+
+def torque_setpoint_from_mavlink(msg: _ActuatorControlFields, system: int, component: int) -> TorqueSetpoint:
+    """Validate and convert a SET_ACTUATOR_CONTROL_TARGET (group 0) into a :class:`TorqueSetpoint`.
+
+    controls[0..2] are roll, pitch, yaw torques (FRD) in −1..1, controls[3] thrust in 0..1;
+    controls[4..7] must be finite and are unused.
+
+    Raises
+    ------
+    InvalidSetpoint
+        Wrong target or group, a NaN/Inf, or a value out of range.
+    """
+    _check_target(msg, system, component)
+    if msg.group_mlx != 0:
+        raise InvalidSetpoint(f"actuator control group {msg.group_mlx} is not supported (only 0)")
+    controls = _finite(msg.controls, "actuator control")
+    torque_frd, thrust = controls[:3], float(controls[3])
+    if np.any(np.abs(torque_frd) > 1.0):
+        raise InvalidSetpoint(f"normalised torque {torque_frd.tolist()} outside -1..1")
+    if not 0.0 <= thrust <= 1.0:
+        raise InvalidSetpoint(f"thrust {thrust:g} outside 0..1")
+    torque_flu = frames.frd_to_flu(torque_frd)
+    return TorqueSetpoint(torque_norm=tuple(float(v) for v in torque_flu), thrust_norm=thrust)  # type: ignore[arg-type]

@@ -1,0 +1,149 @@
+"""The autopilot's telemetry: one encoder per MAVLink message, from a snapshot of the vehicle.
+
+Every encoder converts the project's NWU/FLU values to MAVLink's NED/FRD through
+:mod:`plant.frames` and stamps simulation time. ODOMETRY follows PX4: pose in
+MAV_FRAME_LOCAL_NED, velocity and body rates in MAV_FRAME_BODY_FRD (its ``child_frame_id``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from plant import frames
+from plant.autopilot.core import InnerLoopStatus
+from plant.autopilot.modes import Mode, ModeState, custom_mode
+from plant.simulator import PlantState
+
+__all__ = ["ENCODERS", "Snapshot", "autopilot_version", "heartbeat", "statustext"]
+
+_UNKNOWN_COVARIANCE = [float("nan")] + [0.0] * 20
+_SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+            | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+            | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+            | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+            | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+_PX4_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # 1.15.0 release, PX4's packing
+_STATUSTEXT_LENGTH = 50
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """What telemetry reports: the vehicle after a control period, the loops, the modes, counters."""
+
+    state: PlantState
+    inner: InnerLoopStatus
+    modes: ModeState
+    rejected_setpoints: int
+    saturated_steps: int
+    rx_bad_bytes: int
+    rx_dropped: int
+
+
+def _ms(t: float) -> int:
+    return int(round(t * 1e3))
+
+
+def _us(t: float) -> int:
+    return int(round(t * 1e6))
+
+
+def _landed_state(snapshot: Snapshot) -> int:
+    if snapshot.state.landed:
+        return mavlink.MAV_LANDED_STATE_ON_GROUND
+    if snapshot.modes.mode is Mode.AUTO_TAKEOFF:
+        return mavlink.MAV_LANDED_STATE_TAKEOFF
+    if snapshot.modes.mode is Mode.AUTO_LAND:
+        return mavlink.MAV_LANDED_STATE_LANDING
+    return mavlink.MAV_LANDED_STATE_IN_AIR
+
+
+def heartbeat(mav: mavlink.MAVLink, modes: ModeState) -> mavlink.MAVLink_message:
+    base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if modes.armed else 0)
+    return mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base,
+                                custom_mode(modes.mode), int(modes.system_status))
+
+
+def statustext(mav: mavlink.MAVLink, severity: int, text: str) -> mavlink.MAVLink_message:
+    return mav.statustext_encode(severity, text.encode("utf-8")[:_STATUSTEXT_LENGTH])
+
+
+def autopilot_version(mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
+    capabilities = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+    return mav.autopilot_version_encode(capabilities, _PX4_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+                                        0, 0, 1)
+
+
+def _odometry(mav: mavlink.MAVLink, s: Snapshot) -> mavlink.MAVLink_message:
+    state = s.state
+    position = frames.nwu_to_ned(state.position)
+    q = frames.quat_nwu_flu_to_ned_frd(state.quaternion)
+    # child_frame_id BODY_FRD: the velocity is given in the body frame, as PX4 sends it.
+    velocity_frd = frames.flu_to_frd(frames.quat_to_rotation(state.quaternion).T @ state.velocity)
+    rates = frames.flu_to_frd(state.body_rates)
+    return mav.odometry_encode(
+        _us(state.t), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+        *position.tolist(), q.tolist(), *velocity_frd.tolist(), *rates.tolist(),
+        _UNKNOWN_COVARIANCE, _UNKNOWN_COVARIANCE, 0, mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100)
+
+
+def _attitude(mav: mavlink.MAVLink, s: Snapshot) -> mavlink.MAVLink_message:
+    euler = frames.euler_nwu_to_ned(s.state.euler)
+    rates = frames.flu_to_frd(s.state.body_rates)
+    return mav.attitude_encode(_ms(s.state.t), *euler.tolist(), *rates.tolist())
+
+
+def _attitude_quaternion(mav: mavlink.MAVLink, s: Snapshot) -> mavlink.MAVLink_message:
+    q = frames.quat_nwu_flu_to_ned_frd(s.state.quaternion)
+    rates = frames.flu_to_frd(s.state.body_rates)
+    return mav.attitude_quaternion_encode(_ms(s.state.t), *q.tolist(), *rates.tolist())
+
+
+def _local_position(mav: mavlink.MAVLink, s: Snapshot) -> mavlink.MAVLink_message:
+    return mav.local_position_ned_encode(_ms(s.state.t), *frames.nwu_to_ned(s.state.position).tolist(),
+                                         *frames.nwu_to_ned(s.state.velocity).tolist())
+
+
+def _attitude_target(mav: mavlink.MAVLink, s: Snapshot) -> mavlink.MAVLink_message:
+    q = frames.quat_nwu_flu_to_ned_frd(s.inner.q_target_nwu_flu)
+    rates = frames.flu_to_frd(s.inner.rate_setpoint)
+    return mav.attitude_target_encode(_ms(s.state.t), 0, q.tolist(), *rates.tolist(), s.inner.thrust_norm)
+
+
+def _actuator_output(mav: mavlink.MAVLink, s: Snapshot) -> mavlink.MAVLink_message:
+    speeds = np.zeros(32)
+    speeds[:4] = s.state.rotor_speeds
+    return mav.actuator_output_status_encode(_us(s.state.t), 0b1111, speeds.tolist())
+
+
+def _sys_status(mav: mavlink.MAVLink, s: Snapshot) -> mavlink.MAVLink_message:
+    cap = 65535
+    # errors_count1..3 are "autopilot-specific": rejected setpoints, saturated physics steps,
+    # received frames dropped because the plant fell behind.
+    return mav.sys_status_encode(
+        _SENSORS, _SENSORS, _SENSORS, 0, 65535, -1, -1, 0, min(s.rx_bad_bytes, cap),
+        min(s.rejected_setpoints, cap), min(s.saturated_steps, cap), min(s.rx_dropped, cap), 0)
+
+
+def _extended_sys_state(mav: mavlink.MAVLink, s: Snapshot) -> mavlink.MAVLink_message:
+    return mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, _landed_state(s))
+
+
+ENCODERS: dict[int, Callable[[mavlink.MAVLink, Snapshot], mavlink.MAVLink_message]] = {
+    mavlink.MAVLINK_MSG_ID_ODOMETRY: _odometry,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: _attitude,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: _attitude_quaternion,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: _local_position,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET: _attitude_target,
+    mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: _actuator_output,
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: _sys_status,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: _extended_sys_state,
+}
+"""Telemetry the plant streams, by message id (the ids SET_MESSAGE_INTERVAL accepts)."""

@@ -1,0 +1,155 @@
+"""``fcplant``: the simulated quadrotor behind its PX4-like autopilot, on the PX4 SITL ports.
+
+With no arguments it runs in real time, sending to 127.0.0.1:14540 (offboard API) and
+127.0.0.1:14550 (ground station), like ``make px4_sitl``. ``--lockstep`` makes the physics
+advance one control period per setpoint, for deterministic runs as fast as both sides go.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import sys
+from typing import NoReturn, Sequence
+
+from plant.autopilot import params as plant_params
+from plant.autopilot.server import PlantConfig, PlantServer
+from plant.link import LinkUrlError, parse_url
+from plant.scenario import ScenarioError, scenario_names
+
+__all__ = ["build_parser", "config_from_args", "main"]
+
+_EPILOG = """\
+ports (PX4 SITL): the API link sends to 127.0.0.1:14540 from local port 14580, the GCS link
+sends to 127.0.0.1:14550 from local port 18570; each also answers whoever writes to it.
+--api/--gcs also take a full link URL (udpin:HOST:PORT, udpout:HOST:PORT[?bind=HOST:PORT],
+tcp:HOST:PORT). Scenarios: {names}, or a path to a .toml file.
+"""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a bad option in one line (exit 2), without the usage block."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="fcplant",
+        description="Simulated quadrotor (thesis model) behind a PX4-like autopilot, over MAVLink 2.",
+        epilog=_EPILOG.format(names=", ".join(scenario_names())),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    links = parser.add_argument_group("links")
+    links.add_argument("--api", metavar="HOST:PORT", default="127.0.0.1:14540",
+                       help="where the offboard API link sends (default %(default)s)")
+    links.add_argument("--api-bind", metavar="HOST:PORT", default="0.0.0.0:14580",
+                       help="local address of the API link (default %(default)s; port 0: any)")
+    links.add_argument("--gcs", metavar="HOST:PORT", default="127.0.0.1:14550",
+                       help="where the ground-station link sends (default %(default)s)")
+    links.add_argument("--gcs-bind", metavar="HOST:PORT", default="0.0.0.0:18570",
+                       help="local address of the GCS link (default %(default)s; port 0: any)")
+    links.add_argument("--no-gcs", action="store_true", help="run without the GCS link")
+    links.add_argument("--tlog", metavar="FILE", help="record every frame sent and received to a .tlog")
+    clock = parser.add_argument_group("clock")
+    clock.add_argument("--lockstep", action="store_true",
+                       help="advance the physics one control period per setpoint received (deterministic)")
+    clock.add_argument("--rate", metavar="HZ", type=float, default=250.0,
+                       help="control rate: one control period = 1/HZ (default %(default)g)")
+    clock.add_argument("--lockstep-wait", metavar="S", type=float, default=0.2,
+                       help="wall time without setpoints after which lockstep falls back to real time "
+                            "(default %(default)g)")
+    physics = parser.add_argument_group("vehicle")
+    physics.add_argument("--scenario", metavar="NAME|FILE",
+                         help="the world to simulate (disturbances, changes) from MAV_CMD_USER_1 on")
+    physics.add_argument("--model", choices=plant_params.MODELS, default="newton-euler",
+                         help="dynamics model (default %(default)s)")
+    physics.add_argument("--rig", choices=plant_params.RIGS,
+                         help="free flight or the attitude gimbal (default: the scenario's, else free)")
+    physics.add_argument("--dt", metavar="S", type=float, default=1e-3,
+                         help="physics step, RK4 (default %(default)g)")
+    physics.add_argument("--no-disturbances", action="store_true",
+                         help="fly the scenario's world without its disturbances and changes")
+    return parser
+
+
+def _link_url(value: str, bind: str, option: str) -> str:
+    """A HOST:PORT option (with its bind option) as a link URL; a full URL passes unchanged."""
+    if value.split(":", 1)[0] in ("udpin", "udpout", "udp", "tcp"):
+        parse_url(value)
+        return value
+    for name, text in ((option, value), (f"{option}-bind", bind)):
+        host, _, port = text.rpartition(":")
+        if not host or not port.isdigit() or int(port) > 65535:
+            raise LinkUrlError(f"{name} {text!r} is not HOST:PORT")
+    if value.rpartition(":")[2] == "0":
+        raise LinkUrlError(f"{option} {value!r}: the port to send to cannot be 0")
+    return f"udpout:{value}?bind={bind}"
+
+
+def config_from_args(args: argparse.Namespace) -> PlantConfig:
+    """The plant's configuration from parsed options; ValueError for values that cannot work."""
+    if args.dt <= 0.0 or args.dt > 0.01:
+        raise ValueError(f"--dt {args.dt:g}: the physics step must be in (0, 0.01] s")
+    if args.lockstep_wait <= 0.0:
+        raise ValueError(f"--lockstep-wait {args.lockstep_wait:g}: must be positive")
+    return PlantConfig(
+        api=_link_url(args.api, args.api_bind, "--api"),
+        gcs=None if args.no_gcs else _link_url(args.gcs, args.gcs_bind, "--gcs"),
+        lockstep=args.lockstep,
+        rate_hz=args.rate,
+        lockstep_wait_s=args.lockstep_wait,
+        scenario=args.scenario,
+        model=args.model,
+        rig=args.rig,
+        dt=args.dt,
+        disturbances=not args.no_disturbances,
+        tlog=args.tlog,
+    )
+
+
+def _banner(config: PlantConfig, server: PlantServer) -> str:
+    clock = "lockstep (one control period per setpoint)" if config.lockstep else "real time"
+    simulator = server.core.simulator
+    scenario = simulator.scenario.name if simulator.scenario is not None else "none"
+    lines = [
+        f"fcplant: quadrotor 1/1 (PX4-like), {simulator.model} model, {simulator.rig} rig, "
+        f"scenario {scenario}, {config.rate_hz:g} Hz control, dt {simulator.dt:g} s, clock {clock}",
+        f"  API link: {config.api}",
+        f"  GCS link: {config.gcs or 'off'}",
+    ]
+    if config.gcs is not None:
+        gcs = parse_url(config.gcs)
+        lines.append(f"  ground station: listen on UDP {gcs.port} (QGroundControl does on 14550 by itself), "
+                     f"e.g. mavproxy.py --master=udpin:0.0.0.0:{gcs.port}")
+    api = parse_url(config.api) if config.api else None
+    if api is not None:
+        lines.append(f"  offboard program: listen on udpin://0.0.0.0:{api.port} (MAVSDK, fcservice run)")
+    lines.append("  Ctrl-C stops.")
+    return "\n".join(lines)
+
+
+async def _run(config: PlantConfig) -> None:
+    server = PlantServer(config, print_line=lambda line: print(f"fcplant: {line}", flush=True))
+    await server.open()
+    print(_banner(config, server), flush=True)
+    await server.serve()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        config = config_from_args(args)
+        asyncio.run(_run(config))
+    except KeyboardInterrupt:
+        return 0
+    except (ValueError, OSError) as exc:  # LinkUrlError, ScenarioError, ParameterError, ...
+        print(f"fcplant: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,358 @@
+"""The simulated vehicle: physics state, the scenario's world, the clock and the motor limits.
+
+The physics is the pure function `plant.dynamics.step` ((state, landed) in, (state, landed)
+out, under a held command and a conditions row); `world_conditions` turns a scenario into those
+rows for any scenario times. `Simulator` is the thin holder around the two: it keeps the state,
+the time as a step count, the arming state, when scenario time 0 was, and the counters. Given
+the same initial state, scenario start and command sequence it reproduces a run exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from plant.dynamics import MODELS, condition_rows, step as physics_step
+from plant.frames import euler_to_quat, quat_to_euler
+from plant.mixer import mix
+from plant.params import VehicleParams
+from plant.scenario import AXES, RIGS, InitialState, Scenario
+
+__all__ = ["PlantInputError", "PlantState", "SaturationCounts", "Simulator", "world_conditions"]
+
+_ROWS_PER_BLOCK = 1000   # scenario world evaluated vectorised, one block of steps at a time
+
+
+class PlantInputError(ValueError):
+    """A command or setting the simulated vehicle cannot take."""
+
+
+@dataclass(frozen=True)
+class PlantState:
+    """The vehicle's true state at time t [s] (simulation time since reset).
+
+    World frame NWU, body frame FLU; quaternion Hamilton (w, x, y, z) body→world.
+    """
+
+    t: float
+    position: np.ndarray       # [m], W
+    velocity: np.ndarray       # [m/s], W
+    quaternion: np.ndarray     # body→world
+    body_rates: np.ndarray     # [rad/s], B
+    rotor_speeds: np.ndarray   # Ω_1..Ω_4 [rad/s]
+    landed: bool               # resting on the ground (z = 0, thrust below weight)
+
+    @property
+    def euler(self) -> np.ndarray:
+        """ZYX Euler angles (φ, θ, ψ) [rad]."""
+        return quat_to_euler(self.quaternion)
+
+
+@dataclass(frozen=True)
+class SaturationCounts:
+    """How often the rotors could not give what was asked, since the last reset."""
+
+    steps: int              # physics steps taken
+    saturated_steps: int    # steps whose command was clipped to [Ω_min, Ω_max] (or mixed so)
+    last_saturated: bool    # whether the latest step's command was
+
+
+def world_conditions(
+    params: VehicleParams, scenario: Scenario | None, scenario_times: ArrayLike
+) -> list[list[float]]:
+    """Conditions rows (`plant.dynamics.CONDITION_FIELDS`) at the given scenario times.
+
+    Before scenario time 0 nothing of the scenario applies (the Scenario's own rule).
+    """
+    times = np.atleast_1d(np.asarray(scenario_times, dtype=float))
+    if scenario is None:
+        return condition_rows(params, mass_factor=np.ones_like(times))
+    accel = scenario.accelerations(times)
+    force, torque = scenario.wind(times)
+    factors = scenario.multipliers(times)
+    return condition_rows(
+        params,
+        mass_factor=factors.mass,
+        inertia_factor=factors.inertia,
+        efficiency_factor=factors.rotor_efficiency,
+        linear_accel=accel[:, :3],
+        angular_accel=accel[:, 3:],
+        force_world=force,
+        torque_body=torque,
+    )
+
+
+class Simulator:
+    """The vehicle: `step` / `advance` it under rotor-speed commands (held over each step).
+
+    `model` is "newton-euler" (default) or "thesis"; `rig` is "free" or "gimbal" (position and
+    velocity held, attitude free), by default the scenario's rig. `disturbances=False` flies the
+    nominal vehicle in a calm world: the scenario's disturbances, winds and parameter changes
+    are then all ignored. The vehicle starts disarmed (rotors commanded to 0) in the scenario's
+    initial state, or at rest on the ground at the origin without a scenario.
+    """
+
+    def __init__(
+        self,
+        params: VehicleParams = VehicleParams(),
+        scenario: Scenario | None = None,
+        model: str = "newton-euler",
+        rig: str | None = None,
+        dt: float = 1e-3,
+        disturbances: bool = True,
+    ) -> None:
+        if model not in MODELS:
+            raise PlantInputError(f"model must be one of {', '.join(MODELS)}, not {model!r}")
+        rig = rig if rig is not None else (scenario.rig if scenario is not None else "free")
+        if rig not in RIGS:
+            raise PlantInputError(f"rig must be one of {', '.join(RIGS)}, not {rig!r}")
+        if not (math.isfinite(dt) and 0.0 < dt <= 0.01):
+            raise PlantInputError(f"physics step dt must be in (0, 0.01] s, got {dt}")
+        if model == "newton-euler" and dt > params.motor_time_constant:
+            raise PlantInputError(
+                f"physics step dt={dt} s must not exceed the motor time constant "
+                f"{params.motor_time_constant} s")
+        self._params = params
+        self._scenario = scenario
+        self._model_name = model
+        self._rig = rig
+        self._dt = float(dt)
+        self._disturbances = bool(disturbances)
+        self.armed = False   # disarmed, the rotors are commanded to 0
+        self._model = MODELS[model]
+        self._gimbal = rig == "gimbal"
+        self._nominal = condition_rows(params)[0]
+        self.reset()
+
+    @property
+    def params(self) -> VehicleParams:
+        """The nominal parameters (what the autopilot's mixer assumes)."""
+        return self._params
+
+    @property
+    def scenario(self) -> Scenario | None:
+        return self._scenario
+
+    @scenario.setter
+    def scenario(self, scenario: Scenario | None) -> None:
+        """Another world for this vehicle from the next `start_scenario` (the rig stays)."""
+        self._scenario = scenario
+        self._scenario_start = None
+        self._rows = []
+
+    @property
+    def model(self) -> str:
+        return self._model_name
+
+    @property
+    def rig(self) -> str:
+        return self._rig
+
+    @property
+    def dt(self) -> float:
+        """Physics step [s]."""
+        return self._dt
+
+    @property
+    def disturbances(self) -> bool:
+        """Whether the scenario's world (disturbances, winds, parameter changes) applies."""
+        return self._disturbances
+
+    @disturbances.setter
+    def disturbances(self, enabled: bool) -> None:
+        self._disturbances = bool(enabled)
+
+    # --- state ----------------------------------------------------------------------------
+
+    def reset(
+        self,
+        initial: InitialState | PlantState | None = None,
+        on_ground: bool = False,
+        rotor_speeds: ArrayLike | None = None,
+    ) -> PlantState:
+        """Put the vehicle in `initial` (default: the scenario's, else the origin) at t = 0.
+
+        With `on_ground` (or a free-flying start at z ≤ 0) it rests on the ground below that
+        point, level with its yaw. Rotor speeds default to the hover speed in the air or on the
+        rig and to 0 on the ground. Scenario time and the counters start again.
+        """
+        if initial is None:
+            initial = self._scenario.initial if self._scenario is not None else InitialState()
+        if isinstance(initial, PlantState):
+            position, velocity = initial.position, initial.velocity
+            quaternion, body_rates = initial.quaternion, initial.body_rates
+            speeds = initial.rotor_speeds if rotor_speeds is None else rotor_speeds
+        else:
+            position, velocity = initial.position, initial.velocity
+            quaternion, body_rates = euler_to_quat(initial.euler), initial.body_rates
+            speeds = rotor_speeds
+        vectors = [np.asarray(v, dtype=float) for v in (position, velocity, quaternion, body_rates)]
+        if not all(np.all(np.isfinite(v)) for v in vectors):
+            raise PlantInputError("initial state must be finite")
+        grounded = not self._gimbal and (on_ground or float(vectors[0][2]) <= 0.0)
+        if speeds is None:
+            speeds = np.zeros(4) if grounded else np.full(4, self._params.hover_rotor_speed)
+        speeds = np.asarray(speeds, dtype=float)
+        if speeds.shape != (4,) or not np.all(np.isfinite(speeds)):
+            raise PlantInputError(f"rotor speeds must be 4 finite numbers, got {speeds!r}")
+        try:
+            self._x = self._model.pack(*vectors,
+                                       np.clip(speeds, 0.0, self._params.rotor_speed_max))
+        except ValueError as exc:
+            raise PlantInputError(f"initial state: {exc}") from None
+        self._landed = False
+        if grounded:
+            self._x[2] = 0.0
+            self._x[3:6] = [0.0, 0.0, 0.0]
+            self._model.level(self._x)
+            self._landed = True
+        self._step_index = 0
+        self._clock = 0.0   # the time the vehicle has been asked to reach [s]
+        self._scenario_start: float | None = None
+        self._rows: list[list[float]] = []
+        self._rows_from = 0
+        self._saturated_steps = 0
+        self._last_saturated = False
+        self._state: PlantState | None = None
+        return self.state
+
+    @property
+    def state(self) -> PlantState:
+        """The current true state."""
+        if self._state is None:
+            position, velocity, quaternion, body_rates, rotors = self._model.unpack(self._x)
+            self._state = PlantState(self.t, position, velocity, quaternion, body_rates, rotors,
+                                     self._landed)
+        return self._state
+
+    @property
+    def t(self) -> float:
+        """Simulation time since reset [s]."""
+        return self._step_index * self._dt
+
+    @property
+    def landed(self) -> bool:
+        return self._landed
+
+    # --- scenario world -------------------------------------------------------------------
+
+    def start_scenario(self, t0: float | None = None) -> None:
+        """Scenario time 0 is simulation time `t0` (default: now); before it nothing applies."""
+        start = self.t if t0 is None else float(t0)
+        if not math.isfinite(start):
+            raise PlantInputError(f"scenario start must be a finite time, got {t0}")
+        self._scenario_start = start
+        self._rows = []
+
+    @property
+    def scenario_time(self) -> float | None:
+        """Time since scenario time 0 [s], or None before `start_scenario`."""
+        return None if self._scenario_start is None else self.t - self._scenario_start
+
+    @property
+    def true_params(self) -> VehicleParams:
+        """The parameters in force now: the nominal ones with the active changes applied."""
+        t = self.scenario_time
+        if self._scenario is None or t is None or t < 0.0 or not self._disturbances:
+            return self._params
+        factors = self._scenario.multipliers(t)
+        ixx, iyy, izz = factors.inertia
+        return self._params.scaled(mass=float(factors.mass), ixx=ixx, iyy=iyy, izz=izz,
+                                   rotor_efficiency=factors.rotor_efficiency)
+
+    def _conditions(self) -> list[float]:
+        if self._scenario_start is None or self._scenario is None or not self._disturbances:
+            return self._nominal
+        index = self._step_index - self._rows_from
+        if not 0 <= index < len(self._rows):
+            self._rows_from = self._step_index
+            steps = self._step_index + np.arange(_ROWS_PER_BLOCK)
+            # held over a step, the world is sampled at the step's midpoint
+            times = (steps + 0.5) * self._dt - self._scenario_start
+            self._rows = world_conditions(self._params, self._scenario, times)
+            index = 0
+        return self._rows[index]
+
+    # --- rotors and stepping --------------------------------------------------------------
+
+    @property
+    def rotor_speed_limits(self) -> tuple[float, float]:
+        """(Ω_min, Ω_max) [rad/s]: idle while armed; disarmed the rotors are stopped."""
+        if not self.armed:
+            return 0.0, 0.0
+        return self._params.idle_rotor_speed, self._params.rotor_speed_max
+
+    @property
+    def saturation(self) -> SaturationCounts:
+        return SaturationCounts(self._step_index, self._saturated_steps, self._last_saturated)
+
+    def step(self, rotor_speed_cmd: ArrayLike) -> None:
+        """One physics step of `dt` with the rotor speeds commanded held (zero-order hold).
+
+        The command is clipped to `rotor_speed_limits`, which counts as saturation; while
+        disarmed the rotors are commanded to 0 whatever is asked. Read `state` afterwards
+        (built on demand: the step itself stays cheap for the 1 kHz inner loop).
+        """
+        command = _four_finite(rotor_speed_cmd, "rotor speed command")
+        self._clock += self._dt
+        self._step_clipped(command)
+
+    def step_forces(self, u4: ArrayLike) -> None:
+        """One physics step commanding U4 = [U_z, U_φ, U_θ, U_ψ] through the nominal mixer.
+
+        The mixer knows only the nominal parameters (not a rotor's lost efficiency); what it
+        cannot give within `rotor_speed_limits` counts as saturation.
+        """
+        u4 = _four_finite(u4, "U4")
+        self._clock += self._dt
+        if not self.armed:
+            self._advance_one([0.0] * 4, False)
+            return
+        low, _ = self.rotor_speed_limits
+        omega, saturated = mix(u4, self._params, low)
+        self._advance_one(omega, saturated)
+
+    def advance(self, rotor_speed_cmd: ArrayLike, duration: float) -> PlantState:
+        """Step with one held command for `duration`, to the nearest whole physics step.
+
+        The requested time is kept exactly and the steps are rounded on it, so repeated calls
+        with a control period that is not a multiple of dt (e.g. 300 Hz) do not drift.
+        """
+        if not (math.isfinite(duration) and duration >= 0.0):
+            raise PlantInputError(f"duration must be a finite time ≥ 0, got {duration}")
+        command = _four_finite(rotor_speed_cmd, "rotor speed command")
+        self._clock += duration
+        target = round(self._clock / self._dt)
+        while self._step_index < target:
+            self._step_clipped(command)
+        return self.state
+
+    def _step_clipped(self, command: list[float]) -> None:
+        low, high = self.rotor_speed_limits
+        clipped = [min(max(v, low), high) for v in command]
+        self._advance_one(clipped, self.armed and clipped != command)
+
+    def _advance_one(self, command: list[float], saturated: bool) -> None:
+        self._x, self._landed = physics_step(self._model, self._x, self._landed, command,
+                                             self._conditions(), self._dt, self._gimbal)
+        self._step_index += 1
+        self._saturated_steps += saturated
+        self._last_saturated = saturated
+        self._state = None
+
+
+def _four_finite(values: ArrayLike, what: str) -> list[float]:
+    try:
+        numbers = [float(v) for v in (values.tolist() if isinstance(values, np.ndarray)
+                                      else values)]  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        raise PlantInputError(f"{what} must be 4 numbers, got {values!r}") from None
+    if len(numbers) != 4:
+        raise PlantInputError(f"{what} needs 4 values, got {len(numbers)}")
+    if not all(math.isfinite(v) for v in numbers):
+        raise PlantInputError(f"{what} must be finite, got {numbers}")
+    return numbers
+

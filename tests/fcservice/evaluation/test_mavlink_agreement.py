@@ -1,0 +1,56 @@
+"""An in-process run and a lockstep MAVLink flight of the same scenario and law agree.
+
+They share the controller, the autopilot core and the simulator; what differs is transport
+(float32 fields, NED/FRD conversions and back) and what comes before scenario time 0: over
+MAVLink the vehicle takes off to the start state and holds it 2 s with the law already running,
+in process the law starts at t = 0 in that state (scenarios.md). The tolerance covers both.
+"""
+
+import asyncio
+import subprocess
+
+import pytest
+
+app = pytest.importorskip("fcservice.service.app", reason="the service is not built yet")
+pytest.importorskip("plant.cli", reason="the plant's command line is not built yet")
+demo = pytest.importorskip("fcservice.demo", reason="the demo helpers are not built yet")
+
+from fcservice.evaluation.metrics import compute_metrics  # noqa: E402
+from fcservice.evaluation.sim import simulate  # noqa: E402
+from fcservice.flightlog import read_flight_log  # noqa: E402
+
+SCENARIO, DURATION, RATE_HZ = "iv-hover", 6.0, 250
+#: Relative agreement on the RMSE sums, plus an absolute floor for near-zero values.
+RELATIVE, ABSOLUTE = 0.10, 2e-3
+
+
+async def _mavlink_flight(tmp_path, law: str, output: str):
+    api_port, gcs_port = demo.free_udp_port(), demo.free_udp_port()
+    with (tmp_path / "plant.log").open("wb") as plant_log:
+        plant = subprocess.Popen(demo.plant_command(api_port, gcs_port, SCENARIO, RATE_HZ),
+                                 stdout=plant_log, stderr=subprocess.STDOUT)
+        try:
+            options = app.ServiceOptions(vehicle_url=f"udpin:127.0.0.1:{api_port}",
+                                         scenario=SCENARIO, law=law, output=output,
+                                         preset="tuned", rate_hz=RATE_HZ, duration=DURATION,
+                                         out_dir=tmp_path, quiet=True)
+            run_dir = tmp_path / "mavlink"
+            async with asyncio.timeout(240):
+                await app.fly(options, run_dir)
+        finally:
+            plant.terminate()
+            await asyncio.to_thread(plant.wait, 10)
+    return read_flight_log(run_dir / "flight.tlog")
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize(("law", "output"), [("bc", "attitude"), ("nnfobc", "torque")])
+async def test_in_process_and_lockstep_mavlink_agree_on_rmse(tmp_path, law, output):
+    mavlink_log = await _mavlink_flight(tmp_path, law, output)
+    local_log = simulate(SCENARIO, law, output=output, rate_hz=RATE_HZ, duration=DURATION)
+    over_mavlink, in_process = compute_metrics(mavlink_log), compute_metrics(local_log)
+    print({k: (over_mavlink[k], in_process[k]) for k in ("rmse_position", "rmse_rotation",
+                                                          "maxae_position", "samples")})
+    assert abs(over_mavlink["samples"] - in_process["samples"]) <= 2
+    for key in ("rmse_position", "rmse_rotation"):
+        assert over_mavlink[key] == pytest.approx(in_process[key], rel=RELATIVE, abs=ABSOLUTE), key
