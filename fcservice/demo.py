@@ -45,7 +45,8 @@ def free_udp_port() -> int:
 def plant_command(api_port: int, gcs_port: int, scenario: str, rate_hz: int) -> list[str]:
     """The fcplant command line of a lockstep plant sending to the given local ports."""
     return [sys.executable, "-m", "plant", "--lockstep", "--rate", str(rate_hz),
-            "--api", f"127.0.0.1:{api_port}", "--gcs", f"127.0.0.1:{gcs_port}", "--scenario", scenario]
+            "--api", f"127.0.0.1:{api_port}", "--api-bind", "127.0.0.1:0",
+            "--gcs", f"127.0.0.1:{gcs_port}", "--gcs-bind", "127.0.0.1:0", "--scenario", scenario]
 
 
 async def switch_law_as_gcs(gcs_port: int, service: FlightService, at_scenario_time: float,
@@ -171,5 +172,6 @@ def run(args: argparse.Namespace) -> int:
     print(f"run folder: {run_dir}")
     print(f"  tlog:    {run_dir / 'flight.tlog'}")
     print(f"  metrics: {run_dir / 'metrics.json'}")
-    print(f"  report:  {report}")
+    if report is not None:
+        print(f"  report:  {report}")
     return 0

@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import signal
 import sys
 from typing import NoReturn, Sequence
 
 from plant.autopilot import params as plant_params
 from plant.autopilot.server import PlantConfig, PlantServer
 from plant.link import LinkUrlError, parse_url
-from plant.scenario import ScenarioError, scenario_names
+from plant.scenario import scenario_names
 
 __all__ = ["build_parser", "config_from_args", "main"]
 
@@ -134,7 +135,14 @@ async def _run(config: PlantConfig) -> None:
     server = PlantServer(config, print_line=lambda line: print(f"fcplant: {line}", flush=True))
     await server.open()
     print(_banner(config, server), flush=True)
-    await server.serve()
+    serving = asyncio.current_task()
+    assert serving is not None
+    # docker stop / kill send SIGTERM: shut down as cleanly as on Ctrl-C.
+    asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, serving.cancel)
+    try:
+        await server.serve()
+    except asyncio.CancelledError:
+        pass
 
 
 def main(argv: Sequence[str] | None = None) -> int:

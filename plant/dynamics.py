@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import partial
 from typing import Callable, Sequence
 
 import numpy as np
@@ -38,6 +39,7 @@ __all__ = [
     "condition_rows",
     "conditions",
     "newton_euler_derivative",
+    "newton_euler_rk4",
     "rk4",
     "step",
     "thesis_derivative",
@@ -141,8 +143,53 @@ def newton_euler_derivative(x: Sequence[float], rotors: Sequence[float],
         # J ω̇ = M_B − ω × Jω − ω × [0, 0, J_r Ω_r] + τ_ext   (II.2)
         ((iyy - izz) * q * r - h_rotor * q + arm * (f4 - f2) + tx) / ixx,
         ((izz - ixx) * r * p + h_rotor * p + arm * (f1 - f3) + ty) / iyy,
-        ((ixx - iyy) * p * q + km1 * s1 - km2 * s2 + km3 * s3 - km4 * s4 + tz) / izz,
+        ((ixx - iyy) * p * q + (km1 * s1 - km2 * s2 + km3 * s3 - km4 * s4) + tz) / izz,
     ]
+
+
+def newton_euler_rk4(x: Sequence[float],
+                     inputs: tuple[Sequence[float], Sequence[float], Sequence[float]],
+                     c: Sequence[float], dt: float) -> Vector:
+    """`rk4(newton_euler_derivative, x, inputs, c, dt)`, fused: the same numbers, bit for bit.
+
+    The physics step runs 60 000 times per scenario and the generic form spends half its time
+    building the intermediate state lists; here the conditions are unpacked once, the rotor
+    terms are computed once per distinct rotor input (start, middle, end) and the stages run on
+    local floats. `tests/plant/test_dynamics.py` holds the two forms equal.
+    """
+    (kf1, kf2, kf3, kf4, km1, km2, km3, km4, arm, jr, ixx, iyy, izz,
+     inv_m, g, drag, _, ax, ay, az, tx, ty, tz) = c
+    (px, py, pz, vx, vy, vz, qw, qx, qy, qz, p, q, r) = x
+    rotor_terms = []
+    for o1, o2, o3, o4 in inputs:
+        s1, s2, s3, s4 = o1 * o1, o2 * o2, o3 * o3, o4 * o4
+        f1, f2, f3, f4 = kf1 * s1, kf2 * s2, kf3 * s3, kf4 * s4
+        rotor_terms.append(((f1 + f2 + f3 + f4) * inv_m, jr * (o2 + o4 - o1 - o3), arm * (f4 - f2),
+                            arm * (f1 - f3), km1 * s1 - km2 * s2 + km3 * s3 - km4 * s4))
+    start, middle, end = rotor_terms
+    half = 0.5 * dt
+    svx, svy, svz, sqw, sqx, sqy, sqz, sp, sq, sr = vx, vy, vz, qw, qx, qy, qz, p, q, r
+    stages = []
+    for (thrust, h_rotor, mx, my, mz), advance in ((start, half), (middle, half), (middle, dt),
+                                                   (end, 0.0)):
+        # the body of newton_euler_derivative on the stage values
+        dvx = 2.0 * (sqx * sqz + sqw * sqy) * thrust - drag * svx + ax
+        dvy = 2.0 * (sqy * sqz - sqw * sqx) * thrust - drag * svy + ay
+        dvz = (1.0 - 2.0 * (sqx * sqx + sqy * sqy)) * thrust - g - drag * svz + az
+        dqw = -0.5 * (sqx * sp + sqy * sq + sqz * sr)
+        dqx = 0.5 * (sqw * sp + sqy * sr - sqz * sq)
+        dqy = 0.5 * (sqw * sq + sqz * sp - sqx * sr)
+        dqz = 0.5 * (sqw * sr + sqx * sq - sqy * sp)
+        dp = ((iyy - izz) * sq * sr - h_rotor * sq + mx + tx) / ixx
+        dq = ((izz - ixx) * sr * sp + h_rotor * sp + my + ty) / iyy
+        dr = ((ixx - iyy) * sp * sq + mz + tz) / izz
+        stages.append((svx, svy, svz, dvx, dvy, dvz, dqw, dqx, dqy, dqz, dp, dq, dr))
+        svx, svy, svz = vx + advance * dvx, vy + advance * dvy, vz + advance * dvz
+        sqw, sqx, sqy, sqz = qw + advance * dqw, qx + advance * dqx, qy + advance * dqy, qz + advance * dqz
+        sp, sq, sr = p + advance * dp, q + advance * dq, r + advance * dr
+    sixth = dt / 6.0
+    k1, k2, k3, k4 = stages
+    return [a + sixth * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
 
 
 def thesis_derivative(x: Sequence[float], rotors: Sequence[float], c: Sequence[float]) -> Vector:
@@ -279,14 +326,16 @@ class Model:
     level: Callable[[Vector], None]           # level attitude, same yaw, no rotation
     pack: Callable[..., Vector]
     unpack: Callable[[Sequence[float]], tuple[np.ndarray, ...]]
+    integrate: Callable[..., Vector]          # (x, inputs, c, dt) → x: `rk4` of `derivative`
 
 
 MODELS = {
     "newton-euler": Model("newton-euler", 13, newton_euler_derivative, False,
-                          _ne_finish, _ne_tilt_cosine, _ne_level, _ne_pack, _ne_unpack),
+                          _ne_finish, _ne_tilt_cosine, _ne_level, _ne_pack, _ne_unpack,
+                          newton_euler_rk4),
     "thesis": Model("thesis", 12, thesis_derivative, True,
                     _thesis_finish, _thesis_tilt_cosine, _thesis_level, _thesis_pack,
-                    _thesis_unpack),
+                    _thesis_unpack, partial(rk4, thesis_derivative)),
 }
 
 
@@ -309,7 +358,7 @@ def step(model: Model, x: Sequence[float], landed: bool, cmd: Sequence[float],
         start = x[rotor:]
         inputs = (start, [u + (o - u) * half for o, u in zip(start, cmd)],
                   [u + (o - u) * full for o, u in zip(start, cmd)])
-    new = rk4(model.derivative, x[:rotor], inputs, c, dt)
+    new = model.integrate(x[:rotor], inputs, c, dt)
     new += inputs[2]
     model.finish(new)
     if gimbal:

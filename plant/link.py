@@ -338,16 +338,20 @@ class MavlinkLink:
         if self._closed:
             return
         frame = bytes(frame)
-        self._tx_messages += 1
         if self._tlog is not None:
             self._tlog.write(frame)
+        sent = False
         if self._udp is not None:
             for peer in self._destinations():
                 self._udp.sendto(frame, peer)
+                sent = True
         elif self._tcp_writer is not None:
             self._tcp_writer.write(frame)
+            sent = True
+        if sent:
+            self._tx_messages += 1
         else:
-            self._tx_errors += 1
+            self._tx_errors += 1  # nobody to send to yet (udpin before any peer, TCP down)
 
     def _destinations(self) -> list[Address]:
         targets = list(self._peers)
@@ -390,14 +394,14 @@ class MavlinkLink:
             messages = parser.parse_buffer(data) or []
         except Exception:  # noqa: BLE001 - a peer's garbage must never kill the link
             messages = []
-            self._rx_bad_bytes += parser.buf_len()
+            self._rx_bad_bytes += len(data)
             self._parsers.pop(addr, None)
-            parser = self._parser_for(addr)
-        if whole_frames and parser.buf_len():
-            # A datagram carries whole frames: a tail that claims more is garbage, and left in
-            # the buffer it would swallow the next good datagram.
-            self._rx_bad_bytes += parser.buf_len()
-            self._parsers.pop(addr, None)
+        else:
+            if whole_frames and parser.buf_len():
+                # A datagram carries whole frames: a tail that claims more is garbage, and left
+                # in the buffer it would swallow the next good datagram.
+                self._rx_bad_bytes += parser.buf_len()
+                self._parsers.pop(addr, None)
         now = time.time()
         good = False
         for msg in messages:
@@ -410,8 +414,11 @@ class MavlinkLink:
                 self._tlog.write(raw, now)
             self._rx_messages += 1
             self._enqueue(Received(msg, raw, addr, now))
-        if good and self._udp is not None:
-            self._remember_peer(addr)
+        if self._udp is not None:
+            if good:
+                self._remember_peer(addr)
+            elif addr not in self._peers:
+                self._parsers.pop(addr, None)  # a stranger sending garbage leaves nothing behind
 
     def _enqueue(self, item: Received) -> None:
         if self._queue.full():

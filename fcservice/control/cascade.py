@@ -13,9 +13,12 @@ three attitude laws run (torque output, thrust held at the nominal weight).
 The numeric core is the pure `cascade_step(config, state, t, vehicle_state, reference)`;
 `FlightController` is the thin stateful shell around it. Switching law in flight is bumpless:
 the new law's state is built from the current signals and the previous command
-(``initial_state(gains, inputs, previous_u)``), and the difference between the last command and
-the new law's first output is carried as an offset that decays with ``transfer_time_constant``,
-so thrust, attitude and torque commands continue without a jump.
+(``initial_state(gains, inputs, previous_u)``: its operators start on the current signal, the
+networks from the previous command), and for ``transfer_time`` the old law keeps running beside
+it while the command cross-fades from the old law's output to the new one's (smoothstep weight).
+A decaying offset alone would not do: several laws have a fast transient of their own in their
+first steps after a start (FOBC's D^q ė1 onset, a sliding surface reaching), which the fade
+hides while it settles. Thrust, attitude and torque therefore continue without a jump.
 """
 
 from __future__ import annotations
@@ -45,7 +48,18 @@ from plant.frames import (
     wrap_angle,
 )
 
-__all__ = ["CascadeConfig", "CascadeState", "FlightController", "OUTPUTS", "cascade_step", "initial_cascade_state"]
+__all__ = [
+    "OUTPUTS",
+    "CascadeConfig",
+    "CascadeState",
+    "ControllerConfigError",
+    "FlightController",
+    "Transfer",
+    "cascade_step",
+    "initial_cascade_state",
+    "switched",
+    "transfer_weight",
+]
 
 #: Output modes in ``FC_OUTPUT`` order.
 OUTPUTS: tuple[str, ...] = ("attitude", "torque")
@@ -63,7 +77,8 @@ class CascadeConfig:
     given). gains: the law's ``Gains`` over the six AXES. output: ``"attitude"`` or
     ``"torque"``. dt [s]: the control period. vehicle: what the laws may assume.
     attitude_filter: the command filter giving φ_d, θ_d their derivatives.
-    transfer_time_constant [s]: decay of the bumpless-transfer offset after a switch.
+    transfer_time [s]: how long the command takes to cross-fade from the old law to the new one
+    after a switch.
     tilt_compensation_floor: lower bound on cos φ cos θ in the nominal G_z = cos φ cos θ / m,
     so the z laws never divide by ~0 when the vehicle is tilted far (PX4 limits its tilt
     compensation the same way).
@@ -76,7 +91,7 @@ class CascadeConfig:
     dt: float
     vehicle: NominalVehicle
     attitude_filter: command_filter.CommandFilter
-    transfer_time_constant: float = 0.3
+    transfer_time: float = 0.5
     tilt_compensation_floor: float = 0.5
     module: Any = field(init=False, repr=False)
     position_gains: Any = field(init=False, repr=False)
@@ -91,14 +106,31 @@ class CascadeConfig:
 
 
 @dataclass(frozen=True, eq=False)
+class Transfer:
+    """A bumpless transfer in progress: the old law keeps running beside the new one and the
+    command cross-fades from it to the new law over ``CascadeConfig.transfer_time``.
+
+    config: the old law's configuration; position_law / attitude_law: its states (None for a
+    group that was not running). t_start: when the fade began (None until the first step
+    after the switch).
+    """
+
+    config: CascadeConfig
+    position_law: Any
+    attitude_law: Any
+    t_start: float | None = None
+
+
+@dataclass(frozen=True, eq=False)
 class CascadeState:
     """The cascade's memory between steps (``None`` before the first step of each part).
 
     t: time of the last step [s]. batch_shape: fixed by the first step. position_law /
-    attitude_law: the law's State for (x, y, z) and (φ, θ, ψ). attitude_filter: the command
-    filter's state for (φ_d, θ_d). u: the last six U commanded (before limits), AXES order.
-    offset, t_switch: the bumpless-transfer offset (..., 6) and when it was taken.
-    restart: the law changed; its state is rebuilt from the signals at the next step.
+    attitude_law: the active law's State for (x, y, z) and (φ, θ, ψ), None until that group
+    first runs (or right after a switch: the new law's state is then built at the next step
+    from the signals and the previous command). attitude_filter: the command filter's state
+    for (φ_d, θ_d). u: the last six U commanded (before limits), AXES order. transfer: the
+    cross-fade after a switch, None when none is in progress.
     """
 
     t: float | None = None
@@ -107,14 +139,28 @@ class CascadeState:
     attitude_law: Any = None
     attitude_filter: Any = None
     u: np.ndarray | None = None
-    offset: np.ndarray | None = None
-    t_switch: float = 0.0
-    restart: bool = False
+    transfer: Transfer | None = None
 
 
 def initial_cascade_state() -> CascadeState:
     """The state before the first step."""
     return CascadeState()
+
+
+def switched(config: CascadeConfig, state: CascadeState) -> CascadeState:
+    """The state right after a switch away from ``config`` (the law in command until now):
+    the old law moves into a `Transfer`, the new one starts at the next step."""
+    if state.u is None:
+        return replace(state, position_law=None, attitude_law=None, transfer=None)
+    old = Transfer(config, state.position_law, state.attitude_law)
+    return replace(state, position_law=None, attitude_law=None, transfer=old)
+
+
+def transfer_weight(elapsed: float, transfer_time: float) -> float:
+    """The new law's share of the command, elapsed [s] after the switch: the smoothstep
+    3x² − 2x³ of x = elapsed/transfer_time, so the command and its rate are continuous."""
+    x = min(max(elapsed / transfer_time, 0.0), 1.0)
+    return x * x * (3.0 - 2.0 * x)
 
 
 def _hover_u(vehicle: NominalVehicle, batch_shape: tuple[int, ...]) -> np.ndarray:
@@ -125,21 +171,36 @@ def _hover_u(vehicle: NominalVehicle, batch_shape: tuple[int, ...]) -> np.ndarra
 
 
 def _run_law(
+    config: CascadeConfig, law_state: Any, inputs: SubsystemInputs, axes: slice, previous_u: np.ndarray
+) -> tuple[Any, np.ndarray, np.ndarray]:
+    """One law step on a group of subsystems; builds the law state first when there is none."""
+    gains = config.position_gains if axes == POSITION else config.attitude_gains
+    if law_state is None:
+        law_state = config.module.initial_state(gains, inputs, previous_u[..., axes])
+    law_state, u, diagnostics = config.module.step(gains, law_state, inputs, config.dt)
+    return law_state, u, np.asarray(diagnostics.adaptive_norm)
+
+
+def _run_group(
     config: CascadeConfig,
-    law_state: Any,
+    state: CascadeState,
+    transfer: Transfer | None,
+    weight: float,
     inputs: SubsystemInputs,
     axes: slice,
     previous_u: np.ndarray,
-    restart: bool,
-) -> tuple[Any, np.ndarray, np.ndarray, bool]:
-    """One law step on a group of subsystems; builds the law state first when needed."""
-    module = config.module
-    gains = config.position_gains if axes == POSITION else config.attitude_gains
-    started = law_state is None or restart
-    if started:
-        law_state = module.initial_state(gains, inputs, previous_u[..., axes])
-    law_state, u, diagnostics = module.step(gains, law_state, inputs, config.dt)
-    return law_state, u, np.asarray(diagnostics.adaptive_norm), started
+) -> tuple[Any, Transfer | None, np.ndarray, np.ndarray, np.ndarray]:
+    """The active law on one group, cross-faded with the old one during a transfer.
+
+    Returns (law state, transfer, U commanded, U of the active law, adaptive norm)."""
+    name = "position_law" if axes == POSITION else "attitude_law"
+    law_state, u_new, norm = _run_law(config, getattr(state, name), inputs, axes, previous_u)
+    old_state = getattr(transfer, name) if transfer is not None else None
+    if old_state is None:
+        return law_state, transfer, u_new, u_new, norm
+    old_state, u_old, _ = _run_law(transfer.config, old_state, inputs, axes, previous_u)
+    transfer = replace(transfer, **{name: old_state})
+    return law_state, transfer, weight * u_new + (1.0 - weight) * u_old, u_new, norm
 
 
 def cascade_step(
@@ -171,16 +232,19 @@ def cascade_step(
     g_nominal[..., 2] = cos_tilt / vehicle.mass
 
     previous_u = state.u if state.u is not None else _hover_u(vehicle, batch_shape)
-    u_law = _hover_u(vehicle, batch_shape)
+    u_cmd = _hover_u(vehicle, batch_shape)
+    u_active = u_cmd.copy()
     adaptive_norm = np.zeros((*batch_shape, len(AXES)))
-    started = np.zeros(len(AXES), dtype=bool)
+    transfer = state.transfer
+    if transfer is not None and transfer.t_start is None:
+        transfer = replace(transfer, t_start=float(t))
+    weight = 1.0 if transfer is None else transfer_weight(t - transfer.t_start, config.transfer_time)
     position_law, attitude_law, filter_state = state.position_law, state.attitude_law, state.attitude_filter
-    zeros3 = np.zeros((*batch_shape, 3))
 
     if reference.is_attitude_only:
         yd = np.broadcast_to(reference.attitude, (*batch_shape, 3)).copy()
-        yd_dot = np.broadcast_to(reference.attitude_rate, (*batch_shape, 3))
-        yd_ddot = np.broadcast_to(reference.attitude_acceleration, (*batch_shape, 3))
+        yd_dot = np.broadcast_to(reference.attitude_rate, (*batch_shape, 3)).copy()
+        yd_ddot = np.broadcast_to(reference.attitude_acceleration, (*batch_shape, 3)).copy()
         tilt_clipped = np.zeros(batch_shape, dtype=bool)
         output = "torque"
     else:
@@ -193,21 +257,14 @@ def cascade_step(
             f_nominal=f_nominal[..., POSITION],
             g_nominal=g_nominal[..., POSITION],
         )
-        position_law, u_xyz, norm, did_start = _run_law(
-            config, position_law, inputs, POSITION, previous_u, state.restart
+        position_law, transfer, u_cmd[..., POSITION], u_active[..., POSITION], adaptive_norm[..., POSITION] = (
+            _run_group(config, state, transfer, weight, inputs, POSITION, previous_u)
         )
-        u_law[..., POSITION] = u_xyz
-        adaptive_norm[..., POSITION] = norm
-        started[POSITION] = did_start
-        yaw_d = np.broadcast_to(reference.yaw, batch_shape)
-        yd = np.stack((euler[..., 0], euler[..., 1], yaw_d), axis=-1)
-        yd_dot = np.stack((zeros3[..., 0], zeros3[..., 1], np.broadcast_to(reference.yaw_rate, batch_shape)), axis=-1)
-        yd_ddot = np.stack(
-            (zeros3[..., 0], zeros3[..., 1], np.broadcast_to(reference.yaw_acceleration, batch_shape)), axis=-1
-        )
+        zeros = np.zeros(batch_shape)
+        yd = np.stack((euler[..., 0], euler[..., 1], np.broadcast_to(reference.yaw, batch_shape)), axis=-1)
+        yd_dot = np.stack((zeros, zeros, np.broadcast_to(reference.yaw_rate, batch_shape)), axis=-1)
+        yd_ddot = np.stack((zeros, zeros, np.broadcast_to(reference.yaw_acceleration, batch_shape)), axis=-1)
         output = config.output
-
-    u_cmd, offset, t_switch = _bumpless(config, state, t, u_law, previous_u, started)
 
     thrust, thrust_clipped = clip_thrust(u_cmd[..., 2], vehicle)
     if not reference.is_attitude_only:
@@ -220,8 +277,8 @@ def cascade_step(
             config.attitude_filter, filter_state, np.stack((roll_d, pitch_d), axis=-1)
         )
         yd[..., :2] = tilt.value
-        yd_dot = np.concatenate((tilt.rate, yd_dot[..., 2:]), axis=-1)
-        yd_ddot = np.concatenate((tilt.acceleration, yd_ddot[..., 2:]), axis=-1)
+        yd_dot[..., :2] = tilt.rate
+        yd_ddot[..., :2] = tilt.acceleration
     attitude_reference = yd.copy()
 
     torque = attitude = body_rates = None
@@ -233,13 +290,9 @@ def cascade_step(
             x1=euler, x2=euler_rates, yd=yd, yd_dot=yd_dot, yd_ddot=yd_ddot,
             f_nominal=f_nominal[..., ATTITUDE], g_nominal=g_nominal[..., ATTITUDE],
         )
-        attitude_law, u_att, norm, did_start = _run_law(
-            config, attitude_law, inputs, ATTITUDE, previous_u, state.restart
+        attitude_law, transfer, u_cmd[..., ATTITUDE], u_active[..., ATTITUDE], adaptive_norm[..., ATTITUDE] = (
+            _run_group(config, state, transfer, weight, inputs, ATTITUDE, previous_u)
         )
-        u_law[..., ATTITUDE] = u_att
-        adaptive_norm[..., ATTITUDE] = norm
-        started[ATTITUDE] = did_start
-        u_cmd, offset, t_switch = _bumpless(config, state, t, u_law, previous_u, started)
         torque_wanted = u_cmd[..., ATTITUDE] * np.array([vehicle.arm, vehicle.arm, 1.0])
         torque = np.clip(torque_wanted, -vehicle.torque_max, vehicle.torque_max)
         torque_clipped = torque != torque_wanted
@@ -255,9 +308,7 @@ def cascade_step(
         attitude_law=attitude_law,
         attitude_filter=filter_state,
         u=u_cmd,
-        offset=offset,
-        t_switch=t_switch,
-        restart=False,
+        transfer=transfer if weight < 1.0 else None,
     )
     diagnostics = Diagnostics(
         law=config.law,
@@ -266,7 +317,7 @@ def cascade_step(
         thrust_clipped=np.asarray(thrust_clipped),
         torque_clipped=torque_clipped,
         adaptive_norm=adaptive_norm,
-        switch_offset=offset * _decay(config, t, t_switch),
+        switch_offset=u_cmd - u_active,
     )
     command = Command(
         thrust=thrust,
@@ -278,33 +329,6 @@ def cascade_step(
         diagnostics=diagnostics,
     )
     return new_state, command
-
-
-def _decay(config: CascadeConfig, t: float, t_switch: float) -> float:
-    return float(np.exp(-max(t - t_switch, 0.0) / config.transfer_time_constant))
-
-
-def _bumpless(
-    config: CascadeConfig,
-    state: CascadeState,
-    t: float,
-    u_law: np.ndarray,
-    previous_u: np.ndarray,
-    started: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, float]:
-    """The command with the transfer offset: u_law + offset·exp(−(t − t_switch)/τ).
-
-    Where a law group has just (re)started after a switch, the offset is re-taken so that the
-    command equals the previous one; at the very first step there is no previous command and
-    the offset is zero.
-    """
-    offset = np.zeros_like(u_law) if state.offset is None else state.offset
-    t_switch = state.t_switch
-    if state.restart and state.u is not None and np.any(started):
-        decayed = offset * _decay(config, t, t_switch)
-        offset = np.where(started, previous_u - u_law, decayed)
-        t_switch = float(t)
-    return u_law + offset * _decay(config, t, t_switch), offset, t_switch
 
 
 class FlightController:
@@ -324,7 +348,8 @@ class FlightController:
     rate_hz : the rate `update` is called at; the laws are discretised at 1/rate_hz.
     vehicle : the nominal parameters the laws may assume (the thesis values by default).
     gains : the law's ``Gains`` (over the six AXES) instead of a preset.
-    transfer_time_constant : [s] decay of the bumpless-transfer offset after `switch`.
+    transfer_time : [s] how long the command cross-fades from the old law to the new after
+        `switch` (the old law keeps running meanwhile).
     filter_frequency, filter_damping : ω_n [rad/s] and ζ of the command filter that gives
         II.29's φ_d, θ_d their first two derivatives (critically damped by default).
 
@@ -341,7 +366,7 @@ class FlightController:
         rate_hz: float = 250.0,
         vehicle: NominalVehicle | None = None,
         gains: Any = None,
-        transfer_time_constant: float = 0.3,
+        transfer_time: float = 0.5,
         filter_frequency: float = 25.0,
         filter_damping: float = 1.0,
     ) -> None:
@@ -349,9 +374,9 @@ class FlightController:
             raise ControllerConfigError(f"output must be one of {', '.join(OUTPUTS)}, got {output!r}")
         if not (np.isfinite(rate_hz) and rate_hz > 0):
             raise ControllerConfigError(f"rate_hz must be a positive number, got {rate_hz!r}")
-        if not (np.isfinite(transfer_time_constant) and transfer_time_constant > 0):
+        if not (np.isfinite(transfer_time) and transfer_time > 0):
             raise ControllerConfigError(
-                f"transfer_time_constant must be > 0 s, got {transfer_time_constant!r}"
+                f"transfer_time must be > 0 s, got {transfer_time!r}"
             )
         self._config = CascadeConfig(
             law=law,
@@ -361,7 +386,7 @@ class FlightController:
             dt=1.0 / float(rate_hz),
             vehicle=vehicle if vehicle is not None else NominalVehicle(),
             attitude_filter=command_filter.CommandFilter(filter_frequency, filter_damping, 1.0 / float(rate_hz)),
-            transfer_time_constant=float(transfer_time_constant),
+            transfer_time=float(transfer_time),
         )
         self._config = self._configured(law, preset, gains)
         self._state = initial_cascade_state()
@@ -422,8 +447,9 @@ class FlightController:
     def switch(self, law: str, preset: str | None = None, gains: Any = None) -> None:
         """Change law in flight, bumplessly (the new law starts from the current state and the
         previous command at the next `update`). ``preset`` defaults to the current one."""
+        old = self._config
         self._config = self._configured(law, preset, gains)
-        self._state = replace(self._state, restart=True)
+        self._state = switched(old, self._state)
 
     def reset(self) -> None:
         """Forget everything: the next `update` starts as the first one did."""

@@ -7,7 +7,8 @@ cores. The output folder holds::
     results.csv     one row per run: its settings, every metric, the thesis cells
     results.json    the same records plus the command line and the environment
     figures/        <scenario>_responses.png, _trajectory.png, _controls.png (Figs. III.1–IV.16)
-    runs/<scenario>/<law>/   flight.npz, run.json, metrics.json of each run (`fcservice report`)
+    runs/<scenario>/<law>/   flight.npz, run.json, metrics.json of each run (`fcservice report`);
+                    ``--runs DIR`` puts them elsewhere (e.g. to keep a published copy small)
 """
 
 from __future__ import annotations
@@ -186,13 +187,18 @@ class _Progress:
 
 
 def run_matrix(cells: Sequence[RunSettings], out: Path, jobs: int | None = None,
-               progress: bool = True) -> list[dict[str, Any]]:
-    """Run every cell (in parallel over `jobs` processes) and return the records in cell order."""
+               progress: bool = True, runs: Path | None = None) -> list[dict[str, Any]]:
+    """Run every cell (in parallel over `jobs` processes) and return the records in cell order.
+
+    Each run's folder is ``runs/<scenario>/<law>`` (`runs` defaults to ``out/runs``); a record's
+    ``run_dir`` is relative to `out` when the folder is inside it.
+    """
     out.mkdir(parents=True, exist_ok=True)
+    runs = out / "runs" if runs is None else runs
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(cells)))
     bar = _Progress(len(cells)) if progress else None
     records: dict[int, dict[str, Any]] = {}
-    run_dirs = [f"runs/{_scenario_key(c.scenario)}/{c.law}" for c in cells]  # relative to out
+    run_dirs = [_relative(runs / _scenario_key(c.scenario) / c.law, out) for c in cells]
     if jobs == 1:
         for i, cell in enumerate(cells):
             records[i] = _run_cell(cell, out, run_dirs[i])
@@ -207,6 +213,13 @@ def run_matrix(cells: Sequence[RunSettings], out: Path, jobs: int | None = None,
                 if bar:
                     bar.advance(f"{cells[i].scenario}/{cells[i].law}")
     return [records[i] for i in range(len(cells))]
+
+
+def _relative(path: Path, base: Path) -> str:
+    try:
+        return str(path.relative_to(base))
+    except ValueError:
+        return str(path.absolute())
 
 
 def _scenario_key(name_or_path: str) -> str:
@@ -296,8 +309,8 @@ def write_results(records: Sequence[dict[str, Any]], out: Path, command: str,
         f"Every run: preset `{first['preset']}`, output `{first['output']}`, control rate "
         f"{first['rate_hz']:g} Hz, physics step {first['physics_dt'] * 1e3:g} ms, model "
         f"`{first['model']}`, in process (`fcservice sim`). The runs are deterministic (no random "
-        "element: seed none); each run's parameters are in `runs/<scenario>/<law>/run.json` and "
-        "in results.csv. RMSE and MaxAE sums follow IV.6 (scenarios.md, \"Metrics\"); a dash "
+        "element: seed none); each run's parameters (gains included) are in its folder's `run.json` (column `run_dir`) "
+        "and in results.json. RMSE and MaxAE sums follow IV.6 (scenarios.md, \"Metrics\"); a dash "
         "is a cell the thesis does not give.",
         "",
         "## Ranking claims of the thesis, checked",
@@ -308,7 +321,7 @@ def write_results(records: Sequence[dict[str, Any]], out: Path, command: str,
     for name, group in by_scenario.items():
         scenario = scenarios[name]
         md += [f"### {name}: {scenario.title}", ""] + _headline_table(scenario, group) + [""]
-        problems = [(r["law"], p) for r in group for p in thesis_cell_problems(_thesis(scenario, r["law"]))]
+        problems = [(r["law"], p) for r in group for p in thesis_cell_problems(_thesis(scenario, r["law"]), scenario)]
         md += [f"- Thesis cell inconsistent ({law.upper()}): {p}." for law, p in problems]
         if problems:
             md.append("")
@@ -388,6 +401,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=None,
                         help="seconds per run (default: each scenario's own; shorter is a smoke test)")
     parser.add_argument("--out", type=Path, default=Path("eval-results"), help="output folder")
+    parser.add_argument("--runs", type=Path, default=None,
+                        help="where the run folders go (default: OUT/runs)")
     parser.add_argument("--jobs", type=int, default=None, help="parallel runs (default: CPU count)")
     parser.add_argument("--no-figures", action="store_true", help="tables only")
 
@@ -397,7 +412,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--jobs must be at least 1")
     cells = build_cells(_split(args.scenarios), _split(args.laws), args.preset, args.output,
                         args.rate, args.duration)
-    records = run_matrix(cells, args.out, args.jobs)
+    records = run_matrix(cells, args.out, args.jobs, runs=args.runs)
     command = "fcservice eval " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "fcservice eval"
     results = write_results(records, args.out, command, figures=not args.no_figures)
     failed = sum(1 for r in records if r["error"])

@@ -19,8 +19,10 @@ the evaluation CSV and the report tables. Keys:
 ``saturation_pct``
     share of samples (%) in which the tilt, the thrust or a rotor was clipped.
 ``diverged``
-    1.0 if the flight left the envelope (`DIVERGED_POSITION_ERROR`, `DIVERGED_ATTITUDE_ERROR`),
-    produced a non-finite state, or was cut short (``meta["diverged"]``), else 0.0.
+    1.0 if the flight stayed outside the envelope (`DIVERGED_POSITION_ERROR`,
+    `DIVERGED_ATTITUDE_ERROR`) for `DIVERGED_HOLD_TIME` or more, produced a non-finite state,
+    or was cut short for either reason (``meta["diverged"]``), else 0.0. The hold time keeps a
+    large but recovering overshoot (a 1 rad square-wave edge on the rig) from counting.
 ``flight_time`` [s], ``samples``, ``compute_time_mean_ms``, ``compute_time_max_ms``.
 
 Angle errors are wrapped to (−π, π] so a yaw of π − ε against −π + ε counts as 2ε. An axis
@@ -42,9 +44,12 @@ __all__ = [
     "AXES",
     "DIVERGED_POSITION_ERROR",
     "DIVERGED_ATTITUDE_ERROR",
+    "DIVERGED_HOLD_TIME",
+    "outside_envelope",
     "HEADLINE_KEYS",
     "compute_metrics",
     "tracking_errors",
+    "wrapped_errors",
     "jsonable",
 ]
 
@@ -56,16 +61,23 @@ _ATTITUDE = slice(3, 6)
 DIVERGED_POSITION_ERROR = 10.0
 #: An attitude error beyond this [rad] (90°) means the vehicle flipped or spun away.
 DIVERGED_ATTITUDE_ERROR = math.pi / 2
+#: ... when it lasts this long [s].
+DIVERGED_HOLD_TIME = 1.0
 
 #: The four numbers of the thesis's Table IV.2, in its order.
 HEADLINE_KEYS = ("rmse_rotation", "rmse_position", "maxae_rotation", "maxae_position")
 
 
+def wrapped_errors(y_ref: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """e = y_d − y over (…, 6), with the attitude errors wrapped to (−π, π]."""
+    errors = np.asarray(y_ref, dtype=float) - np.asarray(y, dtype=float)
+    errors[..., _ATTITUDE] = wrap_angle(errors[..., _ATTITUDE])
+    return errors
+
+
 def tracking_errors(log: FlightLog) -> np.ndarray:
     """e = y_d − y, (N, 6), with the attitude errors wrapped to (−π, π]."""
-    errors = np.asarray(log.y_ref, dtype=float) - np.asarray(log.y, dtype=float)
-    errors[:, _ATTITUDE] = wrap_angle(errors[:, _ATTITUDE])
-    return errors
+    return wrapped_errors(log.y_ref, log.y)
 
 
 def _axis_or_nan(values: np.ndarray, reduce: Any) -> np.ndarray:
@@ -84,17 +96,34 @@ def _sum_finite(values: np.ndarray) -> float:
     return float(finite.sum()) if finite.size else math.nan
 
 
+def outside_envelope(errors: np.ndarray) -> np.ndarray:
+    """Per sample (…, 6 errors → …): a position or attitude error beyond the envelope.
+    NaN errors (axes that were not tracked) count as inside."""
+    magnitude = np.nan_to_num(np.abs(errors), nan=0.0)
+    return ((magnitude[..., _POSITION] > DIVERGED_POSITION_ERROR).any(axis=-1)
+            | (magnitude[..., _ATTITUDE] > DIVERGED_ATTITUDE_ERROR).any(axis=-1))
+
+
+def _longest_true_span(t: np.ndarray, flags: np.ndarray) -> float:
+    """Longest time [s] over which `flags` stays true (sample to sample)."""
+    longest, start = 0.0, None
+    for k in range(len(flags)):
+        if flags[k] and start is None:
+            start = t[k]
+        elif not flags[k] and start is not None:
+            longest, start = max(longest, float(t[k] - start)), None
+    if start is not None:
+        longest = max(longest, float(t[-1] - start))
+    return longest
+
+
 def _diverged(log: FlightLog, errors: np.ndarray) -> bool:
     if bool(log.meta.get("diverged", False)):
         return True
-    measured = np.asarray(log.y, dtype=float)
-    if not np.all(np.isfinite(measured)):
+    if not np.all(np.isfinite(np.asarray(log.y, dtype=float))):
         return True
-    with np.errstate(invalid="ignore"):
-        position = np.nan_to_num(np.abs(errors[:, _POSITION]), nan=0.0)
-        attitude = np.nan_to_num(np.abs(errors[:, _ATTITUDE]), nan=0.0)
-    return bool(position.max(initial=0.0) > DIVERGED_POSITION_ERROR
-                or attitude.max(initial=0.0) > DIVERGED_ATTITUDE_ERROR)
+    flags = outside_envelope(errors)
+    return bool(flags.any()) and _longest_true_span(np.asarray(log.t), flags) >= DIVERGED_HOLD_TIME
 
 
 def compute_metrics(log: FlightLog) -> dict[str, float]:

@@ -22,10 +22,11 @@ from fcservice.errors import UserError
 from fcservice.evaluation.metrics import AXES, HEADLINE_KEYS, compute_metrics, jsonable
 from fcservice.evaluation.plots import plot_controls, plot_responses, plot_trajectory_3d
 from fcservice.flightlog import FlightLog, FlightLogError, read_flight_log
+from plant.scenario import Scenario, ScenarioError, load_scenario
 
 __all__ = [
     "FLIGHT_FILE", "METRICS_FILE", "RUN_FILE", "REPORT_FILE", "WHY_NUMBERS_DIFFER",
-    "save_flight_log", "load_flight_log", "load_run", "thesis_cells", "thesis_cell_problems",
+    "save_flight_log", "load_flight_log", "load_run", "thesis_cells", "thesis_cell_problems", "maxae_floor",
     "format_value", "format_metrics", "format_comparison", "metrics_document", "write_report", "configure", "run",
 ]
 
@@ -44,11 +45,17 @@ WHY_NUMBERS_DIFFER = (
     "- some of its cells cannot all be right (an RMSE above its MaxAE is impossible: RMSE ≤ MaxAE\n"
     "  always), so they are flagged rather than tuned to;\n"
     "- our controllers run in discrete time (a zero-order hold at the control rate) on a\n"
-    "  Newton–Euler plant with motor lag, rotor saturation and a PX4-like inner loop; the\n"
+    "  Newton–Euler plant with motor lag and rotor saturation (and, in attitude output, a\n"
+    "  PX4-like inner loop between the law and the torques); the\n"
     "  thesis integrates its own SISO model (II.25) in continuous time with ideal actuators;\n"
     "- our disturbance p_i is an acceleration on every axis, entering the plant as a force m·p\n"
     "  and a torque J·p with the inertia in force; its shape and amplitude are our reading of\n"
-    "  Fig. IV.3, so the absolute errors after t = 30 s are ours, not the thesis's.\n"
+    "  Fig. IV.3, so the absolute errors after t = 30 s are ours, not the thesis's;\n"
+    "- several MaxAE cells lie below the floor that the references themselves force on any\n"
+    "  flight (`maxae_floor`: the error at t = 0 — iv-hover 0.5 m, iv-eight 2 m and 0.5 rad,\n"
+    "  iv-ramp 0.4 rad — and half of each jump, e.g. x_d's 1 m jump at t = 10 s in iv-circle and\n"
+    "  iv-ramp); those cells must leave out the initial transient. iv-circle's floor also holds\n"
+    "  its climb to our z_d = 2 m, which the thesis does not give.\n"
     "Compare rankings and orders of magnitude, not digits."
 )
 
@@ -105,8 +112,6 @@ def thesis_cells(scenario_name: str | None, law: str | None) -> dict[str, float]
     """The Table IV.2 cells of this scenario and law (empty where the thesis has none)."""
     if not scenario_name or not law:
         return {}
-    from plant.scenario import ScenarioError, load_scenario
-
     try:
         scenario = load_scenario(scenario_name)
     except ScenarioError:
@@ -114,14 +119,44 @@ def thesis_cells(scenario_name: str | None, law: str | None) -> dict[str, float]
     return {k: float(v) for k, v in scenario.thesis.get(law, {}).items()}
 
 
-def thesis_cell_problems(cells: Mapping[str, float]) -> list[str]:
-    """Which of a law's Table IV.2 cells contradict each other (an RMSE above its MaxAE)."""
+def maxae_floor(scenario: Scenario) -> dict[str, float]:
+    """A floor under the MaxAE sums that any flight of `scenario` has, from its references.
+
+    Per axis: the error at t = 0, |y_d(0) − y(0)|, and half of each jump of the reference
+    (the state is continuous, so across a jump Δ the error is ≥ |Δ|/2 on one side of it).
+    Position sums x, y, z; rotation counts ψ only (φ_d, θ_d are the cascade's in free flight).
+    Square-wave edges are left out, so the floor is lower than it could be, never higher.
+    """
+    initial = dict(zip(AXES, (*scenario.initial.position, *scenario.initial.euler)))
+    floors = dict.fromkeys(AXES, 0.0)
+    for axis, signal in scenario.references.items():
+        floor = abs(signal.evaluate(0.0)[0] - initial[axis])
+        for term in signal.terms:
+            for edge in (term.t_from, term.t_to):
+                if 0.0 < edge < scenario.duration:
+                    jump = signal.evaluate(edge)[0] - signal.evaluate(np.nextafter(edge, -np.inf))[0]
+                    floor = max(floor, abs(jump) / 2.0)
+        floors[axis] = floor
+    rotation_axes = AXES[3:] if scenario.rig == "gimbal" else ("yaw",)
+    return {"maxae_position": sum(floors[a] for a in AXES[:3]),
+            "maxae_rotation": sum(floors[a] for a in rotation_axes)}
+
+
+def thesis_cell_problems(cells: Mapping[str, float], scenario: Scenario | None = None) -> list[str]:
+    """Which of a law's Table IV.2 cells cannot be right: an RMSE above its MaxAE, or (given the
+    scenario) a MaxAE below what the scenario's references force on any flight (`maxae_floor`)."""
     problems = []
+    floors = maxae_floor(scenario) if scenario is not None else {}
     for group in ("position", "rotation"):
         rmse, maxae = cells.get(f"rmse_{group}"), cells.get(f"maxae_{group}")
         if rmse is not None and maxae is not None and rmse > maxae:
             problems.append(f"RMSE {group} {rmse:g} > MaxAE {group} {maxae:g}: impossible, "
                             "since an RMSE never exceeds the largest error")
+        floor = floors.get(f"maxae_{group}", 0.0)
+        if maxae is not None and maxae < floor:
+            problems.append(f"MaxAE {group} {maxae:g} is below {floor:g}, the least any flight of "
+                            "this scenario has (its error at t = 0 or across a reference jump): "
+                            "the thesis left the transient out, or flew other references")
     return problems
 
 
@@ -186,7 +221,8 @@ def _markdown(log: FlightLog, metrics: Mapping[str, float], params: Mapping[str,
         lines += ["## Beside the thesis (Table IV.2)", "", "| metric | ours | thesis |",
                   "|---|---|---|"]
         lines += [f"| {k} | {format_value(metrics[k])} | {format_value(cells.get(k))} |" for k in HEADLINE_KEYS]
-        lines += [""] + [f"- thesis cell inconsistent: {p}" for p in thesis_cell_problems(cells)]
+        lines += [""] + [f"- thesis cell inconsistent: {p}"
+                         for p in thesis_cell_problems(cells, load_scenario(scenario))]
         lines += ["", WHY_NUMBERS_DIFFER, ""]
     lines += ["## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figures]
     return "\n".join(lines) + "\n"

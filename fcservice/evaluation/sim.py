@@ -32,9 +32,10 @@ from fcservice.control.types import Command, ControlInputError, VehicleState
 from fcservice.control.vehicle import NominalVehicle
 from fcservice.errors import UserError
 from fcservice.evaluation.metrics import (
-    DIVERGED_ATTITUDE_ERROR,
-    DIVERGED_POSITION_ERROR,
+    DIVERGED_HOLD_TIME,
     compute_metrics,
+    outside_envelope,
+    wrapped_errors,
 )
 from fcservice.evaluation.report import (
     FLIGHT_FILE,
@@ -49,7 +50,7 @@ from fcservice.guidance import reference_series
 from fcservice.service.params import lookup
 from plant.autopilot.core import AutopilotCore
 from plant.autopilot.setpoints import AttitudeSetpoint, TorqueSetpoint
-from plant.frames import quat_to_euler, wrap_angle
+from plant.frames import quat_to_euler
 from plant.params import VehicleParams
 from plant.scenario import CATALOGUE, Scenario, ScenarioError, load_scenario
 from plant.simulator import Simulator
@@ -132,9 +133,9 @@ def simulate(scenario: str | Scenario, law: str, preset: str = "tuned", output: 
 
     On the gimbal rig (chapter III) only the attitude laws run, in torque output; the position
     columns of ``y_ref`` and ``u`` are NaN there. The run stops early, with
-    ``meta["diverged"] = True``, once the state is not finite or the tracking error leaves the
-    envelope of `fcservice.evaluation.metrics` — a diverged run costs little and its log shows
-    the departure.
+    ``meta["diverged"] = True``, once the state is not finite or the tracking error has stayed
+    outside the envelope of `fcservice.evaluation.metrics` for its hold time — a diverged run
+    costs little and its log shows the departure.
     """
     scenario = _load(scenario)
     settings = RunSettings(scenario=scenario.name, law=law, preset=preset, output=output,
@@ -161,6 +162,7 @@ def simulate(scenario: str | Scenario, law: str, preset: str = "tuned", output: 
     clipped = np.zeros(n, dtype=bool)
     compute_time = np.zeros(n)
     diverged = False
+    outside_since: float | None = None  # scenario time the error left the envelope
     count = 0
     for k, reference in enumerate(reference_series(scenario, t)):
         state = simulator.state
@@ -192,7 +194,11 @@ def simulate(scenario: str | Scenario, law: str, preset: str = "tuned", output: 
                           or np.any(diagnostics.torque_clipped)
                           or simulator.saturation.saturated_steps > saturated_before)
         count = k + 1
-        if _left_envelope(y[k], y_ref[k]):
+        if not outside_envelope(wrapped_errors(y_ref[k], y[k])):
+            outside_since = None
+        elif outside_since is None:
+            outside_since = t[k]
+        elif t[k] - outside_since >= DIVERGED_HOLD_TIME:
             diverged = True
             break
     return FlightLog(
@@ -204,16 +210,6 @@ def simulate(scenario: str | Scenario, law: str, preset: str = "tuned", output: 
               "rate_hz": float(rate_hz), "diverged": diverged, "model": model,
               "physics_dt": physics_dt, "seed": None},
     )
-
-
-def _left_envelope(y: np.ndarray, y_ref: np.ndarray) -> bool:
-    """The per-step form of the metrics' divergence test (NaN references: rig position)."""
-    if not math.isfinite(float(y.sum())):
-        return True
-    position = [abs(e) for e in (y_ref[:3] - y[:3]).tolist() if e == e]
-    attitude = [abs(e) for e in wrap_angle(y_ref[3:] - y[3:]).tolist() if e == e]
-    return (max(position, default=0.0) > DIVERGED_POSITION_ERROR
-            or max(attitude, default=0.0) > DIVERGED_ATTITUDE_ERROR)
 
 
 def _plain(value: Any) -> Any:

@@ -72,6 +72,16 @@ _STREAM_BEFORE_OFFBOARD = 1.0  # s of setpoints before OFFBOARD (PX4 wants a liv
 _SETTLE_BEFORE_SCENARIO = 2.0  # s at the start state before t = 0 (scenarios.md)
 _TOUCHDOWN_HOLD = 0.5  # s on the ground before disarming
 _PX4_OFFBOARD = 6  # PX4 custom main mode
+#: Streams asked of the vehicle [Hz]; 0: the control rate; −1: off (ODOMETRY carries the pose,
+#: so the duplicates only cost decoding time in the loop's process).
+_MESSAGE_RATES = {
+    mavlink.MAVLINK_MSG_ID_ODOMETRY: 0,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 10,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: -1,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET: -1,
+}
 _MAV_CMD_SCENARIO_START = mavlink.MAV_CMD_USER_1
 
 
@@ -194,6 +204,8 @@ class FlightService:
         self.events.append({"wall_time": time.time(), "sim_time": self.status.state_time,
                             "event": text, **data})
         self.progress(text)
+        if self.link is not None and not text.startswith("vehicle:"):
+            self.link.send(self.link.mav.statustext_encode(mavlink.MAV_SEVERITY_INFO, text.encode()[:50]))
         if self.telemetry is not None:
             self.telemetry.status(text)
 
@@ -605,10 +617,9 @@ class FlightService:
         await self._until(lambda: self.status.system is not None and not self._lost, timeout=math.inf)
         self.event(f"vehicle {self.status.system}/{self.status.component} found")
         rate = int(self.store["FC_RATE_HZ"])
-        for message_id, hz in ((mavlink.MAVLINK_MSG_ID_ODOMETRY, rate),
-                               (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 5)):
+        for message_id, hz in _MESSAGE_RATES.items():
             await self._command_ok("message interval", mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
-                                   message_id, 1e6 / hz)
+                                   message_id, 1e6 / (hz or rate) if hz >= 0 else -1)
         await self._until(lambda: self.status.state is not None, timeout=10.0)
         self.timing = dataclasses.replace(self.timing, nominal_period=1.0 / rate, last_state_time=None)
 
@@ -750,8 +761,9 @@ def _jsonable(value: Any) -> Any:
     return str(value)
 
 
-def evaluate_run(run_dir: Path) -> tuple[dict[str, Any], Path]:
-    """metrics.json and the report of a run folder, from its tlog (fcservice.evaluation)."""
+def evaluate_run(run_dir: Path, report: bool = True) -> tuple[dict[str, Any], Path | None]:
+    """metrics.json (and, when asked, the report with its plots) of a run folder, from its
+    tlog (fcservice.evaluation)."""
     from fcservice.evaluation.metrics import compute_metrics, jsonable
     from fcservice.evaluation.report import RUN_FILE, write_report
     from fcservice.flightlog import read_flight_log
@@ -760,14 +772,14 @@ def evaluate_run(run_dir: Path) -> tuple[dict[str, Any], Path]:
     metrics = compute_metrics(log)
     run_file = run_dir / RUN_FILE
     settings = json.loads(run_file.read_text()) if run_file.is_file() else {}
-    report = write_report(run_dir, log, metrics, params=settings)
+    report_path = write_report(run_dir, log, metrics, params=settings) if report else None
     values = jsonable(metrics)
     payload = {**values, "rmse_position_euclid": values.get("rmse_position_euclidean"),
                "scenario": log.meta.get("scenario"), "laws": log.meta.get("laws"),
                "output": log.meta.get("output"), "preset": log.meta.get("preset"),
                "rate_hz": log.meta.get("rate_hz")}
     (run_dir / "metrics.json").write_text(json.dumps(payload, indent=1))
-    return payload, report
+    return payload, report_path
 
 
 # ---------------------------------------------------------------------- CLI
@@ -787,7 +799,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     what.add_argument("--scenario", metavar="S", help=f"scenario to fly: {', '.join(scenario_names())}")
     what.add_argument("--hold", action="store_true",
                       help="take off and hold (following SET_POSITION_TARGET_LOCAL_NED) until stopped")
-    parser.add_argument("--law", choices=LAWS, type=str.lower, help="control law (FC_CTRL)")
+    parser.add_argument("--law", type=str.lower, metavar="L", help=f"control law (FC_CTRL): {', '.join(LAWS)}")
     parser.add_argument("--output", choices=("attitude", "torque"), help="setpoint type (FC_OUTPUT)")
     parser.add_argument("--preset", choices=PRESETS, help="gain preset (FC_PRESET)")
     parser.add_argument("--rate", type=int, metavar="HZ", help="control rate (FC_RATE_HZ)")
@@ -820,6 +832,8 @@ def options_from_args(args: argparse.Namespace) -> ServiceOptions:
             raise UserError(str(exc)) from None
     if args.duration is not None and not args.duration > 0:
         raise UserError(f"--duration must be > 0 s, got {args.duration}")
+    if args.law is not None and args.law not in LAWS:
+        raise UserError(f"unknown law {args.law!r}; choose one of {', '.join(LAWS)}")
     options = ServiceOptions(
         vehicle_url=args.vehicle, scenario=args.scenario, law=args.law, output=args.output,
         preset=args.preset, rate_hz=args.rate, duration=args.duration, mqtt_url=args.mqtt,
@@ -856,7 +870,7 @@ def run(args: argparse.Namespace) -> int:
     code = asyncio.run(fly(options, run_dir, progress))
     if options.scenario is not None and (run_dir / "flight.tlog").exists():
         try:
-            metrics, report = evaluate_run(run_dir)
+            metrics, _ = evaluate_run(run_dir, report=False)  # plots: `fcservice report RUN`
         except ValueError as exc:
             print(f"no metrics: {exc}", file=sys.stderr)
         else:

@@ -15,7 +15,7 @@ from fcservice.control.types import Reference
 from fcservice.guidance.references import hold_reference, reference_at
 from plant.scenario import Scenario
 
-LAND_SPEED = 0.5  # m/s, PX4's MPC_LAND_SPEED default order of magnitude
+LAND_SPEED = 1.0  # m/s (PX4's MPC_LAND_SPEED is 0.7; a simulated vehicle can take more)
 LAND_BELOW_GROUND = 0.3  # m the descent reference goes below z = 0, so touchdown is certain
 TRANSIT_SPEED = 1.0  # m/s average speed of a take-off or transit
 TRANSIT_MIN_TIME = 2.0  # s

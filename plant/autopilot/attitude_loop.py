@@ -21,7 +21,7 @@ are those of `plant.frames.quat_multiply` written out.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Sequence
 
 __all__ = ["AttitudeLoopGains", "RateLoopState", "attitude_rate_setpoint", "rate_loop_step"]

@@ -314,7 +314,9 @@ class PlantServer:
                 self._statustext(mavlink.MAV_SEVERITY_INFO, text)
         if (self.modes.mode is Mode.AUTO_TAKEOFF and self._hold_target is not None
                 and state.position[2] >= self._hold_target.position_nwu[2] - _TAKEOFF_REACHED_M):
+            target = self._hold_target
             self._set_modes(replace(self.modes, mode=Mode.AUTO_LOITER))
+            self._hold_target = target  # hold the takeoff height, not where it was reached
             self._statustext(mavlink.MAV_SEVERITY_INFO, "Takeoff complete, holding")
 
     # ------------------------------------------------------------------ sending
@@ -352,9 +354,6 @@ class PlantServer:
         self._print(text)
         for channel in self.channels:
             channel.link.send(telemetry.statustext(channel.link.mav, severity, text))
-
-    def _reply(self, channel: _Channel, msg: mavlink.MAVLink_message) -> None:
-        channel.link.send(msg)
 
     # ------------------------------------------------------------------ receiving
 
@@ -428,7 +427,7 @@ class PlantServer:
     # ------------------------------------------------------------------ commands
 
     def _ack(self, channel: _Channel, msg: mavlink.MAVLink_message, result: int) -> None:
-        self._reply(channel, channel.link.mav.command_ack_encode(
+        channel.link.send(channel.link.mav.command_ack_encode(
             msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
 
     def _on_command(self, channel: _Channel, msg: mavlink.MAVLink_message) -> None:
@@ -504,11 +503,11 @@ class PlantServer:
     def _send_requested(self, channel: _Channel, message_id: int) -> None:
         mav = channel.link.mav
         if message_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            self._reply(channel, telemetry.autopilot_version(mav))
+            channel.link.send(telemetry.autopilot_version(mav))
         elif message_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
-            self._reply(channel, telemetry.heartbeat(mav, self.modes))
+            channel.link.send(telemetry.heartbeat(mav, self.modes))
         else:
-            self._reply(channel, telemetry.ENCODERS[message_id](mav, self._snapshot()))
+            channel.link.send(telemetry.ENCODERS[message_id](mav, self._snapshot()))
 
     def _start_scenario(self, index_value: float) -> int:
         """MAV_CMD_USER_1: scenario time 0 is now; param1 the catalogue index (−1: keep)."""
@@ -537,18 +536,18 @@ class PlantServer:
 
     def _on_timesync(self, channel: _Channel, msg: mavlink.MAVLink_message) -> None:
         if msg.tc1 == 0:  # a request: answer with our (simulation) clock in ns
-            self._reply(channel, channel.link.mav.timesync_encode(int(self.core.state.t * 1e9), msg.ts1))
+            channel.link.send(channel.link.mav.timesync_encode(int(self.core.state.t * 1e9), msg.ts1))
 
     # ------------------------------------------------------------------ parameters
 
     def _param_value(self, channel: _Channel, index: int) -> None:
         spec = plant_params.PARAMETERS[index]
-        self._reply(channel, channel.link.mav.param_value_encode(
+        channel.link.send(channel.link.mav.param_value_encode(
             spec.name.encode(), plant_params.encode_param_value(spec, self.values[spec.name]),
             spec.mav_type, len(plant_params.PARAMETERS), index))
 
     def _param_error(self, channel: _Channel, msg: mavlink.MAVLink_message, name: str, index: int, error: int) -> None:
-        self._reply(channel, channel.link.mav.param_error_encode(
+        channel.link.send(channel.link.mav.param_error_encode(
             msg.get_srcSystem(), msg.get_srcComponent(), name.encode()[:16], index, error))
 
     @staticmethod

@@ -8,6 +8,7 @@ MAV_FRAME_LOCAL_NED, velocity and body rates in MAV_FRAME_BODY_FRD (its ``child_
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Callable
 
 import numpy as np
@@ -33,7 +34,10 @@ _STATUSTEXT_LENGTH = 50
 
 @dataclass(frozen=True)
 class Snapshot:
-    """What telemetry reports: the vehicle after a control period, the loops, the modes, counters."""
+    """What telemetry reports: the vehicle after a control period, the loops, the modes, counters.
+
+    The MAVLink-frame values are computed on first use and shared by every encoder and link.
+    """
 
     state: PlantState
     inner: InnerLoopStatus
@@ -42,6 +46,32 @@ class Snapshot:
     saturated_steps: int
     rx_bad_bytes: int
     rx_dropped: int
+
+    @cached_property
+    def position_ned(self) -> list[float]:
+        return frames.nwu_to_ned(self.state.position).tolist()
+
+    @cached_property
+    def velocity_ned(self) -> list[float]:
+        return frames.nwu_to_ned(self.state.velocity).tolist()
+
+    @cached_property
+    def velocity_body_frd(self) -> list[float]:
+        """ODOMETRY's child_frame_id is BODY_FRD: its velocity is in the body frame, as PX4 sends it."""
+        body = frames.quat_to_rotation(self.state.quaternion).T @ self.state.velocity
+        return frames.flu_to_frd(body).tolist()
+
+    @cached_property
+    def quaternion_ned_frd(self) -> list[float]:
+        return frames.quat_nwu_flu_to_ned_frd(self.state.quaternion).tolist()
+
+    @cached_property
+    def body_rates_frd(self) -> list[float]:
+        return frames.flu_to_frd(self.state.body_rates).tolist()
+
+    @cached_property
+    def euler_ned(self) -> list[float]:
+        return frames.euler_nwu_to_ned(frames.quat_to_euler(self.state.quaternion)).tolist()
 
 
 def _ms(t: float) -> int:
@@ -82,33 +112,22 @@ def autopilot_version(mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
 
 
 def _odometry(mav: mavlink.MAVLink, s: Snapshot) -> mavlink.MAVLink_message:
-    state = s.state
-    position = frames.nwu_to_ned(state.position)
-    q = frames.quat_nwu_flu_to_ned_frd(state.quaternion)
-    # child_frame_id BODY_FRD: the velocity is given in the body frame, as PX4 sends it.
-    velocity_frd = frames.flu_to_frd(frames.quat_to_rotation(state.quaternion).T @ state.velocity)
-    rates = frames.flu_to_frd(state.body_rates)
     return mav.odometry_encode(
-        _us(state.t), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
-        *position.tolist(), q.tolist(), *velocity_frd.tolist(), *rates.tolist(),
+        _us(s.state.t), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+        *s.position_ned, s.quaternion_ned_frd, *s.velocity_body_frd, *s.body_rates_frd,
         _UNKNOWN_COVARIANCE, _UNKNOWN_COVARIANCE, 0, mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100)
 
 
 def _attitude(mav: mavlink.MAVLink, s: Snapshot) -> mavlink.MAVLink_message:
-    euler = frames.euler_nwu_to_ned(s.state.euler)
-    rates = frames.flu_to_frd(s.state.body_rates)
-    return mav.attitude_encode(_ms(s.state.t), *euler.tolist(), *rates.tolist())
+    return mav.attitude_encode(_ms(s.state.t), *s.euler_ned, *s.body_rates_frd)
 
 
 def _attitude_quaternion(mav: mavlink.MAVLink, s: Snapshot) -> mavlink.MAVLink_message:
-    q = frames.quat_nwu_flu_to_ned_frd(s.state.quaternion)
-    rates = frames.flu_to_frd(s.state.body_rates)
-    return mav.attitude_quaternion_encode(_ms(s.state.t), *q.tolist(), *rates.tolist())
+    return mav.attitude_quaternion_encode(_ms(s.state.t), *s.quaternion_ned_frd, *s.body_rates_frd)
 
 
 def _local_position(mav: mavlink.MAVLink, s: Snapshot) -> mavlink.MAVLink_message:
-    return mav.local_position_ned_encode(_ms(s.state.t), *frames.nwu_to_ned(s.state.position).tolist(),
-                                         *frames.nwu_to_ned(s.state.velocity).tolist())
+    return mav.local_position_ned_encode(_ms(s.state.t), *s.position_ned, *s.velocity_ned)
 
 
 def _attitude_target(mav: mavlink.MAVLink, s: Snapshot) -> mavlink.MAVLink_message:

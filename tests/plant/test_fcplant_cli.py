@@ -81,3 +81,4 @@ def test_fcplant_runs_and_sends_heartbeats_where_told() -> None:
             out, err = process.communicate(timeout=10)
         assert "lockstep" in out and f"udpin://0.0.0.0:{port}" in out
         assert "Traceback" not in err
+        assert process.returncode == 0  # SIGTERM (docker stop) is a clean shutdown

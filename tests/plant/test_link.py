@@ -115,6 +115,15 @@ async def test_a_full_queue_drops_the_oldest_and_counts_it() -> None:
         await server.close()
 
 
+async def test_udpin_without_peers_counts_what_it_could_not_send() -> None:
+    link = await MavlinkLink.open("udpin:127.0.0.1:0")
+    try:
+        link.send(heartbeat(link))
+        assert link.stats.tx_messages == 0 and link.stats.tx_errors == 1
+    finally:
+        await link.close()
+
+
 async def test_close_ends_the_message_stream() -> None:
     link = await MavlinkLink.open("udpin:127.0.0.1:0")
     await link.close()

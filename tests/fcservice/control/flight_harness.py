@@ -7,18 +7,19 @@ plant's PX4-like attitude and rate loops track the attitude target.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
-from fcservice.control.cascade import FlightController
+from fcservice.control.cascade import CascadeState, FlightController, cascade_step, initial_cascade_state
 from fcservice.control.subsystems import SubsystemInputs, nominal_model
 from fcservice.control.types import Command, Reference, VehicleState
 from fcservice.control.vehicle import NominalVehicle
 from plant.autopilot.core import AutopilotCore
 from plant.autopilot.setpoints import AttitudeSetpoint, TorqueSetpoint
-from plant.frames import quat_to_euler
+from plant.frames import euler_rates_to_body_rates, euler_to_quat, quat_to_euler
 from plant.params import VehicleParams
 from plant.scenario import InitialState
 from plant.simulator import Simulator
@@ -30,7 +31,8 @@ HOVER = InitialState(position=(0.0, 0.0, 2.0))
 class FlightLog:
     """Per control tick: t (k,), position (k, 3), euler (k, 3), reference position (k, 3),
     reference attitude (k, 3), thrust (k,), torque (k, 3) or attitude (k, 4), u (k, 6),
-    adaptive norm (k, 6), saturated (k,) rotor saturation during the tick."""
+    adaptive norm (k, 6), saturated (k,) rotor saturation during the tick, measured (k, 13) the
+    state the controller saw: position, velocity, quaternion, body rates."""
 
     t: np.ndarray
     position: np.ndarray
@@ -43,6 +45,7 @@ class FlightLog:
     u: np.ndarray
     adaptive_norm: np.ndarray
     saturated: np.ndarray
+    measured: np.ndarray
 
     @property
     def finite(self) -> bool:
@@ -136,6 +139,7 @@ def fly(
         rows["u"].append(cmd.u)
         rows["adaptive_norm"].append(cmd.diagnostics.adaptive_norm)
         rows["saturated"].append(saturated)
+        rows["measured"].append(np.concatenate(measured))
         if not np.all(np.isfinite(sim.state.position)) or np.linalg.norm(sim.state.position) > 50.0:
             break
     return FlightLog(**{k: np.asarray(v) for k, v in rows.items()})
@@ -222,3 +226,96 @@ def mission(t_step: float = 0.5, t_circle: float = 4.5, radius: float = 0.5, per
         )
 
     return reference
+
+
+#: Law-state fields that are constants of a run (no dynamics of their own): the Caputo origin
+#: and the networks' prior weights. Left out of the linearisation, they would only add
+#: eigenvalues at exactly 1.
+_CONSTANT_FIELDS = {"origin", "pi_f0", "pi_g0"}
+
+
+def _leaves(obj: object, path: tuple[str, ...] = ()) -> list[tuple[tuple[str, ...], np.ndarray]]:
+    if dataclasses.is_dataclass(obj):
+        out = []
+        for f in dataclasses.fields(obj):
+            if f.init and f.name not in _CONSTANT_FIELDS:
+                out += _leaves(getattr(obj, f.name), path + (f.name,))
+        return out
+    if isinstance(obj, np.ndarray) and obj.dtype.kind == "f":
+        return [(path, obj)]
+    return []
+
+
+def _with_leaves(obj: object, values: dict[tuple[str, ...], np.ndarray], path: tuple[str, ...] = ()) -> object:
+    if dataclasses.is_dataclass(obj):
+        changes = {
+            f.name: _with_leaves(getattr(obj, f.name), values, path + (f.name,))
+            for f in dataclasses.fields(obj)
+            if f.init and f.name not in _CONSTANT_FIELDS
+        }
+        return dataclasses.replace(obj, **changes)
+    return values.get(path, obj)
+
+
+def closed_loop_jacobian(law: str, preset: str, rate_hz: float = 250.0) -> np.ndarray:
+    """The Jacobian of the sampled closed loop (torque output) at hover: plant (the thesis
+    model, 12 states, held U over the control period) + the cascade's dynamic state (the
+    law's states and the command filter), one control period per application, by central
+    differences. Its spectral radius > 1 means the preset is unstable at ``rate_hz``."""
+    params = VehicleParams()
+    config = FlightController(law=law, output="torque", preset=preset, rate_hz=rate_hz).config
+    reference = Reference(position=(0.0, 0.0, 2.0))
+    plant0 = np.array([0.0, 0.0, 2.0] + [0.0] * 9)
+    sim = Simulator(params, model="thesis")
+    sim.armed = True
+    physics_steps = int(round(1.0 / (rate_hz * sim.dt)))
+
+    def close(z_plant: np.ndarray, controller: CascadeState) -> tuple[np.ndarray, CascadeState]:
+        p, v, euler, rates = z_plant[0:3], z_plant[3:6], z_plant[6:9], z_plant[9:12]
+        state = VehicleState(p, v, euler_to_quat(euler), euler_rates_to_body_rates(euler, rates))
+        controller, cmd = cascade_step(config, controller, 1.0, state, reference)
+        sim.reset(InitialState(tuple(p), tuple(v), tuple(euler), tuple(rates)), rotor_speeds=np.full(4, params.hover_rotor_speed))
+        sim.armed = True
+        u4 = [cmd.thrust, cmd.torque[0] / params.arm_length, cmd.torque[1] / params.arm_length, cmd.torque[2]]
+        for _ in range(physics_steps):
+            sim.step_forces(u4)
+        s = sim.state
+        euler_next = quat_to_euler(s.quaternion)
+        # the thesis model reports its Euler rates as body rates
+        return np.concatenate((s.position, s.velocity, euler_next, s.body_rates)), controller
+
+    # one step at the equilibrium creates every lazily started state (e.g. FOBC's operators)
+    _, controller0 = close(plant0, initial_cascade_state())
+    parts = [("position_law",), ("attitude_law",), ("attitude_filter",)]
+    leaves = [(part + path, leaf) for part in parts for path, leaf in _leaves(getattr(controller0, part[0]))]
+    z0 = np.concatenate([plant0] + [leaf.ravel() for _, leaf in leaves])
+
+    def unflatten(z: np.ndarray) -> tuple[np.ndarray, CascadeState]:
+        values, offset = {}, 12
+        for path, leaf in leaves:
+            values[path] = z[offset:offset + leaf.size].reshape(leaf.shape)
+            offset += leaf.size
+        changes = {}
+        for part in parts:
+            sub = {path[1:]: value for path, value in values.items() if path[0] == part[0]}
+            changes[part[0]] = _with_leaves(getattr(controller0, part[0]), sub)
+        return z[:12], dataclasses.replace(controller0, **changes)
+
+    def flatten(z_plant: np.ndarray, controller: CascadeState) -> np.ndarray:
+        out = [z_plant]
+        for part in parts:
+            out += [leaf.ravel() for _, leaf in _leaves(getattr(controller, part[0]))]
+        return np.concatenate(out)
+
+    step = lambda z: flatten(*close(*unflatten(z)))  # noqa: E731
+    jacobian = np.empty((z0.size, z0.size))
+    for i in range(z0.size):
+        h = 1e-6 * max(1.0, abs(z0[i]))
+        dz = np.zeros_like(z0)
+        dz[i] = h
+        jacobian[:, i] = (step(z0 + dz) - step(z0 - dz)) / (2 * h)
+    return jacobian
+
+
+def spectral_radius(jacobian: np.ndarray) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(jacobian))))

@@ -13,7 +13,7 @@ vectorisation.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 from types import ModuleType
 
 import numpy as np
@@ -50,13 +50,14 @@ def no_disturbance(t: float) -> float:
 
 @dataclass(frozen=True)
 class Case:
-    """A reference and disturbance (the same on φ, θ, ψ), and the plant's inertia factor
-    (1 + ΔI/I) applied from t = change_from."""
+    """A reference and disturbance (the same on φ, θ, ψ), the plant's inertia factor
+    (1 + ΔI/I) applied from t = change_from, and the std of white noise on the measured x1, x2."""
 
     reference: TriplePath
     disturbance: Callable[[float], float]
     inertia_factor: float = 1.0
     change_from: float = 0.0
+    noise_std: float = 0.0
 
 
 STEP = Case(step_reference, step_disturbance)
@@ -71,6 +72,10 @@ class Run:
     u: np.ndarray  # (k, B, 3)
     adaptive_norm: np.ndarray  # (k, B, 3)
     diverged: np.ndarray  # (B,) bool
+
+    def batch(self, index: slice) -> Run:
+        """The runs of some of the batch's cases."""
+        return Run(self.t, self.y[:, index], self.yd[:, index], self.u[:, index], self.adaptive_norm[:, index], self.diverged[index])
 
     def rmse(self, t_from: float = 0.0) -> np.ndarray:
         """(B, 3) RMS tracking error from t_from on."""
@@ -93,7 +98,6 @@ def simulate(
     gains: object,
     cases: Sequence[Case],
     duration: float = 45.0,
-    noise_std: float = 0.0,
     seed: int = 0,
     substeps: int = 4,
     divergence: float = 100.0,
@@ -101,12 +105,14 @@ def simulate(
 ) -> Run:
     """Fly ``law`` with ``gains`` (six-subsystem gains; the attitude ones are used) on ``cases``.
 
-    noise_std adds white noise to the measured x1 and x2 (a seeded Generator). ``start`` makes
+    Measurement noise comes from a Generator seeded with ``seed``. ``start`` makes
     the first law state from (gains, inputs); by default ``law.initial_state`` with U = 0
     before. A case whose |y| exceeds ``divergence`` or whose U is not finite is frozen there
     and reported in ``diverged``.
     """
     rng = np.random.default_rng(seed)
+    noise_std = np.array([c.noise_std for c in cases])[:, None]
+    noisy = bool(np.any(noise_std > 0.0))
     att_gains = gains.select(ATTITUDE)
     batch = len(cases)
     h = DT / substeps
@@ -138,7 +144,7 @@ def simulate(
             break
         u = np.where(diverged[:, None], 0.0, u)
         factor = np.array([c.inertia_factor if t >= c.change_from else 1.0 for c in cases])[:, None]
-        f, g = _model(x1, x2)
+        f, g = _model(x1, x2) if noisy else (f_nom, g_nom)
         for j in range(substeps):
             p = np.array([c.disturbance(t + j * h) for c in cases])[:, None]
             a = np.where(diverged[:, None], 0.0, f + g / factor * u + p)
@@ -179,3 +185,14 @@ def random_inputs(rng: np.random.Generator, shape: tuple[int, ...], scale: float
 
     g = 10.0 ** rng.uniform(-1.0, 2.0, shape)
     return SubsystemInputs(draw(), draw(), draw(), draw(), draw(), draw(), g)
+
+
+def stack_gains(*gains: object) -> object:
+    """One Gains whose per-subsystem arrays are (B, 6): gains[b] flies case b of a batch."""
+    first = gains[0]
+    stacked = {}
+    for f in fields(first):
+        value = getattr(first, f.name)
+        if isinstance(value, np.ndarray) and value.shape == (6,):
+            stacked[f.name] = np.stack([getattr(g, f.name) for g in gains])
+    return replace(first, **stacked)

@@ -6,6 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from flight_harness import closed_loop_jacobian, spectral_radius
 
 from fcservice.control import laws
 from fcservice.control.subsystems import ATTITUDE, SubsystemInputs, nominal_model
@@ -106,3 +107,9 @@ def test_the_batch_axis_runs_independent_vehicles(law):
         for _ in range(3):
             state, u, _ = module.step(gains, state, single, DT)
         assert u == pytest.approx(u_batch[i], rel=1e-9, abs=1e-9)
+
+
+@pytest.mark.parametrize("law", laws.LAWS)
+def test_tuned_preset_is_stable_when_linearised_at_250_hz(law):
+    # the sampled closed loop (torque output, plant's thesis model) at hover: spectral radius <= 1
+    assert spectral_radius(closed_loop_jacobian(law, "tuned")) <= 1.0 + 1e-9

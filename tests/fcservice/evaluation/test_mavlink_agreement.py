@@ -1,9 +1,13 @@
 """An in-process run and a lockstep MAVLink flight of the same scenario and law agree.
 
 They share the controller, the autopilot core and the simulator; what differs is transport
-(float32 fields, NED/FRD conversions and back) and what comes before scenario time 0: over
-MAVLink the vehicle takes off to the start state and holds it 2 s with the law already running,
-in process the law starts at t = 0 in that state (scenarios.md). The tolerance covers both.
+(float32 fields, NED/FRD conversions and back, lockstep timing) and what comes before scenario
+time 0: over MAVLink the vehicle takes off to the start state and holds it 2 s with the law
+already running, in process the law starts at t = 0 in that state (scenarios.md). BC keeps no
+memory but its command filter, so for it the two must agree to 1 %. An adaptive law does not:
+NNFOBC's weights have learned during the take-off over MAVLink and start from their initial
+values in process (measured on iv-hover, 6 s, torque: RMSE position 0.104 m over MAVLink
+against 0.202 m in process), which is a difference of the experiment, not of the transport.
 """
 
 import asyncio
@@ -19,9 +23,10 @@ from fcservice.evaluation.metrics import compute_metrics  # noqa: E402
 from fcservice.evaluation.sim import simulate  # noqa: E402
 from fcservice.flightlog import read_flight_log  # noqa: E402
 
-SCENARIO, DURATION, RATE_HZ = "iv-hover", 6.0, 250
-#: Relative agreement on the RMSE sums, plus an absolute floor for near-zero values.
-RELATIVE, ABSOLUTE = 0.10, 2e-3
+# iv-eight's first seconds: a 2 m climb and a 0.5 rad yaw step, so both sums are non-zero
+SCENARIO, DURATION, RATE_HZ = "iv-eight", 6.0, 250
+#: Relative agreement on the RMSE and MaxAE sums, plus an absolute floor for near-zero values.
+RELATIVE, ABSOLUTE = 0.01, 1e-3
 
 
 async def _mavlink_flight(tmp_path, law: str, output: str):
@@ -44,13 +49,14 @@ async def _mavlink_flight(tmp_path, law: str, output: str):
 
 
 @pytest.mark.timeout(300)
-@pytest.mark.parametrize(("law", "output"), [("bc", "attitude"), ("nnfobc", "torque")])
+@pytest.mark.parametrize(("law", "output"), [("bc", "attitude"), ("bc", "torque")])
 async def test_in_process_and_lockstep_mavlink_agree_on_rmse(tmp_path, law, output):
     mavlink_log = await _mavlink_flight(tmp_path, law, output)
     local_log = simulate(SCENARIO, law, output=output, rate_hz=RATE_HZ, duration=DURATION)
     over_mavlink, in_process = compute_metrics(mavlink_log), compute_metrics(local_log)
     print({k: (over_mavlink[k], in_process[k]) for k in ("rmse_position", "rmse_rotation",
                                                           "maxae_position", "samples")})
-    assert abs(over_mavlink["samples"] - in_process["samples"]) <= 2
-    for key in ("rmse_position", "rmse_rotation"):
+    # the service may log a tick or two past the end of scenario time
+    assert abs(over_mavlink["samples"] - in_process["samples"]) <= 0.005 * in_process["samples"]
+    for key in ("rmse_position", "rmse_rotation", "maxae_position", "maxae_rotation"):
         assert over_mavlink[key] == pytest.approx(in_process[key], rel=RELATIVE, abs=ABSOLUTE), key

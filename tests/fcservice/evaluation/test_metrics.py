@@ -89,11 +89,13 @@ def test_effort_chattering_and_saturation():
     assert m["saturation_pct"] == pytest.approx(100.0 * (t.size // 4) / t.size)
 
 
-def test_divergence_is_flagged():
-    t = np.arange(0.0, 1.0, 0.01)
+def test_divergence_is_a_departure_that_lasts_not_an_overshoot():
+    t = np.arange(0.0, 5.0, 0.01)
     y_ref = np.zeros((t.size, 6))
     y = np.zeros_like(y_ref)
-    y[-1, 2] = -50.0
+    y[(t >= 1.0) & (t < 1.5), 3] = 2.0  # a 2 rad excursion for 0.5 s that recovers
+    assert compute_metrics(_log(t, y, y_ref))["diverged"] == 0.0
+    y[t >= 3.0, 2] = -50.0  # 50 m off for the last 2 s
     assert compute_metrics(_log(t, y, y_ref))["diverged"] == 1.0
     y[-1, 2] = np.nan
     assert compute_metrics(_log(t, y, y_ref))["diverged"] == 1.0

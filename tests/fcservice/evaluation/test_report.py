@@ -106,3 +106,19 @@ def test_report_command_reads_a_tlog_of_the_service(tmp_path, capsys):
     assert reported["samples"] == 300
     text = (tmp_path / "flight" / "report.md").read_text()
     assert "iv-hover" in text and "nnfobc" in text
+
+
+def test_maxae_floor_comes_from_the_initial_error_and_the_reference_jumps(tmp_path):
+    from fcservice.evaluation.report import maxae_floor
+    from plant.scenario import load_scenario
+
+    # iv-eight: z from 2 m to 4 m and ψ from 0 to 0.5 rad at t = 0
+    assert maxae_floor(load_scenario("iv-eight")) == pytest.approx(
+        {"maxae_position": 2.0, "maxae_rotation": 0.5})
+    # a scenario that starts on its reference and has one 1 m jump: half of it
+    path = tmp_path / "jump.toml"
+    path.write_text('rig = "free"\nduration = 20.0\n[initial]\nposition = [0.0, 0.0, 1.0]\n'
+                    '[reference]\nz = 1.0\nx = { kind = "constant", value = 1.0, t_from = 10.0 }\n')
+    assert maxae_floor(load_scenario(str(path)))["maxae_position"] == pytest.approx(0.5)
+    problems = thesis_cell_problems({"maxae_position": 0.1167}, load_scenario("iv-eight"))
+    assert len(problems) == 1 and "below 2" in problems[0]

@@ -79,3 +79,13 @@ def test_a_user_scenario_from_toml_runs(tmp_path):
     log = simulate(str(path), "bc")
     assert len(log) == 250 and log.meta["scenario"] == "my-hop"
     assert math.isfinite(log.y[-1, 2]) and log.y[-1, 2] > 1.0
+
+
+def test_a_run_that_stays_out_of_the_envelope_stops_early_and_is_flagged(tmp_path):
+    # a reference 40 m above the start cannot be reached within the 1 s hold time
+    path = tmp_path / "far.toml"
+    path.write_text('chapter = 4\nrig = "free"\nduration = 5.0\n[initial]\nposition = [0.0, 0.0, 2.0]\n'
+                    '[reference]\nz = 42.0\n')
+    log = simulate(str(path), "bc")
+    assert log.meta["diverged"] is True
+    assert 1.0 <= log.t[-1] < 1.1

@@ -8,6 +8,7 @@ MAVLink client sees, converted through plant.frames.
 from __future__ import annotations
 
 import asyncio
+import math
 from dataclasses import dataclass
 from typing import Callable
 
@@ -45,15 +46,18 @@ def odometry(msg) -> Odometry:
 
 
 def hover_attitude(state: Odometry, target: np.ndarray) -> tuple[np.ndarray, float]:
-    """Desired attitude (FLU→NWU) and normalised thrust that hold ``target`` (yaw 0)."""
+    """Desired attitude (FLU→NWU, the tilt that points thrust along the force) and thrust."""
     acceleration = 4.0 * (target - state.position) - 3.0 * state.velocity
-    force = VEHICLE.mass * (acceleration + np.array([0.0, 0.0, VEHICLE.gravity]))
-    z_body = force / np.linalg.norm(force)
-    y_body = np.cross(z_body, [1.0, 0.0, 0.0])
-    y_body /= np.linalg.norm(y_body)
-    x_body = np.cross(y_body, z_body)
-    q = frames.rotation_to_quat(np.stack((x_body, y_body, z_body), axis=-1))
-    thrust = float(force @ frames.quat_to_rotation(state.quaternion)[:, 2]) / VEHICLE.thrust_max
+    fx, fy, fz = VEHICLE.mass * (acceleration + np.array([0.0, 0.0, VEHICLE.gravity]))
+    norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+    zx, zy, zz = fx / norm, fy / norm, fz / norm
+    # Shortest arc from the world z axis to the force direction: no yaw.
+    half = math.sqrt(2.0 * (1.0 + zz))
+    q = np.array([half / 2.0, -zy / half, zx / half, 0.0])
+    w, x, y, _ = state.quaternion.tolist()
+    body_z_up = 1.0 - 2.0 * (x * x + y * y)
+    body_z = (2.0 * (x * state.quaternion[3] + w * y), 2.0 * (y * state.quaternion[3] - w * x), body_z_up)
+    thrust = (fx * body_z[0] + fy * body_z[1] + fz * body_z[2]) / VEHICLE.thrust_max
     return q, min(max(thrust, 0.0), 1.0)
 
 
@@ -66,6 +70,7 @@ class Client:
         self.heard: list[Received] = []
         self.statustexts: list[tuple[float, str]] = []  # (last ODOMETRY time, text)
         self.last_odometry: Odometry | None = None
+        self._unanswered = False
         self.heartbeat = None
 
     @classmethod
@@ -115,7 +120,14 @@ class Client:
 
     async def fly(self, setpoint_of: Callable[[Odometry], object], until: Callable[[Odometry], bool],
                   on_state: Callable[[Odometry], None] = lambda s: None, timeout: float = 30.0) -> Odometry:
-        """Answer every ODOMETRY with a setpoint (lockstep) until ``until(state)``."""
+        """Answer every ODOMETRY with one setpoint (lockstep) until ``until(state)``.
+
+        A state left unanswered by the previous call (or a command in between) is answered
+        first: a lockstep plant waits for that setpoint to advance, so the run stays
+        deterministic instead of falling back to real time.
+        """
+        if self.last_odometry is not None and self._unanswered:
+            self.link.send(setpoint_of(self.last_odometry))
         async with asyncio.timeout(timeout):
             async for rx in self.link.messages():
                 self.note(rx)
@@ -124,6 +136,7 @@ class Client:
                 state = self.last_odometry
                 on_state(state)
                 if until(state):
+                    self._unanswered = True
                     return state
                 self.link.send(setpoint_of(state))
         raise AssertionError("link closed")

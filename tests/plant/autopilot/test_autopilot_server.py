@@ -183,3 +183,42 @@ async def test_commands_are_acknowledged_with_real_results(client: Client) -> No
         assert plant.values["SIM_SCENARIO"] == index
     finally:
         await plant.close()
+
+
+async def lockstep_flight(seconds: float) -> list[tuple[int, float, float, float]]:
+    client = await Client.open()
+    plant = await start_plant(client)
+    try:
+        setpoint_of = attitude_hover([0.3, -0.2, 0.8])
+        trace: list[tuple[int, float, float, float]] = []
+        await take_off(client, setpoint_of, climb_until=0.5)
+        await client.fly(lambda s: setpoint_of(client, s), until=lambda s: s.t >= seconds,
+                         on_state=lambda s: trace.append((round(s.t * 1e6), *s.position.tolist())))
+        return trace
+    finally:
+        await plant.close()
+        await client.close()
+
+
+async def test_lockstep_runs_are_deterministic() -> None:
+    first, second = await lockstep_flight(1.5), await lockstep_flight(1.5)
+    assert len(first) > 200
+    assert first == second  # bit for bit: the setpoints are the clock
+
+
+async def test_message_intervals_are_per_link_and_in_simulation_time(client: Client) -> None:
+    plant = await start_plant(client)
+    try:
+        idle = lambda s: client.attitude_target((1.0, 0.0, 0.0, 0.0), 0.0)  # noqa: E731
+        await client.fly(idle, until=lambda s: s.t >= 0.1)
+        assert await client.command_ack(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 1e4) == mavlink.MAV_RESULT_ACCEPTED
+        assert await client.command_ack(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 32, -1) == mavlink.MAV_RESULT_ACCEPTED
+        start = client.last_odometry.t
+        client.heard.clear()
+        await client.fly(idle, until=lambda s: s.t >= start + 2.0)
+        kinds = [rx.msg.get_type() for rx in client.heard]
+        assert abs(kinds.count("ATTITUDE") - 200) <= 2  # 100 Hz of simulation time
+        assert kinds.count("LOCAL_POSITION_NED") == 0
+        assert abs(kinds.count("HEARTBEAT") - 2) <= 1
+    finally:
+        await plant.close()

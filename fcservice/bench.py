@@ -1,0 +1,588 @@
+"""`fcservice bench`: what the control step, the simulator and the MAVLink loop cost (issue 7).
+
+Each section measures one family of figures and returns plain numbers; a figure that cannot be
+measured (a piece not built, a peer not installed, a MAVLink run skipped by ``--quick``) is
+``None`` with its reason under ``unavailable``, never a guess. Progress goes to stderr; the
+result is a markdown table, or with ``--json`` one JSON object whose top-level keys are:
+
+    control_step_us          {law: {median, p99}}: FlightController.update, one vehicle, torque
+                             output (all six subsystem laws + the cascade), one call
+    batch_ns_per_run_step    {law: {N: ns}}: the same update over N independent runs, per run
+    fractional_us            {oustaloup | grunwald_letnikov: {L: µs}}: one sample over the three
+                             attitude subsystems; L = memory (GL) or samples already run (Oustaloup)
+    physics_step_us          {simulator_step, simulator_step_thesis, autopilot_physics_step}
+    sim_realtime_factor      {law: simulated s / wall s} of `fcservice.evaluation.sim.simulate`
+    sim_time_share           {control, plant_and_loop}: where the in-process run's time goes
+    lockstep_realtime_factor scenario s / wall s of `fcservice run` against `fcplant --lockstep`
+    lockstep_round_trip_ms   {median, p99}: wall time per control period in lockstep
+    loop_jitter_ms           {rate: {p50, p99, max, late_ticks}}: real-time control period − nominal
+    latency_ms               {rate: {p50, p99}}: ODOMETRY sent → next setpoint received, plant clock
+    cpu_percent              {rate: {service, plant}}: CPU time / wall time of each process
+    rss_growth_mb            {in_process_sim, service_realtime}
+    peers                    rotorpy's SE3Control.update and simulate, and our ratios to them
+    targets                  {figure: target}; unavailable {figure: reason}; meta (machine, run)
+
+Benchmarks are not tests: the figures are medians from one run on a noisy shared machine, so
+`docs/performance.md` quotes them with the command that produced them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import cProfile
+import io
+import json
+import math
+import os
+import platform
+import pstats
+import re
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from fcservice.control import fractional
+from fcservice.control.cascade import FlightController
+from fcservice.control.laws import LAWS
+from fcservice.control.types import Reference, VehicleState
+from fcservice.guidance import reference_series
+from plant.params import VehicleParams
+from plant.scenario import load_scenario
+from plant.simulator import Simulator
+
+__all__ = ["BenchSettings", "TARGETS", "configure", "format_markdown", "measure", "run"]
+
+SCENARIO = "iv-eight"
+HEADLINE_LAW = "nnfobc"
+BATCH_SIZES = (1, 100, 10_000)
+MEMORIES = (100, 1_000, 10_000)
+RATE_HZ = 250.0
+REALTIME_RATES = (250, 500)
+
+#: The targets of issue 7: (figure path, "<=" or ">=", value).
+TARGETS: dict[str, tuple[str, float]] = {
+    "control_step_us.*.median": ("<=", 50.0),
+    "batch_ns_per_run_step.*.10000": ("<=", 1000.0),
+    f"sim_realtime_factor.{HEADLINE_LAW}": (">=", 100.0),
+    "lockstep_realtime_factor": (">=", 20.0),
+    "latency_ms.*.p99": ("<=", 2.0),
+}
+
+
+class BenchSettings:
+    """How long each section runs: ``quick`` for CI (well under a minute), else full."""
+
+    def __init__(self, quick: bool) -> None:
+        self.quick = quick
+        self.control_samples = 100 if quick else 2000
+        self.batch_repeats = 2 if quick else 7
+        self.fractional_samples = 100 if quick else 2000
+        self.physics_steps = 1000 if quick else 20_000
+        self.sim_duration_headline: float | None = 1.0 if quick else None  # None: the scenario's 60 s
+        self.sim_duration_others = 0.2 if quick else 10.0
+        self.peer_duration: float | None = 0.5 if quick else None
+        self.mavlink = not quick
+        self.mavlink_duration = 60.0
+
+
+def _progress(text: str) -> None:
+    print(f"bench: {text}", file=sys.stderr, flush=True)
+
+
+def _median_p99(samples_s: list[float], scale: float) -> dict[str, float]:
+    a = np.asarray(samples_s) * scale
+    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99))}
+
+
+def _per_call(fn: Callable[[], Any], repeats: int) -> float:
+    """Median wall time of `fn` [s] over `repeats` calls (after one warm-up call)."""
+    fn()
+    times = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - started)
+    return float(np.median(times))
+
+
+# ---------------------------------------------------------------------- control step
+
+
+def _flight_inputs(samples: int, batch: int | None = None) -> list[tuple[float, VehicleState, Reference]]:
+    """`samples` control periods of iv-eight with the vehicle slightly off its reference.
+
+    The laws then see realistic, non-zero errors without a plant in the loop; with `batch`,
+    every run is offset differently so none of the arithmetic is trivially shared.
+    """
+    scenario = load_scenario(SCENARIO)
+    t = np.arange(samples) / RATE_HZ
+    offsets = np.zeros(3) if batch is None else np.linspace(-0.2, 0.2, batch)[:, None] * np.ones(3)
+    level = np.array([1.0, 0.0, 0.0, 0.0])
+    quaternion = level if batch is None else np.broadcast_to(level, (batch, 4))
+    rates = np.zeros(3) if batch is None else np.zeros((batch, 3))
+    inputs = []
+    for k, reference in enumerate(reference_series(scenario, t)):
+        position = reference.position + 0.05 + offsets
+        velocity = reference.velocity + 0.0 * offsets
+        inputs.append((float(t[k]), VehicleState(position, velocity, quaternion, rates), reference))
+    return inputs
+
+
+def control_step(settings: BenchSettings) -> dict[str, dict[str, float]]:
+    """FlightController.update (torque output: all six laws) per law, one vehicle."""
+    inputs = _flight_inputs(settings.control_samples)
+    result = {}
+    for law in LAWS:
+        controller = FlightController(law=law, output="torque", rate_hz=RATE_HZ)
+        times = []
+        for t, state, reference in inputs:
+            started = time.perf_counter()
+            controller.update(t, state, reference)
+            times.append(time.perf_counter() - started)
+        result[law] = _median_p99(times[10:], 1e6)  # the first steps build the law state
+        _progress(f"control step {law}: median {result[law]['median']:.0f} µs")
+    return result
+
+
+def batch_step(settings: BenchSettings) -> dict[str, dict[str, float]]:
+    """The same update over N independent runs: wall time per run and step [ns]."""
+    result: dict[str, dict[str, float]] = {law: {} for law in LAWS}
+    for n in BATCH_SIZES:
+        inputs = _flight_inputs(settings.batch_repeats + 3, batch=n)
+        for law in LAWS:
+            controller = FlightController(law=law, output="torque", rate_hz=RATE_HZ)
+            for t, state, reference in inputs[:3]:
+                controller.update(t, state, reference)
+            times = []
+            for t, state, reference in inputs[3:]:
+                started = time.perf_counter()
+                controller.update(t, state, reference)
+                times.append(time.perf_counter() - started)
+            result[law][str(n)] = float(np.median(times)) / n * 1e9
+        _progress(f"batch N={n}: {result[HEADLINE_LAW][str(n)]:.0f} ns per run-step ({HEADLINE_LAW})")
+    return result
+
+
+# ---------------------------------------------------------------------- fractional operators
+
+
+def fractional_operators(settings: BenchSettings) -> dict[str, dict[str, float]]:
+    """One sample of D^α over the three attitude subsystems, Oustaloup vs Grünwald–Letnikov.
+
+    For GL, L is the memory (the history is pre-filled to L samples, as after L samples of
+    flight); for Oustaloup, L is how many samples the filter has already run — its cost does
+    not depend on it.
+    """
+    alpha = np.array([0.3, 0.3, 0.3])
+    dt = 1.0 / RATE_HZ
+    rng = np.random.default_rng(7)
+    signal = rng.standard_normal((settings.fractional_samples, 3))
+    result: dict[str, dict[str, float]] = {"oustaloup": {}, "grunwald_letnikov": {}}
+    operator = fractional.oustaloup(alpha, dt)
+    for memory in MEMORIES:
+        state = fractional.initial_state(operator, np.zeros(3))
+        for k in range(memory):
+            state, _ = fractional.step(operator, state, signal[k % len(signal)])
+        times = []
+        for x in signal:
+            started = time.perf_counter()
+            state, _ = fractional.step(operator, state, x)
+            times.append(time.perf_counter() - started)
+        result["oustaloup"][str(memory)] = float(np.median(times)) * 1e6
+        gl = fractional.GrunwaldLetnikov(alpha, dt, memory=memory)
+        gl_state = fractional.GrunwaldLetnikovState(history=np.zeros((3, memory)), origin=np.zeros(3))
+        times = []
+        for x in signal:
+            started = time.perf_counter()
+            gl_state, _ = fractional.step(gl, gl_state, x)
+            times.append(time.perf_counter() - started)
+        result["grunwald_letnikov"][str(memory)] = float(np.median(times)) * 1e6
+    _progress(f"fractional: Oustaloup {result['oustaloup']['10000']:.1f} µs, "
+              f"GL(L=10000) {result['grunwald_letnikov']['10000']:.1f} µs per sample")
+    return result
+
+
+# ---------------------------------------------------------------------- physics
+
+
+def physics_step(settings: BenchSettings) -> dict[str, float]:
+    """One 1 ms physics step: the bare simulator (both models) and with the autopilot's loop."""
+    from plant.autopilot.core import AutopilotCore
+    from plant.autopilot.setpoints import TorqueSetpoint
+
+    scenario = load_scenario(SCENARIO)
+    result = {}
+    for key, model in (("simulator_step", "newton-euler"), ("simulator_step_thesis", "thesis")):
+        simulator = Simulator(VehicleParams(), scenario, model=model)
+        simulator.armed = True
+        simulator.start_scenario(0.0)
+        hover = [simulator.params.hover_rotor_speed] * 4
+        started = time.perf_counter()
+        for _ in range(settings.physics_steps):
+            simulator.step(hover)
+        result[key] = (time.perf_counter() - started) / settings.physics_steps * 1e6
+    simulator = Simulator(VehicleParams(), scenario)
+    simulator.start_scenario(0.0)
+    core = AutopilotCore(simulator, control_period=1.0 / RATE_HZ)
+    core.set_armed(True)
+    setpoint = TorqueSetpoint((0.0, 0.0, 0.0), core.hover_thrust_norm)
+    periods = max(settings.physics_steps // 4, 1)
+    started = time.perf_counter()
+    for _ in range(periods):
+        core.step(setpoint)
+    steps = round(periods / RATE_HZ / simulator.dt)
+    result["autopilot_physics_step"] = (time.perf_counter() - started) / steps * 1e6
+    _progress(f"physics: {result['simulator_step']:.1f} µs per step, "
+              f"{result['autopilot_physics_step']:.1f} µs with the autopilot's inner loop")
+    return result
+
+
+# ---------------------------------------------------------------------- in-process simulation
+
+
+def _rss_mb(pid: int | str = "self") -> float:
+    text = Path(f"/proc/{pid}/status").read_text()
+    return int(re.search(r"VmRSS:\s+(\d+)", text).group(1)) / 1024.0  # type: ignore[union-attr]
+
+
+def in_process(settings: BenchSettings) -> tuple[dict[str, Any], list[str]]:
+    """Realtime factor of whole in-process runs per law, where the time goes, RSS growth."""
+    from fcservice.evaluation.sim import simulate
+
+    scenario = load_scenario(SCENARIO)
+    factors: dict[str, float] = {}
+    figures: dict[str, Any] = {}
+    for law in LAWS:
+        duration = settings.sim_duration_headline if law == HEADLINE_LAW else settings.sim_duration_others
+        simulated = duration if duration is not None else scenario.duration
+        rss_before = _rss_mb()
+        started = time.perf_counter()
+        log = simulate(SCENARIO, law, duration=duration)
+        wall = time.perf_counter() - started
+        flown = float(len(log)) / RATE_HZ
+        factors[law] = flown / wall
+        _progress(f"sim {SCENARIO} {law}: {flown:g} s in {wall:.1f} s wall = {factors[law]:.1f}x real time"
+                  + (" (diverged, stopped early)" if log.meta.get("diverged") else ""))
+        if law == HEADLINE_LAW:
+            figures["sim_time_share"] = {"control": float(np.sum(log.compute_time)) / wall,
+                                         "plant_and_loop": 1.0 - float(np.sum(log.compute_time)) / wall}
+            figures["rss_growth_mb"] = {"in_process_sim": _rss_mb() - rss_before}
+            figures["sim_seconds"] = {HEADLINE_LAW: simulated}
+    figures["sim_realtime_factor"] = factors
+    profiler = cProfile.Profile()
+    profiler.enable()
+    simulate(SCENARIO, HEADLINE_LAW, duration=1.0)
+    profiler.disable()
+    out = io.StringIO()
+    pstats.Stats(profiler, stream=out).sort_stats("cumulative").print_stats(18)
+    profile_lines = [line for line in out.getvalue().splitlines() if line.strip()]
+    return figures, profile_lines
+
+
+# ---------------------------------------------------------------------- over MAVLink
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def _cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _mavlink_flight(folder: Path, rate: int, lockstep: bool, duration: float) -> dict[str, Any]:
+    """Fly iv-eight (NNFOBC) with `fcservice run` against `fcplant`; both tlogs and the costs."""
+    api, gcs = _free_udp_port(), _free_udp_port()
+    plant_tlog = folder / "plant.tlog"
+    plant_cmd = [sys.executable, "-m", "plant", "--rate", str(rate), "--api", f"127.0.0.1:{api}",
+                 "--api-bind", "127.0.0.1:0", "--gcs", f"127.0.0.1:{gcs}", "--gcs-bind", "127.0.0.1:0",
+                 "--scenario", SCENARIO, "--tlog", str(plant_tlog)] + (["--lockstep"] if lockstep else [])
+    service_cmd = [sys.executable, "-m", "fcservice", "run", "--vehicle", f"udpin:127.0.0.1:{api}",
+                   "--scenario", SCENARIO, "--law", HEADLINE_LAW, "--rate", str(rate),
+                   "--duration", f"{duration:g}", "--out", str(folder / "runs"), "--quiet"]
+    with (folder / "plant.log").open("wb") as plant_log, (folder / "service.log").open("wb") as service_log:
+        plant = subprocess.Popen(plant_cmd, stdout=plant_log, stderr=subprocess.STDOUT)
+        started = time.perf_counter()
+        service = subprocess.Popen(service_cmd, stdout=service_log, stderr=subprocess.STDOUT)
+        rss: list[float] = []
+        cpu = {"service": 0.0, "plant": 0.0}
+        timeout = 30.0 + duration * (60.0 if lockstep else 2.0)
+        try:
+            while service.poll() is None:
+                if time.perf_counter() - started > timeout:
+                    raise TimeoutError(f"the flight took longer than {timeout:.0f} s")
+                with contextlib.suppress(OSError):
+                    rss.append(_rss_mb(service.pid))
+                    cpu["service"] = _cpu_seconds(service.pid)
+                    cpu["plant"] = _cpu_seconds(plant.pid)
+                time.sleep(0.5)
+        finally:
+            wall = time.perf_counter() - started
+            for process in (service, plant):
+                if process.poll() is None:
+                    process.terminate()
+                    try:
+                        process.wait(5.0)
+                    except subprocess.TimeoutExpired:
+                        process.kill()
+                        process.wait()
+    tlogs = sorted((folder / "runs").glob("*/flight.tlog"))
+    if not tlogs:
+        raise RuntimeError(f"the service wrote no flight.tlog (exit {service.returncode}); see {folder}")
+    return {"service_tlog": tlogs[-1], "plant_tlog": plant_tlog, "wall": wall, "rss": rss, "cpu": cpu}
+
+
+def _ticks(service_tlog: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(wall time [s], scenario time [s]) of each FCTICK the service wrote."""
+    from plant.link import read_tlog
+
+    rows = [(stamp, msg.time_usec * 1e-6) for stamp, msg in read_tlog(service_tlog)
+            if msg.get_type() == "DEBUG_FLOAT_ARRAY" and msg.name == "FCTICK"]
+    if len(rows) < 3:
+        raise RuntimeError(f"{service_tlog} holds {len(rows)} control ticks")
+    a = np.asarray(rows)
+    return a[:, 0], a[:, 1]
+
+
+def _latencies(plant_tlog: Path, t_from: float, t_to: float) -> np.ndarray:
+    """For each setpoint the plant received, wall time since its latest ODOMETRY went out [s].
+
+    Both stamps are the plant's own tlog clock, so no clock offset between processes enters.
+    """
+    from plant.link import read_tlog
+
+    setpoints = {"SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET", "SET_POSITION_TARGET_LOCAL_NED"}
+    last_state: float | None = None
+    latencies = []
+    for stamp, msg in read_tlog(plant_tlog):
+        kind = msg.get_type()
+        if kind == "ODOMETRY":
+            last_state = stamp
+        elif kind in setpoints and last_state is not None and t_from <= stamp <= t_to:
+            latencies.append(stamp - last_state)
+            last_state = None  # one answer per state; repeats of a setpoint are not answers
+    return np.asarray(latencies)
+
+
+def over_mavlink(settings: BenchSettings) -> tuple[dict[str, Any], dict[str, str]]:
+    figures: dict[str, Any] = {}
+    unavailable: dict[str, str] = {}
+    with tempfile.TemporaryDirectory(prefix="fcbench-") as tmp:
+        folder = Path(tmp) / "lockstep"
+        folder.mkdir()
+        _progress(f"lockstep flight over MAVLink: {settings.mavlink_duration:g} s of {SCENARIO} ...")
+        try:
+            flight = _mavlink_flight(folder, int(RATE_HZ), True, settings.mavlink_duration)
+            wall, scenario_t = _ticks(flight["service_tlog"])
+            figures["lockstep_realtime_factor"] = float((scenario_t[-1] - scenario_t[0]) / (wall[-1] - wall[0]))
+            figures["lockstep_round_trip_ms"] = _median_p99(list(np.diff(wall)), 1e3)
+            _progress(f"lockstep: {figures['lockstep_realtime_factor']:.2f}x real time, round trip "
+                      f"{figures['lockstep_round_trip_ms']['median']:.2f} ms")
+        except (OSError, RuntimeError, TimeoutError) as exc:
+            for key in ("lockstep_realtime_factor", "lockstep_round_trip_ms"):
+                figures[key] = None
+                unavailable[key] = f"lockstep flight failed: {exc}"
+        jitter: dict[str, Any] = {}
+        latency: dict[str, Any] = {}
+        cpu: dict[str, Any] = {}
+        for rate in REALTIME_RATES:
+            folder = Path(tmp) / f"realtime-{rate}"
+            folder.mkdir()
+            _progress(f"real-time flight at {rate} Hz: {settings.mavlink_duration:g} s of {SCENARIO} ...")
+            try:
+                flight = _mavlink_flight(folder, rate, False, settings.mavlink_duration)
+                wall, _ = _ticks(flight["service_tlog"])
+                periods = np.diff(wall)
+                deviation = np.abs(periods - 1.0 / rate) * 1e3
+                jitter[str(rate)] = {"p50": float(np.median(deviation)), "p99": float(np.percentile(deviation, 99)),
+                                     "max": float(np.max(deviation)),
+                                     "late_ticks": float(np.sum(periods > 1.5 / rate))}
+                lat = _latencies(flight["plant_tlog"], wall[0], wall[-1]) * 1e3
+                latency[str(rate)] = {"p50": float(np.median(lat)), "p99": float(np.percentile(lat, 99))}
+                cpu[str(rate)] = {k: 100.0 * v / flight["wall"] for k, v in flight["cpu"].items()}
+                if rate == REALTIME_RATES[0] and len(flight["rss"]) >= 8:
+                    # after start-up (imports, first flight phases) to the end of the flight
+                    rss = flight["rss"]
+                    figures["rss_service_mb"] = {"after_start": rss[len(rss) // 4], "end": rss[-1]}
+                _progress(f"real time {rate} Hz: jitter p99 {jitter[str(rate)]['p99']:.2f} ms, "
+                          f"latency p99 {latency[str(rate)]['p99']:.2f} ms")
+            except (OSError, RuntimeError, TimeoutError, ValueError) as exc:
+                jitter[str(rate)] = latency[str(rate)] = cpu[str(rate)] = None
+                for key in ("loop_jitter_ms", "latency_ms", "cpu_percent"):
+                    unavailable[f"{key}.{rate}"] = f"real-time flight failed: {exc}"
+        figures.update(loop_jitter_ms=jitter, latency_ms=latency, cpu_percent=cpu)
+    return figures, unavailable
+
+
+# ---------------------------------------------------------------------- peers
+
+
+def peers(settings: BenchSettings, ours: dict[str, Any]) -> tuple[dict[str, Any] | None, str | None]:
+    """rotorpy's SE3Control.update and its simulate on a figure-eight of the same length."""
+    try:
+        from rotorpy.controllers.quadrotor_control import SE3Control
+        from rotorpy.environments import Environment
+        from rotorpy.trajectories.lissajous_traj import TwoDLissajous
+        from rotorpy.vehicles.crazyflie_params import quad_params
+        from rotorpy.vehicles.multirotor import Multirotor
+    except ImportError as exc:
+        return None, f"rotorpy is not installed (pip install rotorpy): {exc}"
+    controller = SE3Control(quad_params)
+    trajectory = TwoDLissajous(A=1.0, B=1.0, a=1, b=2, height=1.0)
+    state = {"x": np.zeros(3), "v": np.zeros(3), "q": np.array([0.0, 0.0, 0.0, 1.0]), "w": np.zeros(3)}
+    times = []
+    for k in range(settings.control_samples):
+        t = k / RATE_HZ
+        flat = trajectory.update(t)
+        started = time.perf_counter()
+        controller.update(t, state, flat)
+        times.append(time.perf_counter() - started)
+    update = _median_p99(times, 1e6)
+    duration = settings.peer_duration or load_scenario(SCENARIO).duration
+    vehicle = Multirotor(quad_params)
+    environment = Environment(vehicle=vehicle, controller=controller, trajectory=trajectory, sim_rate=int(RATE_HZ))
+    with contextlib.redirect_stdout(io.StringIO()):
+        started = time.perf_counter()
+        environment.run(t_final=duration, plot=False, animate_bool=False, verbose=False)
+        wall = time.perf_counter() - started
+    rtf = duration / wall
+    _progress(f"rotorpy: SE3Control.update {update['median']:.0f} µs, simulate {rtf:.1f}x real time")
+    result: dict[str, Any] = {"rotorpy_se3_update_us": update, "rotorpy_simulate_realtime_factor": rtf}
+    step = ours.get("control_step_us", {}).get(HEADLINE_LAW)
+    if step:
+        result["ratio_control_step_ours_over_rotorpy"] = step["median"] / update["median"]
+    sim = ours.get("sim_realtime_factor", {}).get(HEADLINE_LAW)
+    if sim:
+        result["ratio_sim_speed_ours_over_rotorpy"] = sim / rtf
+    return result, None
+
+
+# ---------------------------------------------------------------------- the whole run
+
+
+def _meta(settings: BenchSettings) -> dict[str, Any]:
+    return {"quick": settings.quick, "python": platform.python_version(), "numpy": np.__version__,
+            "machine": f"{platform.machine()}, {os.cpu_count()} cores ({platform.processor() or 'unknown cpu'})",
+            "load_average": list(os.getloadavg()), "scenario": SCENARIO, "rate_hz": RATE_HZ,
+            "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+
+def measure(settings: BenchSettings) -> dict[str, Any]:
+    """Every figure of issue 7 (or None with a reason); `profile` holds the cProfile lines."""
+    result: dict[str, Any] = {"meta": _meta(settings), "targets": {k: f"{op} {v:g}" for k, (op, v) in TARGETS.items()}}
+    unavailable: dict[str, str] = {}
+    result["control_step_us"] = control_step(settings)
+    result["batch_ns_per_run_step"] = batch_step(settings)
+    result["fractional_us"] = fractional_operators(settings)
+    result["physics_step_us"] = physics_step(settings)
+    figures, profile = in_process(settings)
+    result.update(figures)
+    if settings.mavlink:
+        figures, missing = over_mavlink(settings)
+        result.update(figures)
+        unavailable.update(missing)
+        service_rss = result.pop("rss_service_mb", None)
+        if service_rss is not None:
+            result["rss_growth_mb"]["service_realtime"] = service_rss["end"] - service_rss["after_start"]
+        else:
+            result["rss_growth_mb"]["service_realtime"] = None
+            unavailable["rss_growth_mb.service_realtime"] = "the real-time flight did not run long enough"
+    else:
+        reason = "not run with --quick (each MAVLink flight takes minutes here)"
+        for key in ("lockstep_realtime_factor", "lockstep_round_trip_ms", "loop_jitter_ms", "latency_ms",
+                    "cpu_percent"):
+            result[key] = None
+            unavailable[key] = reason
+        result["rss_growth_mb"]["service_realtime"] = None
+        unavailable["rss_growth_mb.service_realtime"] = reason
+    result["peers"], reason = peers(settings, result)
+    if reason is not None:
+        unavailable["peers"] = reason
+    _drop_non_finite(result, unavailable)
+    result["unavailable"] = unavailable
+    result["profile"] = profile
+    return result
+
+
+def _drop_non_finite(tree: dict[str, Any], unavailable: dict[str, str], prefix: str = "") -> None:
+    """A figure that came out NaN or infinite (no samples) becomes None with that reason."""
+    for key, value in tree.items():
+        path = f"{prefix}.{key}" if prefix else key
+        if path in ("meta", "targets", "profile"):
+            continue
+        if isinstance(value, dict):
+            _drop_non_finite(value, unavailable, path)
+        elif isinstance(value, float) and not math.isfinite(value):
+            tree[key] = None
+            unavailable[path] = "the measurement gave no finite value (no samples)"
+
+
+def _leaves(value: Any, prefix: str = "") -> list[tuple[str, Any]]:
+    if isinstance(value, dict):
+        return [leaf for key, sub in value.items() for leaf in _leaves(sub, f"{prefix}.{key}" if prefix else key)]
+    return [(prefix, value)]
+
+
+def _target_for(path: str) -> tuple[str, float] | None:
+    for pattern, target in TARGETS.items():
+        if re.fullmatch(pattern.replace(".", r"\.").replace("*", r"[^.]+"), path):
+            return target
+    return None
+
+
+def format_markdown(result: dict[str, Any]) -> str:
+    """The figures as one markdown table (figure, value, target, met)."""
+    lines = ["| figure | value | target | met |", "|---|---:|---|---|"]
+    skip = {"meta", "targets", "unavailable", "profile"}
+    for key, value in result.items():
+        if key in skip:
+            continue
+        for path, leaf in _leaves(value, key):
+            target = _target_for(path)
+            if leaf is None:
+                reason = result["unavailable"].get(path) or next(
+                    (r for k, r in result["unavailable"].items() if path.startswith(k)), "")
+                lines.append(f"| {path} | n/a | {'' if target is None else f'{target[0]} {target[1]:g}'} | {reason} |")
+                continue
+            met = ""
+            if target is not None:
+                op, bound = target
+                ok = leaf <= bound if op == "<=" else leaf >= bound
+                ratio = (bound / leaf if op == "<=" else leaf / bound) if leaf else math.inf
+                met = f"{'yes' if ok else 'no'} ({ratio:.2g}x)"
+            lines.append(f"| {path} | {leaf:.4g} | {'' if target is None else f'{target[0]} {target[1]:g}'} | {met} |")
+    meta = result["meta"]
+    lines.append("")
+    lines.append(f"{meta['machine']}, Python {meta['python']}, numpy {meta['numpy']}, load {meta['load_average']}, "
+                 f"{meta['utc']}{' (--quick)' if meta['quick'] else ''}")
+    return "\n".join(lines)
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--quick", action="store_true",
+                        help="short runs, no MAVLink flights (the CI smoke; well under a minute)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    parser.add_argument("--profile", action="store_true",
+                        help="also print the cProfile of a 1 s in-process run to stderr")
+
+
+def run(args: argparse.Namespace) -> int:
+    result = measure(BenchSettings(quick=args.quick))
+    if args.profile:
+        print("\n".join(result["profile"]), file=sys.stderr)
+    if args.json:
+        print(json.dumps(result, allow_nan=False))
+    else:
+        print(format_markdown(result))
+    return 0

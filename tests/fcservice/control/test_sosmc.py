@@ -1,0 +1,140 @@
+"""SOSMC (III.44–III.53 with the +k1 s of controllers.md)."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from siso_loop import SINE, SINE_INERTIA, STEP, STEP_INERTIA, random_inputs, simulate, stack_gains, zero_start
+
+from fcservice.control import sosmc
+from fcservice.control.subsystems import SubsystemInputs
+
+
+def _gains(**overrides):
+    values = dict(beta=0.5, k_p=2.0, k_d=0.4, k_i=3.0, k1=1.5, k2=0.7, boundary_layer=0.0)
+    values.update(overrides)
+    return sosmc.Gains(**values)
+
+
+def test_step_is_the_equation_by_hand():
+    # GIVEN one subsystem with known state and inputs
+    gains = _gains().select([3])
+    state = sosmc.State(integral_e=np.array([0.2]), s=np.array([-0.1]))
+    inputs = SubsystemInputs(
+        x1=[0.3], x2=[-0.5], yd=[1.0], yd_dot=[0.25], yd_ddot=[-0.4], f_nominal=[1.2], g_nominal=[30.0]
+    )
+    dt = 0.004
+    # WHEN the law steps
+    new_state, u, diagnostics = sosmc.step(gains, state, inputs, dt)
+    # THEN U is III.60 with the nominal F and +k1 s, worked out by hand
+    e, e_dot = 1.0 - 0.3, 0.25 - (-0.5)
+    sigma = 0.4 * e_dot + 2.0 * e + 3.0 * 0.2
+    s_dot = sigma - 0.5 * (-0.1)
+    bracket = -0.5 * s_dot - 0.4 * 1.2 + 0.4 * (-0.4) + 2.0 * e_dot + 3.0 * e + 1.5 * (-0.1) + 0.7 * np.sign(s_dot)
+    assert u[0] == pytest.approx(bracket / (0.4 * 30.0), rel=1e-12)
+    assert diagnostics.s_dot[0] == pytest.approx(s_dot)
+    assert new_state.integral_e[0] == pytest.approx(0.2 + e * dt)
+    assert new_state.s[0] == pytest.approx(-0.1 + s_dot * dt)
+
+
+def test_reaching_law_holds_on_the_nominal_model():
+    """With the true F, G the closed loop is s̈ = −k1 s − k2 sgn(ṡ) − k_D p (III.51–III.53)."""
+    gains = _gains(boundary_layer=0.0)
+    rng = np.random.default_rng(3)
+    inputs = random_inputs(rng, (6,), 1.0)
+    state = sosmc.State(integral_e=rng.normal(size=6), s=rng.normal(size=6))
+    dt = 1e-7
+    _, u, d0 = sosmc.step(gains, state, inputs, dt)
+    # advance the plant and the reference by dt, exactly to first order
+    x2_dot = inputs.f_nominal + inputs.g_nominal * u
+    later = SubsystemInputs(
+        inputs.x1 + inputs.x2 * dt,
+        inputs.x2 + x2_dot * dt,
+        inputs.yd + inputs.yd_dot * dt,
+        inputs.yd_dot + inputs.yd_ddot * dt,
+        inputs.yd_ddot,
+        inputs.f_nominal,
+        inputs.g_nominal,
+    )
+    next_state = sosmc.State(state.integral_e + inputs.e1 * dt, state.s + d0.s_dot * dt)
+    s_ddot = (sosmc.sliding_rate(gains.beta, gains.k_p, gains.k_d, gains.k_i, next_state, later) - d0.s_dot) / dt
+    expected = -gains.k1 * state.s - gains.k2 * np.sign(d0.s_dot)
+    np.testing.assert_allclose(s_ddot, expected, rtol=1e-4, atol=1e-4)
+
+
+def test_smooth_sign():
+    values = np.array([-2.0, -1e-3, 0.0, 1e-3, 2.0])
+    np.testing.assert_array_equal(sosmc.smooth_sign(values, 0.0), np.sign(values))
+    np.testing.assert_allclose(sosmc.smooth_sign(values, 0.5), np.tanh(values / 0.5))
+    mixed = sosmc.smooth_sign(np.array([1e-3, 1e-3]), np.array([0.0, 0.1]))
+    np.testing.assert_allclose(mixed, [1.0, np.tanh(1e-2)])
+
+
+def test_bumpless_start_gives_the_previous_command():
+    """ṡ starts at 0: with the boundary layer U = previous_u exactly; with the hard sgn the
+    sign of a ṡ that is 0 up to rounding is arbitrary, so U is within one switching step
+    k2/(k_D G) of it."""
+    rng = np.random.default_rng(7)
+    for gains in (sosmc.Gains.thesis(), sosmc.Gains.tuned()):
+        inputs = random_inputs(rng, (4, 6), 2.0)
+        previous_u = rng.normal(size=(4, 6))
+        state = sosmc.initial_state(gains, inputs, previous_u)
+        _, u, diagnostics = sosmc.step(gains, state, inputs, 0.004)
+        np.testing.assert_allclose(diagnostics.s_dot, 0.0, atol=1e-9)
+        switching_step = gains.k2 / (gains.k_d * inputs.g_nominal)
+        tolerance = np.where(gains.boundary_layer > 0.0, 1e-9, switching_step * (1 + 1e-9))
+        assert np.all(np.abs(u - previous_u) <= tolerance)
+
+
+def test_gains_select_and_reject_bad_values():
+    gains = sosmc.Gains.tuned()
+    assert gains.select("yaw").k_p.shape == (1,)
+    np.testing.assert_array_equal(gains.select(slice(3, 6)).k_i, gains.k_i[3:])
+    with pytest.raises(ValueError, match="k_d"):
+        sosmc.Gains(**{**_gains().__dict__, "k_d": -1.0})
+    with pytest.raises(ValueError, match="boundary_layer"):
+        sosmc.Gains(**{**_gains().__dict__, "boundary_layer": np.nan})
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), scale=st.sampled_from([1e-6, 1.0, 1e3, 1e6]), tuned=st.booleans())
+def test_finite_inputs_give_finite_outputs(seed, scale, tuned):
+    rng = np.random.default_rng(seed)
+    gains = sosmc.Gains.tuned() if tuned else sosmc.Gains.thesis()
+    inputs = random_inputs(rng, (2, 6), scale)
+    state = sosmc.initial_state(gains, inputs, rng.normal(size=(2, 6)))
+    for _ in range(5):
+        state, u, diagnostics = sosmc.step(gains, state, random_inputs(rng, (2, 6), scale), 0.004)
+        assert np.all(np.isfinite(u)) and np.all(np.isfinite(state.s)) and np.all(np.isfinite(state.integral_e))
+        assert np.all(np.isfinite(diagnostics.s_dot))
+
+
+@pytest.fixture(scope="module")
+def chapter_iii_runs():
+    cases = [STEP, SINE, STEP_INERTIA, SINE_INERTIA]
+    thesis, tuned = sosmc.Gains.thesis(), sosmc.Gains.tuned()
+    run = simulate(sosmc, stack_gains(*[thesis] * 4, *[tuned] * 4), cases * 2, start=zero_start(sosmc))
+    return {"thesis": run.batch(slice(0, 4)), "tuned": run.batch(slice(4, 8))}
+
+
+def test_thesis_preset_is_stable_at_250_hz_and_chatters(chapter_iii_runs):
+    """The thesis gains (with our k2 = 1 and a hard sgn) converge at 250 Hz on both chapter III
+    cases, disturbance included, but the sgn chatters: measured ~120 N/s (step) and ~145 N/s
+    (sine) mean |ΔU_φ| per second, against < 0.3 N/s with the tuned boundary layer."""
+    run = chapter_iii_runs["thesis"]
+    assert not np.any(run.diverged)
+    rmse = run.rmse(t_from=10.0)  # after the initial transient, disturbances included
+    assert np.all(rmse[0] < 0.005) and np.all(rmse[1] < 0.02)
+    assert np.all(run.chattering()[:2, :2] > 50.0)
+
+
+def test_tuned_preset_tracks_the_chapter_iii_cases(chapter_iii_runs):
+    run = chapter_iii_runs["tuned"]
+    assert not np.any(run.diverged)
+    rmse = run.rmse(t_from=10.0)
+    # measured: 0.0008 (step) and 0.0013 (sine) rad on roll; inertia +30 %: 0.0011, 0.0018
+    assert np.all(rmse[:, :2] < 0.003)
+    assert np.all(rmse[:, 2] < 0.01)  # yaw: 8 times less torque per N, ω = 4 rad/s
+    assert np.all(run.chattering()[:, :2] < 1.0)
+    settled = run.t >= 5.0
+    assert np.max(np.abs(run.y[settled, 0] - run.yd[settled, 0])) < 0.02  # the 6 rad/s² step is held

@@ -1,0 +1,69 @@
+"""Real processes on real sockets: a lockstep `fcplant` and `fcservice run`, on free ports."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from fcservice.demo import free_udp_port, plant_command
+
+
+@dataclass
+class Plant:
+    api_port: int
+    gcs_port: int
+    scenario: str
+    log: Path
+    process: subprocess.Popen | None = None
+
+    def start(self) -> None:
+        self.process = subprocess.Popen(plant_command(self.api_port, self.gcs_port, self.scenario, 250),
+                                        stdout=self.log.open("ab"), stderr=subprocess.STDOUT)
+
+    def kill(self) -> None:
+        if self.process is not None and self.process.poll() is None:
+            self.process.send_signal(signal.SIGKILL)
+            self.process.wait(10)
+
+
+@pytest.fixture
+def plant_factory(tmp_path: Path) -> Iterator:
+    plants: list[Plant] = []
+
+    def start(scenario: str) -> Plant:
+        plant = Plant(free_udp_port(), free_udp_port(), scenario, tmp_path / f"plant{len(plants)}.log")
+        plant.start()
+        plants.append(plant)
+        return plant
+
+    yield start
+    for plant in plants:
+        plant.kill()
+
+
+def service_command(plant: Plant, out: Path, *args: str) -> list[str]:
+    return [sys.executable, "-m", "fcservice", "run", "--vehicle", f"udpin:127.0.0.1:{plant.api_port}",
+            "--out", str(out), *args]
+
+
+def start_service(plant: Plant, out: Path, *args: str) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen(service_command(plant, out, *args), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env=env)
+
+
+def run_folder_of(out: Path) -> Path:
+    (folder,) = [p for p in out.iterdir() if p.is_dir()]
+    return folder
+
+
+def run_summary(folder: Path) -> dict:
+    return json.loads((folder / "run.json").read_text())
