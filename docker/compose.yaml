@@ -108,15 +108,16 @@ services:
       - python
       - -c
       - |
-        import asyncio, aiomqtt
+        import asyncio, sys, aiomqtt
 
-        async def main():
-            async with aiomqtt.Client("mosquitto", 1883) as client:
+        async def main(host, port):
+            async with aiomqtt.Client(host, int(port)) as client:
                 await client.subscribe("fcs/#")
                 async for message in client.messages:
                     print(message.topic, message.payload.decode(), flush=True)
 
-        asyncio.run(main())
+        asyncio.run(main(*sys.argv[1].rsplit(":", 1)))
+      - mosquitto:1883
     depends_on:
       mosquitto:
         condition: service_healthy

@@ -1,0 +1,17 @@
+"""fcservice: adaptive and robust quadrotor flight control from the thesis, as a library and a
+MAVLink offboard service.
+
+The library's public API::
+
+    from fcservice import FlightController, VehicleState, Reference
+    fc = FlightController(law="nnfobc", output="torque", preset="tuned", rate_hz=250)
+    cmd = fc.update(t, VehicleState(position=p, velocity=v, quaternion=q, body_rates=w),
+                    Reference(position=pd, velocity=vd, acceleration=ad, yaw=psi_d))
+
+SI units, world frame NWU, body frame FLU, quaternions (w, x, y, z) body→world.
+"""
+
+from fcservice.control.cascade import FlightController
+from fcservice.control.types import Command, Reference, VehicleState
+
+__all__ = ["Command", "FlightController", "Reference", "VehicleState"]

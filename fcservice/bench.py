@@ -5,13 +5,14 @@ measured (a piece not built, a peer not installed, a MAVLink run skipped by ``--
 ``None`` with its reason under ``unavailable``, never a guess. Progress goes to stderr; the
 result is a markdown table, or with ``--json`` one JSON object whose top-level keys are:
 
-    control_step_us          {law: {median, p99}}: FlightController.update, one vehicle, torque
-                             output (all six subsystem laws + the cascade), one call
+    control_step_us          {law: {median, p99, cpu_median}}: FlightController.update, one
+                             vehicle, torque output (all six subsystem laws + the cascade)
     batch_ns_per_run_step    {law: {N: ns}}: the same update over N independent runs, per run
     fractional_us            {oustaloup | grunwald_letnikov: {L: µs}}: one sample over the three
                              attitude subsystems; L = memory (GL) or samples already run (Oustaloup)
-    physics_step_us          {simulator_step, simulator_step_thesis, autopilot_physics_step}
+    physics_step_us          {simulator_step, simulator_step_thesis, autopilot_physics_step} (+ _cpu)
     sim_realtime_factor      {law: simulated s / wall s} of `fcservice.evaluation.sim.simulate`
+    sim_realtime_factor_cpu  the same per CPU second of this process (waits for a core left out)
     sim_time_share           {control, plant_and_loop}: where the in-process run's time goes
     lockstep_realtime_factor scenario s / wall s of `fcservice run` against `fcplant --lockstep`
     lockstep_round_trip_ms   {median, p99}: wall time per control period in lockstep
@@ -142,12 +143,15 @@ def control_step(settings: BenchSettings) -> dict[str, dict[str, float]]:
     result = {}
     for law in LAWS:
         controller = FlightController(law=law, output="torque", rate_hz=RATE_HZ)
-        times = []
+        times, cpu_times = [], []
         for t, state, reference in inputs:
-            started = time.perf_counter()
+            started, cpu_started = time.perf_counter(), time.process_time()
             controller.update(t, state, reference)
+            cpu_times.append(time.process_time() - cpu_started)
             times.append(time.perf_counter() - started)
         result[law] = _median_p99(times[10:], 1e6)  # the first steps build the law state
+        # CPU time leaves out the time this process waited for a core (the machine is shared)
+        result[law]["cpu_median"] = float(np.median(cpu_times[10:])) * 1e6
         _progress(f"control step {law}: median {result[law]['median']:.0f} µs")
     return result
 
@@ -225,9 +229,10 @@ def physics_step(settings: BenchSettings) -> dict[str, float]:
         simulator.armed = True
         simulator.start_scenario(0.0)
         hover = [simulator.params.hover_rotor_speed] * 4
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), time.process_time()
         for _ in range(settings.physics_steps):
             simulator.step(hover)
+        result[f"{key}_cpu"] = (time.process_time() - cpu_started) / settings.physics_steps * 1e6
         result[key] = (time.perf_counter() - started) / settings.physics_steps * 1e6
     simulator = Simulator(VehicleParams(), scenario)
     simulator.start_scenario(0.0)
@@ -235,10 +240,11 @@ def physics_step(settings: BenchSettings) -> dict[str, float]:
     core.set_armed(True)
     setpoint = TorqueSetpoint((0.0, 0.0, 0.0), core.hover_thrust_norm)
     periods = max(settings.physics_steps // 4, 1)
-    started = time.perf_counter()
+    started, cpu_started = time.perf_counter(), time.process_time()
     for _ in range(periods):
         core.step(setpoint)
     steps = round(periods / RATE_HZ / simulator.dt)
+    result["autopilot_physics_step_cpu"] = (time.process_time() - cpu_started) / steps * 1e6
     result["autopilot_physics_step"] = (time.perf_counter() - started) / steps * 1e6
     _progress(f"physics: {result['simulator_step']:.1f} µs per step, "
               f"{result['autopilot_physics_step']:.1f} µs with the autopilot's inner loop")
@@ -259,13 +265,15 @@ def in_process(settings: BenchSettings) -> tuple[dict[str, Any], list[str]]:
 
     scenario = load_scenario(SCENARIO)
     factors: dict[str, float] = {}
+    cpu_factors: dict[str, float] = {}
     figures: dict[str, Any] = {}
     for law in LAWS:
         duration = settings.sim_duration_headline if law == HEADLINE_LAW else settings.sim_duration_others
         simulated = duration if duration is not None else scenario.duration
         rss_before = _rss_mb()
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), time.process_time()
         log = simulate(SCENARIO, law, duration=duration)
+        cpu_factors[law] = float(len(log)) / RATE_HZ / (time.process_time() - cpu_started)
         wall = time.perf_counter() - started
         flown = float(len(log)) / RATE_HZ
         factors[law] = flown / wall
@@ -277,6 +285,7 @@ def in_process(settings: BenchSettings) -> tuple[dict[str, Any], list[str]]:
             figures["rss_growth_mb"] = {"in_process_sim": _rss_mb() - rss_before}
             figures["sim_seconds"] = {HEADLINE_LAW: simulated}
     figures["sim_realtime_factor"] = factors
+    figures["sim_realtime_factor_cpu"] = cpu_factors
     profiler = cProfile.Profile()
     profiler.enable()
     simulate(SCENARIO, HEADLINE_LAW, duration=1.0)

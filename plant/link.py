@@ -20,6 +20,9 @@ Example::
 
 Received frames go into a bounded queue; when the consumer falls behind, the oldest frame is
 dropped and counted (``stats.rx_dropped``) — the freshest state is what a controller needs.
+
+Signing (MAVLink 2) is not enabled yet; the place for a key is pymavlink's ``signing`` state
+of ``link.mav`` (outgoing) and of the per-peer parsers, all created in ``_parser_for``.
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ of F and an adaptive switching gain k̂2; G is the nominal one (the thesis learn
     F̂  = F_prior + π̂ᵀ ξ(x)                                                      (III.54)
     ξ  = [fuzzy basis: 5 Gaussian sets on x1 × 5 on x2, normalised product (III.56) ;
           Chebyshev T_0..T_L of x1 and of x2, inputs scaled to [−1, 1] (III.57–III.58)]
-    π̂̇ = −α k_D ṡ ξ                                                              (III.61, sign corrected)
+    π̂̇ = −α k_D ṡ ξ  [− α σ_π π̂]                                                 (III.61, sign corrected)
     k̂̇2 = δ |ṡ|                                                                  (III.62)
 
 With V = ½ṡ² + ½k1 s² + π̃ᵀπ̃/(2α) + k̃2²/(2δ), π̃ = π* − π̂, these give
@@ -15,8 +15,10 @@ positive). F_prior is the nominal F times ``nominal_prior`` (0 in the thesis for
 network learns all of F; 1 where F is known to be large, as gravity on z). Without it the
 network starts from F̂ = 0 and z falls until π̂ has learned −g.
 
-Guards (ours, each switchable off with None): ‖π̂‖ ≤ ``pi_max`` by radial projection and
-k̂2 ≤ ``k2_max``. The thesis's pure integrators grow without bound under measurement noise
+Guards (ours, each switchable off): ‖π̂‖ ≤ ``pi_max`` by radial projection and k̂2 ≤
+``k2_max`` (None = off), and the leakage σ_π (0 = off). Without leakage F̂ and s share a
+neutral direction (s̈ = −k1 s − k2 sgn(ṡ) + k_D(F̂ − F) with F̂̇ ∝ −ṡ has a continuum of
+equilibria k1 s = k_D(F̂ − F)); a small σ_π makes it decay. The thesis's pure integrators grow without bound under measurement noise
 (k̂̇2 ≥ 0 always); the tests show it. Discretisation: forward Euler, as in ``sosmc``.
 """
 
@@ -47,7 +49,8 @@ class Gains:
     SOSMC's beta, k_p, k_d, k_i, k1, boundary_layer (see ``sosmc.Gains``); alpha α (π̂ rate),
     delta δ (k̂2 rate), k2_initial (k̂2 at start, ≥ 0), nominal_prior (0..1: how much of the
     nominal F is F̂'s prior), x1_scale, x2_scale (Chebyshev input scaling: x/scale is clipped to
-    [−1, 1]), pi_max, k2_max (guards, None = off). Scalars: chebyshev_order L, membership (the
+    [−1, 1]), leakage σ_π ≥ 0 (σ-modification of III.61, 0 = off), pi_max, k2_max (guards,
+    None = off). Scalars: chebyshev_order L, membership (the
     fuzzy sets, the same on x1 and x2).
     """
 
@@ -63,6 +66,7 @@ class Gains:
     nominal_prior: np.ndarray
     x1_scale: np.ndarray
     x2_scale: np.ndarray
+    leakage: np.ndarray | float = 0.0
     pi_max: np.ndarray | None = None
     k2_max: np.ndarray | None = None
     chebyshev_order: int = 3
@@ -71,7 +75,7 @@ class Gains:
     def __post_init__(self) -> None:
         for name in ("beta", "k_p", "k_d", "k_i", "k1", "alpha", "delta", "x1_scale", "x2_scale"):
             object.__setattr__(self, name, gain_array(name, getattr(self, name)))
-        for name in ("boundary_layer", "k2_initial", "nominal_prior"):
+        for name in ("boundary_layer", "k2_initial", "nominal_prior", "leakage"):
             object.__setattr__(self, name, gain_array(name, getattr(self, name), positive=False))
         for name in ("pi_max", "k2_max"):
             object.__setattr__(self, name, _optional_bound(name, getattr(self, name)))
@@ -107,12 +111,17 @@ class Gains:
     def tuned(cls) -> Gains:
         """Ours, for this plant at 250 Hz: SOSMC's tuned surface (see ``sosmc.Gains.tuned``)
         with the nominal F as prior on every axis, so the network learns only the residual
-        (inertia and mass errors, disturbances). k̂2 starts at 5, half of SOSMC's fixed k2 = 10,
-        and may adapt up to it (k2_max = 10, δ = 0.5); α = 20 learns the 6 rad/s² step of
-        chapter III within ~1 s at k_D = 1 (α = 5 halves the benefit, α = 50 doubles the
-        chattering); ‖π̂‖ ≤ 100 only stops drift (the step case peaks near 56, from the large
-        ṡ of the initial reaching phase). Chosen on the chapter III cases of
-        ``tests/fcservice/control/test_afcn_csosmc.py``."""
+        (inertia and mass errors, disturbances). k̂2 starts at half of SOSMC's fixed k2 and may
+        adapt up to it (k2_max, δ = 0.5). α = 20 on φ, θ, ψ learns chapter III's 6 rad/s² step
+        within ~1 s at k_D = 1 (α = 5 halves the benefit, α = 50 doubles the chattering);
+        α = 0.5 on x, y, z: a 1 m reference step drives a large ṡ through the reaching phase
+        (α = 20 made iv-circle diverge), and at α = 2 the learning's lag makes a 4 rad/s
+        x-y/tilt mode of the sampled cascade slightly unstable (spectral radius 1.0003 at
+        hover; 1.0 at α = 0.5). ‖π̂‖ ≤ 100 only stops
+        drift (the 1 rad step peaks near 56); the leakage σ_π = 0.01 forgets at α σ_π = 0.2 /s
+        (attitude), slow against the learning, enough for the neutral mode. Chosen on the chapter III cases of
+        ``tests/fcservice/control/test_afcn_csosmc.py`` and checked on iv-circle in the cascade.
+        """
         surface = sosmc.Gains.tuned()
         return cls(
             beta=surface.beta,
@@ -121,14 +130,15 @@ class Gains:
             k_i=surface.k_i,
             k1=surface.k1,
             boundary_layer=surface.boundary_layer,
-            alpha=20.0,
+            alpha=[0.5, 0.5, 0.5, 20.0, 20.0, 20.0],
             delta=0.5,
-            k2_initial=5.0,
+            k2_initial=0.5 * surface.k2,
             nominal_prior=1.0,
             x1_scale=[10.0, 10.0, 10.0, np.pi, np.pi, np.pi],
             x2_scale=[5.0, 5.0, 5.0, 10.0, 10.0, 10.0],
+            leakage=0.01,
             pi_max=100.0,
-            k2_max=10.0,
+            k2_max=surface.k2,
         )
 
     @property
@@ -169,12 +179,11 @@ def estimate_f(gains: Gains, pi_hat: np.ndarray, xi: np.ndarray, inputs: Subsyst
 
 
 def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray) -> State:
-    """Bumpless start: π̂ = 0, k̂2 = k2_initial, and (∫e, s) chosen so that the first U equals
-    ``previous_u`` (``sosmc.bumpless_surface`` with F̂ = the prior)."""
+    """Start on the sliding surface as SOSMC does (``sosmc.initial_state``), with π̂ = 0 (F̂ =
+    the prior) and k̂2 = k2_initial."""
     g = gains
+    surface = sosmc.on_surface(g.beta, g.k_p, g.k_d, g.k_i, inputs)
     pi_hat = np.zeros((*inputs.shape, g.regressor_size))
-    f_hat = estimate_f(g, pi_hat, regressor(g, inputs), inputs)
-    surface = sosmc.bumpless_surface(g.beta, g.k_p, g.k_d, g.k_i, g.k1, f_hat, inputs, previous_u)
     k2_hat = np.broadcast_to(g.k2_initial, inputs.shape).copy()
     return State(integral_e=surface.integral_e, s=surface.s, pi_hat=pi_hat, k2_hat=k2_hat)
 
@@ -200,7 +209,8 @@ def step(
     switching = state.k2_hat * sosmc.smooth_sign(s_dot, g.boundary_layer)
     u = sosmc.sliding_control(g.beta, g.k_p, g.k_d, g.k_i, g.k1, f_hat, switching, state.s, s_dot, inputs)
 
-    pi_hat = _project(state.pi_hat - (g.alpha * g.k_d * s_dot)[..., None] * xi * dt, g.pi_max)
+    pi_dot = -g.alpha[..., None] * ((g.k_d * s_dot)[..., None] * xi + g.leakage[..., None] * state.pi_hat)
+    pi_hat = _project(state.pi_hat + pi_dot * dt, g.pi_max)
     k2_hat = state.k2_hat + g.delta * np.abs(s_dot) * dt
     if g.k2_max is not None:
         k2_hat = np.minimum(k2_hat, g.k2_max)

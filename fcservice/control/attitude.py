@@ -6,6 +6,8 @@ of the thrust vector, i.e. the desired roll and pitch for a given yaw.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from fcservice.control.vehicle import NominalVehicle
@@ -56,15 +58,11 @@ def virtual_inputs_to_attitude(
     force cannot be met and the attitude saturates towards it (level if U_x = U_y = 0).
     Returns (roll_d, pitch_d, clipped) [rad, rad, bool].
     """
-    tilt_max = np.asarray(tilt_max, dtype=float)
-    if np.any(~np.isfinite(tilt_max)) or np.any(tilt_max <= 0.0) or np.any(tilt_max >= np.pi / 2):
-        raise TiltLimitError(f"tilt_max must be in (0, pi/2) rad, got {tilt_max!r}")
-    u_x, u_y, u_z, yaw = np.broadcast_arrays(
-        *(np.asarray(a, dtype=float) for a in (u_x, u_y, u_z, yaw))
-    )
-    limit = np.sin(tilt_max)
+    limit = _tilt_sine(tilt_max)
+    u_x, u_y, u_z, yaw = (np.asarray(a, dtype=float) for a in (u_x, u_y, u_z, yaw))
     cy, sy = np.cos(yaw), np.sin(yaw)
     # Clip the numerators against limit*U_z before dividing: no overflow for tiny U_z.
+    # (The arithmetic broadcasts all four inputs: the outputs have their common shape.)
     lateral = u_x * sy - u_y * cy  # U_z sin(phi_d)
     forward = u_x * cy + u_y * sy  # U_z cos(phi_d) sin(theta_d)
     positive = u_z > 0.0
@@ -77,25 +75,41 @@ def virtual_inputs_to_attitude(
     return roll_d, pitch_d, roll_clipped | pitch_clipped
 
 
+def _tilt_sine(tilt_max: float | np.ndarray) -> float | np.ndarray:
+    """sin(tilt_max) for a limit checked to lie in (0, pi/2) rad (plain math for a scalar)."""
+    if isinstance(tilt_max, (float, int)) and not isinstance(tilt_max, bool):
+        if not 0.0 < tilt_max < math.pi / 2:   # also False for NaN
+            raise TiltLimitError(f"tilt_max must be in (0, pi/2) rad, got {tilt_max!r}")
+        return math.sin(tilt_max)
+    tilt_max = np.asarray(tilt_max, dtype=float)
+    if np.any(~np.isfinite(tilt_max)) or np.any(tilt_max <= 0.0) or np.any(tilt_max >= np.pi / 2):
+        raise TiltLimitError(f"tilt_max must be in (0, pi/2) rad, got {tilt_max!r}")
+    return np.sin(tilt_max)
+
+
 def _clipped_ratio(
-    numerator: np.ndarray, denominator: np.ndarray, valid: np.ndarray, limit: np.ndarray
+    numerator: np.ndarray, denominator: np.ndarray, valid: np.ndarray, limit: float | np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """numerator/denominator clipped to [-limit, limit], and where it was clipped.
 
     Where `valid` is False (no positive thrust) the ratio is +-limit in the numerator's sign.
+    The denominator is > 0, so the bounds are ordered and minimum/maximum are the clips
+    (np.clip costs several times more on the few-element arrays of one vehicle).
     """
     bound = limit * denominator
     # The outer clip only matters for subnormal thrust, where limit * denominator rounds.
-    inside = np.clip(np.clip(numerator, -bound, bound) / denominator, -limit, limit)
+    inside = np.minimum(np.maximum(np.minimum(np.maximum(numerator, -bound), bound) / denominator, -limit), limit)
+    clipped = np.abs(numerator) > bound
+    if np.all(valid):
+        return inside, clipped
     ratio = np.where(valid, inside, np.sign(numerator) * limit)
-    clipped = np.where(valid, np.abs(numerator) > bound, numerator != 0.0)
-    return ratio, clipped
+    return ratio, np.where(valid, clipped, numerator != 0.0)
 
 
 def clip_thrust(u_z: np.ndarray, vehicle: NominalVehicle) -> tuple[np.ndarray, np.ndarray]:
     """U_z clipped to [thrust_min, thrust_max] [N], and where the clip engaged."""
     u_z = np.asarray(u_z, dtype=float)
-    clipped_value = np.clip(u_z, vehicle.thrust_min, vehicle.thrust_max)
+    clipped_value = np.minimum(np.maximum(u_z, vehicle.thrust_min), vehicle.thrust_max)
     return clipped_value, clipped_value != u_z
 
 

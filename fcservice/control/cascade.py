@@ -17,7 +17,7 @@ the new law's state is built from the current signals and the previous command
 networks from the previous command), and for ``transfer_time`` the old law keeps running beside
 it while the command cross-fades from the old law's output to the new one's (smoothstep weight).
 A decaying offset alone would not do: several laws have a fast transient of their own in their
-first steps after a start (FOBC's D^q ė1 onset, a sliding surface reaching), which the fade
+first steps after a start (FOBC's D^q ė1 onset, a sliding-mode law reaching its surface), which the fade
 hides while it settles. Thrust, attitude and torque therefore continue without a jump.
 """
 
@@ -332,11 +332,11 @@ def cascade_step(
 
 
 class FlightController:
-    """The controller library's public entry point.
+    """The controller library's public entry point::
 
-    >>> fc = FlightController(law="nnfobc", output="torque", preset="tuned", rate_hz=250)
-    >>> cmd = fc.update(t, VehicleState(position=p, velocity=v, quaternion=q, body_rates=w),
-    ...                 Reference(position=pd, velocity=vd, acceleration=ad, yaw=psi_d))
+        fc = FlightController(law="nnfobc", output="torque", preset="tuned", rate_hz=250)
+        cmd = fc.update(t, VehicleState(position=p, velocity=v, quaternion=q, body_rates=w),
+                        Reference(position=pd, velocity=vd, acceleration=ad, yaw=psi_d))
 
     Parameters
     ----------
@@ -445,8 +445,11 @@ class FlightController:
         return command
 
     def switch(self, law: str, preset: str | None = None, gains: Any = None) -> None:
-        """Change law in flight, bumplessly (the new law starts from the current state and the
-        previous command at the next `update`). ``preset`` defaults to the current one."""
+        """Change law in flight, bumplessly: at the next `update` the new law starts from the
+        current signals and the previous command, and the command cross-fades to it from the
+        old law (which keeps running) over ``transfer_time``. ``preset`` defaults to the
+        current one; ``gains`` overrides it. A switch during a fade starts a new fade from the
+        law then in command (the older one is dropped)."""
         old = self._config
         self._config = self._configured(law, preset, gains)
         self._state = switched(old, self._state)

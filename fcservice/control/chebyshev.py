@@ -27,7 +27,7 @@ def chebyshev_terms(chi: np.ndarray, order: int, scale: float | np.ndarray = 1.0
     scale = np.asarray(scale, dtype=float)
     if not (np.all(np.isfinite(scale)) and np.all(scale > 0.0)):
         raise ChebyshevParameterError(f"scale must be finite and > 0, got {scale!r}")
-    x = np.clip(np.asarray(chi, dtype=float) / scale, -1.0, 1.0)
+    x = np.minimum(np.maximum(np.asarray(chi, dtype=float) / scale, -1.0), 1.0)  # np.clip, cheaper
     terms = [np.ones_like(x), x]
     for _ in range(1, order):
         terms.append(2.0 * x * terms[-1] - terms[-2])

@@ -44,6 +44,8 @@ class CommandFilter:
     rate_max: np.ndarray | float | None = None
     transition: np.ndarray = field(init=False, repr=False)  # exp(A dt), (..., 2, 2)
     input_gain: np.ndarray = field(init=False, repr=False)  # (I - exp(A dt)) e_1, (..., 2)
+    # the entries of both, sliced once: ((Phi00, Phi01, gain0), (Phi10, Phi11, gain1))
+    coefficients: tuple[tuple[np.ndarray, ...], ...] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         wn = np.asarray(self.natural_frequency, dtype=float)
@@ -72,6 +74,8 @@ class CommandFilter:
         object.__setattr__(self, "damping", zeta)
         object.__setattr__(self, "transition", transition)
         object.__setattr__(self, "input_gain", input_gain)
+        object.__setattr__(self, "coefficients", tuple(
+            (transition[..., row, 0], transition[..., row, 1], input_gain[..., row]) for row in (0, 1)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -109,10 +113,9 @@ def step(
     filter, sums back to y', and is zero while the rate limit holds y' constant.
     """
     command = np.asarray(command, dtype=float)
-    phi = command_filter.transition
-    gain = command_filter.input_gain
-    value = phi[..., 0, 0] * state.value + phi[..., 0, 1] * state.rate + gain[..., 0] * command
-    rate = phi[..., 1, 0] * state.value + phi[..., 1, 1] * state.rate + gain[..., 1] * command
+    (p00, p01, g0), (p10, p11, g1) = command_filter.coefficients
+    value = p00 * state.value + p01 * state.rate + g0 * command
+    rate = p10 * state.value + p11 * state.rate + g1 * command
     if command_filter.rate_max is None:
         rate_limited = np.zeros(np.shape(rate), dtype=bool)
     else:

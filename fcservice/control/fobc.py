@@ -12,10 +12,12 @@ IV.8 writes X with e2⁻¹, unbounded as e2 → 0; ε > 0 bounds it (|X| ≤ |�
 gives IV.8 back. ``x_term="off"`` sets X = 0 and leaves the fractional terms to the
 positive-realness of D^q, D^−r instead of cancelling them in V̇.
 
-Default ``x_term="off"``, by measurement (``tests/fcservice/control/test_fobc.py``): in closed
-loop on the plant the regularised X injects a term of size |e1 D e1|/ε whenever e2 crosses
-zero, which at 250 Hz shows up as a large, fast control component (the derivative of a
-near-sign function of e2) while tracking is no better; X = 0 tracks as well with a smooth U.
+Default ``x_term="off"``, by measurement (``tests/fcservice/control/test_fobc.py``): on the
+closed-loop mission (hover, 1 m step, slow circle; torque output on the plant) X = 0 tracks at
+least as well as the regularised X — position RMSE 0.332 m against 0.354 m (ε = 0.1) and
+0.356 m (ε = 0.01) with the tuned gains, 0.285 m against 0.286 m with the thesis gains — with
+an equally smooth U, also under measurement noise. The cancellation buys nothing here, and with
+a small ε it is a gain of up to 1/(2ε) on a product of errors.
 
 The operators are built for the step dt on first use (the contract's ``initial_state`` does
 not know dt); those on e1 start from the signal at that first step (Caputo, so Q has no step

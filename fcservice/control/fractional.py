@@ -89,6 +89,22 @@ class FractionalOperator:
     b0: np.ndarray = field(repr=False)
     b1: np.ndarray = field(repr=False)
     a1: np.ndarray = field(repr=False)
+    # The cascade in one matrix product: the section outputs are y = M s + d x for states s
+    # and input x (y_j = b0_j y_{j-1} + s_j unrolled), so a sample costs a few array
+    # operations instead of a Python loop over the sections. Stored as M^T (..., 2N+1, 2N+1).
+    output_map_t: np.ndarray = field(init=False, repr=False)
+    input_map: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        pairs = self.b0.shape[-1]
+        # M[j, i] = prod_{k=i+1..j} b0_k (i <= j), d_j = prod_{k=0..j} b0_k
+        output_map = np.zeros(self.b0.shape + (pairs,))
+        for i in range(pairs):
+            output_map[..., i, i] = 1.0
+            for j in range(i + 1, pairs):
+                output_map[..., j, i] = output_map[..., j - 1, i] * self.b0[..., j]
+        object.__setattr__(self, "output_map_t", np.swapaxes(output_map, -1, -2).copy())
+        object.__setattr__(self, "input_map", np.cumprod(self.b0, axis=-1))
 
 
 def oustaloup(
@@ -194,13 +210,13 @@ def step(
     if isinstance(operator, GrunwaldLetnikov):
         return _step_grunwald_letnikov(operator, state, x)
     signal = np.asarray(x, dtype=float) - state.origin
-    sections = np.empty_like(state.sections)
-    for j in range(sections.shape[-1]):
-        # transposed direct form II, one state per first-order section
-        out = operator.b0[..., j] * signal + state.sections[..., j]
-        sections[..., j] = operator.b1[..., j] * signal - operator.a1[..., j] * out
-        signal = out
-    return FractionalState(sections=sections, origin=state.origin), operator.gain * signal
+    # transposed direct form II, one state per first-order section: section j's output
+    # y_j = b0_j u_j + s_j and its next state b1_j u_j - a1_j y_j, with u_0 = x, u_j = y_{j-1}
+    outputs = (state.sections[..., None, :] @ operator.output_map_t)[..., 0, :] \
+        + operator.input_map * signal[..., None]
+    section_inputs = np.concatenate((signal[..., None], outputs[..., :-1]), axis=-1)
+    sections = operator.b1 * section_inputs - operator.a1 * outputs
+    return FractionalState(sections=sections, origin=state.origin), operator.gain * outputs[..., -1]
 
 
 def grunwald_letnikov_weights(alpha: np.ndarray, count: int) -> np.ndarray:

@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import log_expit, softmax
+from scipy.special import log_expit
 
 __all__ = [
     "FuzzyParameterError",
@@ -98,7 +98,8 @@ def log_membership(sets: MembershipFunctions, chi: np.ndarray) -> np.ndarray:
     has long underflowed: this keeps which set is nearest and avoids overflow in the square.
     """
     reach = _FAR * sets.std
-    chi = np.clip(np.asarray(chi, dtype=float), sets.centres.min() - reach, sets.centres.max() + reach)
+    chi = np.minimum(np.maximum(np.asarray(chi, dtype=float), sets.centres.min() - reach),
+                     sets.centres.max() + reach)  # np.clip, cheaper on a few elements
     chi = chi[..., None]
     gaussians = -0.5 * ((chi - sets.centres) / sets.std) ** 2
     if sets.shoulders is None:
@@ -126,4 +127,6 @@ def product_basis(
     log_2 = log_membership(sets_2, x2)
     log_rules = log_1[..., :, None] + log_2[..., None, :]
     flat = log_rules.reshape(*log_rules.shape[:-2], -1)
-    return softmax(flat, axis=-1)
+    # the softmax, written out: scipy.special.softmax's dispatch costs more than the sums here
+    weights = np.exp(flat - flat.max(axis=-1, keepdims=True))
+    return weights / weights.sum(axis=-1, keepdims=True)

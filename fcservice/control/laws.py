@@ -87,16 +87,17 @@ def select_axes(gains: Any, index: Any) -> Any:
     return replace(gains, **changes)
 
 
-def gain_array(name: str, value: Any, *, positive: bool = True) -> np.ndarray:
-    """A per-subsystem gain as a float array (..., n), checked finite and > 0 (or >= 0).
+def gain_array(name: str, value: Any, *, positive: bool = True, finite: bool = True) -> np.ndarray:
+    """A per-subsystem gain as a float array (..., n), checked finite (or, with
+    ``finite=False``, not NaN: +inf switches a bound off) and > 0 (or >= 0).
 
     Every law's ``Gains.__post_init__`` normalises its fields through this.
     """
     array = np.array(value, dtype=float)
     if array.ndim == 0:
         array = np.full(len(AXES), float(array))
-    if not np.all(np.isfinite(array)):
-        raise GainError(f"gain {name} must be finite, got {array}")
+    if np.any(np.isnan(array)) or (finite and not np.all(np.isfinite(array))) or np.any(array == -np.inf):
+        raise GainError(f"gain {name} must be {'finite' if finite else 'a number or +inf'}, got {array}")
     if positive and np.any(array <= 0.0):
         raise GainError(f"gain {name} must be > 0, got {array}")
     if not positive and np.any(array < 0.0):

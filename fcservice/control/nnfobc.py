@@ -47,7 +47,7 @@ from fcservice.control.subsystems import SubsystemInputs, axis_indices, nominal_
 from fcservice.control.vehicle import NominalVehicle
 from fcservice.control.types import LawDiagnostics, _readable_repr
 
-__all__ = ["Gains", "State", "initial_state", "step", "NetworkDiagnostics"]
+__all__ = ["NETWORK", "Gains", "NetworkDiagnostics", "State", "basis", "initial_state", "step"]
 
 #: IV.6: the (2, 5, 1) network, centres (c, c) for c in linspace(−3, 3, 5), width b = 1.
 NETWORK = RbfLayer.on_diagonal(inputs=2, nodes=5, span=3.0, width=1.0)
@@ -83,10 +83,12 @@ class Gains:
     normalised_basis: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("alpha", "g0_factor", "g_min_factor", "weight_bound"):
+        for name in ("alpha", "g0_factor", "g_min_factor"):
             object.__setattr__(self, name, gain_array(name, getattr(self, name)))
-        for name in ("rho", "gamma_f", "gamma_g", "sigma_f", "sigma_g", "rho_f", "rho_g", "sign_width", "robust_bound"):
+        for name in ("rho", "gamma_f", "gamma_g", "sigma_f", "sigma_g", "rho_f", "rho_g", "sign_width"):
             object.__setattr__(self, name, gain_array(name, getattr(self, name), positive=False))
+        object.__setattr__(self, "weight_bound", gain_array("weight_bound", self.weight_bound, finite=False))
+        object.__setattr__(self, "robust_bound", gain_array("robust_bound", self.robust_bound, positive=False, finite=False))
         scale = np.array(self.input_scale, dtype=float)
         if scale.ndim < 2:
             scale = np.broadcast_to(scale, (len(self.alpha), 2)).copy()
@@ -167,7 +169,8 @@ class State:
 
 @dataclass(frozen=True, eq=False, repr=False)
 class NetworkDiagnostics(LawDiagnostics):
-    """LawDiagnostics plus f_hat, g_hat (..., n): the networks' current estimates."""
+    """LawDiagnostics plus f_hat, g_hat (..., n): the networks' estimates used in this step
+    (g_hat after the floor G_min)."""
 
     f_hat: np.ndarray
     g_hat: np.ndarray
@@ -175,7 +178,7 @@ class NetworkDiagnostics(LawDiagnostics):
     __repr__ = _readable_repr
 
 
-def _basis(gains: Gains, inputs: SubsystemInputs) -> np.ndarray:
+def basis(gains: Gains, inputs: SubsystemInputs) -> np.ndarray:
     """H(χ) (..., n, 5) on χ = [x1, x2] / input_scale, clamped to the centres' span."""
     scaled = np.stack((inputs.x1, inputs.x2), axis=-1) / gains.input_scale
     h = rbf_basis(NETWORK, np.clip(scaled, -_SPAN, _SPAN))
@@ -186,7 +189,7 @@ def _basis(gains: Gains, inputs: SubsystemInputs) -> np.ndarray:
 
 def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray) -> State:
     """Equal weights with Ĝ(χ0) = G_0 and F̂(χ0) = −u_prev (G_0² + α)/G_0 (bumpless start)."""
-    h = _basis(gains, inputs)
+    h = basis(gains, inputs)
     h_sum = np.sum(h, axis=-1)
     g0 = gains.g0_factor * inputs.g_nominal
     previous_u = np.broadcast_to(np.asarray(previous_u, dtype=float), inputs.shape)
@@ -215,7 +218,7 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     """One sample of IV.23–IV.29 (with FOBC's Q, Q̇, X)."""
     fo_state, fo, fo_dot, x_term = fobc.fractional_terms(gains.fractional, state.fractional, inputs, dt)
     e1, e2, q_dot = errors(gains.fractional.c, inputs, fo, fo_dot)
-    h = _basis(gains, inputs)
+    h = basis(gains, inputs)
     g_min = gains.g_min_factor * gains.g0_factor * np.abs(inputs.g_nominal)
     f_hat = np.sum(state.pi_f * h, axis=-1)
     g_hat = np.maximum(np.sum(state.pi_g * h, axis=-1), g_min)

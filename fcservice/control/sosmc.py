@@ -15,7 +15,7 @@ the thesis): a boundary layer trades exact sliding for less chattering at a fini
 
 Discretisation: e, ė and ṡ are evaluated at the sample; ∫e and s advance by forward Euler.
 AFCN-CSOSMC (``afcn_csosmc``) is this law with F replaced by a learned F̂ and an adaptive k2,
-so the surface, the control and the bumpless start below are shared with it.
+so the surface, the control and the start on the surface below are shared with it.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ __all__ = [
     "smooth_sign",
     "sliding_rate",
     "sliding_control",
-    "bumpless_surface",
+    "on_surface",
 ]
 
 
@@ -86,12 +86,15 @@ class Gains:
         place ω with ζ ≈ 0.8: attitude ω = 8 rad/s (k_P = 13, k_I = 64), yaw ω = 4 rad/s (its
         torque authority is ~8 times smaller), position 1.5 rad/s (x, y) and 2 rad/s (z).
         β = 1 and k1 = 4 keep the s dynamics s̈ = −k1 s − k2 sgn(ṡ) − k_D p slower than the
-        error's. k2 = 10 meets the reaching condition k2 > k_D L* for chapter III's 6 rad/s²
-        step with margin for the inertia error; the boundary layer φ = 0.1 makes the switching
-        a linear gain k2/φ = 100 /s on ṡ near 0 (100·dt = 0.4 < 2, stable at 250 Hz) and removes
-        the limit cycle that sgn produces at a finite rate. Measured on the chapter III cases
-        (``tests/fcservice/control/test_sosmc.py``): RMSE ≈ 0.001 rad on roll, chattering
-        < 0.3 N/s, against ~140 N/s with the thesis gains and sgn.
+        error's. k2 = 10 on φ, θ, ψ meets the reaching condition k2 > k_D L* for chapter III's
+        6 rad/s² step with margin for the inertia error; 3 on x, y, z (a 2 m/s² wind, IV.6),
+        because k2 is an acceleration at k_D = 1 and 10 m/s² saturates the tilt at every
+        reference step. Near ṡ = 0 the smooth sign is a rate gain k2/φ: with the plant's 20 ms
+        motor lag it must stay near the PID's rate gain, hence φ = 0.5 (20 /s) on φ, θ, ψ and
+        φ = 1.5 (2 /s) on x, y, z; a thin layer (φ = 0.1, 100 /s) diverged on the plant. Measured:
+        chapter III cases ``tests/fcservice/control/test_sosmc.py`` (roll RMSE 0.003–0.009 rad,
+        chattering < 0.4 N/s against ~140 N/s with the thesis gains and sgn); iv-circle in the
+        cascade, torque output, 30 s: position RMSE sum 0.45 m (PID tuned 0.49 m).
         """
         return cls(
             beta=1.0,
@@ -99,8 +102,8 @@ class Gains:
             k_d=1.0,
             k_i=[2.25, 2.25, 4.0, 64.0, 64.0, 16.0],
             k1=4.0,
-            k2=10.0,
-            boundary_layer=0.1,
+            k2=[3.0, 3.0, 3.0, 10.0, 10.0, 10.0],
+            boundary_layer=[1.5, 1.5, 1.5, 0.5, 0.5, 0.5],
         )
 
     def select(self, index: object) -> Gains:
@@ -173,38 +176,25 @@ def sliding_control(
     return bracket / (k_d * inputs.g_nominal)
 
 
-def bumpless_surface(
-    beta: np.ndarray,
-    k_p: np.ndarray,
-    k_d: np.ndarray,
-    k_i: np.ndarray,
-    k1: np.ndarray,
-    f: np.ndarray,
-    inputs: SubsystemInputs,
-    previous_u: np.ndarray,
-) -> State:
-    """The (∫e, s) for which the first ``sliding_control`` output is exactly ``previous_u``.
-
-    With ṡ = 0 the switching term vanishes (sgn(0) = tanh(0) = 0), so k1 s carries the
-    previous command: k1 s = k_D G u_prev − (−k_D F + k_D ÿ_d + k_P ė + k_I e), and ∫e is then
-    the value that makes σ = β s. With s̈ = −k1 s − k2 sgn(ṡ) − k_D(model error), s stays put
-    when the previous command was already right and drifts off smoothly otherwise.
-    """
-    previous_u = np.broadcast_to(np.asarray(previous_u, dtype=float), inputs.shape)
-    held = k_d * inputs.g_nominal * previous_u - (
-        -k_d * f + k_d * inputs.yd_ddot + k_p * inputs.e1_dot + k_i * inputs.e1
-    )
-    s = held / k1
-    integral_e = (beta * s - k_d * inputs.e1_dot - k_p * inputs.e1) / k_i
-    return State(integral_e=integral_e, s=s)
+def on_surface(beta: np.ndarray, k_p: np.ndarray, k_d: np.ndarray, k_i: np.ndarray, inputs: SubsystemInputs) -> State:
+    """The (∫e, s) that put the current state on the sliding surface: s = 0 and ∫e chosen so
+    that σ = k_D ė + k_P e + k_I ∫e = 0, hence ṡ = 0 and there is no reaching phase (III.44)."""
+    integral_e = -(k_d * inputs.e1_dot + k_p * inputs.e1) / k_i
+    return State(integral_e=integral_e, s=np.zeros(inputs.shape))
 
 
 def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray) -> State:
-    """Bumpless start: (∫e, s) chosen so that the first U equals ``previous_u`` (see
-    ``bumpless_surface``). A fresh start from rest is ``previous_u`` = the hover command, or
-    ``State(zeros, zeros)`` for the thesis's s(0) = 0, ∫e(0) = 0."""
-    g = gains
-    return bumpless_surface(g.beta, g.k_p, g.k_d, g.k_i, g.k1, inputs.f_nominal, inputs, previous_u)
+    """Start from the current state on the sliding surface (``on_surface``).
+
+    The first U is then the equivalent control III.49 of the current state (the switching term
+    is 0 at ṡ = 0), close to ``previous_u`` when the previous law was tracking; the cascade's
+    cross-fade covers the rest. Carrying ``previous_u`` in s instead (k1 s = k_D G u_prev − …)
+    makes the first U exact but stores the whole mismatch in s: from a 1 rad error it gives
+    s ≈ −k_I/k1 = −16 with the tuned gains, and the ensuing s transient saturates the rotors and
+    winds up ∫e on the plant. The thesis's own start, s = 0 and ∫e = 0, begins with a reaching
+    phase from σ = k_D ė + k_P e.
+    """
+    return on_surface(gains.beta, gains.k_p, gains.k_d, gains.k_i, inputs)
 
 
 def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tuple[State, np.ndarray, SlidingDiagnostics]:

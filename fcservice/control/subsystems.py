@@ -128,10 +128,10 @@ class SubsystemInputs:
 
     def __post_init__(self) -> None:
         shapes = {}
-        for f in fields(self):
-            value = np.asarray(getattr(self, f.name), dtype=float)
-            object.__setattr__(self, f.name, value)
-            shapes[f.name] = value.shape
+        for name in _INPUT_FIELDS:
+            value = np.asarray(getattr(self, name), dtype=float)
+            object.__setattr__(self, name, value)
+            shapes[name] = value.shape
         if len(set(shapes.values())) != 1:
             detail = ", ".join(f"{name} {shape}" for name, shape in shapes.items())
             raise SubsystemShapeError(f"SubsystemInputs arrays must share one shape; got {detail}")
@@ -157,4 +157,8 @@ class SubsystemInputs:
         """The inputs of a subset of the subsystems: axis names (six-subsystem inputs only),
         a slice such as `ATTITUDE`, or positions on the last axis."""
         idx = axis_indices(index, self.shape[-1])
-        return SubsystemInputs(**{f.name: getattr(self, f.name)[..., idx] for f in fields(self)})
+        return SubsystemInputs(**{name: getattr(self, name)[..., idx] for name in _INPUT_FIELDS})
+
+
+# built every control step per law group: dataclasses.fields() is not free
+_INPUT_FIELDS = tuple(f.name for f in fields(SubsystemInputs))

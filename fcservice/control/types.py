@@ -178,8 +178,8 @@ class Diagnostics:
     law, preset: the active law and preset. tilt_clipped / thrust_clipped: II.29's clips engaged.
     torque_clipped (..., 3): a torque hit the vehicle's limit (torque output). adaptive_norm
     (..., 6): per subsystem (AXES order) the norm of the law's adaptive parameters (0 when the law
-    has none or the subsystem did not run). switch_offset (..., 6): what remains of the bumpless
-    transfer offset after a law switch (0 when none is decaying).
+    has none or the subsystem did not run). switch_offset (..., 6): the command minus the active
+    law's own U while a switch's cross-fade is in progress (0 otherwise).
     """
 
     law: str

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import datetime as _dt
 import json
 import math
@@ -24,7 +25,6 @@ import sys
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
@@ -38,14 +38,16 @@ from fcservice.evaluation.metrics import AXES, HEADLINE_KEYS, compute_metrics, j
 from fcservice.evaluation.plots import plot_controls, plot_responses, plot_trajectory_3d
 from fcservice.evaluation.report import (
     FLIGHT_FILE,
+    META_KEYS,
     METRICS_FILE,
+    RUN_FILE,
     WHY_NUMBERS_DIFFER,
     format_value,
-    metrics_document,
     load_flight_log,
+    metrics_document,
     thesis_cell_problems,
 )
-from fcservice.evaluation.sim import RunSettings, save_run, simulate_settings
+from fcservice.evaluation.sim import RunSettings, save_run, scenario_sha256, simulate_settings
 from plant.scenario import Scenario, ScenarioError, load_scenario, scenario_names
 
 __all__ = [
@@ -61,9 +63,6 @@ CHAPTER_III_LAWS = ("pid", "bc", "sosmc", "afnn_dbc", "afcn_csosmc")
 FEATURED_LAW = {"iii-step": "afnn_dbc", "iii-square": "afnn_dbc", "iii-sine-dist": "afcn_csosmc",
                 "iii-sine-inertia": "afcn_csosmc", "iv-hover": "nnfobc", "iv-eight": "nnfobc",
                 "iv-circle": "nnfobc", "iv-ramp": "nnfobc"}
-
-_SUMMARY_KEYS = (*HEADLINE_KEYS, "rmse_position_euclidean", "saturation_pct", "diverged")
-
 
 def default_laws(scenario: Scenario) -> tuple[str, ...]:
     """Every law in free flight; on the rig the chapter III set."""
@@ -163,6 +162,23 @@ def _run_cell(settings: RunSettings, out: Path, run_dir: str) -> dict[str, Any]:
                 "error": f"{type(exc).__name__}: {exc}"}
 
 
+def _previous_record(settings: RunSettings, out: Path, run_dir: str) -> dict[str, Any] | None:
+    """The record of a run already in `run_dir` with exactly these settings and the same
+    scenario file, or None (then the cell runs)."""
+    folder = out / run_dir
+    try:
+        record = json.loads((folder / RUN_FILE).read_text())
+        stored = json.loads((folder / METRICS_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    same = all(record.get(k) == v for k, v in dataclasses.asdict(settings).items())
+    if not same or record.get("scenario_sha256") != scenario_sha256(settings.scenario) \
+            or not (folder / FLIGHT_FILE).is_file():
+        return None
+    metrics = {k: math.nan if v is None else float(v) for k, v in stored.items() if k not in META_KEYS}
+    return {**record, "metrics": metrics, "run_dir": run_dir, "error": None}
+
+
 class _Progress:
     """A progress bar on stderr (one line per run when stderr is not a terminal)."""
 
@@ -187,26 +203,34 @@ class _Progress:
 
 
 def run_matrix(cells: Sequence[RunSettings], out: Path, jobs: int | None = None,
-               progress: bool = True, runs: Path | None = None) -> list[dict[str, Any]]:
+               progress: bool = True, runs: Path | None = None,
+               resume: bool = False) -> list[dict[str, Any]]:
     """Run every cell (in parallel over `jobs` processes) and return the records in cell order.
 
     Each run's folder is ``runs/<scenario>/<law>`` (`runs` defaults to ``out/runs``); a record's
-    ``run_dir`` is relative to `out` when the folder is inside it.
+    ``run_dir`` is relative to `out` when the folder is inside it. With `resume`, a cell whose
+    folder already holds a run of the same settings and scenario file is read, not flown.
     """
     out.mkdir(parents=True, exist_ok=True)
     runs = out / "runs" if runs is None else runs
-    jobs = max(1, min(jobs or os.cpu_count() or 1, len(cells)))
-    bar = _Progress(len(cells)) if progress else None
-    records: dict[int, dict[str, Any]] = {}
     run_dirs = [_relative(runs / _scenario_key(c.scenario) / c.law, out) for c in cells]
-    if jobs == 1:
+    records: dict[int, dict[str, Any]] = {}
+    if resume:
         for i, cell in enumerate(cells):
-            records[i] = _run_cell(cell, out, run_dirs[i])
+            previous = _previous_record(cell, out, run_dirs[i])
+            if previous is not None:
+                records[i] = previous
+    todo = [i for i in range(len(cells)) if i not in records]
+    jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo) or 1))
+    bar = _Progress(len(todo)) if progress and todo else None
+    if jobs == 1:
+        for i in todo:
+            records[i] = _run_cell(cells[i], out, run_dirs[i])
             if bar:
-                bar.advance(f"{cell.scenario}/{cell.law}")
+                bar.advance(f"{cells[i].scenario}/{cells[i].law}")
     else:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
-            futures = {pool.submit(_run_cell, cell, out, run_dirs[i]): i for i, cell in enumerate(cells)}
+            futures = {pool.submit(_run_cell, cells[i], out, run_dirs[i]): i for i in todo}
             for future in as_completed(futures):
                 i = futures[future]
                 records[i] = future.result()
@@ -245,6 +269,32 @@ def _headline_table(scenario: Scenario, records: Sequence[Mapping[str, Any]]) ->
         metrics = record["metrics"]
         values = " | ".join(f"{format_value(metrics[k])} | {format_value(cells.get(k))}" for k in keys)
         lines.append(f"| {record['law']} | {values} | {'yes' if metrics['diverged'] else 'no'} |")
+    return lines
+
+
+def _overview_table(by_scenario: Mapping[str, Sequence[Mapping[str, Any]]],
+                    scenarios: Mapping[str, Scenario]) -> list[str]:
+    """Scenarios × laws: RMSE position [m] in free flight, RMSE rotation [rad] on the rig; the
+    best of each row in bold, a diverged run marked."""
+    laws = list(dict.fromkeys(r["law"] for group in by_scenario.values() for r in group))
+    lines = ["| scenario | metric | " + " | ".join(l.upper() for l in laws) + " |",
+             "|---|---|" + "---|" * len(laws)]
+    for name, group in by_scenario.items():
+        key = "rmse_position" if scenarios[name].rig == "free" else "rmse_rotation"
+        values = {r["law"]: r["metrics"][key] for r in group if not r["error"]}
+        diverged = {r["law"] for r in group if not r["error"] and r["metrics"]["diverged"]}
+        finite = [v for law, v in values.items() if math.isfinite(v) and law not in diverged]
+        best = min(finite) if finite else None
+        cells = []
+        for law in laws:
+            if law not in values:
+                cells.append("" if all(r["law"] != law for r in group) else "error")
+            elif law in diverged:
+                cells.append(f"diverged ({format_value(values[law])})")
+            else:
+                text = format_value(values[law])
+                cells.append(f"**{text}**" if values[law] == best else text)
+        lines.append(f"| {name} | {key} | " + " | ".join(cells) + " |")
     return lines
 
 
@@ -295,6 +345,7 @@ def _csv_rows(records: Sequence[Mapping[str, Any]], scenarios: Mapping[str, Scen
 def write_results(records: Sequence[dict[str, Any]], out: Path, command: str,
                   figures: bool = True) -> Path:
     """Write results.md, results.csv, results.json and the figures; return results.md."""
+    out.mkdir(parents=True, exist_ok=True)
     scenarios = {r["scenario"]: load_scenario(r["scenario"]) for r in records}
     by_scenario: dict[str, list[dict[str, Any]]] = {}
     for record in records:
@@ -317,6 +368,7 @@ def write_results(records: Sequence[dict[str, Any]], out: Path, command: str,
         "",
     ]
     md += [f"- {c.line()}" for c in claims] or ["- (no scenario with a claim was run)"]
+    md += ["", "## At a glance", ""] + _overview_table(by_scenario, scenarios)
     md += ["", "## Headline: Table IV.2 beside ours", ""]
     for name, group in by_scenario.items():
         scenario = scenarios[name]
@@ -404,6 +456,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--runs", type=Path, default=None,
                         help="where the run folders go (default: OUT/runs)")
     parser.add_argument("--jobs", type=int, default=None, help="parallel runs (default: CPU count)")
+    parser.add_argument("--resume", action="store_true",
+                        help="read the runs already in the run folders (same settings and "
+                             "scenario file) instead of flying them again")
     parser.add_argument("--no-figures", action="store_true", help="tables only")
 
 
@@ -412,7 +467,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--jobs must be at least 1")
     cells = build_cells(_split(args.scenarios), _split(args.laws), args.preset, args.output,
                         args.rate, args.duration)
-    records = run_matrix(cells, args.out, args.jobs, runs=args.runs)
+    records = run_matrix(cells, args.out, args.jobs, runs=args.runs, resume=args.resume)
     command = "fcservice eval " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "fcservice eval"
     results = write_results(records, args.out, command, figures=not args.no_figures)
     failed = sum(1 for r in records if r["error"])

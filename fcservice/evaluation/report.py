@@ -214,7 +214,11 @@ def _markdown(log: FlightLog, metrics: Mapping[str, float], params: Mapping[str,
     shown = {"scenario": scenario, "laws": ", ".join(map(str, laws)),
              "output": meta.get("output"), "preset": meta.get("preset"),
              "rate_hz": meta.get("rate_hz"), **params}
-    lines += [f"| {k} | {v} |" for k, v in shown.items() if v is not None]
+    # nested values (the preset's gains) stay in run.json; the table keeps to one line each
+    lines += [f"| {k} | {v} |" for k, v in shown.items()
+              if v is not None and not isinstance(v, (dict, list))]
+    if isinstance(params.get("gains"), dict):
+        lines += ["", f"The gains of the `{params.get('preset', '')}` preset are in `{RUN_FILE}`."]
     lines += ["", "## Metrics (scenario time)", "", "```", format_metrics(metrics), "```", ""]
     cells = thesis_cells(scenario, law)
     if cells:
@@ -230,14 +234,14 @@ def _markdown(log: FlightLog, metrics: Mapping[str, float], params: Mapping[str,
 
 # --- the report ----------------------------------------------------------------------------
 
-#: The flight's settings that ``metrics.json`` carries beside the metrics.
-_META_KEYS = ("scenario", "laws", "output", "preset", "rate_hz")
+#: The flight's settings that ``metrics.json`` carries beside the metrics (not metrics).
+META_KEYS = ("scenario", "laws", "output", "preset", "rate_hz")
 
 
 def metrics_document(log: FlightLog, metrics: Mapping[str, float]) -> dict[str, Any]:
     """What ``metrics.json`` holds (and ``fcservice sim --json`` prints): the metrics, NaN as
     null, and the flight's scenario, laws, output, preset and rate."""
-    return {**jsonable(dict(metrics)), **{k: log.meta.get(k) for k in _META_KEYS}}
+    return {**jsonable(dict(metrics)), **{k: log.meta.get(k) for k in META_KEYS}}
 
 
 def write_report(run_dir: Path, log: FlightLog, metrics: Mapping[str, float] | None = None,

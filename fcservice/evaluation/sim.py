@@ -225,6 +225,13 @@ def _plain(value: Any) -> Any:
     return value
 
 
+def scenario_sha256(name_or_path: str) -> str:
+    """The SHA-256 of a scenario's TOML file: which version of the scenario a run flew."""
+    _load(name_or_path)
+    path = Path(name_or_path) if name_or_path.endswith(".toml") else CATALOGUE / f"{name_or_path}.toml"
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 def run_settings_record(settings: RunSettings, wall_time: float) -> dict[str, Any]:
     """What ``run.json`` holds: the settings, the scenario file's hash, the gains the preset
     gave, the wall-clock cost and the software versions — enough to repeat the run."""
@@ -232,11 +239,8 @@ def run_settings_record(settings: RunSettings, wall_time: float) -> dict[str, An
 
     import fcservice
 
-    scenario = _load(settings.scenario)
-    path = Path(settings.scenario) if settings.scenario.endswith(".toml") else \
-        CATALOGUE / f"{settings.scenario}.toml"
-    return {**dataclasses.asdict(settings), "scenario_name": scenario.name,
-            "scenario_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+    return {**dataclasses.asdict(settings), "scenario_name": _load(settings.scenario).name,
+            "scenario_sha256": scenario_sha256(settings.scenario),
             "wall_time_s": round(wall_time, 3), "deterministic": True,
             "python": platform.python_version(), "numpy": np.__version__,
             "fcservice": getattr(fcservice, "__version__", "0.1.0"),

@@ -178,6 +178,7 @@ class FlightService:
         self._stop = asyncio.Event()
         self.result: str = "not flown"
         self._t0 = 0.0  # simulation time of scenario time 0
+        self._flown = False  # the scenario (or hold) is complete: only landing is left
         self._controller_store: ParamStore | None = None
         self._controller_built_from: tuple[Any, ...] = ()
         self._follow_target: phases.Hold | None = None
@@ -277,9 +278,10 @@ class FlightService:
                     self.result = "stopped after link loss"
                     return
                 self.event("vehicle link back: resuming with a fresh setpoint stream")
-            except FlightAborted as exc:
-                self.event(f"flight aborted: {exc}")
-                self.result = f"aborted: {exc}"
+            except (FlightAborted, TimeoutError) as exc:
+                reason = str(exc) or "a step of the flow timed out"
+                self.event(f"flight aborted: {reason}")
+                self.result = f"aborted: {reason}"
                 await self._leave_safely()
                 return
 
@@ -323,8 +325,9 @@ class FlightService:
                 self.status.heartbeat_sim = self.status.state_time
                 self._lost = False
             return
-        if kind == "ODOMETRY" and self._is_vehicle(msg):
+        if self._is_vehicle(msg):
             self.status.telemetry_wall = now
+        if kind == "ODOMETRY" and self._is_vehicle(msg):
             t = msg.time_usec * 1e-6
             if t < self.status.state_time - 0.5:
                 # A restarted vehicle: treat it as a loss, so the flow restarts from the top.
@@ -411,10 +414,12 @@ class FlightService:
             if self.status.system is None or self._lost:
                 continue
             now = time.monotonic()
-            silent_wall = now - self.status.heartbeat_wall
-            silent_sim = self.status.state_time - self.status.heartbeat_sim
-            if silent_wall > HEARTBEAT_LOSS_S and (silent_sim > HEARTBEAT_LOSS_S
-                                                   or now - self.status.telemetry_wall > 1.0):
+            # Silent for 3 s of wall time, or no heartbeat for 3 s of both vehicle and wall
+            # time: a lockstep vehicle slower than real time still beats every vehicle second.
+            silent = now - max(self.status.heartbeat_wall, self.status.telemetry_wall)
+            no_heartbeat = min(now - self.status.heartbeat_wall,
+                               self.status.state_time - self.status.heartbeat_sim)
+            if silent > HEARTBEAT_LOSS_S or no_heartbeat > HEARTBEAT_LOSS_S:
                 self._declare_lost()
 
     def _declare_lost(self) -> None:
@@ -624,6 +629,9 @@ class FlightService:
         self.timing = dataclasses.replace(self.timing, nominal_period=1.0 / rate, last_state_time=None)
 
         gimbal = self.scenario is not None and self.scenario.rig == "gimbal"
+        if self._flown and (gimbal or self._on_ground()) and not self.status.armed:
+            self.result = "landed"  # the loss came after the flight: nothing is left to do
+            return
         if self._on_ground() and not gimbal:
             self.phase = phases.Idle(self._yaw())
         else:  # still flying after a link loss (or on the rig): hold where it is
@@ -638,8 +646,9 @@ class FlightService:
             await self._command_ok("arming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
             self.event("armed")
 
-        if gimbal:
-            start, yaw = None, 0.0
+        if self._flown:
+            pass  # the loss came after the scenario: land from where it holds
+        elif gimbal:
             self.phase = phases.Hold(None, 0.0)
         else:
             start, yaw = self._start_pose()
@@ -650,12 +659,13 @@ class FlightService:
             await self._until(lambda: phases.transit_done(self.phase, self.status.state_time)
                               or not isinstance(self.phase, phases.Transit), timeout=120.0)
             self.phase = phases.Hold(tuple(start), yaw)
-        await self._sim_wait(_SETTLE_BEFORE_SCENARIO, timeout=60.0)
-
-        if self.scenario is None:
-            await self._hold_until_stopped()
-        else:
-            await self._fly_scenario()
+        if not self._flown:
+            await self._sim_wait(_SETTLE_BEFORE_SCENARIO, timeout=60.0)
+            if self.scenario is None:
+                await self._hold_until_stopped()
+            else:
+                await self._fly_scenario()
+            self._flown = True
         if not gimbal:
             await self._land()
         await self._command_ok("disarming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)

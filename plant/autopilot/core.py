@@ -114,7 +114,10 @@ class AutopilotCore:
         self.hold_gains = hold_gains
         self.status = InnerLoopStatus()
         self._rate_state = RateLoopState()
+        # The nominal vehicle's constants, read once: the inner loop runs at the physics rate.
         self._inertia = tuple(simulator.params.inertia.tolist())
+        self._torque_max = tuple(simulator.params.torque_max.tolist())
+        self._thrust_max = simulator.params.thrust_max
 
     # ------------------------------------------------------------------ vehicle values
 
@@ -145,7 +148,7 @@ class AutopilotCore:
         if isinstance(setpoint, PositionSetpoint):
             setpoint = self._hold(setpoint)
         if not isinstance(setpoint, AttitudeSetpoint):
-            self._rate_state = RateLoopState()  # a later attitude setpoint starts bumpless
+            self._rate_state = RateLoopState()  # a later attitude setpoint starts from a clean loop
         target = round((simulator.t + self.control_period) / simulator.dt)
         while round(simulator.t / simulator.dt) < target:
             self._physics_step(setpoint)
@@ -168,8 +171,7 @@ class AutopilotCore:
         if setpoint is None:
             torque, thrust = (0.0, 0.0, 0.0), 0.0
         elif isinstance(setpoint, TorqueSetpoint):
-            limit = params.torque_max
-            torque = tuple(float(n * m) for n, m in zip(setpoint.torque_norm, limit))
+            torque = tuple(n * m for n, m in zip(setpoint.torque_norm, self._torque_max))
             thrust = setpoint.thrust_norm
         else:
             if setpoint.rates_only:
@@ -182,7 +184,7 @@ class AutopilotCore:
             self._rate_state, torque = rate_loop_step(
                 self._rate_state, state.body_rates.tolist(), rate_sp, self._inertia, self.gains, simulator.dt)
             thrust = setpoint.thrust_norm
-        u4 = (thrust * params.thrust_max, torque[0] / params.arm_length, torque[1] / params.arm_length, torque[2])
+        u4 = (thrust * self._thrust_max, torque[0] / params.arm_length, torque[1] / params.arm_length, torque[2])
         simulator.step_forces(u4)
         tracked = setpoint.q_nwu_flu if isinstance(setpoint, AttitudeSetpoint) else tuple(quaternion)
         self.status = InnerLoopStatus(tracked, rate_sp, thrust, u4, simulator.saturation.last_saturated)  # type: ignore[arg-type]

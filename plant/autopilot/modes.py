@@ -11,6 +11,7 @@ The rules are PX4's offboard rules, decided by pure functions over an explicit
 - after ``offboard_loss_timeout`` without one the vehicle leaves OFFBOARD and runs the loss
   action (COM_OBL_RC_ACT): position hold (POSCTL), hold (AUTO_LOITER) or land (AUTO_LAND);
 - disarming in the air needs the force code (21196), as in PX4;
+- a takeoff that has reached its height holds there;
 - a landing that has touched down disarms.
 """
 
@@ -30,6 +31,7 @@ __all__ = [
     "custom_mode",
     "decode_custom_mode",
     "on_landed",
+    "on_takeoff_height",
     "on_setpoint",
     "on_tick",
     "request_arm",
@@ -169,6 +171,13 @@ def on_tick(state: ModeState, now: float, offboard_loss_timeout: float, loss_act
     action = loss_action.mode
     new = replace(state, mode=action, failsafe=state.armed)
     return new, f"Failsafe: offboard signal lost, switching to {action.label}"
+
+
+def on_takeoff_height(state: ModeState) -> tuple[ModeState, str]:
+    """The takeoff height is reached: hold there (PX4 goes to Hold after Takeoff)."""
+    if state.mode is Mode.AUTO_TAKEOFF:
+        return replace(state, mode=Mode.AUTO_LOITER), "Takeoff complete, holding"
+    return state, ""
 
 
 def on_landed(state: ModeState) -> tuple[ModeState, str]:

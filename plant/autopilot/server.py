@@ -11,8 +11,12 @@ forwarded to the other link (so a ground station talks to the flight-control ser
 
 Clocks: real time (one control period of physics per wall-clock period) or **lockstep**, where
 each valid setpoint advances the physics one control period and ODOMETRY goes out at once on
-the setpoint's link. When no setpoint has come for ``lockstep_wait_s`` of wall time the clock
-runs in real time until they resume, so the offboard-loss failsafe still fires.
+the setpoint's link. A setpoint stamped (SET_ATTITUDE_TARGET.time_boot_ms,
+SET_ACTUATOR_CONTROL_TARGET.time_usec) with the time of an older state than the latest is
+used for nothing but the stream check, so a client with two answers in flight still runs
+deterministically; stamp 0 means unstamped (always a tick). When no setpoint has come for
+``lockstep_wait_s`` of wall time the clock runs in real time until they resume, so the
+offboard-loss failsafe still fires.
 
 Example::
 
@@ -25,7 +29,7 @@ from __future__ import annotations
 import asyncio
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -103,6 +107,7 @@ class PlantStats:
 
     rejected_setpoints: int
     accepted_setpoints: int
+    stale_setpoints: int  # lockstep: valid, but answering an older state, so not a clock tick
     forwarded: int
     last_rejection: str
 
@@ -161,6 +166,7 @@ class PlantServer:
         self._next_heartbeat = 0.0
         self._rejected = 0
         self._accepted = 0
+        self._stale = 0
         self._forwarded = 0
         self._last_rejection = ""
         self._last_reject_text_wall = -math.inf
@@ -190,7 +196,7 @@ class PlantServer:
 
     @property
     def stats(self) -> PlantStats:
-        return PlantStats(self._rejected, self._accepted, self._forwarded, self._last_rejection)
+        return PlantStats(self._rejected, self._accepted, self._stale, self._forwarded, self._last_rejection)
 
     @property
     def api_link(self) -> MavlinkLink | None:
@@ -315,9 +321,10 @@ class PlantServer:
         if (self.modes.mode is Mode.AUTO_TAKEOFF and self._hold_target is not None
                 and state.position[2] >= self._hold_target.position_nwu[2] - _TAKEOFF_REACHED_M):
             target = self._hold_target
-            self._set_modes(replace(self.modes, mode=Mode.AUTO_LOITER))
+            new, text = mode_rules.on_takeoff_height(self.modes)
+            self._set_modes(new)
             self._hold_target = target  # hold the takeoff height, not where it was reached
-            self._statustext(mavlink.MAV_SEVERITY_INFO, "Takeoff complete, holding")
+            self._statustext(mavlink.MAV_SEVERITY_INFO, text)
 
     # ------------------------------------------------------------------ sending
 
@@ -409,12 +416,27 @@ class PlantServer:
             self._reject(str(why))
             return
         self._accepted += 1
+        now = self.core.state.t
+        self.modes = mode_rules.on_setpoint(self.modes, now)
+        if self.config.lockstep and self._is_stale(msg, now):
+            # An answer to an older state (two in flight): advancing on it would make the run
+            # depend on timing. The answer to the latest state is on its way — and if it never
+            # comes (a lost frame), stale answers alone let the clock fall back to real time.
+            self._stale += 1
+            return
+        self._last_setpoint_wall = time.monotonic()
         self._offboard_setpoint = setpoint
         self._setpoint_channel = channel
-        self._last_setpoint_wall = time.monotonic()
-        self.modes = mode_rules.on_setpoint(self.modes, self.core.state.t)
         if self.config.lockstep:
             self._advance()
+
+    def _is_stale(self, msg: mavlink.MAVLink_message, now: float) -> bool:
+        """Whether a setpoint's stamp names a state before the latest one (0: unstamped)."""
+        if msg.get_type() == "SET_ATTITUDE_TARGET":
+            stamp, resolution = msg.time_boot_ms * 1e-3, 1e-3
+        else:
+            stamp, resolution = msg.time_usec * 1e-6, 1e-6
+        return stamp > 0.0 and stamp < now - 0.5 * self.core.control_period - resolution
 
     def _reject(self, reason: str) -> None:
         self._rejected += 1

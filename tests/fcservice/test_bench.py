@@ -12,8 +12,9 @@ from fcservice.bench import TARGETS, _target_for, format_markdown
 from fcservice.control.laws import LAWS
 
 FIGURES = ("control_step_us", "batch_ns_per_run_step", "fractional_us", "physics_step_us",
-           "sim_realtime_factor", "sim_time_share", "lockstep_realtime_factor", "lockstep_round_trip_ms",
-           "loop_jitter_ms", "latency_ms", "cpu_percent", "rss_growth_mb", "peers")
+           "sim_realtime_factor", "sim_realtime_factor_cpu", "sim_time_share",
+           "lockstep_realtime_factor", "lockstep_round_trip_ms", "loop_jitter_ms", "latency_ms",
+           "cpu_percent", "rss_growth_mb", "peers")
 
 
 def _leaves(value, path):
@@ -50,7 +51,7 @@ def test_quick_json_has_every_figure_as_a_finite_number_or_a_reasoned_null(quick
 @pytest.mark.timeout(150)
 def test_quick_json_covers_every_law_and_size(quick_result):
     assert set(quick_result["control_step_us"]) == set(LAWS)
-    assert all(set(v) == {"median", "p99"} for v in quick_result["control_step_us"].values())
+    assert all(set(v) == {"median", "p99", "cpu_median"} for v in quick_result["control_step_us"].values())
     assert all(set(v) == {"1", "100", "10000"} for v in quick_result["batch_ns_per_run_step"].values())
     assert set(quick_result["fractional_us"]) == {"oustaloup", "grunwald_letnikov"}
     assert set(quick_result["sim_realtime_factor"]) == set(LAWS)

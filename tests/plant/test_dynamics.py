@@ -281,3 +281,14 @@ def test_condition_rows_broadcast_one_row_per_step_and_name_their_fields():
     with pytest.raises(ValueError):
         conditions(P, mass_factor=np.ones(2))
 
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-5.0, 5.0), min_size=13, max_size=13),
+       st.lists(st.floats(0.0, 400.0), min_size=12, max_size=12),
+       st.lists(st.floats(-2.0, 2.0), min_size=6, max_size=6), st.floats(0.0, 0.3))
+def test_fused_newton_euler_rk4_is_the_generic_rk4_bit_for_bit(x, rotors, accel, drag):
+    c = conditions(P.scaled(mass=1.2), linear_accel=accel[:3], angular_accel=accel[3:])
+    c[CONDITION_FIELDS.index("drag_per_mass")] = drag
+    inputs = (rotors[0:4], rotors[4:8], rotors[8:12])
+    assert NE.integrate(x, inputs, c, 1e-3) == rk4(NE.derivative, x, inputs, c, 1e-3)

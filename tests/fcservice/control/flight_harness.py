@@ -176,11 +176,16 @@ def fly_subsystems(
     true_model: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None,
     disturbance: Callable[[float, np.ndarray], np.ndarray] | None = None,
     previous_u: np.ndarray | None = None,
+    noise_std: float = 0.0,
+    rng: np.random.Generator | None = None,
+    on_step: Callable[[object, SubsystemInputs, object], None] | None = None,
 ) -> SubsystemLog:
     """The six SISO subsystems x1' = x2, x2' = F + G U (+ disturbance) of II.25–II.27 under a law.
 
     The law sees the nominal model; the plant integrates ``true_model`` (default: the nominal
     one) by semi-implicit Euler with step dt, the law running every step. x1, x2 (..., 6).
+    ``noise_std`` adds white noise to what the law measures; ``on_step(gains, inputs, state)``
+    sees each new law state.
     """
     vehicle = NominalVehicle()
     nominal = lambda a, b: nominal_model(vehicle, a, b)  # noqa: E731
@@ -192,12 +197,19 @@ def fly_subsystems(
     for k in range(steps):
         t = k * dt
         yd, yd_dot, yd_ddot = (np.broadcast_to(v, x1.shape) for v in reference(t))
-        f, g = nominal(x1, x2)
-        inputs = SubsystemInputs(x1, x2, yd, yd_dot, yd_ddot, f, g)
+        m1, m2 = x1, x2
+        if noise_std > 0.0:
+            assert rng is not None
+            m1 = x1 + noise_std * rng.standard_normal(x1.shape)
+            m2 = x2 + noise_std * rng.standard_normal(x2.shape)
+        f, g = nominal(m1, m2)
+        inputs = SubsystemInputs(m1, m2, yd, yd_dot, yd_ddot, f, g)
         if state is None:
             start_u = np.zeros(x1.shape) if previous_u is None else previous_u
             state = law.initial_state(gains, inputs, start_u)
         state, u, diagnostics = law.step(gains, state, inputs, dt)
+        if on_step is not None:
+            on_step(gains, inputs, state)
         for name, value in (("t", t), ("x1", x1), ("x2", x2), ("yd", yd), ("yd_dot", yd_dot), ("u", u),
                             ("adaptive_norm", diagnostics.adaptive_norm)):
             rows[name].append(np.copy(value))

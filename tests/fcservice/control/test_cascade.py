@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from fcservice.control import bc
 from fcservice.control.cascade import FlightController
-from fcservice.control.laws import UnknownLawError
+from fcservice.control.laws import LAWS, UnknownLawError
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import Command, ControlInputError, Reference, VehicleState
 from fcservice.control.vehicle import NominalVehicle
@@ -156,3 +158,26 @@ def test_custom_gains_and_readable_reprs():
     assert repr(state).startswith("VehicleState(position=[0., 0., 2.]")
     cmd = fc.update(0.0, state, Reference(position=(0.0, 0.0, 2.0)))
     assert "thrust=" in repr(cmd) and "Diagnostics(law='bc'" in repr(cmd)
+
+
+finite = st.floats(min_value=-1e3, max_value=1e3, allow_nan=False, allow_infinity=False)
+vector3 = st.tuples(finite, finite, finite)
+quaternion = st.tuples(*(st.floats(-1.0, 1.0),) * 4).filter(lambda q: np.linalg.norm(q) > 0.1)
+rates = st.tuples(*(st.floats(-50.0, 50.0),) * 3)
+
+
+@pytest.mark.parametrize("law", LAWS)
+@pytest.mark.parametrize("output", ["torque", "attitude"])
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(position=vector3, velocity=vector3, q=quaternion, w=rates, target=vector3, yaw=st.floats(-10.0, 10.0),
+       attitude_only=st.booleans())
+def test_no_nan_or_inf_out_for_any_finite_input(law, output, position, velocity, q, w, target, yaw, attitude_only):
+    fc = FlightController(law=law, output=output)
+    state = VehicleState(position, velocity, np.array(q) / np.linalg.norm(q), w)
+    reference = Reference(attitude=np.clip(target, -1.0, 1.0)) if attitude_only else Reference(position=target, yaw=yaw)
+    for k in range(3):
+        cmd = fc.update(k / 250, state, reference)
+        values = [cmd.thrust, cmd.u, cmd.attitude_reference, cmd.diagnostics.adaptive_norm]
+        values += [v for v in (cmd.torque, cmd.attitude, cmd.body_rates) if v is not None]
+        assert all(np.all(np.isfinite(v)) for v in values), cmd
+        assert VEHICLE.thrust_min <= cmd.thrust <= VEHICLE.thrust_max

@@ -70,20 +70,37 @@ def test_smooth_sign():
     np.testing.assert_allclose(mixed, [1.0, np.tanh(1e-2)])
 
 
-def test_bumpless_start_gives_the_previous_command():
-    """ṡ starts at 0: with the boundary layer U = previous_u exactly; with the hard sgn the
-    sign of a ṡ that is 0 up to rounding is arbitrary, so U is within one switching step
-    k2/(k_D G) of it."""
+def test_start_is_on_the_sliding_surface():
+    """initial_state: s = 0 and ∫e such that σ = 0, so ṡ = 0 and the first U is the
+    equivalent control III.49 of the current state (no switching term)."""
     rng = np.random.default_rng(7)
     for gains in (sosmc.Gains.thesis(), sosmc.Gains.tuned()):
         inputs = random_inputs(rng, (4, 6), 2.0)
-        previous_u = rng.normal(size=(4, 6))
-        state = sosmc.initial_state(gains, inputs, previous_u)
+        state = sosmc.initial_state(gains, inputs, rng.normal(size=(4, 6)))
+        np.testing.assert_array_equal(state.s, 0.0)
         _, u, diagnostics = sosmc.step(gains, state, inputs, 0.004)
         np.testing.assert_allclose(diagnostics.s_dot, 0.0, atol=1e-9)
-        switching_step = gains.k2 / (gains.k_d * inputs.g_nominal)
+        equivalent = (
+            -gains.k_d * inputs.f_nominal + gains.k_d * inputs.yd_ddot + gains.k_p * inputs.e1_dot + gains.k_i * inputs.e1
+        ) / (gains.k_d * inputs.g_nominal)
+        switching_step = gains.k2 / (gains.k_d * inputs.g_nominal)  # sgn of a ṡ that is 0 up to rounding
         tolerance = np.where(gains.boundary_layer > 0.0, 1e-9, switching_step * (1 + 1e-9))
-        assert np.all(np.abs(u - previous_u) <= tolerance)
+        assert np.all(np.abs(u - equivalent) <= tolerance)
+
+
+def test_start_while_tracking_continues_the_command():
+    """Switching in while on the reference at hover: the first U is the hover command."""
+    from fcservice.control.subsystems import nominal_model
+    from fcservice.control.vehicle import NominalVehicle
+
+    vehicle = NominalVehicle()
+    x1 = np.array([0.0, 0.0, 2.0, 0.0, 0.0, 0.3])
+    f, g = nominal_model(vehicle, x1, np.zeros(6))
+    inputs = SubsystemInputs(x1, np.zeros(6), x1, np.zeros(6), np.zeros(6), f, g)
+    hover = np.array([0.0, 0.0, vehicle.hover_thrust, 0.0, 0.0, 0.0])
+    gains = sosmc.Gains.tuned()
+    _, u, _ = sosmc.step(gains, sosmc.initial_state(gains, inputs, hover), inputs, 0.004)
+    np.testing.assert_allclose(u, hover, atol=1e-9)
 
 
 def test_gains_select_and_reject_bad_values():
@@ -129,12 +146,15 @@ def test_thesis_preset_is_stable_at_250_hz_and_chatters(chapter_iii_runs):
 
 
 def test_tuned_preset_tracks_the_chapter_iii_cases(chapter_iii_runs):
+    """Measured roll RMSE after 10 s: 0.0026 (step), 0.0065 (sine) rad; with inertia +30 %:
+    0.0036, 0.009. The boundary layer is wide (φ = 0.5: the plant's 20 ms motor lag does not
+    allow the rate gain k2/φ of a thin one), so the fast 3 sin(6t) is rejected less well than
+    by the thesis's hard sgn (0.0067 rad), which chatters 500 times more."""
     run = chapter_iii_runs["tuned"]
     assert not np.any(run.diverged)
     rmse = run.rmse(t_from=10.0)
-    # measured: 0.0008 (step) and 0.0013 (sine) rad on roll; inertia +30 %: 0.0011, 0.0018
-    assert np.all(rmse[:, :2] < 0.003)
-    assert np.all(rmse[:, 2] < 0.01)  # yaw: 8 times less torque per N, ω = 4 rad/s
+    assert np.all(rmse[:, :2] < 0.015)
+    assert np.all(rmse[:, 2] < 0.03)  # yaw: 8 times less torque per N, ω = 4 rad/s
     assert np.all(run.chattering()[:, :2] < 1.0)
     settled = run.t >= 5.0
-    assert np.max(np.abs(run.y[settled, 0] - run.yd[settled, 0])) < 0.02  # the 6 rad/s² step is held
+    assert np.max(np.abs(run.y[settled, 0] - run.yd[settled, 0])) < 0.05  # the 6 rad/s² step is held

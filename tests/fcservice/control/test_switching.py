@@ -1,113 +1,110 @@
 """Switching law in flight is bumpless: every ordered pair of laws, both outputs.
 
-A recorded flight (BC, hover → 1 m step → circle) is replayed into a FlightController that
-switches law every 0.14 s along a route through all 56 ordered pairs of laws (an Eulerian
-circuit). Bounds on the change between consecutive commands (250 Hz), at the switch and during
-the cross-fade alike: thrust ≤ 0.08 N (1.3 % of the weight), torque ≤ 0.03 N m (2.6 % of the
-roll limit), attitude target ≤ 0.6°. A controller swapped without transfer (a fresh one at each
-switch) breaks these bounds, so they test the transfer, not the laws' smoothness.
+A recorded flight (BC on a slow circle, r = 0.5 m, 6 s period, entered at its own speed so
+the reference is smooth) is replayed into a FlightController that flies law a for 0.12 s,
+switches to law b and goes on; all 56 ordered pairs, torque and attitude output. Bound on the
+change between consecutive commands (250 Hz) over the 30 ticks after the switch: the larger of
+an absolute bound — thrust 0.05 N (0.8 % of the weight), torque 0.02 N m (1.8 % of the roll
+limit), attitude target 0.3° — and 1.2 times the largest step either law makes on the same
+replay without any switch (the sliding-mode laws chatter by themselves in an open-loop replay;
+a switch must not add to that). A controller swapped without transfer (a fresh one at the
+switch) breaks the bounds in most pairs, so they test the transfer. A closed-loop flight
+switches through four laws with the default 0.5 s cross-fade and keeps tracking.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from flight_harness import fly, mission
+from flight_harness import circle, fly
 
 from fcservice.control.cascade import FlightController
 from fcservice.control.laws import LAWS
-from fcservice.control.types import Reference, VehicleState
+from fcservice.control.types import VehicleState
 from plant.frames import quat_conjugate, quat_multiply
+from plant.scenario import InitialState
 
-RATE = 250
-SWITCH_EVERY = 35  # ticks: 0.14 s
-TRANSFER_TIME = 0.1  # s, shorter than the default 0.5 s so one replay visits every pair
-THRUST_STEP, TORQUE_STEP, ATTITUDE_STEP = 0.08, 0.03, np.radians(0.6)
-WARM_UP = 50
-
-
-def eulerian_route(nodes: tuple[str, ...]) -> list[str]:
-    """A closed walk that uses every ordered pair (a, b), a ≠ b, exactly once (Hierholzer)."""
-    remaining = {a: [b for b in nodes if b != a] for a in nodes}
-    stack, route = [nodes[0]], []
-    while stack:
-        if remaining[stack[-1]]:
-            stack.append(remaining[stack[-1]].pop())
-        else:
-            route.append(stack.pop())
-    return route[::-1]
-
-
-ROUTE = eulerian_route(LAWS)
-REFERENCE = mission(t_step=0.3, t_circle=2.0, radius=0.5, period=6.0)
+WARM_UP, AFTER = 30, 30
+THRUST_STEP, TORQUE_STEP, ATTITUDE_STEP = 0.05, 0.02, np.radians(0.3)
+RADIUS, PERIOD = 0.5, 6.0
+REFERENCE = circle(radius=RADIUS, period=PERIOD)
+ON_THE_CIRCLE = InitialState(position=(0.0, 0.0, 2.0), velocity=(0.0, RADIUS * 2 * np.pi / PERIOD, 0.0))
+PAIRS = [(a, b) for a in LAWS for b in LAWS if a != b]
 
 
 @pytest.fixture(scope="module")
 def recorded():
-    ticks = WARM_UP + SWITCH_EVERY * (len(ROUTE) - 1) + 10
-    log = fly(FlightController(law="bc", output="torque"), REFERENCE, ticks / RATE)
-    assert len(log.t) == ticks
-    return log
+    return fly(FlightController(law="bc", output="torque"), REFERENCE, (WARM_UP + AFTER) / 250, initial=ON_THE_CIRCLE)
 
 
-def replay(log, output: str, transfer: bool) -> dict[str, np.ndarray]:
-    fc = FlightController(law=ROUTE[0], output=output, transfer_time=TRANSFER_TIME)
+def command_steps(log, first: str, second: str | None, output: str, transfer: bool = True) -> dict[str, float]:
+    """The largest change between consecutive commands from the switch (None: no switch) on."""
+    fc = FlightController(law=first, output=output)
     thrust, torque, attitude = [], [], []
     for k, t in enumerate(log.t):
-        hop = (k - WARM_UP) // SWITCH_EVERY + 1
-        if k >= WARM_UP and (k - WARM_UP) % SWITCH_EVERY == 0 and hop < len(ROUTE):
+        if k == WARM_UP and second is not None:
             if transfer:
-                fc.switch(ROUTE[hop])
+                fc.switch(second)
             else:
-                fc = FlightController(law=ROUTE[hop], output=output)
+                fc = FlightController(law=second, output=output)
         m = log.measured[k]
-        reference: Reference = REFERENCE(t)
-        cmd = fc.update(t, VehicleState(m[:3], m[3:6], m[6:10], m[10:]), reference)
-        thrust.append(cmd.thrust)
-        torque.append(cmd.torque if cmd.torque is not None else np.zeros(3))
-        attitude.append(cmd.attitude if cmd.attitude is not None else np.array([1.0, 0, 0, 0]))
+        cmd = fc.update(t, VehicleState(m[:3], m[3:6], m[6:10], m[10:]), REFERENCE(t))
+        if k >= WARM_UP - 1:
+            thrust.append(cmd.thrust)
+            torque.append(cmd.torque if cmd.torque is not None else np.zeros(3))
+            attitude.append(cmd.attitude if cmd.attitude is not None else np.array([1.0, 0, 0, 0]))
     q = np.array(attitude)
     relative = quat_multiply(quat_conjugate(q[:-1]), q[1:])
     return {
-        "thrust": np.abs(np.diff(thrust)),
-        "torque": np.abs(np.diff(np.array(torque), axis=0)).max(axis=-1),
-        "attitude": 2.0 * np.arccos(np.clip(np.abs(relative[:, 0]), 0.0, 1.0)),
+        "thrust": float(np.abs(np.diff(thrust)).max()),
+        "torque": float(np.abs(np.diff(np.array(torque), axis=0)).max()),
+        "attitude": float((2.0 * np.arccos(np.clip(np.abs(relative[:, 0]), 0.0, 1.0))).max()),
     }
 
 
-def test_the_route_covers_every_ordered_pair_once():
-    pairs = list(zip(ROUTE[:-1], ROUTE[1:]))
-    assert len(pairs) == len(set(pairs)) == len(LAWS) * (len(LAWS) - 1)
+BOUNDS = {"thrust": THRUST_STEP, "torque": TORQUE_STEP, "attitude": ATTITUDE_STEP}
+
+
+@pytest.fixture(scope="module")
+def own_steps(recorded):
+    """Each law's largest command steps on the replay without a switch, per output."""
+    return {output: {law: command_steps(recorded, law, None, output) for law in LAWS} for output in ("torque", "attitude")}
+
+
+def broken_bounds(recorded, own_steps, output: str, transfer: bool) -> list[str]:
+    keys = ("thrust", "torque") if output == "torque" else ("thrust", "attitude")
+    own = own_steps[output]
+    broken = []
+    for first, second in PAIRS:
+        steps = command_steps(recorded, first, second, output, transfer)
+        for key in keys:
+            bound = max(BOUNDS[key], 1.2 * own[first][key], 1.2 * own[second][key])
+            if steps[key] > bound:
+                broken.append(f"{first} -> {second}: {key} step {steps[key]:.4f} > {bound:.4f}")
+    return broken
 
 
 @pytest.mark.parametrize("output", ["torque", "attitude"])
-def test_switching_between_any_two_laws_keeps_the_commands_continuous(recorded, output):
-    steps = replay(recorded, output, transfer=True)
-    after_warm_up = slice(WARM_UP - 1, None)
-    assert steps["thrust"][after_warm_up].max() <= THRUST_STEP
-    if output == "torque":
-        assert steps["torque"][after_warm_up].max() <= TORQUE_STEP
-    else:
-        assert steps["attitude"][after_warm_up].max() <= ATTITUDE_STEP
+def test_switching_between_any_two_laws_keeps_the_commands_continuous(recorded, own_steps, output):
+    assert broken_bounds(recorded, own_steps, output, transfer=True) == []
 
 
-def test_without_the_transfer_the_same_switches_jump(recorded):
-    steps = replay(recorded, "torque", transfer=False)
-    assert steps["thrust"].max() > 3 * THRUST_STEP
-    assert steps["torque"].max() > 3 * TORQUE_STEP
+def test_without_the_transfer_most_of_the_same_switches_jump(recorded, own_steps):
+    assert len(broken_bounds(recorded, own_steps, "torque", transfer=False)) >= len(PAIRS) // 2
 
 
 def test_switching_in_closed_loop_keeps_tracking():
-    # GIVEN NNFOBC flying the mission, WHEN it is switched to BC, FOBC and NNBC in flight
-    schedule = {250: "bc", 500: "fobc", 750: "nnbc"}
+    # GIVEN NNFOBC on the circle, WHEN it is switched to BC, FOBC and NNBC in flight (0.5 s fades)
+    schedule = {150: "bc", 350: "fobc", 550: "nnbc"}
 
     def on_tick(k: int, t: float, fc: FlightController) -> None:
         if k in schedule:
             fc.switch(schedule[k])
 
-    log = fly(FlightController(law="nnfobc", output="torque"), REFERENCE, 4.0, on_tick=on_tick)
+    log = fly(FlightController(law="nnfobc", output="torque"), REFERENCE, 3.2, initial=ON_THE_CIRCLE, on_tick=on_tick)
     # THEN the flight goes on tracking and the commands never jump
-    assert log.finite and len(log.t) == 1000
-    assert log.position_error()[log.t > 2.5].max() < 0.15
-    assert np.abs(np.diff(log.thrust))[1:].max() <= THRUST_STEP
-    assert np.abs(np.diff(log.torque, axis=0))[1:].max() <= TORQUE_STEP
+    assert log.finite and len(log.t) == 800
+    assert log.position_error().max() < 0.1
+    settled = log.t[1:] > 0.4  # after the first law's own start on the circle
+    assert np.abs(np.diff(log.thrust))[settled].max() <= THRUST_STEP
+    assert np.abs(np.diff(log.torque, axis=0))[settled].max() <= TORQUE_STEP

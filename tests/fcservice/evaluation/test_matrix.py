@@ -108,3 +108,20 @@ def test_default_cells_and_bad_laws():
         build_cells(["iv-hover"], ["bcc"], "tuned", "torque", 250.0, None)
     with pytest.raises(UserError, match="unknown scenario"):
         build_cells(["iv-nowhere"], None, "tuned", "torque", 250.0, None)
+
+
+def test_resume_reads_runs_with_the_same_settings_and_flies_the_others(tmp_path):
+    from fcservice.evaluation.matrix import run_matrix
+    from fcservice.evaluation.sim import RunSettings
+
+    cell = RunSettings(scenario="iv-hover", law="bc", duration=0.4)
+    first = run_matrix([cell], tmp_path, jobs=1, progress=False)[0]
+    flight = tmp_path / first["run_dir"] / "flight.npz"
+    written = flight.stat().st_mtime_ns
+    again = run_matrix([cell], tmp_path, jobs=1, progress=False, resume=True)[0]
+    assert flight.stat().st_mtime_ns == written  # read back, not flown again
+    assert again["metrics"]["rmse_z"] == pytest.approx(first["metrics"]["rmse_z"])
+    assert math.isnan(again["metrics"]["chattering_x"]) == math.isnan(first["metrics"]["chattering_x"])
+    longer = run_matrix([RunSettings(scenario="iv-hover", law="bc", duration=0.8)], tmp_path,
+                        jobs=1, progress=False, resume=True)[0]
+    assert longer["metrics"]["samples"] == 200  # other settings: flown

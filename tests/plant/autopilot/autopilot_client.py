@@ -54,10 +54,9 @@ def hover_attitude(state: Odometry, target: np.ndarray) -> tuple[np.ndarray, flo
     # Shortest arc from the world z axis to the force direction: no yaw.
     half = math.sqrt(2.0 * (1.0 + zz))
     q = np.array([half / 2.0, -zy / half, zx / half, 0.0])
-    w, x, y, _ = state.quaternion.tolist()
-    body_z_up = 1.0 - 2.0 * (x * x + y * y)
-    body_z = (2.0 * (x * state.quaternion[3] + w * y), 2.0 * (y * state.quaternion[3] - w * x), body_z_up)
-    thrust = (fx * body_z[0] + fy * body_z[1] + fz * body_z[2]) / VEHICLE.thrust_max
+    w, x, y, z = state.quaternion.tolist()
+    body_z = (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))  # R[:, 2]
+    thrust = (fx * body_z[0] + fy * body_z[1] + fz * body_z[2]) / VEHICLE.thrust_max  # along body z
     return q, min(max(thrust, 0.0), 1.0)
 
 
@@ -93,12 +92,18 @@ class Client:
             self.heartbeat = rx.msg
 
     def attitude_target(self, q_nwu_flu, thrust: float, type_mask: int = 7, target=(1, 1)):
+        """SET_ATTITUDE_TARGET stamped with the state it answers (what a lockstep plant checks)."""
         q = frames.quat_nwu_flu_to_ned_frd(q_nwu_flu)
-        return self.mav.set_attitude_target_encode(0, *target, type_mask, q.tolist(), 0.0, 0.0, 0.0, thrust)
+        return self.mav.set_attitude_target_encode(self._stamp_ms(), *target, type_mask, q.tolist(),
+                                                   0.0, 0.0, 0.0, thrust)
 
     def actuator_target(self, torque_norm_flu, thrust: float, target=(1, 1)):
         controls = [*frames.flu_to_frd(torque_norm_flu).tolist(), thrust, 0.0, 0.0, 0.0, 0.0]
-        return self.mav.set_actuator_control_target_encode(0, 0, *target, controls)
+        stamp_us = round(self.last_odometry.t * 1e6) if self.last_odometry else 0
+        return self.mav.set_actuator_control_target_encode(stamp_us, 0, *target, controls)
+
+    def _stamp_ms(self) -> int:
+        return round(self.last_odometry.t * 1e3) if self.last_odometry else 0
 
     def command(self, command: int, *params: float) -> None:
         padded = [*map(float, params), *([0.0] * (7 - len(params)))]

@@ -4,6 +4,7 @@ setpoint validation, forwarding, parameters and commands, seen by a pymavlink cl
 
 from __future__ import annotations
 
+import asyncio
 import struct
 
 import numpy as np
@@ -220,5 +221,61 @@ async def test_message_intervals_are_per_link_and_in_simulation_time(client: Cli
         assert abs(kinds.count("ATTITUDE") - 200) <= 2  # 100 Hz of simulation time
         assert kinds.count("LOCAL_POSITION_NED") == 0
         assert abs(kinds.count("HEARTBEAT") - 2) <= 1
+    finally:
+        await plant.close()
+
+
+async def test_set_mode_command_int_timesync_and_parameter_reads(client: Client) -> None:
+    plant = await start_plant(client)
+    try:
+        client.link.send(client.mav.set_mode_encode(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, (4 << 16) | (3 << 24)))
+        heartbeat = await client.wait_for(lambda rx: rx.msg.get_type() == "HEARTBEAT" and rx.msg.custom_mode >> 16 == 4 | (3 << 8))
+        assert heartbeat.msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        client.link.send(client.mav.command_int_encode(1, 1, 0, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, 0,
+                                                       148, 0, 0, 0, 0, 0, 0))
+        ack = await client.wait_for(lambda rx: rx.msg.get_type() == "COMMAND_ACK")
+        assert ack.msg.result == mavlink.MAV_RESULT_ACCEPTED and ack.msg.target_component == 191
+        client.link.send(client.mav.timesync_encode(0, 123456))
+        sync = await client.wait_for(lambda rx: rx.msg.get_type() == "TIMESYNC")
+        assert sync.msg.ts1 == 123456 and sync.msg.tc1 > 0
+        client.link.send(client.mav.param_request_read_encode(1, 1, b"COM_OF_LOSS_T", -1))
+        value = await client.wait_for(lambda rx: rx.msg.get_type() == "PARAM_VALUE")
+        assert value.msg.param_value == 1.0 and value.msg.param_type == mavlink.MAV_PARAM_TYPE_REAL32
+        client.link.send(client.mav.param_request_read_encode(1, 1, b"", 0))
+        first = await client.wait_for(lambda rx: rx.msg.get_type() == "PARAM_VALUE")
+        assert first.msg.param_index == 0
+        client.link.send(client.mav.param_request_read_encode(1, 1, b"NO_SUCH", -1))
+        error = await client.wait_for(lambda rx: rx.msg.get_type() == "PARAM_ERROR")
+        assert error.msg.error == mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST
+        assert await client.command_ack(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_ACCEPTED
+        client.link.send(client.mav.param_set_encode(1, 1, b"VEH_MASS", 0.8, mavlink.MAV_PARAM_TYPE_REAL32))
+        refused = await client.wait_for(lambda rx: rx.msg.get_type() == "PARAM_ERROR")
+        assert refused.msg.error == mavlink.MAV_PARAM_ERROR_PERMISSION_DENIED
+        assert plant.core.simulator.params.mass == 0.65  # not rebuilt under an armed vehicle
+    finally:
+        await plant.close()
+
+
+async def test_stale_answers_alone_let_the_lockstep_clock_fall_back_to_real_time(client: Client) -> None:
+    plant = await start_plant(client)
+    try:
+        idle = lambda s: client.attitude_target((1.0, 0.0, 0.0, 0.0), 0.0)  # noqa: E731
+        state = await client.fly(idle, until=lambda s: s.t >= 0.2)
+        stale = client.mav.set_attitude_target_encode(round((state.t - 0.1) * 1e3), 1, 1, 7,
+                                                      [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0)
+
+        async def keep_answering_stale() -> None:  # like a client whose latest answer was lost
+            while True:
+                client.link.send(stale)
+                await asyncio.sleep(0.02)
+
+        sender = asyncio.create_task(keep_answering_stale())
+        try:
+            # The clock falls back to real time instead of stalling on answers that never tick.
+            await client.wait_for(lambda rx: rx.msg.get_type() == "ODOMETRY"
+                                          and rx.msg.time_usec * 1e-6 > state.t + 0.1, timeout=5.0)
+        finally:
+            sender.cancel()
+        assert plant.stats.stale_setpoints >= 5
     finally:
         await plant.close()

@@ -12,6 +12,7 @@ from plant.autopilot.modes import (
     custom_mode,
     decode_custom_mode,
     on_landed,
+    on_takeoff_height,
     on_setpoint,
     on_tick,
     request_arm,
@@ -103,3 +104,10 @@ def test_takeoff_needs_arming_and_landing_disarms() -> None:
     assert not landed.armed and text
     hovering = ModeState(mode=Mode.OFFBOARD, armed=True)
     assert on_landed(hovering) == (hovering, "")
+
+
+def test_a_takeoff_that_reached_its_height_holds() -> None:
+    state, text = on_takeoff_height(ModeState(mode=Mode.AUTO_TAKEOFF, armed=True))
+    assert state.mode is Mode.AUTO_LOITER and state.armed and text
+    offboard = ModeState(mode=Mode.OFFBOARD, armed=True)
+    assert on_takeoff_height(offboard) == (offboard, "")

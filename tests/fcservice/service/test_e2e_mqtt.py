@@ -1,0 +1,115 @@
+"""MQTT telemetry against a real broker (mosquitto, started and killed by the test)."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import aiomqtt
+import pytest
+
+from .conftest import run_folder_of, run_summary, start_service
+
+pytestmark = pytest.mark.e2e
+MOSQUITTO = "/usr/sbin/mosquitto"
+
+
+def _free_tcp_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def _start_broker(port: int, log: Path) -> subprocess.Popen:
+    if Path(MOSQUITTO).exists():
+        command = [MOSQUITTO, "-p", str(port)]
+    elif shutil.which("amqtt"):
+        config = log.with_suffix(".yaml")
+        config.write_text(f"listeners:\n  default:\n    type: tcp\n    bind: 127.0.0.1:{port}\n")
+        command = ["amqtt", "-c", str(config)]
+    else:
+        pytest.skip("neither mosquitto nor amqtt is installed")
+    return subprocess.Popen(command, stdout=log.open("ab"), stderr=subprocess.STDOUT)
+
+
+async def _subscribe(port: int, heard: dict[str, list], stop: asyncio.Event) -> None:
+    """A subscriber that reconnects, as a dashboard would."""
+    while not stop.is_set():
+        try:
+            async with aiomqtt.Client("127.0.0.1", port, timeout=2) as client:
+                await client.subscribe("fcs/1/#")
+                async for message in client.messages:
+                    heard[str(message.topic)].append(message.payload)
+        except aiomqtt.MqttError:
+            await asyncio.sleep(0.2)
+
+
+async def _until(condition, timeout: float) -> None:
+    async with asyncio.timeout(timeout):
+        while not condition():
+            await asyncio.sleep(0.05)
+
+
+async def test_telemetry_reaches_a_subscriber_and_survives_the_broker_dying(plant_factory, tmp_path):
+    port = _free_tcp_port()
+    broker = _start_broker(port, tmp_path / "broker.log")
+    plant = plant_factory("iv-hover")
+    out = tmp_path / "runs"
+    service = start_service(plant, out, "--scenario", "iv-hover", "--law", "pid", "--duration", "8",
+                            "--mqtt", f"mqtt://127.0.0.1:{port}", "--quiet")
+    heard: dict[str, list] = defaultdict(list)
+    stop = asyncio.Event()
+    subscriber = asyncio.create_task(_subscribe(port, heard, stop))
+    streams = [f"fcs/1/{t}" for t in ("status", "state", "setpoint", "tracking", "params")]
+    try:
+        # GIVEN a flight publishing every stream
+        await _until(lambda: all(heard[t] for t in streams)
+                     and json.loads(heard["fcs/1/tracking"][-1])["rmse_position"] is not None, 180.0)
+        tracking = json.loads(heard["fcs/1/tracking"][-1])
+        assert len(tracking["error"]) == 6 and tracking["scenario_time"] >= 0
+        assert "FC_CTRL" in json.loads(heard["fcs/1/params"][-1])
+        # WHEN the broker dies mid-flight and comes back on the same port
+        broker.send_signal(signal.SIGKILL)
+        broker.wait(10)
+        await asyncio.sleep(1.0)
+        state_count = len(heard["fcs/1/state"])
+        broker = _start_broker(port, tmp_path / "broker.log")
+        # THEN the service reconnects and publishes again
+        await _until(lambda: len(heard["fcs/1/state"]) > state_count, 60.0)
+        code = await asyncio.to_thread(service.wait, 240)
+        output = service.stdout.read()
+        # AND says "offline" (retained) when it leaves
+        await _until(lambda: heard["fcs/1/status"] and heard["fcs/1/status"][-1] == b"offline", 10.0)
+    finally:
+        stop.set()
+        subscriber.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await subscriber
+        if service.poll() is None:
+            service.kill()
+        broker.send_signal(signal.SIGKILL)
+        broker.wait(10)
+    # AND the flight and its loop were unaffected
+    assert code == 0, output
+    summary = run_summary(run_folder_of(out))
+    assert summary["result"] == "landed"
+    assert summary["timing"]["late_ticks"] == 0
+    assert summary["telemetry"]["connects"] >= 2
+    assert sum(summary["telemetry"]["dropped"].values()) > 0
+    metrics = json.loads((run_folder_of(out) / "metrics.json").read_text())
+    assert metrics["rmse_position"] < 0.25
+
+
+def test_bad_broker_url_is_one_line_exit_2():
+    done = subprocess.run([sys.executable, "-m", "fcservice", "run", "--mqtt", "http://x:1"],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert done.stderr.count("\n") == 1 and "MQTT broker" in done.stderr
