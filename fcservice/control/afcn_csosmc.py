@@ -109,18 +109,19 @@ class Gains:
 
     @classmethod
     def tuned(cls) -> Gains:
-        """Ours, for this plant at 250 Hz: SOSMC's tuned surface (see ``sosmc.Gains.tuned``)
-        with the nominal F as prior on every axis, so the network learns only the residual
-        (inertia and mass errors, disturbances). k̂2 starts at half of SOSMC's fixed k2 and may
-        adapt up to it (k2_max, δ = 0.5). α = 20 on φ, θ, ψ learns chapter III's 6 rad/s² step
-        within ~1 s at k_D = 1 (α = 5 halves the benefit, α = 50 doubles the chattering);
-        α = 0.5 on x, y, z: a 1 m reference step drives a large ṡ through the reaching phase
-        (α = 20 made iv-circle diverge), and at α = 2 the learning's lag makes a 4 rad/s
-        x-y/tilt mode of the sampled cascade slightly unstable (spectral radius 1.0003 at
-        hover; 1.0 at α = 0.5). ‖π̂‖ ≤ 100 only stops
-        drift (the 1 rad step peaks near 56); the leakage σ_π = 0.01 forgets at α σ_π = 0.2 /s
-        (attitude), slow against the learning, enough for the neutral mode. Chosen on the chapter III cases of
-        ``tests/fcservice/control/test_afcn_csosmc.py`` and checked on iv-circle in the cascade.
+        """Ours, for this plant at 250 Hz: SOSMC's tuned preset plus the adaptation, so that
+        SOSMC tuned is exactly this law with α = δ = 0. The nominal F is the prior on every
+        axis (the network learns only the residual: inertia and mass errors, disturbances);
+        k̂2 starts at SOSMC's k2 and may adapt up to 1.25 k2 (δ = 0.5; more raises the rate
+        gain k̂2/φ towards what the motor lag allows). α = 20 on φ, θ, ψ learns chapter III's
+        6 rad/s² step within ~1 s at k_D = 1 (α = 5 halves the benefit, α = 50 doubles the
+        chattering). α = 0.1 on x, y, z: a 1 m reference step drives a large ṡ through the
+        reaching phase, and the network then learns the step itself (α = 0.5: 14 cm overshoot
+        in the cascade test; α = 2: a 4 rad/s x-y/tilt mode of the sampled cascade at hover is
+        unstable, spectral radius 1.0003). ‖π̂‖ ≤ 100 only stops drift (the 1 rad step peaks
+        near 55); the leakage σ_π = 0.01 forgets at α σ_π = 0.2 /s on the attitude, slow
+        against the learning. Chosen on the chapter III cases of
+        ``tests/fcservice/control/test_afcn_csosmc.py`` and the cascade's step-and-circle test.
         """
         surface = sosmc.Gains.tuned()
         return cls(
@@ -130,15 +131,15 @@ class Gains:
             k_i=surface.k_i,
             k1=surface.k1,
             boundary_layer=surface.boundary_layer,
-            alpha=[0.5, 0.5, 0.5, 20.0, 20.0, 20.0],
+            alpha=[0.1, 0.1, 0.1, 20.0, 20.0, 20.0],
             delta=0.5,
-            k2_initial=0.5 * surface.k2,
+            k2_initial=surface.k2,
             nominal_prior=1.0,
             x1_scale=[10.0, 10.0, 10.0, np.pi, np.pi, np.pi],
             x2_scale=[5.0, 5.0, 5.0, 10.0, 10.0, 10.0],
             leakage=0.01,
             pi_max=100.0,
-            k2_max=surface.k2,
+            k2_max=1.25 * surface.k2,
         )
 
     @property

@@ -26,7 +26,7 @@ switch bumpless with: ``initial_state`` starts π̂ at ``pi_initial``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -94,22 +94,28 @@ class Gains:
         With ν = 1 the loop without π̂ is BC with Č = λ2 G: ė1 = −λ1 e1 − e2,
         ė2 = e1 − λ2 G e2; λ1 and λ2 G are BC's tuned C, Č (attitude ω ≈ 12 rad/s, yaw 5,
         position 2). τ = 0.1 (1/(2τ²) = 50), γ = 5 and σ = 0.2 let π̂ rise within a second
-        of a disturbance and decay after it. pi_max holds the whole e2 gain at half the
-        discrete-time limit at 250 Hz with ΦᵀΦ ≤ 2 (``stable_pi_max``): the adaptive gain is
-        a high gain, and this is as high as it may go.
+        of a disturbance and decay after it. The adaptive part is a high gain on e2, and the
+        guard is what keeps it from destabilising the cascade: pi_max lets it add at most
+        f λ2 ΦᵀΦ with f = 1.9 on φ, θ, ψ (the rate loop G(λ2 + extra) stays near 40 /s at
+        ΦᵀΦ = 1, below the 20 ms motor lag's corner) and f = 0.5 on x, y, z (the velocity
+        loop must stay slower than the attitude loop; unbounded, π̂ reached the sampling
+        limit ``stable_pi_max`` and the circle of the cascade test lost 1.9 m at 73° tilt).
         """
         _, hover_g = nominal_model(NominalVehicle(), np.zeros(6), np.zeros(6))
         c_check = np.array([2.0, 2.0, 3.0, 14.0, 14.0, 6.0])
-        unbounded = cls(
+        lambda2 = c_check / hover_g
+        tau = 0.1
+        extra_gain_factor = np.array([0.5, 0.5, 0.5, 1.9, 1.9, 1.9])
+        return cls(
             lambda1=[1.5, 1.5, 2.0, 10.0, 10.0, 4.0],
-            lambda2=c_check / hover_g,
+            lambda2=lambda2,
             gamma=5.0,
-            tau=0.1,
+            tau=tau,
             sigma=0.2,
             pi_initial=0.0,
             nominal_feedforward=1.0,
+            pi_max=extra_gain_factor * lambda2 * 2.0 * tau**2,
         )
-        return replace(unbounded, pi_max=0.5 * stable_pi_max(unbounded, hover_g, 2.0, 1.0 / 250.0))
 
     def select(self, index: object) -> Gains:
         """The gains of a subset of AXES (names, slice or positions)."""

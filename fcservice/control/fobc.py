@@ -38,7 +38,7 @@ from fcservice.control.laws import GainError, gain_array, select_axes
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import LawDiagnostics, _readable_repr
 
-__all__ = ["Gains", "State", "GainError", "X_TERMS", "initial_state", "step", "fractional_terms"]
+__all__ = ["X_TERMS", "Gains", "State", "fractional_terms", "initial_state", "step"]
 
 #: How X of IV.8 is formed: ε-regularised, or left out.
 X_TERMS: tuple[str, ...] = ("regularised", "off")
@@ -89,10 +89,13 @@ class Gains:
     @classmethod
     def tuned(cls) -> Gains:
         """Ours, for this plant at 250 Hz: BC's tuned pole placement (``bc.Gains.tuned``) with
-        C lowered so that C + η1 + η2 (the first step's gain at ~1 rad/s) keeps BC's bandwidth;
-        the fractional terms then add a weak integral (D^−r) that removes the steady error a
-        constant disturbance leaves, and damping (D^q). Checked in closed loop (hover, step,
-        circle, +30 % mass, +50 % inertia)."""
+        C lowered so that C + η1 + η2 (the first step's gain near 1 rad/s) stays near BC's C,
+        and small η: the D^−r term acts as a weak integral (the Oustaloup filter's DC gain is
+        ω_b^−r ≈ 2, so it reduces a constant disturbance's steady error — 0.38 m against BC's
+        0.42 m with 30 % extra mass — rather than removing it) and D^q adds damping. Larger η
+        (the thesis's) excite the attitude loop through the cascade. Checked in closed loop
+        (hover, 1 m step, circle) and linearised at 250 Hz (spectral radius < 1).
+        """
         return cls(
             c=[1.0, 1.0, 1.5, 8.0, 8.0, 2.5],
             c_check=[2.0, 2.0, 3.0, 14.0, 14.0, 4.0],

@@ -7,6 +7,7 @@ adaptation laws (IV.14–IV.29). Only the gains differ; state and step are NNFOB
 from __future__ import annotations
 
 from fcservice.control import bc, fobc, nnfobc
+from fcservice.control.laws import GainError
 from fcservice.control.nnfobc import State, initial_state, step
 
 __all__ = ["Gains", "State", "initial_state", "step"]
@@ -18,7 +19,7 @@ class Gains(nnfobc.Gains):
     def __post_init__(self) -> None:
         super().__post_init__()
         if (self.fractional.eta1 != 0.0).any() or (self.fractional.eta2 != 0.0).any():
-            raise fobc.GainError("NNBC has no fractional terms: eta1 and eta2 must be 0")
+            raise GainError("NNBC has no fractional terms: eta1 and eta2 must be 0")
 
     @classmethod
     def backstepping(cls, c: object, c_check: object, **overrides: object) -> Gains:

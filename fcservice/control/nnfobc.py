@@ -40,18 +40,19 @@ import numpy as np
 
 from fcservice.control import fobc
 from fcservice.control.bc import errors
-from fcservice.control.laws import gain_array, select_axes
+from fcservice.control.laws import GainError, gain_array, select_axes
 from fcservice.control.rbf import RbfLayer, rbf_basis
 from fcservice.control.sosmc import smooth_sign
 from fcservice.control.subsystems import SubsystemInputs, axis_indices, nominal_model
-from fcservice.control.vehicle import NominalVehicle
 from fcservice.control.types import LawDiagnostics, _readable_repr
+from fcservice.control.vehicle import NominalVehicle
 
 __all__ = ["NETWORK", "Gains", "NetworkDiagnostics", "State", "basis", "initial_state", "step"]
 
 #: IV.6: the (2, 5, 1) network, centres (c, c) for c in linspace(−3, 3, 5), width b = 1.
 NETWORK = RbfLayer.on_diagonal(inputs=2, nodes=5, span=3.0, width=1.0)
-_SPAN = 3.0
+#: Network inputs are clamped to the centres' span: the compact set Ω_χ of IV.16.
+_SPAN = float(np.max(np.abs(NETWORK.centres)))
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -93,7 +94,7 @@ class Gains:
         if scale.ndim < 2:
             scale = np.broadcast_to(scale, (len(self.alpha), 2)).copy()
         if scale.shape[-1] != 2 or not np.all(np.isfinite(scale)) or np.any(scale <= 0.0):
-            raise fobc.GainError(f"input_scale must be finite, > 0 and shaped (n, 2), got {scale}")
+            raise GainError(f"input_scale must be finite, > 0 and shaped (n, 2), got {scale}")
         scale.setflags(write=False)
         object.__setattr__(self, "input_scale", scale)
 
@@ -134,9 +135,13 @@ class Gains:
 
     @classmethod
     def tuned(cls) -> Gains:
-        """Ours: FOBC's tuned backstepping gains, adaptation rates chosen so that F̂ learns
-        within ~0.5 s without exciting the e2 loop (γ_F‖H‖² well below Č²), normalised basis.
-        Tuned in closed loop on the plant (hover, 1 m step, circle, +30 % mass, +50 % inertia)."""
+        """Ours: FOBC's tuned backstepping gains and the normalised basis. The learning rates
+        were set by trial in closed loop on the plant (hover, 1 m step, circle, +30 % mass,
+        +50 % inertia): the loop e2 ↔ F̂ behaves like s² + Č s + γ_F‖H‖², so γ_F (10 x, y;
+        20 z; 100 φ, θ; 50 ψ) keeps its damping ζ ≳ 0.3 with ‖H‖² ≤ 1 while F̂ absorbs a 30 %
+        mass error within ~1 s; γ_G is small for the translational axes, where U·e2 is large.
+        ϱ, α = 0.01 G_nominal², σ = 0.01, ρ_F = 0.05, ρ_G = 0 (ε̂_G off), φ = 0.05, bounds:
+        see `from_fractional`."""
         return cls.from_fractional(fobc.Gains.tuned())
 
     def select(self, index: object) -> Gains:

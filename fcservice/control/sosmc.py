@@ -82,28 +82,29 @@ class Gains:
         """Ours, for this plant at 250 Hz.
 
         After sliding (s, ṡ → 0 so σ → 0) the error obeys k_D ë + k_P ė + k_I e = 0: the
-        thesis's 0.1, 0.1, 3 give ω = 5.5 rad/s with ζ = 0.09, which rings. We keep k_D = 1 and
-        place ω with ζ ≈ 0.8: attitude ω = 8 rad/s (k_P = 13, k_I = 64), yaw ω = 4 rad/s (its
-        torque authority is ~8 times smaller), position 1.5 rad/s (x, y) and 2 rad/s (z).
-        β = 1 and k1 = 4 keep the s dynamics s̈ = −k1 s − k2 sgn(ṡ) − k_D p slower than the
-        error's. k2 = 10 on φ, θ, ψ meets the reaching condition k2 > k_D L* for chapter III's
-        6 rad/s² step with margin for the inertia error; 3 on x, y, z (a 2 m/s² wind, IV.6),
-        because k2 is an acceleration at k_D = 1 and 10 m/s² saturates the tilt at every
-        reference step. Near ṡ = 0 the smooth sign is a rate gain k2/φ: with the plant's 20 ms
-        motor lag it must stay near the PID's rate gain, hence φ = 0.5 (20 /s) on φ, θ, ψ and
-        φ = 1.5 (2 /s) on x, y, z; a thin layer (φ = 0.1, 100 /s) diverged on the plant. Measured:
-        chapter III cases ``tests/fcservice/control/test_sosmc.py`` (roll RMSE 0.003–0.009 rad,
-        chattering < 0.4 N/s against ~140 N/s with the thesis gains and sgn); iv-circle in the
-        cascade, torque output, 30 s: position RMSE sum 0.45 m (PID tuned 0.49 m).
+        thesis's 0.1, 0.1, 3 give ω = 5.5 rad/s with ζ = 0.09, which rings. We keep k_D = 1.
+        Attitude: ω = 8 rad/s, ζ ≈ 0.8 (k_P = 13, k_I = 64), yaw ω = 4 (its torque authority is
+        ~8 times smaller), β = 1, k1 = 4; k2 = 10 meets the reaching condition k2 > k_D L* for
+        chapter III's 6 rad/s² step with margin for the inertia error. Near ṡ = 0 the smooth
+        sign is a rate gain K = k2/φ, which the plant's 20 ms motor lag limits to about the
+        PID's rate gain: φ = 0.5 (K = 20 /s; φ = 0.1 diverged on the plant).
+        Position: k2 = 3 (IV.6's 2 m/s² wind; k2 is an acceleration at k_D = 1, and 10 m/s²
+        saturates the tilt at every reference step). In the linear region the law is a PID on
+        e with an extra state s (velocity gain K − β + k_P, position gain (K − β)k_P + k_I,
+        integral gain (K − β)k_I); k_P = 3.5, k_I = 0.5, β = 1, k1 = 1, φ = 1.2 (K = 2.5) were
+        chosen on a lagged double integrator for a 1 m step without overshoot, then checked in
+        the cascade (1 m step settled to 7 cm in 2.25 s, 1 cm overshoot, 10 cm on a 0.5 m
+        circle) and on chapter III's cases (``tests/fcservice/control/test_sosmc.py``: roll
+        RMSE 0.003–0.009 rad, chattering < 0.4 N/s against ~140 N/s with the thesis's sgn).
         """
         return cls(
-            beta=1.0,
-            k_p=[2.4, 2.4, 3.2, 13.0, 13.0, 6.4],
+            beta=[1.0, 1.0, 1.0, 1.0, 1.0, 1.0],
+            k_p=[3.5, 3.5, 3.5, 13.0, 13.0, 6.4],
             k_d=1.0,
-            k_i=[2.25, 2.25, 4.0, 64.0, 64.0, 16.0],
-            k1=4.0,
+            k_i=[0.5, 0.5, 0.5, 64.0, 64.0, 16.0],
+            k1=[1.0, 1.0, 1.0, 4.0, 4.0, 4.0],
             k2=[3.0, 3.0, 3.0, 10.0, 10.0, 10.0],
-            boundary_layer=[1.5, 1.5, 1.5, 0.5, 0.5, 0.5],
+            boundary_layer=[1.2, 1.2, 1.2, 0.5, 0.5, 0.5],
         )
 
     def select(self, index: object) -> Gains:

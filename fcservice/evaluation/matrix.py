@@ -47,7 +47,13 @@ from fcservice.evaluation.report import (
     metrics_document,
     thesis_cell_problems,
 )
-from fcservice.evaluation.sim import RunSettings, save_run, scenario_sha256, simulate_settings
+from fcservice.evaluation.sim import (
+    RunSettings,
+    law_sha256,
+    save_run,
+    scenario_sha256,
+    simulate_settings,
+)
 from plant.scenario import Scenario, ScenarioError, load_scenario, scenario_names
 
 __all__ = [
@@ -163,8 +169,8 @@ def _run_cell(settings: RunSettings, out: Path, run_dir: str) -> dict[str, Any]:
 
 
 def _previous_record(settings: RunSettings, out: Path, run_dir: str) -> dict[str, Any] | None:
-    """The record of a run already in `run_dir` with exactly these settings and the same
-    scenario file, or None (then the cell runs)."""
+    """The record of a run already in `run_dir` with exactly these settings, the same scenario
+    file and the same law source (when the record has its hash), or None (then the cell runs)."""
     folder = out / run_dir
     try:
         record = json.loads((folder / RUN_FILE).read_text())
@@ -172,7 +178,8 @@ def _previous_record(settings: RunSettings, out: Path, run_dir: str) -> dict[str
     except (OSError, ValueError):
         return None
     same = all(record.get(k) == v for k, v in dataclasses.asdict(settings).items())
-    if not same or record.get("scenario_sha256") != scenario_sha256(settings.scenario) \
+    law_changed = record.get("law_sha256", law_sha256(settings.law)) != law_sha256(settings.law)
+    if not same or law_changed or record.get("scenario_sha256") != scenario_sha256(settings.scenario) \
             or not (folder / FLIGHT_FILE).is_file():
         return None
     metrics = {k: math.nan if v is None else float(v) for k, v in stored.items() if k not in META_KEYS}
@@ -457,8 +464,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="where the run folders go (default: OUT/runs)")
     parser.add_argument("--jobs", type=int, default=None, help="parallel runs (default: CPU count)")
     parser.add_argument("--resume", action="store_true",
-                        help="read the runs already in the run folders (same settings and "
-                             "scenario file) instead of flying them again")
+                        help="read the runs already in the run folders (same settings, scenario "
+                             "file and law source) instead of flying them again")
     parser.add_argument("--no-figures", action="store_true", help="tables only")
 
 

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from fcservice.control.cascade import OUTPUTS, FlightController
-from fcservice.control.laws import LAWS, PRESETS, UnknownLawError, law_id, preset_gains
+from fcservice.control.laws import LAWS, PRESETS, UnknownLawError, law_id, law_module, preset_gains
 from fcservice.control.types import Command, ControlInputError, VehicleState
 from fcservice.control.vehicle import NominalVehicle
 from fcservice.errors import UserError
@@ -56,7 +56,7 @@ from plant.scenario import CATALOGUE, Scenario, ScenarioError, load_scenario
 from plant.simulator import Simulator
 
 __all__ = ["RunSettings", "simulate", "simulate_settings", "save_run", "command_to_setpoint",
-           "thrust_limits", "configure", "run"]
+           "thrust_limits", "scenario_sha256", "law_sha256", "configure", "run"]
 
 MODELS = ("newton-euler", "thesis")
 
@@ -232,6 +232,24 @@ def scenario_sha256(name_or_path: str) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def law_sha256(law: str) -> str:
+    """The SHA-256 of a law's module source: which version of the law a run flew (the shared
+    building blocks it imports are not covered; the git commit in ``run.json`` is)."""
+    return hashlib.sha256(Path(law_module(law).__file__).read_bytes()).hexdigest()  # type: ignore[arg-type]
+
+
+def _git_commit() -> str | None:
+    """The checkout's commit, read from .git without running git (None outside a checkout)."""
+    root = Path(__file__).resolve().parents[2] / ".git"
+    try:
+        head = (root / "HEAD").read_text().strip()
+        if head.startswith("ref: "):
+            return (root / head[5:]).read_text().strip()
+        return head
+    except OSError:
+        return None
+
+
 def run_settings_record(settings: RunSettings, wall_time: float) -> dict[str, Any]:
     """What ``run.json`` holds: the settings, the scenario file's hash, the gains the preset
     gave, the wall-clock cost and the software versions — enough to repeat the run."""
@@ -241,6 +259,7 @@ def run_settings_record(settings: RunSettings, wall_time: float) -> dict[str, An
 
     return {**dataclasses.asdict(settings), "scenario_name": _load(settings.scenario).name,
             "scenario_sha256": scenario_sha256(settings.scenario),
+            "law_sha256": law_sha256(settings.law), "git_commit": _git_commit(),
             "wall_time_s": round(wall_time, 3), "deterministic": True,
             "python": platform.python_version(), "numpy": np.__version__,
             "fcservice": getattr(fcservice, "__version__", "0.1.0"),

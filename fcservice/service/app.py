@@ -51,6 +51,7 @@ from fcservice.service.loop_timing import LoopTiming, record_tick
 from fcservice.service.param_server import handle_param_message
 from fcservice.service.params import PARAMETERS, ParamFileError, ParamStore, load_params, save_params
 from plant.frames import (
+    euler_ned_to_nwu,
     euler_to_quat,
     flu_to_frd,
     frd_to_flu,
@@ -143,6 +144,30 @@ def odometry_to_state(msg: Any) -> VehicleState:
         quaternion=quat_nwu_flu_to_ned_frd(q_ned_frd),
         body_rates=frd_to_flu([msg.rollspeed, msg.pitchspeed, msg.yawspeed]),
     )
+
+
+def encode_setpoint(mav: Any, command: Command, vehicle: NominalVehicle,
+                    thrust_limits: tuple[float, float], target: tuple[int, int],
+                    time_s: float) -> tuple[Any, bool]:
+    """The MAVLink setpoint of a command (NWU/FLU → NED/FRD through plant.frames) and whether
+    anything was clipped (II.29's tilt or thrust clips, or the normalised thrust limits).
+
+    Attitude output: SET_ATTITUDE_TARGET, body rates as feed-forward, thrust U_z / U_z,max.
+    Torque output: SET_ACTUATOR_CONTROL_TARGET group 0, torques / the vehicle's maximum torques.
+    """
+    thrust_wanted = float(command.thrust) / vehicle.thrust_max
+    thrust = min(max(thrust_wanted, thrust_limits[0]), thrust_limits[1])
+    diag = command.diagnostics
+    clipped = bool(np.any(diag.tilt_clipped) or np.any(diag.thrust_clipped)
+                   or abs(thrust - thrust_wanted) > 1e-9)
+    if command.torque is not None:
+        torque_norm = np.clip(flu_to_frd(command.torque) / vehicle.torque_max, -1.0, 1.0)
+        controls = [*torque_norm.tolist(), thrust, 0.0, 0.0, 0.0, 0.0]
+        return mav.set_actuator_control_target_encode(int(time_s * 1e6), 0, *target, controls), clipped
+    q = quat_nwu_flu_to_ned_frd(command.attitude)
+    rates = flu_to_frd(command.body_rates)
+    return mav.set_attitude_target_encode(
+        int(time_s * 1e3), *target, 0, q.tolist(), *rates.tolist(), thrust), clipped
 
 
 class FlightService:
@@ -252,7 +277,7 @@ class FlightService:
             await self.link.close()
             self.tlog.close()
             self._write_run_files()
-        return 0 if self.result == "landed" else 1
+        return 0 if self.result in ("landed", "stopped") else 1
 
     async def _supervise(self) -> None:
         """Run the mission; restart it after a link loss; on a stop request, leave safely."""
@@ -373,21 +398,25 @@ class FlightService:
                 self.telemetry.params(dict(self.store.values))
 
     def _follow(self, msg: Any) -> None:
-        """A ground station's position target (NED) becomes the hold target (hold mode only)."""
-        if msg.target_component not in (0, 191) or not isinstance(self.phase, phases.Hold):
+        """A ground station's position target (LOCAL_NED) becomes the hold target: the vehicle
+        moves there along a transit from the current reference (hold mode, once holding)."""
+        holding = self.scenario is None and self.scenario_time is not None \
+            and isinstance(self.phase, (phases.Hold, phases.Transit))
+        if not holding or msg.target_component not in (0, 191) \
+                or msg.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
             return
-        if self.scenario is not None or self.phase.position is None:
-            return
-        if msg.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
-            return
-        ignore_position = msg.type_mask & 0b111
-        position = self.phase.position if ignore_position else tuple(ned_to_nwu([msg.x, msg.y, msg.z]))
-        yaw = self.phase.yaw if msg.type_mask & 1024 else -float(msg.yaw)  # ψ_NWU = −ψ_NED
-        if all(map(math.isfinite, (*position, yaw))):
-            target = np.asarray(position, dtype=float)
-            target[2] = max(target[2], 0.3)
-            self.phase = phases.transit(self._position(), target, yaw, self.status.state_time)
-            self._follow_target = phases.Hold(tuple(target), yaw)
+        now = self.status.state_time
+        current = phases.phase_reference(self.phase, now)
+        position = np.asarray(current.position, dtype=float)
+        if not msg.type_mask & 0b111:  # position not ignored
+            position = ned_to_nwu([msg.x, msg.y, msg.z])
+        yaw = float(current.yaw)
+        if not msg.type_mask & mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE:
+            yaw = float(euler_ned_to_nwu([0.0, 0.0, msg.yaw])[2])
+        if np.all(np.isfinite(position)) and math.isfinite(yaw):
+            position[2] = max(position[2], 0.3)  # never a target in the ground
+            self.phase = phases.transit(current.position, position, yaw, now)
+            self._follow_target = phases.Hold(tuple(map(float, position)), yaw)
 
     async def _heartbeat(self) -> None:
         assert self.link is not None
@@ -507,8 +536,8 @@ class FlightService:
         self.last_command = command
         self.timing = record_tick(self.timing, t, time.monotonic(), compute_time)
         self.tick_count += 1
-        if command is not None and isinstance(self.phase, (phases.Flying, phases.Hold)) \
-                and self.scenario_time is not None:
+        if command is not None and self.scenario_time is not None \
+                and isinstance(self.phase, (phases.Flying, phases.Hold, phases.Transit)):
             self._log_tick(t, state, reference, command, clipped, compute_time)
         if self.telemetry is not None:
             self.telemetry.tick(self, state, reference, command)
@@ -544,23 +573,11 @@ class FlightService:
             0b111, q.tolist(), 0.0, 0.0, 0.0, 0.0)
 
     def _setpoint(self, command: Command) -> tuple[Any, bool]:
-        """The MAVLink setpoint of a command; thrust limited to [FC_THR_MIN, FC_THR_MAX]."""
         assert self.link is not None
-        thrust_wanted = float(command.thrust) / self.vehicle.thrust_max
-        thrust = min(max(thrust_wanted, float(self.store["FC_THR_MIN"])), float(self.store["FC_THR_MAX"]))
-        diag = command.diagnostics
-        clipped = bool(np.any(diag.tilt_clipped) or np.any(diag.thrust_clipped)
-                       or abs(thrust - thrust_wanted) > 1e-9)
-        target = (self.status.system or 1, self.status.component or 1)
-        if command.torque is not None:
-            torque_norm = np.clip(flu_to_frd(command.torque) / self.vehicle.torque_max, -1.0, 1.0)
-            controls = [*torque_norm.tolist(), thrust, 0.0, 0.0, 0.0, 0.0]
-            return self.link.mav.set_actuator_control_target_encode(
-                int(self.status.state_time * 1e6), 0, *target, controls), clipped
-        q = quat_nwu_flu_to_ned_frd(command.attitude)
-        rates = flu_to_frd(command.body_rates)
-        return self.link.mav.set_attitude_target_encode(
-            int(self.status.state_time * 1e3), *target, 0, q.tolist(), *rates.tolist(), thrust), clipped
+        return encode_setpoint(
+            self.link.mav, command, self.vehicle,
+            (float(self.store["FC_THR_MIN"]), float(self.store["FC_THR_MAX"])),
+            (self.status.system or 1, self.status.component or 1), self.status.state_time)
 
     # ------------------------------------------------------------------ mission
 
@@ -619,6 +636,7 @@ class FlightService:
         """The flow of one attempt (restarted from the top after a link loss)."""
         self.output_enabled = False
         self.controller = None
+        self.scenario_time = None  # scenario time starts again, or not at all once flown
         await self._until(lambda: self.status.system is not None and not self._lost, timeout=math.inf)
         self.event(f"vehicle {self.status.system}/{self.status.component} found")
         rate = int(self.store["FC_RATE_HZ"])

@@ -10,6 +10,7 @@ from flight_harness import fly, mission
 
 from fcservice.control import bc, fobc
 from fcservice.control.cascade import FlightController
+from fcservice.control.laws import GainError
 from fcservice.control.subsystems import SubsystemInputs, nominal_model
 from fcservice.control.vehicle import NominalVehicle
 
@@ -99,9 +100,9 @@ def test_x_term_default_is_off_because_it_tracks_no_better_in_closed_loop():
 
 
 def test_gains_reject_bad_orders_and_x_terms():
-    with pytest.raises(fobc.GainError, match="orders"):
+    with pytest.raises(GainError, match="orders"):
         fobc.Gains(c=1.0, c_check=1.0, eta1=1.0, eta2=1.0, q=1.2)
-    with pytest.raises(fobc.GainError, match="x_term"):
+    with pytest.raises(GainError, match="x_term"):
         fobc.Gains(c=1.0, c_check=1.0, eta1=1.0, eta2=1.0, x_term="exact")
-    with pytest.raises(fobc.GainError, match="eta1"):
+    with pytest.raises(GainError, match="eta1"):
         fobc.Gains(c=1.0, c_check=1.0, eta1=-1.0, eta2=1.0)

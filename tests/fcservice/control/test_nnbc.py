@@ -10,6 +10,7 @@ from flight_harness import fly, mission
 
 from fcservice.control import bc, fobc, nnbc, nnfobc
 from fcservice.control.cascade import FlightController
+from fcservice.control.laws import GainError
 from fcservice.control.subsystems import SubsystemInputs, nominal_model
 from fcservice.control.vehicle import NominalVehicle
 from plant.params import VehicleParams
@@ -41,7 +42,7 @@ def test_tuned_nnbc_uses_bcs_tuned_backstepping_gains():
 
 
 def test_fractional_terms_are_refused():
-    with pytest.raises(fobc.GainError, match="eta1 and eta2 must be 0"):
+    with pytest.raises(GainError, match="eta1 and eta2 must be 0"):
         replace(nnbc.Gains.tuned(), fractional=fobc.Gains.tuned())
 
 

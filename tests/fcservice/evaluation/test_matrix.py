@@ -125,3 +125,16 @@ def test_resume_reads_runs_with_the_same_settings_and_flies_the_others(tmp_path)
     longer = run_matrix([RunSettings(scenario="iv-hover", law="bc", duration=0.8)], tmp_path,
                         jobs=1, progress=False, resume=True)[0]
     assert longer["metrics"]["samples"] == 200  # other settings: flown
+
+
+def test_resume_flies_again_when_the_law_source_changed(tmp_path, monkeypatch):
+    from fcservice.evaluation import matrix
+    from fcservice.evaluation.sim import RunSettings
+
+    cell = RunSettings(scenario="iv-hover", law="bc", duration=0.2)
+    first = matrix.run_matrix([cell], tmp_path, jobs=1, progress=False)[0]
+    flight = tmp_path / first["run_dir"] / "flight.npz"
+    written = flight.stat().st_mtime_ns
+    monkeypatch.setattr(matrix, "law_sha256", lambda law: "edited")
+    matrix.run_matrix([cell], tmp_path, jobs=1, progress=False, resume=True)
+    assert flight.stat().st_mtime_ns != written
