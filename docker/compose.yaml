@@ -11,6 +11,7 @@
 # Inside the compose network the containers find each other by service name, like PX4 SITL
 # does on one host: the plant's API link sends to fcservice:14540, the service publishes to
 # mosquitto:1883, and the plant's GCS link listens on 14550 for a ground station on the host.
+# How to watch, connect a ground station and stop: docker/README.md.
 
 x-app: &app
   build:

@@ -19,6 +19,7 @@ result is a markdown table, or with ``--json`` one JSON object whose top-level k
     loop_jitter_ms           {rate: {p50, p99, max, late_ticks}}: real-time control period − nominal
     latency_ms               {rate: {p50, p99}}: ODOMETRY sent → next setpoint received, plant clock
     cpu_percent              {rate: {service, plant}}: CPU time / wall time of each process
+    mavlink_scenario_attempts {lockstep | rate: n}: the figures above are of the last attempt
     rss_growth_mb            {in_process_sim, service_realtime}
     peers                    rotorpy's SE3Control.update and simulate, and our ratios to them
     targets                  {figure: target}; unavailable {figure: reason}; meta (machine, run)
@@ -326,7 +327,8 @@ def _mavlink_flight(folder: Path, rate: int, lockstep: bool, duration: float) ->
         service = subprocess.Popen(service_cmd, stdout=service_log, stderr=subprocess.STDOUT)
         rss: list[float] = []
         cpu = {"service": 0.0, "plant": 0.0}
-        timeout = 30.0 + duration * (60.0 if lockstep else 2.0)
+        # take-off, hold and landing come on top, and a link loss restarts the scenario
+        timeout = 60.0 + duration * (30.0 if lockstep else 4.0)
         try:
             while service.poll() is None:
                 if time.perf_counter() - started > timeout:
@@ -352,8 +354,9 @@ def _mavlink_flight(folder: Path, rate: int, lockstep: bool, duration: float) ->
     return {"service_tlog": tlogs[-1], "plant_tlog": plant_tlog, "wall": wall, "rss": rss, "cpu": cpu}
 
 
-def _ticks(service_tlog: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(wall time [s], scenario time [s]) of each FCTICK the service wrote."""
+def _ticks(service_tlog: Path) -> tuple[np.ndarray, np.ndarray, int]:
+    """(wall time [s], scenario time [s]) of each FCTICK of the last scenario attempt, and
+    how many attempts there were (a link loss restarts the scenario from t = 0)."""
     from plant.link import read_tlog
 
     rows = [(stamp, msg.time_usec * 1e-6) for stamp, msg in read_tlog(service_tlog)
@@ -361,7 +364,11 @@ def _ticks(service_tlog: Path) -> tuple[np.ndarray, np.ndarray]:
     if len(rows) < 3:
         raise RuntimeError(f"{service_tlog} holds {len(rows)} control ticks")
     a = np.asarray(rows)
-    return a[:, 0], a[:, 1]
+    restarts = np.flatnonzero(np.diff(a[:, 1]) <= 0.0)
+    last = a[restarts[-1] + 1:] if len(restarts) else a
+    if len(last) < 3:
+        raise RuntimeError(f"the last scenario attempt in {service_tlog} has {len(last)} ticks")
+    return last[:, 0], last[:, 1], len(restarts) + 1
 
 
 def _latencies(plant_tlog: Path, t_from: float, t_to: float) -> np.ndarray:
@@ -387,13 +394,14 @@ def _latencies(plant_tlog: Path, t_from: float, t_to: float) -> np.ndarray:
 def over_mavlink(settings: BenchSettings) -> tuple[dict[str, Any], dict[str, str]]:
     figures: dict[str, Any] = {}
     unavailable: dict[str, str] = {}
+    attempts: dict[str, int] = {}
     with tempfile.TemporaryDirectory(prefix="fcbench-") as tmp:
         folder = Path(tmp) / "lockstep"
         folder.mkdir()
         _progress(f"lockstep flight over MAVLink: {settings.mavlink_duration:g} s of {SCENARIO} ...")
         try:
             flight = _mavlink_flight(folder, int(RATE_HZ), True, settings.mavlink_duration)
-            wall, scenario_t = _ticks(flight["service_tlog"])
+            wall, scenario_t, attempts["lockstep"] = _ticks(flight["service_tlog"])
             figures["lockstep_realtime_factor"] = float((scenario_t[-1] - scenario_t[0]) / (wall[-1] - wall[0]))
             figures["lockstep_round_trip_ms"] = _median_p99(list(np.diff(wall)), 1e3)
             _progress(f"lockstep: {figures['lockstep_realtime_factor']:.2f}x real time, round trip "
@@ -411,17 +419,20 @@ def over_mavlink(settings: BenchSettings) -> tuple[dict[str, Any], dict[str, str
             _progress(f"real-time flight at {rate} Hz: {settings.mavlink_duration:g} s of {SCENARIO} ...")
             try:
                 flight = _mavlink_flight(folder, rate, False, settings.mavlink_duration)
-                wall, _ = _ticks(flight["service_tlog"])
+                wall, _, attempts[str(rate)] = _ticks(flight["service_tlog"])
                 periods = np.diff(wall)
                 deviation = np.abs(periods - 1.0 / rate) * 1e3
                 jitter[str(rate)] = {"p50": float(np.median(deviation)), "p99": float(np.percentile(deviation, 99)),
                                      "max": float(np.max(deviation)),
                                      "late_ticks": float(np.sum(periods > 1.5 / rate))}
                 lat = _latencies(flight["plant_tlog"], wall[0], wall[-1]) * 1e3
+                if len(lat) == 0:
+                    raise RuntimeError("the plant's tlog shows no setpoint answering a state")
                 latency[str(rate)] = {"p50": float(np.median(lat)), "p99": float(np.percentile(lat, 99))}
                 cpu[str(rate)] = {k: 100.0 * v / flight["wall"] for k, v in flight["cpu"].items()}
-                if rate == REALTIME_RATES[0] and len(flight["rss"]) >= 8:
-                    # after start-up (imports, first flight phases) to the end of the flight
+                if "rss_service_mb" not in figures and len(flight["rss"]) >= 8:
+                    # the first real-time flight: from after start-up (imports, first flight
+                    # phases) to its end
                     rss = flight["rss"]
                     figures["rss_service_mb"] = {"after_start": rss[len(rss) // 4], "end": rss[-1]}
                 _progress(f"real time {rate} Hz: jitter p99 {jitter[str(rate)]['p99']:.2f} ms, "
@@ -430,7 +441,8 @@ def over_mavlink(settings: BenchSettings) -> tuple[dict[str, Any], dict[str, str
                 jitter[str(rate)] = latency[str(rate)] = cpu[str(rate)] = None
                 for key in ("loop_jitter_ms", "latency_ms", "cpu_percent"):
                     unavailable[f"{key}.{rate}"] = f"real-time flight failed: {exc}"
-        figures.update(loop_jitter_ms=jitter, latency_ms=latency, cpu_percent=cpu)
+        figures.update(loop_jitter_ms=jitter, latency_ms=latency, cpu_percent=cpu,
+                       mavlink_scenario_attempts=attempts)
     return figures, unavailable
 
 
@@ -510,7 +522,7 @@ def measure(settings: BenchSettings) -> dict[str, Any]:
     else:
         reason = "not run with --quick (each MAVLink flight takes minutes here)"
         for key in ("lockstep_realtime_factor", "lockstep_round_trip_ms", "loop_jitter_ms", "latency_ms",
-                    "cpu_percent"):
+                    "cpu_percent", "mavlink_scenario_attempts"):
             result[key] = None
             unavailable[key] = reason
         result["rss_growth_mb"]["service_realtime"] = None

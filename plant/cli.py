@@ -15,7 +15,7 @@ from typing import NoReturn, Sequence
 
 from plant.autopilot import params as plant_params
 from plant.autopilot.server import PlantConfig, PlantServer
-from plant.link import LinkUrlError, parse_url
+from plant.link import LinkUrlError, load_signing_key, parse_url
 from plant.scenario import scenario_names
 
 __all__ = ["build_parser", "config_from_args", "main"]
@@ -53,6 +53,15 @@ def build_parser() -> argparse.ArgumentParser:
                        help="local address of the GCS link (default %(default)s; port 0: any)")
     links.add_argument("--no-gcs", action="store_true", help="run without the GCS link")
     links.add_argument("--tlog", metavar="FILE", help="record every frame sent and received to a .tlog")
+    links.add_argument("--signing-key", metavar="FILE",
+                       help="MAVLink 2 signing: FILE holds the 32-byte secret as 64 hex characters; frames sent "
+                            "are signed, unsigned ones (but HEARTBEAT), bad signatures, replays and MAVLink 1 "
+                            "are refused and counted")
+    links.add_argument("--api-rate-limit", metavar="N", type=float, default=20_000.0,
+                       help="frames/s each peer may send on the API link, the rest dropped and counted "
+                            "(default %(default)g; 0: no limit)")
+    links.add_argument("--gcs-rate-limit", metavar="N", type=float, default=1_000.0,
+                       help="frames/s each peer may send on the GCS link (default %(default)g; 0: no limit)")
     clock = parser.add_argument_group("clock")
     clock.add_argument("--lockstep", action="store_true",
                        help="advance the physics one control period per setpoint received (deterministic)")
@@ -95,6 +104,9 @@ def config_from_args(args: argparse.Namespace) -> PlantConfig:
         raise ValueError(f"--dt {args.dt:g}: the physics step must be in (0, 0.01] s")
     if args.lockstep_wait <= 0.0:
         raise ValueError(f"--lockstep-wait {args.lockstep_wait:g}: must be positive")
+    for option, limit in (("--api-rate-limit", args.api_rate_limit), ("--gcs-rate-limit", args.gcs_rate_limit)):
+        if not (limit == 0.0 or limit >= 1.0):
+            raise ValueError(f"{option} {limit:g}: give at least 1 frame/s, or 0 for no limit")
     return PlantConfig(
         api=_link_url(args.api, args.api_bind, "--api"),
         gcs=None if args.no_gcs else _link_url(args.gcs, args.gcs_bind, "--gcs"),
@@ -107,6 +119,9 @@ def config_from_args(args: argparse.Namespace) -> PlantConfig:
         dt=args.dt,
         disturbances=not args.no_disturbances,
         tlog=args.tlog,
+        signing_key=load_signing_key(args.signing_key) if args.signing_key is not None else None,
+        api_rx_limit_hz=args.api_rate_limit or None,
+        gcs_rx_limit_hz=args.gcs_rate_limit or None,
     )
 
 
@@ -119,6 +134,7 @@ def _banner(config: PlantConfig, server: PlantServer) -> str:
         f"scenario {scenario}, {config.rate_hz:g} Hz control, dt {simulator.dt:g} s, clock {clock}",
         f"  API link: {config.api}",
         f"  GCS link: {config.gcs or 'off'}",
+        f"  MAVLink 2 signing: {'on (unsigned frames but HEARTBEAT refused)' if config.signing_key else 'off'}",
     ]
     if config.gcs is not None:
         gcs = parse_url(config.gcs)

@@ -21,16 +21,30 @@ Example::
 Received frames go into a bounded queue; when the consumer falls behind, the oldest frame is
 dropped and counted (``stats.rx_dropped``) — the freshest state is what a controller needs.
 
-Signing (MAVLink 2) is not enabled yet; the place for a key is pymavlink's ``signing`` state
-of ``link.mav`` (outgoing) and of the per-peer parsers, all created in ``_parser_for``.
+Signing (MAVLink 2): with ``signing_key`` set, every frame sent is signed and a received frame
+is accepted only when its signature is good and its timestamp is newer than the last one of
+its stream (link id, system, component) — or, for a stream not seen yet, at most a minute
+older than our clock. Unsigned frames are accepted only for :data:`UNSIGNED_ALLOWED`
+(HEARTBEAT, RADIO_STATUS — as PX4 allows), and MAVLink 1 frames not at all, so nobody can
+downgrade the link to skip the check. One signing state (key, clock, stream timestamps) is
+shared by the codec and every per-peer parser, so a replay from a new source port is as old
+as it was from the first. What is refused is counted in :class:`LinkStats`.
+
+Rate limit: with ``rx_rate_limit`` set, each peer may send at most that many frames per
+second (a token bucket holding one second's worth); the rest is dropped before decoding and
+counted (``stats.rx_rate_limited``), so a flood costs little and reaches nobody downstream.
 """
 
 from __future__ import annotations
 
 import asyncio
+import hashlib
+import hmac
+import math
 import socket
 import struct
 import time
+from collections import Counter
 from collections.abc import AsyncIterator, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,7 +59,10 @@ __all__ = [
     "LinkUrlError",
     "MavlinkLink",
     "Received",
+    "SigningKeyError",
     "TlogWriter",
+    "UNSIGNED_ALLOWED",
+    "load_signing_key",
     "parse_url",
     "read_tlog",
 ]
@@ -54,12 +71,53 @@ Address = tuple[str, int]
 LinkKind = Literal["udpin", "udpout", "tcp"]
 
 _MAX_PEERS = 16  # a udpin link replies to at most this many recent peers
+_READ_BUDGET = 256  # datagrams read per wake-up of the event loop
+_MAX_BUCKETS = 256  # rate-limit state kept for at most this many recent senders
 _TCP_RETRY_S = 1.0
 _RESOLVE_RETRY_S = 1.0
 
 
+UNSIGNED_ALLOWED = frozenset({mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_RADIO_STATUS})
+_SIGNING_EPOCH = 1420070400.0  # 2015-01-01 00:00 UTC, the MAVLink signing clock's zero
+_NEW_STREAM_WINDOW = 60 * 100_000  # a stream first heard may be this far (10 µs units) behind us
+
+
 class LinkUrlError(ValueError):
     """A link URL that cannot be used; the message says what a valid one looks like."""
+
+
+class SigningKeyError(ValueError):
+    """A signing key file that does not hold a 32-byte key as 64 hexadecimal characters."""
+
+
+def load_signing_key(path: str | Path) -> bytes:
+    """The 32-byte MAVLink 2 signing secret from a file holding it as 64 hex characters.
+
+    Surrounding whitespace (a trailing newline) is ignored.
+
+    Raises
+    ------
+    SigningKeyError
+        When the file cannot be read or does not hold exactly 64 hexadecimal characters.
+    """
+    try:
+        text = Path(path).read_text(encoding="ascii").strip()
+    except (OSError, UnicodeDecodeError) as err:
+        reason = err.strerror if isinstance(err, OSError) and err.strerror else "not a text file"
+        raise SigningKeyError(f"signing key {str(path)!r}: cannot read it ({reason})") from None
+    if len(text) != 64:
+        raise SigningKeyError(f"signing key {str(path)!r}: expected 64 hexadecimal characters (32 bytes), "
+                              f"found {len(text)}")
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        raise SigningKeyError(f"signing key {str(path)!r}: holds characters that are not hexadecimal") from None
+    return key
+
+
+def _signing_clock(wall_time: float) -> int:
+    """The MAVLink signing timestamp for a UNIX time: 10 µs units since 2015-01-01."""
+    return int((wall_time - _SIGNING_EPOCH) * 100_000)
 
 
 @dataclass(frozen=True)
@@ -94,11 +152,16 @@ class LinkStats:
     """Counters of one link, a snapshot."""
 
     rx_messages: int
-    rx_bad_bytes: int
+    rx_bad_bytes: int      # bytes that were not a frame we accept (garbage, bad CRC, refused below)
     rx_dropped: int
     tx_messages: int
     tx_errors: int
     peers: tuple[Address, ...]
+    rx_unsigned: int = 0        # signing on: unsigned frames refused (not in UNSIGNED_ALLOWED)
+    rx_bad_signature: int = 0   # signing on: signature wrong (wrong key, altered frame)
+    rx_replayed: int = 0        # signing on: good signature, timestamp not newer than its stream's
+    rx_mavlink1: int = 0        # signing on: MAVLink 1 frames refused
+    rx_rate_limited: int = 0    # frames over a peer's rate limit, dropped undecoded
 
 
 _URL_HELP = "expected udpin:HOST:PORT, udpout:HOST:PORT[?bind=HOST:PORT] or tcp:HOST:PORT"
@@ -204,6 +267,76 @@ def read_tlog(path: str | Path) -> Iterator[tuple[float, mavlink.MAVLink_message
         yield stamp_us * 1e-6, msg
 
 
+class _Codec(mavlink.MAVLink):
+    """pymavlink's codec, with the signing checks made strict once a key is set.
+
+    pymavlink records a stream's timestamp before it compares the signature, so one forged
+    frame with a far-future timestamp would lock the real sender out; here the signature is
+    checked first. Frames pymavlink does not know (``MAVLink_unknown``) and MAVLink 1 frames
+    would skip its check altogether; here they are refused like any other unsigned frame.
+    Each refusal is counted in ``refusals`` (shared by every codec of a link).
+    """
+
+    def __init__(self, file: object, system: int, component: int,
+                 signing: mavlink.MAVLinkSigning, refusals: Counter[str]) -> None:
+        super().__init__(file, srcSystem=system, srcComponent=component)
+        self.signing = signing
+        self._refusals = refusals
+
+    def allow_unsigned(self, message_id: int) -> bool:
+        """pymavlink's ``allow_unsigned_callback`` (called with the codec): only what radios cannot sign."""
+        allowed = message_id in UNSIGNED_ALLOWED
+        if not allowed:
+            self._refusals["unsigned"] += 1
+        return allowed
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:  # noqa: N803
+        key = self.signing.secret_key
+        assert key is not None
+        expected = hashlib.sha256(key + bytes(msgbuf[:-6])).digest()[:6]
+        if not hmac.compare_digest(expected, bytes(msgbuf[-6:])):
+            self._refusals["bad_signature"] += 1
+            raise mavlink.MAVError("bad signature")
+        timestamp = int.from_bytes(msgbuf[-12:-6], "little")
+        stream = (msgbuf[-13], srcSystem, srcComponent)
+        last = self.signing.stream_timestamps.get(stream)
+        if timestamp <= (last if last is not None else self.signing.timestamp - _NEW_STREAM_WINDOW):
+            self._refusals["replayed"] += 1
+            raise mavlink.MAVError("signed frame replayed or too old")
+        self.signing.stream_timestamps[stream] = timestamp
+        self.signing.timestamp = max(self.signing.timestamp, timestamp)
+        return True
+
+    def decode(self, msgbuf: bytearray) -> mavlink.MAVLink_message:
+        if self.signing.secret_key is None:
+            return super().decode(msgbuf)
+        if msgbuf[0] == mavlink.PROTOCOL_MARKER_V1:
+            self._refusals["mavlink1"] += 1
+            raise mavlink.MAVError("MAVLink 1 frame refused: signing needs MAVLink 2")
+        msg = super().decode(msgbuf)
+        if isinstance(msg, mavlink.MAVLink_unknown):
+            # decode() has checked the length, so a signed frame does hold its signature block.
+            if not msgbuf[2] & mavlink.MAVLINK_IFLAG_SIGNED:
+                self.allow_unsigned(msg.get_msgId())
+                raise mavlink.MAVError("unsigned frame refused")
+            self.check_signature(msgbuf, msgbuf[5], msgbuf[6])
+        return msg
+
+
+class _TokenBucket:
+    """Frames a peer may still send: refills at ``rate`` per second up to one second's worth."""
+
+    def __init__(self, rate: float, now: float) -> None:
+        self.rate = rate
+        self.tokens = rate
+        self.stamp = now
+
+    def refill(self, now: float) -> float:
+        self.tokens = min(self.rate, self.tokens + max(now - self.stamp, 0.0) * self.rate)
+        self.stamp = now
+        return self.tokens
+
+
 class _Transmitter:
     """The ``file`` pymavlink's ``MAVLink.send`` writes to: hands each frame to the link."""
 
@@ -212,18 +345,6 @@ class _Transmitter:
 
     def write(self, frame: bytes) -> None:
         self._link.send_raw(frame)
-
-
-class _DatagramProtocol(asyncio.DatagramProtocol):
-    def __init__(self, link: MavlinkLink) -> None:
-        self._link = link
-
-    def datagram_received(self, data: bytes, addr: Address) -> None:
-        self._link._on_bytes(data, (addr[0], addr[1]), whole_frames=True)
-
-    def error_received(self, exc: Exception) -> None:
-        # ICMP "port unreachable" after a send to where nobody listens yet: expected in SITL.
-        self._link._tx_errors += 1
 
 
 class MavlinkLink:
@@ -245,15 +366,31 @@ class MavlinkLink:
         component: int,
         tlog: TlogWriter | None,
         queue_size: int,
+        signing_key: bytes | None,
+        signing_link_id: int,
+        rx_rate_limit: float | None,
     ) -> None:
         self.address = address
-        self.mav = mavlink.MAVLink(_Transmitter(self), srcSystem=system, srcComponent=component)
+        self._signing = mavlink.MAVLinkSigning()
+        if signing_key is not None:
+            if len(signing_key) != 32:
+                raise SigningKeyError(f"a MAVLink 2 signing key has 32 bytes, this one {len(signing_key)}")
+            self._signing.secret_key = bytes(signing_key)
+            self._signing.sign_outgoing = True
+            self._signing.link_id = signing_link_id
+            self._signing.timestamp = _signing_clock(time.time())
+            self._signing.allow_unsigned_callback = _Codec.allow_unsigned
+        self._refusals: Counter[str] = Counter()
+        self.mav = _Codec(_Transmitter(self), system, component, self._signing, self._refusals)
+        self._rx_rate_limit = rx_rate_limit
+        self._buckets: dict[Address, _TokenBucket] = {}
+        self._rx_rate_limited = 0
         self._tlog = tlog
         self._queue: asyncio.Queue[Received | None] = asyncio.Queue(maxsize=queue_size)
-        self._parsers: dict[Address, mavlink.MAVLink] = {}
+        self._parsers: dict[Address, _Codec] = {}
         self._peers: dict[Address, None] = {}  # insertion-ordered set
         self._remote: Address | None = None
-        self._udp: asyncio.DatagramTransport | None = None
+        self._udp: socket.socket | None = None
         self._tcp_writer: asyncio.StreamWriter | None = None
         self._tasks: set[asyncio.Task[None]] = set()
         self._closed = False
@@ -271,16 +408,29 @@ class MavlinkLink:
         component: int = 191,
         tlog: TlogWriter | None = None,
         queue_size: int = 1000,
+        signing_key: bytes | None = None,
+        signing_link_id: int = 0,
+        rx_rate_limit: float | None = None,
     ) -> MavlinkLink:
         """Open the endpoint named by ``url`` (see :func:`parse_url`).
+
+        ``signing_key`` (32 bytes, see :func:`load_signing_key`) turns MAVLink 2 signing on,
+        outgoing frames carrying ``signing_link_id``; ``rx_rate_limit`` [frames/s per peer]
+        bounds what each sender may make us decode (None: no limit).
 
         Raises
         ------
         LinkUrlError
             When the URL is malformed or its local address cannot be bound.
+        SigningKeyError
+            When the key is not 32 bytes.
         """
         address = parse_url(url)
-        link = cls(address, system, component, tlog, queue_size)
+        if rx_rate_limit is not None and not (math.isfinite(rx_rate_limit) and rx_rate_limit >= 1.0):
+            raise ValueError(f"a receive rate limit must be at least 1 frame/s, got {rx_rate_limit:g}")
+        if not 0 <= signing_link_id <= 255:
+            raise ValueError(f"a signing link id is 0..255, got {signing_link_id}")
+        link = cls(address, system, component, tlog, queue_size, signing_key, signing_link_id, rx_rate_limit)
         loop = asyncio.get_running_loop()
         if address.kind == "tcp":
             link._spawn(link._tcp_loop(), f"link-tcp-{address.host}:{address.port}")
@@ -289,13 +439,18 @@ class MavlinkLink:
             local = (address.host, address.port)
         else:
             local = (address.bind_host or "0.0.0.0", address.bind_port or 0)
+        udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            transport, _ = await loop.create_datagram_endpoint(
-                lambda: _DatagramProtocol(link), local_addr=local, family=socket.AF_INET
-            )
+            infos = await loop.getaddrinfo(local[0], local[1], family=socket.AF_INET, type=socket.SOCK_DGRAM)
+            udp.setblocking(False)
+            udp.bind(infos[0][4])
         except OSError as err:
+            udp.close()
             raise LinkUrlError(f"link {url!r}: cannot bind {local[0]}:{local[1]} ({err.strerror or err})") from None
-        link._udp = transport
+        link._udp = udp
+        # Our own reader, not a DatagramProtocol: asyncio reads one datagram per loop turn, so
+        # under a flood the socket buffer would fill and drop the good frames with the bad.
+        loop.add_reader(udp.fileno(), link._read_datagrams)
         if address.kind == "udpout":
             await link._resolve_remote()
             if link._remote is None:
@@ -313,13 +468,23 @@ class MavlinkLink:
             tx_messages=self._tx_messages,
             tx_errors=self._tx_errors,
             peers=tuple(self._peers),
+            rx_unsigned=self._refusals["unsigned"],
+            rx_bad_signature=self._refusals["bad_signature"],
+            rx_replayed=self._refusals["replayed"],
+            rx_mavlink1=self._refusals["mavlink1"],
+            rx_rate_limited=self._rx_rate_limited,
         )
+
+    @property
+    def signing(self) -> bool:
+        """Whether frames are signed and checked (a key was given)."""
+        return self._signing.secret_key is not None
 
     @property
     def local_address(self) -> Address | None:
         """The bound local (host, port): how a test finds the ephemeral port it got."""
         if self._udp is not None:
-            host, port = self._udp.get_extra_info("sockname")[:2]
+            host, port = self._udp.getsockname()[:2]
             return (host, port)
         if self._tcp_writer is not None:
             host, port = self._tcp_writer.get_extra_info("sockname")[:2]
@@ -333,7 +498,10 @@ class MavlinkLink:
     # ---------------------------------------------------------------- sending
 
     def send(self, msg: mavlink.MAVLink_message) -> None:
-        """Encode ``msg`` as MAVLink 2 with our ids and next sequence number, and send it."""
+        """Encode ``msg`` as MAVLink 2 with our ids and next sequence number (signed with a key), and send it."""
+        if self._signing.sign_outgoing:
+            # The signing clock follows the wall clock, so a restarted sender is newer than its past.
+            self._signing.timestamp = max(self._signing.timestamp, _signing_clock(time.time()))
         self.mav.send(msg)
 
     def send_raw(self, frame: bytes) -> None:
@@ -346,8 +514,11 @@ class MavlinkLink:
         sent = False
         if self._udp is not None:
             for peer in self._destinations():
-                self._udp.sendto(frame, peer)
-                sent = True
+                try:
+                    self._udp.sendto(frame, peer)
+                    sent = True
+                except OSError:  # buffer full (a peer not reading), or an ICMP error reported here
+                    self._tx_errors += 1
         elif self._tcp_writer is not None:
             self._tcp_writer.write(frame)
             sent = True
@@ -364,6 +535,20 @@ class MavlinkLink:
 
     # ---------------------------------------------------------------- receiving
 
+    def _read_datagrams(self) -> None:
+        """Drain the socket (up to a budget, so the clock still gets its turn)."""
+        assert self._udp is not None
+        for _ in range(_READ_BUDGET):
+            try:
+                data, addr = self._udp.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                # ICMP "port unreachable" after a send to where nobody listens yet: expected in SITL.
+                self._tx_errors += 1
+                continue
+            self._on_bytes(data, (addr[0], addr[1]), whole_frames=True)
+
     async def messages(self) -> AsyncIterator[Received]:
         """Yield received frames until the link is closed."""
         while True:
@@ -372,10 +557,10 @@ class MavlinkLink:
                 return
             yield item
 
-    def _parser_for(self, addr: Address) -> mavlink.MAVLink:
+    def _parser_for(self, addr: Address) -> _Codec:
         parser = self._parsers.get(addr)
         if parser is None:
-            parser = mavlink.MAVLink(None)
+            parser = _Codec(None, 0, 0, self._signing, self._refusals)
             parser.robust_parsing = True  # bad bytes come back as MAVLink_bad_data, not exceptions
             self._parsers[addr] = parser
         return parser
@@ -389,9 +574,26 @@ class MavlinkLink:
             del self._peers[oldest]
             self._parsers.pop(oldest, None)
 
+    def _bucket_for(self, addr: Address, now: float) -> _TokenBucket | None:
+        if self._rx_rate_limit is None:
+            return None
+        bucket = self._buckets.pop(addr, None) or _TokenBucket(self._rx_rate_limit, now)
+        self._buckets[addr] = bucket  # re-inserted: the dict's order is most recent last
+        while len(self._buckets) > _MAX_BUCKETS:
+            del self._buckets[next(iter(self._buckets))]
+        bucket.refill(now)
+        return bucket
+
     def _on_bytes(self, data: bytes, addr: Address, whole_frames: bool) -> None:
         if self._closed:
             return
+        now = time.time()
+        bucket = self._bucket_for(addr, now)
+        if bucket is not None and bucket.tokens < 1.0:
+            self._rx_rate_limited += 1  # at least one frame; not decoded, so not known how many
+            return
+        if self._signing.secret_key is not None:
+            self._signing.timestamp = max(self._signing.timestamp, _signing_clock(now))
         parser = self._parser_for(addr)
         try:
             messages = parser.parse_buffer(data) or []
@@ -405,12 +607,16 @@ class MavlinkLink:
                 # in the buffer it would swallow the next good datagram.
                 self._rx_bad_bytes += parser.buf_len()
                 self._parsers.pop(addr, None)
-        now = time.time()
         good = False
         for msg in messages:
             if isinstance(msg, mavlink.MAVLink_bad_data):
                 self._rx_bad_bytes += len(msg.data)
                 continue
+            if bucket is not None:
+                bucket.tokens -= 1.0
+                if bucket.tokens < 0.0:
+                    self._rx_rate_limited += 1
+                    continue
             good = True
             raw = bytes(msg.get_msgbuf())
             if self._tlog is not None:
@@ -487,6 +693,7 @@ class MavlinkLink:
             except asyncio.CancelledError:
                 pass
         if self._udp is not None:
+            asyncio.get_running_loop().remove_reader(self._udp.fileno())
             self._udp.close()
         if self._tcp_writer is not None:
             self._tcp_writer.close()

@@ -118,7 +118,8 @@ class Gains:
         chattering). α = 0.1 on x, y, z: a 1 m reference step drives a large ṡ through the
         reaching phase, and the network then learns the step itself (α = 0.5: 14 cm overshoot
         in the cascade test; α = 2: a 4 rad/s x-y/tilt mode of the sampled cascade at hover is
-        unstable, spectral radius 1.0003). ‖π̂‖ ≤ 100 only stops drift (the 1 rad step peaks
+        unstable, spectral radius 1.0003); α = 1 on z, where the residual is mostly a constant
+        (a mass error) that T_0 and the fuzzy basis learn. ‖π̂‖ ≤ 100 only stops drift (the 1 rad step peaks
         near 55); the leakage σ_π = 0.01 forgets at α σ_π = 0.2 /s on the attitude, slow
         against the learning. Chosen on the chapter III cases of
         ``tests/fcservice/control/test_afcn_csosmc.py`` and the cascade's step-and-circle test.
@@ -131,7 +132,7 @@ class Gains:
             k_i=surface.k_i,
             k1=surface.k1,
             boundary_layer=surface.boundary_layer,
-            alpha=[0.1, 0.1, 0.1, 20.0, 20.0, 20.0],
+            alpha=[0.1, 0.1, 1.0, 1.0, 1.0, 1.0],
             delta=0.5,
             k2_initial=surface.k2,
             nominal_prior=1.0,

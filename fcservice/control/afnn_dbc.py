@@ -76,6 +76,8 @@ class Gains:
         Ours for x, y, z (the thesis has none): λ1 = 1; λ2 = 6 so that G λ2 ≈ 9.2/s as for
         roll (G_x = 1/m is 20 times smaller than G_φ = l/I_x); γ, τ, σ as for the attitude;
         ν = 1 (gravity is fed forward from the nominal model). π̂(0) = 0, no guard.
+        Unstable at 250 Hz: from chapter III's 1 rad step it diverges within two samples
+        (``test_afnn_dbc.py``); at hover, where e2 ≈ 0, π̂ barely moves and it flies.
         """
         return cls(
             lambda1=[1.0, 1.0, 1.0, 1.0, 0.9, 0.6],

@@ -239,11 +239,13 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     pi_g = state.pi_g + dt * gains.gamma_g[..., None] * (
         (e2 * u_nn)[..., None] * h - gains.sigma_g[..., None] * (state.pi_g - state.pi_g0)
     )
-    pi_f = _bounded(pi_f, gains.weight_bound)
-    pi_g = _bounded(pi_g, gains.weight_bound)
     # Projection Ĝ ≥ G_min at the current χ: the smallest weight change along H that lifts Ĝ.
     shortfall = np.maximum(g_min - np.sum(pi_g * h, axis=-1), 0.0)
-    pi_g = pi_g + (shortfall / np.sum(h * h, axis=-1))[..., None] * h
+    pi_g = pi_g + (shortfall / np.maximum(np.sum(h * h, axis=-1), 1e-300))[..., None] * h
+    # The norm bound has the last word (where H is tiny the projection's step is large);
+    # Ĝ is floored at G_min where it is used anyway.
+    pi_f = _bounded(pi_f, gains.weight_bound)
+    pi_g = _bounded(pi_g, gains.weight_bound)
     eps_f = np.minimum(state.eps_f + dt * gains.rho_f * np.abs(e2), gains.robust_bound)
     eps_g = np.minimum(state.eps_g + dt * gains.rho_g * np.abs(e2 * u_nn), gains.robust_bound)
 

@@ -73,7 +73,9 @@ class Gains:
         Ours: k2 = 1 for all six, from the reaching condition k2 > k_D·L* with the largest
         chapter III disturbance L* = 6 rad/s² (k_D L* = 0.6), with margin. x, y, z use the same
         surface gains as the attitude: the law divides by k_D G, so its error dynamics do not
-        depend on the subsystem's G.
+        depend on the subsystem's G. On the attitude double integrator this preset is stable
+        at 250 Hz but the sgn chatters (~140 N/s, ``test_sosmc.py``); in the six-subsystem
+        cascade on the plant it diverges (iv-circle, 99 % saturation; ``test_thesis_presets.py``).
         """
         return cls(beta=0.1, k_p=0.1, k_d=0.1, k_i=3.0, k1=2.0, k2=1.0, boundary_layer=0.0)
 
@@ -89,7 +91,9 @@ class Gains:
         sign is a rate gain K = k2/φ, which the plant's 20 ms motor lag limits to about the
         PID's rate gain: φ = 0.5 (K = 20 /s; φ = 0.1 diverged on the plant).
         Position: k2 = 3 (IV.6's 2 m/s² wind; k2 is an acceleration at k_D = 1, and 10 m/s²
-        saturates the tilt at every reference step). In the linear region the law is a PID on
+        saturates the tilt at every reference step); on z k2 = 6, k_I = 2, k1 = 4, φ = 2.4, for
+        a mass error (+30 % is a 2.3 m/s² deficit): the iv-circle z RMSE with m +30 %,
+        I +50 % fell from 0.93 to 0.41 m. In the linear region the law is a PID on
         e with an extra state s (velocity gain K − β + k_P, position gain (K − β)k_P + k_I,
         integral gain (K − β)k_I); k_P = 3.5, k_I = 0.5, β = 1, k1 = 1, φ = 1.2 (K = 2.5) were
         chosen on a lagged double integrator for a 1 m step without overshoot, then checked in
@@ -101,10 +105,10 @@ class Gains:
             beta=[1.0, 1.0, 1.0, 1.0, 1.0, 1.0],
             k_p=[3.5, 3.5, 3.5, 13.0, 13.0, 6.4],
             k_d=1.0,
-            k_i=[0.5, 0.5, 0.5, 64.0, 64.0, 16.0],
-            k1=[1.0, 1.0, 1.0, 4.0, 4.0, 4.0],
-            k2=[3.0, 3.0, 3.0, 10.0, 10.0, 10.0],
-            boundary_layer=[1.2, 1.2, 1.2, 0.5, 0.5, 0.5],
+            k_i=[0.5, 0.5, 2.0, 64.0, 64.0, 16.0],
+            k1=[1.0, 1.0, 4.0, 4.0, 4.0, 4.0],
+            k2=[3.0, 3.0, 6.0, 10.0, 10.0, 10.0],
+            boundary_layer=[1.2, 1.2, 2.4, 0.5, 0.5, 0.5],
         )
 
     def select(self, index: object) -> Gains:

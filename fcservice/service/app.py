@@ -13,11 +13,14 @@ setpoint again, which keeps a lockstep plant stepping and a real one in OFFBOARD
 restarted after a link loss) and, when a broker is given, ``mqtt``. Nothing but ``control``
 sends setpoints, and nothing the others do can delay it beyond one await.
 
-Link loss: no vehicle heartbeat for 3 s (wall clock, and 3 s of vehicle time or no telemetry
-at all) stops output and is reported; when the heartbeat is back the flow restarts with a fresh
-setpoint stream before OFFBOARD is requested again (holding where the vehicle is when it is
-still flying). A scenario interrupted by a loss restarts from t = 0; the flight log keeps the
-last complete attempt.
+Link loss: nothing from the vehicle for 3 s of wall time, or no heartbeat for 3 s of both
+vehicle and wall time (a lockstep vehicle slower than real time still beats every vehicle
+second), or its clock starting again (a restarted vehicle) stops output and is reported; when
+the heartbeat is back the flow restarts with a fresh setpoint stream before OFFBOARD is
+requested again (holding where the vehicle is when it is still flying). A scenario interrupted
+by a loss restarts from t = 0 and the flight log keeps the last attempt; a loss after the
+scenario only lands. SIGINT/SIGTERM: the autopilot is asked to land (AUTO.LAND); should it not
+answer, the end of the setpoint stream triggers its offboard-loss failsafe.
 """
 
 from __future__ import annotations
@@ -56,7 +59,6 @@ from plant.frames import (
     flu_to_frd,
     frd_to_flu,
     ned_to_nwu,
-    nwu_to_ned,
     quat_nwu_flu_to_ned_frd,
     quat_to_euler,
     quat_to_rotation,
@@ -66,7 +68,9 @@ from plant.scenario import Scenario, ScenarioError, load_scenario, scenario_inde
 
 DEFAULT_VEHICLE_URL = "udpin:0.0.0.0:14540"
 HEARTBEAT_LOSS_S = 3.0
-_RESEND_AFTER = 0.05  # s wall without a new state: send the last setpoint again
+# s wall without a new state: send the last setpoint again, so OFFBOARD (≥ 2 Hz) survives a
+# slow stream; longer than a lockstep plant's own fallback (0.2 s), so lockstep stays 1:1.
+_RESEND_AFTER = 0.3
 _COMMAND_TIMEOUT = 1.0
 _COMMAND_RETRIES = 3
 _STREAM_BEFORE_OFFBOARD = 1.0  # s of setpoints before OFFBOARD (PX4 wants a live stream)
@@ -99,7 +103,8 @@ class ServiceOptions:
     """What `fcservice run` was asked to do (validated)."""
 
     vehicle_url: str = DEFAULT_VEHICLE_URL
-    scenario: str | None = None  # None: hold
+    scenario: str | None = None  # None: FC_SCENARIO decides (−1: hold)
+    hold: bool = False
     law: str | None = None  # overrides FC_CTRL
     output: str | None = None  # overrides FC_OUTPUT
     preset: str | None = None  # overrides FC_PRESET
@@ -183,13 +188,13 @@ class FlightService:
         self.status = VehicleStatus()
         self.phase: phases.Phase = phases.Idle()
         self.controller: FlightController | None = None
-        self.scenario: Scenario | None = load_scenario(options.scenario) if options.scenario else None
+        self.scenario_name = options.scenario or (
+            scenario_names()[int(self.store["FC_SCENARIO"])] if int(self.store["FC_SCENARIO"]) >= 0 else None)
+        self.scenario: Scenario | None = load_scenario(self.scenario_name) if self.scenario_name else None
         self.output_enabled = False
         self.timing = LoopTiming(nominal_period=1.0 / int(self.store["FC_RATE_HZ"]))
-        self.last_command: Command | None = None
         self.last_setpoint: Any = None
         self.scenario_time: float | None = None
-        self.tick_count = 0
         self.skipped_ticks = 0
         self.events: list[dict[str, Any]] = []
         self.link: MavlinkLink | None = None
@@ -197,6 +202,8 @@ class FlightService:
         self.telemetry: Any = None
         self._new_state = asyncio.Event()
         self._lost = False
+        self._losses = 0
+        self._losses_seen = 0
         self._acks: dict[int, asyncio.Future[int]] = {}
         self._param_out: deque[Any] = deque()
         self._param_ready = asyncio.Event()
@@ -222,7 +229,10 @@ class FlightService:
             overrides["FC_OUTPUT"] = ("attitude", "torque").index(options.output)
         if options.rate_hz is not None:
             overrides["FC_RATE_HZ"] = int(options.rate_hz)
-        overrides["FC_SCENARIO"] = scenario_index(options.scenario) if options.scenario else -1
+        if options.scenario in scenario_names():
+            overrides["FC_SCENARIO"] = scenario_index(options.scenario)
+        elif options.hold or options.scenario is not None:  # --hold, or a scenario file
+            overrides["FC_SCENARIO"] = -1
         return store.with_values(overrides)
 
     def event(self, text: str, **data: Any) -> None:
@@ -242,7 +252,7 @@ class FlightService:
     # ------------------------------------------------------------------ main
 
     async def run(self) -> int:
-        """Fly; returns the exit code (0: flown and landed, 1: aborted or stopped early)."""
+        """Fly; returns the exit code (0: landed, or stopped on request and left safe; 1: aborted)."""
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.tlog = TlogWriter(self.run_dir / "flight.tlog")
         try:
@@ -391,7 +401,7 @@ class FlightService:
         self._param_ready.set()
         if reply.changed:
             self.event("parameters set: " + ", ".join(f"{n}={self.store[n]}" for n in reply.changed[:4])
-                       + (" …" if len(reply.changed) > 4 else ""))
+                       + (" ..." if len(reply.changed) > 4 else ""))
             if self.options.params_file is not None:
                 save_params(self.store, self.options.params_file)
             if self.telemetry is not None:
@@ -415,8 +425,11 @@ class FlightService:
             yaw = float(euler_ned_to_nwu([0.0, 0.0, msg.yaw])[2])
         if np.all(np.isfinite(position)) and math.isfinite(yaw):
             position[2] = max(position[2], 0.3)  # never a target in the ground
+            target = phases.Hold(tuple(map(float, position)), yaw)
+            if target == self._follow_target:
+                return  # a ground station streams its target: the same one changes nothing
             self.phase = phases.transit(current.position, position, yaw, now)
-            self._follow_target = phases.Hold(tuple(map(float, position)), yaw)
+            self._follow_target = target
 
     async def _heartbeat(self) -> None:
         assert self.link is not None
@@ -453,6 +466,7 @@ class FlightService:
 
     def _declare_lost(self) -> None:
         self._lost = True
+        self._losses += 1  # the mission notices even when the vehicle is already back
         self.output_enabled = False
         self._new_state.set()  # wake the control loop, which then sends nothing
 
@@ -488,6 +502,7 @@ class FlightService:
             "attitude", "torque")[int(self.store["FC_OUTPUT"])]
         self._controller_store = self.store
         self._controller_built_from = self._controller_key()
+        self.vehicle = dataclasses.replace(NominalVehicle(), tilt_max=math.radians(float(self.store["FC_TILT_MAX"])))
         return FlightController(
             law=law, output=output, rate_hz=float(self.store["FC_RATE_HZ"]), vehicle=self.vehicle,
             gains=self.store.gains(law, preset_gains(law, preset)),
@@ -515,7 +530,6 @@ class FlightService:
 
     def _tick(self, state: VehicleState, t: float) -> None:
         assert self.link is not None
-        self.vehicle = dataclasses.replace(self.vehicle, tilt_max=math.radians(float(self.store["FC_TILT_MAX"])))
         reference = phases.phase_reference(self.phase, t)
         started = time.perf_counter()
         if reference is None or self.controller is None:
@@ -533,9 +547,7 @@ class FlightService:
         compute_time = time.perf_counter() - started
         self.link.send(setpoint)
         self.last_setpoint = setpoint
-        self.last_command = command
         self.timing = record_tick(self.timing, t, time.monotonic(), compute_time)
-        self.tick_count += 1
         if command is not None and self.scenario_time is not None \
                 and isinstance(self.phase, (phases.Flying, phases.Hold, phases.Transit)):
             self._log_tick(t, state, reference, command, clipped, compute_time)
@@ -609,11 +621,12 @@ class FlightService:
             raise FlightAborted(f"{what} refused by the vehicle (MAV_RESULT {result})")
 
     def _check_link(self) -> None:
-        if self._lost:
+        if self._lost or self._losses != self._losses_seen:
             raise VehicleLost()
 
-    async def _until(self, condition: Callable[[], bool], timeout: float) -> None:
-        """Wait (wall clock ≤ timeout) until condition() holds, checked at each new state."""
+    async def _until(self, condition: Callable[[], bool], timeout: float | None) -> None:
+        """Wait (wall clock ≤ timeout; None: no limit) until condition() holds; VehicleLost
+        when the link goes meanwhile."""
         async with asyncio.timeout(timeout):
             while not condition():
                 self._check_link()
@@ -634,10 +647,12 @@ class FlightService:
 
     async def _mission(self) -> None:
         """The flow of one attempt (restarted from the top after a link loss)."""
+        self._losses_seen = self._losses
         self.output_enabled = False
         self.controller = None
         self.scenario_time = None  # scenario time starts again, or not at all once flown
-        await self._until(lambda: self.status.system is not None and not self._lost, timeout=math.inf)
+        # waiting for a vehicle has no deadline: a service may start long before its vehicle
+        await self._until(lambda: self.status.system is not None and not self._lost, timeout=None)
         self.event(f"vehicle {self.status.system}/{self.status.component} found")
         rate = int(self.store["FC_RATE_HZ"])
         for message_id, hz in _MESSAGE_RATES.items():
@@ -708,7 +723,7 @@ class FlightService:
 
     async def _fly_scenario(self) -> None:
         assert self.scenario is not None
-        index = scenario_index(self.options.scenario) if self.options.scenario in scenario_names() else -1
+        index = scenario_index(self.scenario_name) if self.scenario_name in scenario_names() else -1
         duration = self.options.duration if self.options.duration is not None else self.scenario.duration
         self._start_scenario_time(index)
         self.phase = phases.Flying(self.scenario, self._t0)
@@ -767,7 +782,7 @@ class FlightService:
         summary = {
             "result": self.result,
             "vehicle": self.options.vehicle_url,
-            "scenario": self.options.scenario,
+            "scenario": self.scenario_name,
             "law": law_name(int(self.store["FC_CTRL"])),
             "output": ("attitude", "torque")[int(self.store["FC_OUTPUT"])],
             "preset": PRESETS[int(self.store["FC_PRESET"])],
@@ -864,7 +879,7 @@ def options_from_args(args: argparse.Namespace) -> ServiceOptions:
         raise UserError(f"unknown law {args.law!r}; choose one of {', '.join(LAWS)}")
     options = ServiceOptions(
         vehicle_url=args.vehicle, scenario=args.scenario, law=args.law, output=args.output,
-        preset=args.preset, rate_hz=args.rate, duration=args.duration, mqtt_url=args.mqtt,
+        hold=args.hold, preset=args.preset, rate_hz=args.rate, duration=args.duration, mqtt_url=args.mqtt,
         vehicle_name=args.name, params_file=args.params, out_dir=args.out, quiet=args.quiet,
     )
     try:
@@ -892,18 +907,20 @@ async def fly(options: ServiceOptions, run_dir: Path, progress: Callable[[str], 
 
 def run(args: argparse.Namespace) -> int:
     options = options_from_args(args)
-    law = options.law or law_name(int(FlightService._initial_store(options)["FC_CTRL"]))
-    run_dir = run_folder(options.out_dir, options.scenario, law)
+    store = FlightService._initial_store(options)
+    scenario = options.scenario or (
+        scenario_names()[int(store["FC_SCENARIO"])] if int(store["FC_SCENARIO"]) >= 0 else None)
+    run_dir = run_folder(options.out_dir, scenario and Path(scenario).stem, law_name(int(store["FC_CTRL"])))
     progress = None if options.quiet else (lambda text: print(text, flush=True))
     code = asyncio.run(fly(options, run_dir, progress))
-    if options.scenario is not None and (run_dir / "flight.tlog").exists():
+    summary = json.loads((run_dir / "run.json").read_text())
+    if summary["scenario"] is not None:
         try:
             metrics, _ = evaluate_run(run_dir, report=False)  # plots: `fcservice report RUN`
         except ValueError as exc:
             print(f"no metrics: {exc}", file=sys.stderr)
         else:
-            print(f"rmse_position {metrics.get('rmse_position')} m, rmse_rotation "
-                  f"{metrics.get('rmse_rotation')} rad; run folder {run_dir}", flush=True)
-    print(f"{json.loads((run_dir / 'run.json').read_text())['result']}; run folder {run_dir}")
+            print("  ".join(f"{key} {metrics[key]:.4f}" for key in ("rmse_position", "rmse_rotation")
+                            if isinstance(metrics.get(key), float)), flush=True)
+    print(f"{summary['result']}; run folder {run_dir}")
     return code
-

@@ -37,6 +37,9 @@ from fcservice.service.params import (
 
 Encoding = Literal["bytewise", "ccast"]
 MAV_COMP_ID_ALL = 0
+#: Parameters fixed for a flight: the loop's rate, the setpoint type, what is flown, and the
+#: tilt limit (part of the controller's nominal vehicle).
+NOT_IN_FLIGHT = frozenset({"FC_RATE_HZ", "FC_OUTPUT", "FC_SCENARIO", "FC_TILT_MAX"})
 _STATUSTEXT_LENGTH = 50
 
 
@@ -143,8 +146,8 @@ def _set(store: ParamStore, msg: Any, flying: bool) -> ParamReply:
     encoding: Encoding = "bytewise"
     try:
         value, encoding = _decode_set_value(param, msg)
-        if flying and param.name == "FC_RATE_HZ":
-            raise ParamRejected("FC_RATE_HZ: not while flying", mavlink.MAV_PARAM_ERROR_PERMISSION_DENIED)
+        if flying and param.name in NOT_IN_FLIGHT:
+            raise ParamRejected(f"{param.name}: not while flying", mavlink.MAV_PARAM_ERROR_PERMISSION_DENIED)
         new_store = store.with_value(param.name, value)
     except ParamRejected as rejected:
         return ParamReply(store, (
@@ -163,7 +166,7 @@ def handle_param_message(store: ParamStore, msg: Any, system: int = 1, component
                          flying: bool = False) -> ParamReply | None:
     """Answer one parameter-protocol message; None when it is not one addressed to us.
 
-    `flying` refuses writes that cannot take effect mid-flight (FC_RATE_HZ).
+    `flying` refuses writes that cannot take effect mid-flight (`NOT_IN_FLIGHT`).
     """
     kind = msg.get_type()
     if kind not in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):

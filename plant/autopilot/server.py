@@ -99,6 +99,9 @@ class PlantConfig:
     dt: float = 1e-3
     disturbances: bool = True
     tlog: str | None = None
+    signing_key: bytes | None = None  # MAVLink 2 signing on both links (plant.link.load_signing_key)
+    api_rx_limit_hz: float | None = 20_000.0  # frames/s per peer; above a lockstep service's pace
+    gcs_rx_limit_hz: float | None = 1_000.0   # frames/s per peer; a ground station sends far less
 
 
 @dataclass(frozen=True)
@@ -212,10 +215,14 @@ class PlantServer:
         """Open the links (raises LinkUrlError for a bad or busy address)."""
         if self.config.tlog is not None:
             self._tlog = TlogWriter(self.config.tlog)
-        for name, url, rates in (("api", self.config.api, _API_RATES), ("gcs", self.config.gcs, _GCS_RATES)):
+        config = self.config
+        for link_id, (name, url, rates, limit) in enumerate((("api", config.api, _API_RATES, config.api_rx_limit_hz),
+                                                             ("gcs", config.gcs, _GCS_RATES, config.gcs_rx_limit_hz))):
             if url is None:
                 continue
-            link = await MavlinkLink.open(url, system=SYSTEM_ID, component=COMPONENT_ID, tlog=self._tlog)
+            link = await MavlinkLink.open(url, system=SYSTEM_ID, component=COMPONENT_ID, tlog=self._tlog,
+                                          signing_key=config.signing_key, signing_link_id=link_id,
+                                          rx_rate_limit=limit)
             self.channels.append(_Channel(name, link, {k: 1.0 / hz for k, hz in rates.items()}))
 
     async def serve(self) -> None:

@@ -41,7 +41,6 @@ from pathlib import Path
 from typing import Any
 
 import aiomqtt
-import jsonschema
 import numpy as np
 import pytest
 import yaml
@@ -240,6 +239,7 @@ def dockerfile_copies() -> list[list[str]]:
 
 
 def test_compose_file_is_valid_against_the_compose_specification(compose: dict[str, Any]) -> None:
+    jsonschema = pytest.importorskip("jsonschema", reason="jsonschema (>= 4, for Draft 2019-09) is a dev dependency")
     assert hashlib.sha256(SCHEMA_FILE.read_bytes()).hexdigest() == SCHEMA_SHA256, "the vendored schema was edited"
     schema = json.loads(SCHEMA_FILE.read_text())
     jsonschema.Draft201909Validator.check_schema(schema)

@@ -14,7 +14,7 @@ from fcservice.control.laws import LAWS
 FIGURES = ("control_step_us", "batch_ns_per_run_step", "fractional_us", "physics_step_us",
            "sim_realtime_factor", "sim_realtime_factor_cpu", "sim_time_share",
            "lockstep_realtime_factor", "lockstep_round_trip_ms", "loop_jitter_ms", "latency_ms",
-           "cpu_percent", "rss_growth_mb", "peers")
+           "cpu_percent", "mavlink_scenario_attempts", "rss_growth_mb", "peers")
 
 
 def _leaves(value, path):

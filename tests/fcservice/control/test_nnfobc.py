@@ -120,3 +120,20 @@ def test_tracks_better_than_fobc_when_mass_and_inertia_are_above_nominal():
         assert log.finite
         rmse[law] = log.rmse(1.0)
     assert rmse["nnfobc"] < 0.5 * rmse["fobc"], rmse
+
+
+def test_far_outside_the_networks_span_the_weights_stay_finite_and_bounded():
+    # GIVEN the thesis network (raw Gaussians, no input scaling) and a state far off its centres,
+    # where H is ~1e-4 and the projection Ĝ ≥ G_min needs a large step along it
+    gains = nnfobc.Gains.thesis()
+    x1 = np.array([30.0, -30.0, 40.0, 3.0, -3.0, 3.0])
+    x2 = np.array([-30.0, 30.0, -40.0, -3.0, 3.0, -3.0])
+    inputs = hover_inputs(x1, x2)
+    state = nnfobc.initial_state(gains, hover_inputs(), HOVER_U)
+    for _ in range(50):
+        state, u, diagnostics = nnfobc.step(gains, state, inputs, DT)
+        # THEN everything stays finite, ‖π̂‖ within its bound, and Ĝ ≥ G_min where it is used
+        assert np.all(np.isfinite(u))
+        for pi in (state.pi_f, state.pi_g):
+            assert np.all(np.linalg.norm(pi, axis=-1) <= gains.weight_bound * (1 + 1e-12))
+        assert np.all(diagnostics.g_hat >= gains.g_min_factor * inputs.g_nominal * (1 - 1e-12))

@@ -29,12 +29,17 @@ async def test_gcs_position_target_is_followed_and_sigint_leaves_the_vehicle_lan
     try:
         # GIVEN the service holding
         await gcs.expect(lambda m: m.get_type() == "STATUSTEXT" and m.text.startswith("holding"), 180.0)
-        # WHEN the ground station sends a position target to component 191
-        gcs.send(gcs.link.mav.set_position_target_local_ned_encode(
-            0, 1, 191, mavlink.MAV_FRAME_LOCAL_NED, POSITION_ONLY, *TARGET_NED, 0, 0, 0, 0, 0, 0, 0.0, 0.0))
+        # WHEN the ground station streams a position target to component 191 (2 Hz, as PX4 wants)
+        async def stream_target() -> None:
+            while True:
+                gcs.send(gcs.link.mav.set_position_target_local_ned_encode(
+                    0, 1, 191, mavlink.MAV_FRAME_LOCAL_NED, POSITION_ONLY, *TARGET_NED, 0, 0, 0, 0, 0, 0, 0.0, 0.0))
+                await asyncio.sleep(0.5)
+        streaming = asyncio.create_task(stream_target())
         # THEN the vehicle (as the autopilot reports it) gets there
         await gcs.expect(lambda m: m.get_type() == "ODOMETRY"
                          and np.linalg.norm(np.subtract((m.x, m.y, m.z), TARGET_NED)) < 0.1, 180.0)
+        streaming.cancel()
         # WHEN the service is interrupted
         service.send_signal(signal.SIGINT)
         code = await asyncio.to_thread(service.wait, 60)
