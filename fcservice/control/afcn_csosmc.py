@@ -113,15 +113,17 @@ class Gains:
         SOSMC tuned is exactly this law with α = δ = 0. The nominal F is the prior on every
         axis (the network learns only the residual: inertia and mass errors, disturbances);
         k̂2 starts at SOSMC's k2 and may adapt up to 1.25 k2 (δ = 0.5; more raises the rate
-        gain k̂2/φ towards what the motor lag allows). α = 20 on φ, θ, ψ learns chapter III's
-        6 rad/s² step within ~1 s at k_D = 1 (α = 5 halves the benefit, α = 50 doubles the
-        chattering). α = 0.1 on x, y, z: a 1 m reference step drives a large ṡ through the
+        gain k̂2/φ towards what the motor lag allows). α = 1 on φ, θ, ψ: on the plant
+        (iii-sine-dist, torque output) α = 5 and 20 diverge once 3 sin(6t) starts, because the
+        learning acts as fast state-dependent feedback beside the 20 ms motor lag (on the
+        lag-free double integrator α = 20 would cut the iii-step RMSE by 60 % instead of 32 %).
+        α = 0.1 on x, y, z: a 1 m reference step drives a large ṡ through the
         reaching phase, and the network then learns the step itself (α = 0.5: 14 cm overshoot
         in the cascade test; α = 2: a 4 rad/s x-y/tilt mode of the sampled cascade at hover is
         unstable, spectral radius 1.0003); α = 1 on z, where the residual is mostly a constant
         (a mass error) that T_0 and the fuzzy basis learn. ‖π̂‖ ≤ 100 only stops drift (the 1 rad step peaks
-        near 55); the leakage σ_π = 0.01 forgets at α σ_π = 0.2 /s on the attitude, slow
-        against the learning. Chosen on the chapter III cases of
+        near 7); the leakage σ_π = 0.01 (forgetting at α σ_π = 0.01 /s on the attitude) removes
+        the neutral mode. Chosen on the chapter III cases of
         ``tests/fcservice/control/test_afcn_csosmc.py`` and the cascade's step-and-circle test.
         """
         surface = sosmc.Gains.tuned()

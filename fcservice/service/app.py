@@ -77,6 +77,7 @@ _STREAM_BEFORE_OFFBOARD = 1.0  # s of setpoints before OFFBOARD (PX4 wants a liv
 _SETTLE_BEFORE_SCENARIO = 2.0  # s at the start state before t = 0 (scenarios.md)
 _TOUCHDOWN_HOLD = 0.5  # s on the ground before disarming
 _PX4_OFFBOARD = 6  # PX4 custom main mode
+_FORCE_DISARM = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even when not landed
 #: Streams asked of the vehicle [Hz]; 0: the control rate; −1: off (ODOMETRY carries the pose,
 #: so the duplicates only cost decoding time in the loop's process).
 _MESSAGE_RATES = {
@@ -701,7 +702,9 @@ class FlightService:
             self._flown = True
         if not gimbal:
             await self._land()
-        await self._command_ok("disarming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+        # On the test stand the vehicle never "lands": disarm it as an operator would, forced.
+        await self._command_ok("disarming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                               _FORCE_DISARM if gimbal else 0)
         self.output_enabled = False
         self.event("disarmed")
         self.result = "landed"

@@ -170,7 +170,7 @@ def on_tick(state: ModeState, now: float, offboard_loss_timeout: float, loss_act
         return state, ""
     action = loss_action.mode
     new = replace(state, mode=action, failsafe=state.armed)
-    return new, f"Failsafe: offboard signal lost, switching to {action.label}"
+    return new, f"Failsafe: offboard lost, switching to {action.label}"  # ≤ 50 characters (STATUSTEXT)
 
 
 def on_takeoff_height(state: ModeState) -> tuple[ModeState, str]:

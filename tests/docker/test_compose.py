@@ -66,12 +66,6 @@ HOVER_ERROR_MAX_M = 0.5
 FLIGHT_WALL_LIMIT_S = 45.0
 SWITCHED_LAW = "sosmc"  # what the ground station switches to once the flight is checked
 
-# The same commands with the plant in lockstep fly iv-circle's hover well (0.39 m position
-# RMSE over 8 s); on the real-time clock the service loses the vehicle or it flies away.
-REAL_TIME_FLIGHT = pytest.mark.xfail(
-    reason="real-time plant + fcservice run: 'vehicle link lost' and fly-aways (fcservice/plant, "
-           "not the compose setup)", strict=False)
-
 
 # ------------------------------------------------------------------ compose file helpers
 
@@ -633,7 +627,6 @@ def test_on_loopback_a_ground_station_on_the_gcs_port_switches_the_law(loopback_
 
 
 @pytest.mark.e2e
-@REAL_TIME_FLIGHT
 def test_on_loopback_the_service_flies_the_scenario_in_real_time(loopback_run: LoopbackRun) -> None:
     assert_flown(loopback_run.telemetry, loopback_run.failure)
 
@@ -741,6 +734,5 @@ def test_on_a_docker_engine_the_stack_comes_up_healthy_and_publishes(engine_run:
 
 
 @pytest.mark.e2e
-@REAL_TIME_FLIGHT
 def test_on_a_docker_engine_the_service_flies_the_scenario(engine_run: EngineRun) -> None:
     assert_flown(engine_run.telemetry, engine_run.failure)

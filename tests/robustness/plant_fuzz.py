@@ -49,6 +49,12 @@ PLANT_MESSAGES = tuple(mavlink.mavlink_map[i] for i in (
     mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_COMMAND_INT, mavlink.MAVLINK_MSG_ID_SET_MODE,
     mavlink.MAVLINK_MSG_ID_TIMESYNC, mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ, mavlink.MAVLINK_MSG_ID_PARAM_SET,
     mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST, mavlink.MAVLINK_MSG_ID_HEARTBEAT))
+SERVICE_MESSAGES = tuple(mavlink.mavlink_map[i] for i in (
+    mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_COMMAND_ACK,
+    mavlink.MAVLINK_MSG_ID_PARAM_SET, mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ,
+    mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST, mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
+    mavlink.MAVLINK_MSG_ID_STATUSTEXT, mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_TIMESYNC,
+    mavlink.MAVLINK_MSG_ID_PARAM_VALUE, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE))
 ALL_MESSAGES = tuple(mavlink.mavlink_map[i] for i in sorted(mavlink.mavlink_map))
 COMMANDS = (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
             mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_LAND,
@@ -95,7 +101,7 @@ def _field_value(rng: np.random.Generator, name: str, kind: str) -> object:
     if name == "target_system" and rng.random() < 0.8:
         return 1
     if name == "target_component" and rng.random() < 0.8:
-        return int(rng.choice((0, 1)))
+        return int(rng.choice((0, 1, 191)))
     if name == "command" and rng.random() < 0.8:
         return int(COMMANDS[rng.integers(len(COMMANDS))])
     pick = rng.random()
@@ -159,25 +165,32 @@ def mutate(rng: np.random.Generator, frame: bytes) -> bytes:
     return bytes(data)
 
 
-def fresh_frame(rng: np.random.Generator, codec: mavlink.MAVLink) -> bytes:
-    """A valid frame of a random message (of the autopilot's, mostly) with hostile field values."""
-    classes = PLANT_MESSAGES if rng.random() < 0.7 else ALL_MESSAGES
+def fresh_frame(rng: np.random.Generator, codec: mavlink.MAVLink, aimed: tuple[type, ...] = PLANT_MESSAGES,
+                spoof_vehicle: bool = True) -> bytes:
+    """A valid frame of a random message (of the ``aimed`` ones, mostly) with hostile field values.
+
+    With ``spoof_vehicle`` False no frame claims to come from system 1 (the vehicle and the service).
+    """
+    classes = aimed if rng.random() < 0.7 else ALL_MESSAGES
     cls = classes[rng.integers(len(classes))]
     codec.srcSystem = int(rng.choice((255, 1, 0, int(rng.integers(256)))))
+    if not spoof_vehicle and codec.srcSystem == 1:
+        codec.srcSystem = int(rng.integers(2, 256))
     codec.srcComponent = int(rng.choice((190, 191, 1, int(rng.integers(256)))))
     codec.seq = int(rng.integers(256))
     v1 = rng.random() < 0.05 and cls.id < 256
     return hostile_message(rng, cls).pack(codec, force_mavlink1=v1)
 
 
-def fuzz_inputs(rng: np.random.Generator, codec: mavlink.MAVLink, corpus_size: int = 1024) -> Iterator[bytes]:
+def fuzz_inputs(rng: np.random.Generator, codec: mavlink.MAVLink, corpus_size: int = 1024,
+                aimed: tuple[type, ...] = PLANT_MESSAGES, spoof_vehicle: bool = True) -> Iterator[bytes]:
     """An endless stream of hostile datagrams (see the module docstring).
 
     Building a frame costs more than the plant takes to refuse it, so valid frames come from a
     corpus that one input in ten renews; the rest are the corpus's frames replayed, damaged or
     strung together, random bytes and unknown ids.
     """
-    corpus = [fresh_frame(rng, codec) for _ in range(corpus_size)]
+    corpus = [fresh_frame(rng, codec, aimed, spoof_vehicle) for _ in range(corpus_size)]
     while True:
         kind = rng.random()
         if kind < 0.15:
@@ -188,7 +201,7 @@ def fuzz_inputs(rng: np.random.Generator, codec: mavlink.MAVLink, corpus_size: i
         elif kind < 0.2:
             yield unknown_frame(rng)
         elif kind < 0.3:
-            frame = fresh_frame(rng, codec)
+            frame = fresh_frame(rng, codec, aimed, spoof_vehicle)
             corpus[rng.integers(corpus_size)] = frame
             yield frame
         elif kind < 0.6:

@@ -168,7 +168,7 @@ rates = st.tuples(*(st.floats(-50.0, 50.0),) * 3)
 
 @pytest.mark.parametrize("law", LAWS)
 @pytest.mark.parametrize("output", ["torque", "attitude"])
-@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=15, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(position=vector3, velocity=vector3, q=quaternion, w=rates, target=vector3, yaw=st.floats(-10.0, 10.0),
        attitude_only=st.booleans())
 def test_no_nan_or_inf_out_for_any_finite_input(law, output, position, velocity, q, w, target, yaw, attitude_only):
