@@ -19,6 +19,7 @@ result is a markdown table, or with ``--json`` one JSON object whose top-level k
     loop_jitter_ms           {rate: {p50, p99, max, late_ticks}}: real-time control period − nominal
     latency_ms               {rate: {p50, p99}}: ODOMETRY sent → next setpoint received, plant clock
     cpu_percent              {rate: {service, plant}}: CPU time / wall time of each process
+    mavlink_notes            {lockstep | rate: text} where a flight did not end in time
     mavlink_scenario_attempts {lockstep | rate: n}: the figures above are of the last attempt
     rss_growth_mb            {in_process_sim, service_realtime}
     peers                    rotorpy's SE3Control.update and simulate, and our ratios to them
@@ -320,7 +321,7 @@ def _mavlink_flight(folder: Path, rate: int, lockstep: bool, duration: float) ->
                  "--scenario", SCENARIO, "--tlog", str(plant_tlog)] + (["--lockstep"] if lockstep else [])
     service_cmd = [sys.executable, "-m", "fcservice", "run", "--vehicle", f"udpin:127.0.0.1:{api}",
                    "--scenario", SCENARIO, "--law", HEADLINE_LAW, "--rate", str(rate),
-                   "--duration", f"{duration:g}", "--out", str(folder / "runs"), "--quiet"]
+                   "--duration", f"{duration:g}", "--out", str(folder / "runs")]
     with (folder / "plant.log").open("wb") as plant_log, (folder / "service.log").open("wb") as service_log:
         plant = subprocess.Popen(plant_cmd, stdout=plant_log, stderr=subprocess.STDOUT)
         started = time.perf_counter()
@@ -329,10 +330,14 @@ def _mavlink_flight(folder: Path, rate: int, lockstep: bool, duration: float) ->
         cpu = {"service": 0.0, "plant": 0.0}
         # take-off, hold and landing come on top, and a link loss restarts the scenario
         timeout = 60.0 + duration * (30.0 if lockstep else 4.0)
+        timed_out = False
         try:
             while service.poll() is None:
                 if time.perf_counter() - started > timeout:
-                    raise TimeoutError(f"the flight took longer than {timeout:.0f} s")
+                    timed_out = True
+                    break
+                if _SCENARIO_DONE in (folder / "service.log").read_text(errors="replace"):
+                    break  # what follows (landing) is not measured
                 with contextlib.suppress(OSError):
                     rss.append(_rss_mb(service.pid))
                     cpu["service"] = _cpu_seconds(service.pid)
@@ -351,7 +356,11 @@ def _mavlink_flight(folder: Path, rate: int, lockstep: bool, duration: float) ->
     tlogs = sorted((folder / "runs").glob("*/flight.tlog"))
     if not tlogs:
         raise RuntimeError(f"the service wrote no flight.tlog (exit {service.returncode}); see {folder}")
-    return {"service_tlog": tlogs[-1], "plant_tlog": plant_tlog, "wall": wall, "rss": rss, "cpu": cpu}
+    return {"service_tlog": tlogs[-1], "plant_tlog": plant_tlog, "wall": wall, "rss": rss, "cpu": cpu,
+            "timed_out": timed_out, "timeout": timeout}
+
+
+_SCENARIO_DONE = "scenario done"   # what `fcservice run` prints when the scenario has been flown
 
 
 def _ticks(service_tlog: Path) -> tuple[np.ndarray, np.ndarray, int]:
@@ -395,6 +404,7 @@ def over_mavlink(settings: BenchSettings) -> tuple[dict[str, Any], dict[str, str
     figures: dict[str, Any] = {}
     unavailable: dict[str, str] = {}
     attempts: dict[str, int] = {}
+    notes: dict[str, str] = {}
     with tempfile.TemporaryDirectory(prefix="fcbench-") as tmp:
         folder = Path(tmp) / "lockstep"
         folder.mkdir()
@@ -404,6 +414,8 @@ def over_mavlink(settings: BenchSettings) -> tuple[dict[str, Any], dict[str, str
             wall, scenario_t, attempts["lockstep"] = _ticks(flight["service_tlog"])
             figures["lockstep_realtime_factor"] = float((scenario_t[-1] - scenario_t[0]) / (wall[-1] - wall[0]))
             figures["lockstep_round_trip_ms"] = _median_p99(list(np.diff(wall)), 1e3)
+            if flight["timed_out"]:
+                notes["lockstep"] = f"the scenario was not done after {flight['timeout']:.0f} s: figures of the ticks flown"
             _progress(f"lockstep: {figures['lockstep_realtime_factor']:.2f}x real time, round trip "
                       f"{figures['lockstep_round_trip_ms']['median']:.2f} ms")
         except (OSError, RuntimeError, TimeoutError) as exc:
@@ -430,6 +442,9 @@ def over_mavlink(settings: BenchSettings) -> tuple[dict[str, Any], dict[str, str
                     raise RuntimeError("the plant's tlog shows no setpoint answering a state")
                 latency[str(rate)] = {"p50": float(np.median(lat)), "p99": float(np.percentile(lat, 99))}
                 cpu[str(rate)] = {k: 100.0 * v / flight["wall"] for k, v in flight["cpu"].items()}
+                if flight["timed_out"]:
+                    notes[str(rate)] = (f"the scenario was not done after {flight['timeout']:.0f} s: "
+                                        "figures of the ticks flown")
                 if "rss_service_mb" not in figures and len(flight["rss"]) >= 8:
                     # the first real-time flight: from after start-up (imports, first flight
                     # phases) to its end
@@ -443,6 +458,7 @@ def over_mavlink(settings: BenchSettings) -> tuple[dict[str, Any], dict[str, str
                     unavailable[f"{key}.{rate}"] = f"real-time flight failed: {exc}"
         figures.update(loop_jitter_ms=jitter, latency_ms=latency, cpu_percent=cpu,
                        mavlink_scenario_attempts=attempts)
+    figures["mavlink_notes"] = notes
     return figures, unavailable
 
 
@@ -540,7 +556,7 @@ def _drop_non_finite(tree: dict[str, Any], unavailable: dict[str, str], prefix: 
     """A figure that came out NaN or infinite (no samples) becomes None with that reason."""
     for key, value in tree.items():
         path = f"{prefix}.{key}" if prefix else key
-        if path in ("meta", "targets", "profile"):
+        if path in ("meta", "targets", "profile", "mavlink_notes"):
             continue
         if isinstance(value, dict):
             _drop_non_finite(value, unavailable, path)
@@ -565,7 +581,7 @@ def _target_for(path: str) -> tuple[str, float] | None:
 def format_markdown(result: dict[str, Any]) -> str:
     """The figures as one markdown table (figure, value, target, met)."""
     lines = ["| figure | value | target | met |", "|---|---:|---|---|"]
-    skip = {"meta", "targets", "unavailable", "profile"}
+    skip = {"meta", "targets", "unavailable", "profile", "mavlink_notes"}
     for key, value in result.items():
         if key in skip:
             continue
@@ -584,6 +600,8 @@ def format_markdown(result: dict[str, Any]) -> str:
                 met = f"{'yes' if ok else 'no'} ({ratio:.2g}x)"
             lines.append(f"| {path} | {leaf:.4g} | {'' if target is None else f'{target[0]} {target[1]:g}'} | {met} |")
     meta = result["meta"]
+    for flight, note in result.get("mavlink_notes", {}).items():
+        lines.append(f"\n{flight}: {note}")
     lines.append("")
     lines.append(f"{meta['machine']}, Python {meta['python']}, numpy {meta['numpy']}, load {meta['load_average']}, "
                  f"{meta['utc']}{' (--quick)' if meta['quick'] else ''}")

@@ -111,7 +111,9 @@ def load_signing_key(path: str | Path) -> bytes:
     try:
         key = bytes.fromhex(text)
     except ValueError:
-        raise SigningKeyError(f"signing key {str(path)!r}: holds characters that are not hexadecimal") from None
+        key = b""
+    if len(key) != 32:  # fromhex also skips inner spaces
+        raise SigningKeyError(f"signing key {str(path)!r}: holds characters that are not hexadecimal")
     return key
 
 
@@ -368,6 +370,7 @@ class MavlinkLink:
         queue_size: int,
         signing_key: bytes | None,
         signing_link_id: int,
+        signing_streams: dict[tuple[int, int, int], int] | None,
         rx_rate_limit: float | None,
     ) -> None:
         self.address = address
@@ -380,6 +383,8 @@ class MavlinkLink:
             self._signing.link_id = signing_link_id
             self._signing.timestamp = _signing_clock(time.time())
             self._signing.allow_unsigned_callback = _Codec.allow_unsigned
+            if signing_streams is not None:
+                self._signing.stream_timestamps = signing_streams
         self._refusals: Counter[str] = Counter()
         self.mav = _Codec(_Transmitter(self), system, component, self._signing, self._refusals)
         self._rx_rate_limit = rx_rate_limit
@@ -410,12 +415,15 @@ class MavlinkLink:
         queue_size: int = 1000,
         signing_key: bytes | None = None,
         signing_link_id: int = 0,
+        signing_streams: dict[tuple[int, int, int], int] | None = None,
         rx_rate_limit: float | None = None,
     ) -> MavlinkLink:
         """Open the endpoint named by ``url`` (see :func:`parse_url`).
 
         ``signing_key`` (32 bytes, see :func:`load_signing_key`) turns MAVLink 2 signing on,
-        outgoing frames carrying ``signing_link_id``; ``rx_rate_limit`` [frames/s per peer]
+        outgoing frames carrying ``signing_link_id``. Links of one vehicle pass the same
+        ``signing_streams`` dict (as ArduPilot shares its streams across channels), so a
+        frame heard on one is a replay on the others. ``rx_rate_limit`` [frames/s per peer]
         bounds what each sender may make us decode (None: no limit).
 
         Raises
@@ -430,7 +438,8 @@ class MavlinkLink:
             raise ValueError(f"a receive rate limit must be at least 1 frame/s, got {rx_rate_limit:g}")
         if not 0 <= signing_link_id <= 255:
             raise ValueError(f"a signing link id is 0..255, got {signing_link_id}")
-        link = cls(address, system, component, tlog, queue_size, signing_key, signing_link_id, rx_rate_limit)
+        link = cls(address, system, component, tlog, queue_size, signing_key, signing_link_id, signing_streams,
+                   rx_rate_limit)
         loop = asyncio.get_running_loop()
         if address.kind == "tcp":
             link._spawn(link._tcp_loop(), f"link-tcp-{address.host}:{address.port}")

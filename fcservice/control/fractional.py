@@ -91,8 +91,8 @@ class FractionalOperator:
     a1: np.ndarray = field(repr=False)
     # The cascade in one matrix product: the section outputs are y = M s + d x for states s
     # and input x (y_j = b0_j y_{j-1} + s_j unrolled), so a sample costs a few array
-    # operations instead of a Python loop over the sections: 2-4x less for one vehicle, and
-    # no more for 10 000 runs. Stored as M^T (alpha.shape + (2N+1, 2N+1)).
+    # operations instead of a Python loop over the sections: about 2x less for one vehicle.
+    # Stored as M^T (alpha.shape + (2N+1, 2N+1)).
     output_map_t: np.ndarray = field(init=False, repr=False)
     input_map: np.ndarray = field(init=False, repr=False)
 
@@ -213,10 +213,24 @@ def step(
     signal = np.asarray(x, dtype=float) - state.origin
     # transposed direct form II, one state per first-order section: section j's output
     # y_j = b0_j u_j + s_j and its next state b1_j u_j - a1_j y_j, with u_0 = x, u_j = y_{j-1}
+    if state.sections.size > _MATRIX_FORM_LIMIT:
+        # many runs at once: section by section keeps the temporaries 2N+1 times smaller,
+        # which beats the matrix form once memory traffic, not call overhead, is the cost
+        sections = np.empty_like(state.sections)
+        for j in range(sections.shape[-1]):
+            out = operator.b0[..., j] * signal + state.sections[..., j]
+            sections[..., j] = operator.b1[..., j] * signal - operator.a1[..., j] * out
+            signal = out
+        return FractionalState(sections=sections, origin=state.origin), operator.gain * signal
     outputs = _apply_output_map(operator, state.sections) + operator.input_map * signal[..., None]
     section_inputs = np.concatenate((signal[..., None], outputs[..., :-1]), axis=-1)
     sections = operator.b1 * section_inputs - operator.a1 * outputs
     return FractionalState(sections=sections, origin=state.origin), operator.gain * outputs[..., -1]
+
+
+# Section states above which `step` runs section by section (measured crossover: ~100 runs
+# of FOBC's 12 operators x 7 sections).
+_MATRIX_FORM_LIMIT = 10_000
 
 
 def _apply_output_map(operator: FractionalOperator, sections: np.ndarray) -> np.ndarray:

@@ -96,6 +96,7 @@ class ClaimResult:
     claim: Claim
     values: tuple[float, ...] | None  # None: a run is missing or failed
     holds: bool | None
+    diverged: tuple[str, ...] = ()  # laws of the claim whose run diverged
 
     @property
     def verdict(self) -> str:
@@ -105,7 +106,9 @@ class ClaimResult:
         measured = ("" if self.values is None else
                     " (measured " + ", ".join(f"{l.upper()} {format_value(v)}" for l, v in
                                              zip(self.claim.laws, self.values)) + ")")
-        return f"{self.claim.statement}: **{self.verdict}**{measured}. Thesis: {self.claim.source}."
+        note = (f"; diverged: {', '.join(l.upper() for l in self.diverged)}" if self.diverged else "")
+        return (f"{self.claim.statement}: **{self.verdict}**{measured}{note}. "
+                f"Thesis: {self.claim.source}.")
 
 
 def _claims() -> tuple[Claim, ...]:
@@ -147,7 +150,8 @@ def evaluate_claims(records: Sequence[Mapping[str, Any]],
         values = tuple(claim_metric(c["metrics"], claim.metric) for c in cells)  # type: ignore[index]
         holds = all(math.isfinite(v) for v in values) and all(
             a < b for a, b in zip(values, values[1:]))
-        results.append(ClaimResult(claim, values, holds))
+        diverged = tuple(law for law, c in zip(claim.laws, cells) if c["metrics"]["diverged"])  # type: ignore[index]
+        results.append(ClaimResult(claim, values, holds, diverged))
     return results
 
 

@@ -211,6 +211,7 @@ class FlightService:
         self._stop = asyncio.Event()
         self.result: str = "not flown"
         self._t0 = 0.0  # simulation time of scenario time 0
+        self._log_until = math.inf  # scenario time after which no FCTICK is written
         self._flown = False  # the scenario (or hold) is complete: only landing is left
         self._controller_store: ParamStore | None = None
         self._controller_built_from: tuple[Any, ...] = ()
@@ -550,7 +551,8 @@ class FlightService:
         self.last_setpoint = setpoint
         self.timing = record_tick(self.timing, t, time.monotonic(), compute_time)
         if command is not None and self.scenario_time is not None \
-                and isinstance(self.phase, (phases.Flying, phases.Hold, phases.Transit)):
+                and isinstance(self.phase, (phases.Flying, phases.Hold, phases.Transit)) \
+                and t - self._t0 <= self._log_until + 1e-9:
             self._log_tick(t, state, reference, command, clipped, compute_time)
         if self.telemetry is not None:
             self.telemetry.tick(self, state, reference, command)
@@ -729,6 +731,7 @@ class FlightService:
         index = scenario_index(self.scenario_name) if self.scenario_name in scenario_names() else -1
         duration = self.options.duration if self.options.duration is not None else self.scenario.duration
         self._start_scenario_time(index)
+        self._log_until = duration  # the log ends at the duration asked, to the tick
         self.phase = phases.Flying(self.scenario, self._t0)
         ack = asyncio.create_task(self._command(_MAV_CMD_SCENARIO_START, index, retries=1),
                                   name="scenario-start")
@@ -752,6 +755,7 @@ class FlightService:
 
     async def _hold_until_stopped(self) -> None:
         self._start_scenario_time(-1)
+        self._log_until = self.options.duration if self.options.duration is not None else math.inf
         self.event("holding; a ground station may send SET_POSITION_TARGET_LOCAL_NED")
         duration = self.options.duration if self.options.duration is not None else math.inf
         while self.status.state_time - self._t0 < duration and not self._stop.is_set():

@@ -18,6 +18,10 @@ deterministically; stamp 0 means unstamped (always a tick). When no setpoint has
 ``lockstep_wait_s`` of wall time the clock runs in real time until they resume, so the
 offboard-loss failsafe still fires.
 
+Hostile links: with ``signing_key`` both links sign what they send and refuse what is unsigned
+(but HEARTBEAT), badly signed, replayed (one stream table for both links) or MAVLink 1; each
+link takes at most ``*_rx_limit_hz`` frames/s from one peer (see :mod:`plant.link`).
+
 Example::
 
     async with PlantServer(PlantConfig(lockstep=True)) as plant:
@@ -113,6 +117,7 @@ class PlantStats:
     stale_setpoints: int  # lockstep: valid, but answering an older state, so not a clock tick
     forwarded: int
     last_rejection: str
+    internal_errors: int = 0  # frames whose handling raised (a bug): reported, never fatal
 
 
 @dataclass
@@ -171,6 +176,7 @@ class PlantServer:
         self._accepted = 0
         self._stale = 0
         self._forwarded = 0
+        self._internal_errors = 0
         self._last_rejection = ""
         self._last_reject_text_wall = -math.inf
         self._tlog: TlogWriter | None = None
@@ -199,7 +205,8 @@ class PlantServer:
 
     @property
     def stats(self) -> PlantStats:
-        return PlantStats(self._rejected, self._accepted, self._stale, self._forwarded, self._last_rejection)
+        return PlantStats(self._rejected, self._accepted, self._stale, self._forwarded, self._last_rejection,
+                          self._internal_errors)
 
     @property
     def api_link(self) -> MavlinkLink | None:
@@ -213,16 +220,18 @@ class PlantServer:
 
     async def open(self) -> None:
         """Open the links (raises LinkUrlError for a bad or busy address)."""
-        if self.config.tlog is not None:
-            self._tlog = TlogWriter(self.config.tlog)
         config = self.config
-        for link_id, (name, url, rates, limit) in enumerate((("api", config.api, _API_RATES, config.api_rx_limit_hz),
-                                                             ("gcs", config.gcs, _GCS_RATES, config.gcs_rx_limit_hz))):
+        if config.tlog is not None:
+            self._tlog = TlogWriter(config.tlog)
+        links = (("api", config.api, _API_RATES, config.api_rx_limit_hz),
+                 ("gcs", config.gcs, _GCS_RATES, config.gcs_rx_limit_hz))
+        streams: dict[tuple[int, int, int], int] = {}  # one replay memory for both links
+        for link_id, (name, url, rates, limit) in enumerate(links):  # the link id signs: API 0, GCS 1
             if url is None:
                 continue
             link = await MavlinkLink.open(url, system=SYSTEM_ID, component=COMPONENT_ID, tlog=self._tlog,
                                           signing_key=config.signing_key, signing_link_id=link_id,
-                                          rx_rate_limit=limit)
+                                          signing_streams=streams, rx_rate_limit=limit)
             self.channels.append(_Channel(name, link, {k: 1.0 / hz for k, hz in rates.items()}))
 
     async def serve(self) -> None:
@@ -373,7 +382,11 @@ class PlantServer:
 
     async def _receive(self, channel: _Channel) -> None:
         async for rx in channel.link.messages():
-            self._on_message(channel, rx)
+            try:
+                self._on_message(channel, rx)
+            except Exception as exc:  # noqa: BLE001 - no frame may take the vehicle down (the fuzz counts these)
+                self._internal_errors += 1
+                self._statustext(mavlink.MAV_SEVERITY_ERROR, f"Internal error on {rx.msg.get_type()}: {exc!r}")
 
     def _on_message(self, channel: _Channel, rx: Received) -> None:
         msg = rx.msg
@@ -399,6 +412,7 @@ class PlantServer:
         try:
             handler(self, channel, msg)
         except Exception as exc:  # noqa: BLE001 - one bad request must not take the vehicle down
+            self._internal_errors += 1
             self._statustext(mavlink.MAV_SEVERITY_ERROR, f"Internal error on {kind}: {exc!r}")
             if kind in ("COMMAND_LONG", "COMMAND_INT"):
                 self._ack(channel, msg, mavlink.MAV_RESULT_FAILED)

@@ -257,6 +257,7 @@ def check_invariants(plant: PlantServer) -> None:
     assert math.isfinite(state.t)
     assert _finite_setpoint(plant._offboard_setpoint) and _finite_setpoint(plant._hold_target), "non-finite setpoint"
     assert all(math.isfinite(v) for v in plant.values.values()), "non-finite parameter"
+    assert plant.stats.internal_errors == 0, "a frame made a plant handler raise"
     for channel in plant.channels:
         link = channel.link
         assert len(link._parsers) <= 16 + 1 and len(link._peers) <= 16 and len(link._buckets) <= 256

@@ -15,14 +15,9 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot_client import Client, attitude_hover, is_offboard, start_plant, take_off
 from plant.link import MavlinkLink, read_tlog
+from processes import free_udp_port, start_fcplant
 
 KEY = bytes(range(32))
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
 
 
 async def test_a_silent_service_triggers_the_offboard_loss_failsafe_and_the_vehicle_holds() -> None:
@@ -61,21 +56,13 @@ async def heartbeats_from(link: MavlinkLink, count: int, timeout: float) -> list
     raise AssertionError("link closed")
 
 
-def start_fcplant(port: int, bind_port: int, key_file, tlog=None) -> subprocess.Popen:
-    argv = [sys.executable, "-m", "plant", "--api", f"127.0.0.1:{port}", "--api-bind", f"127.0.0.1:{bind_port}",
-            "--no-gcs", "--signing-key", str(key_file)]
-    if tlog is not None:
-        argv += ["--tlog", str(tlog)]
-    return subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-
-
 async def test_a_killed_plant_restarts_on_its_ports_and_signed_links_resume(tmp_path) -> None:
     key_file = tmp_path / "key"
     key_file.write_text(KEY.hex())
     bind_port = free_udp_port()
     async with await MavlinkLink.open("udpin:127.0.0.1:0", system=1, component=191, signing_key=KEY) as service:
         port = service.local_address[1]
-        first = start_fcplant(port, bind_port, key_file)
+        first = start_fcplant(port, bind_port, key_file=key_file)
         try:
             await heartbeats_from(service, 2, timeout=30.0)
             service.send(service.mav.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
@@ -85,7 +72,7 @@ async def test_a_killed_plant_restarts_on_its_ports_and_signed_links_resume(tmp_
             while not service._queue.empty():  # what the first plant said before it died
                 service._queue.get_nowait()
             replayed_before = service.stats.rx_replayed
-            second = start_fcplant(port, bind_port, key_file)
+            second = start_fcplant(port, bind_port, key_file=key_file)
             try:
                 beats = await heartbeats_from(service, 2, timeout=30.0)
                 # A fresh vehicle: disarmed, and its signed frames are newer than the dead one's.
@@ -152,7 +139,7 @@ def test_the_tlog_of_a_killed_plant_is_readable_up_to_the_kill(tmp_path) -> None
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as listener:
         listener.bind(("127.0.0.1", 0))
         listener.settimeout(20.0)
-        plant = start_fcplant(listener.getsockname()[1], 0, key_file, tlog=path)
+        plant = start_fcplant(listener.getsockname()[1], 0, key_file=key_file, tlog=path)
         try:
             heard = 0
             while heard < 200:  # telemetry flowing: the tlog is being written

@@ -65,3 +65,27 @@ async def test_a_real_udp_burst_of_fuzz_leaves_the_plant_answering() -> None:
         assert np.all(np.isfinite(plant.core.state.position))
     finally:
         await plant.close()
+
+
+async def test_a_handler_that_raises_is_counted_and_reported_never_fatal(monkeypatch) -> None:
+    plant = PlantServer(PlantConfig(api="udpin:127.0.0.1:0", gcs=None))
+    await plant.__aenter__()
+    try:
+        def broken(*args) -> None:
+            raise RuntimeError("a bug")
+
+        monkeypatch.setattr(plant, "_on_setpoint", broken)
+        async with await MavlinkLink.open(f"udpout:127.0.0.1:{plant.api_link.local_address[1]}") as client:
+            client.send(client.mav.set_attitude_target_encode(0, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.5))
+            client.send(client.mav.param_request_read_encode(1, 1, b"COM_OF_LOSS_T", -1))
+            texts = []
+            async with asyncio.timeout(10.0):
+                async for rx in client.messages():
+                    if rx.msg.get_type() == "STATUSTEXT":
+                        texts.append(rx.msg.text)
+                    if rx.msg.get_type() == "PARAM_VALUE":
+                        break  # answered after the broken frame: the receiver lives
+        assert plant.stats.internal_errors == 1 and not plant._task.done()
+        assert any(text.startswith("Internal error on SET_ATTITUDE_TARGET") for text in texts)
+    finally:
+        await plant.close()

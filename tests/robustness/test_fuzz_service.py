@@ -14,8 +14,6 @@ import json
 import os
 import signal
 import socket
-import subprocess
-import sys
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -23,14 +21,9 @@ from pymavlink.dialects.v20 import common as mavlink
 from plant.autopilot.modes import Mode
 from plant.autopilot.server import PlantConfig, PlantServer
 from plant_fuzz import SERVICE_MESSAGES, fuzz_inputs
+from processes import free_udp_port, start_service
 
 INPUTS = int(os.environ.get("SERVICE_FUZZ_INPUTS", "20000"))
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
 
 
 async def until(predicate, timeout: float, poll: float = 0.05) -> None:
@@ -48,10 +41,7 @@ async def fuzz_a_flying_service(tmp_path, seed: int, spoof_vehicle: bool):
     port = free_udp_port()
     plant = PlantServer(PlantConfig(api=f"udpout:127.0.0.1:{port}?bind=127.0.0.1:0", gcs=None))
     await plant.__aenter__()
-    service = subprocess.Popen(
-        [sys.executable, "-m", "fcservice", "run", "--vehicle", f"udpin:127.0.0.1:{port}", "--hold",
-         "--out", str(tmp_path), "--quiet"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    service = start_service(port, tmp_path)
     try:
         await until(lambda: plant.modes.armed and plant.modes.mode is Mode.OFFBOARD
                     and plant.core.state.position[2] > 0.5, timeout=90.0)

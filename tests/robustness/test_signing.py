@@ -79,7 +79,8 @@ def test_load_signing_key_reads_64_hex_characters(tmp_path) -> None:
 
 @pytest.mark.parametrize(
     ("text", "words"),
-    [("00" * 31, "found 62"), ("zz" * 32, "not hexadecimal"), ("", "found 0"), ("00" * 33, "found 66")],
+    [("00" * 31, "found 62"), ("zz" * 32, "not hexadecimal"), ("", "found 0"), ("00" * 33, "found 66"),
+     ("00 " * 21 + "0", "not hexadecimal")],
 )
 def test_a_bad_key_file_is_a_readable_error(tmp_path, text: str, words: str) -> None:
     path = tmp_path / "key"
@@ -169,6 +170,19 @@ async def test_replays_are_refused_from_any_source_port() -> None:
         assert await received(link, second, arm_command(codec)) == ["COMMAND_LONG"]  # the sender goes on
         first.close()
         second.close()
+
+
+async def test_links_sharing_their_streams_refuse_a_replay_heard_on_the_other() -> None:
+    streams: dict = {}
+    async with await MavlinkLink.open("udpin:127.0.0.1:0", signing_key=KEY, signing_streams=streams) as gcs, \
+            await MavlinkLink.open("udpin:127.0.0.1:0", signing_key=KEY, signing_streams=streams) as api:
+        to_gcs, to_api = Sender(gcs.local_address), Sender(api.local_address)
+        frame = arm_command(signer(KEY))
+        assert await received(gcs, to_gcs, frame) == ["COMMAND_LONG"]
+        assert await received(api, to_api, frame) == []
+        assert api.stats.rx_replayed == 1
+        to_gcs.close()
+        to_api.close()
 
 
 async def test_an_old_frame_of_a_stream_never_heard_is_refused() -> None:

@@ -230,3 +230,16 @@ def test_no_nan_or_inf_for_finite_input(samples):
 def test_bad_parameters(build):
     with pytest.raises(FractionalParameterError):
         build()
+
+
+def test_large_batches_give_what_each_run_gives_alone():
+    # above fractional._MATRIX_FORM_LIMIT section states, step runs section by section
+    from fcservice.control import fractional
+
+    rng = np.random.default_rng(11)
+    runs = fractional._MATRIX_FORM_LIMIT // (2 * 3 + 1) + 1
+    x = np.cumsum(rng.normal(size=(30, runs, 2)), axis=0) * DT
+    op = oustaloup(ALPHAS, DT)
+    batched = _run(op, x)
+    for run in (0, runs // 2, runs - 1):
+        np.testing.assert_allclose(batched[:, run], _run(op, x[:, run]), rtol=1e-12, atol=1e-15)

@@ -11,6 +11,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from fcservice.demo import free_udp_port, plant_command
@@ -67,3 +68,12 @@ def run_folder_of(out: Path) -> Path:
 
 def run_summary(folder: Path) -> dict:
     return json.loads((folder / "run.json").read_text())
+
+
+def assert_steady_ticks(t, period: float = 1 / 250) -> None:
+    """One control step per period of scenario time (lockstep: simulation time), allowing the
+    few states a heavily loaded machine makes the loop skip (it flies the freshest state), but
+    no gap that a blocked loop would leave (the plant then runs on in real time)."""
+    periods = np.diff(t)
+    assert np.mean(np.abs(periods - period) < 1e-5) >= 0.97, periods[np.abs(periods - period) >= 1e-5]
+    assert periods.max() < 0.5

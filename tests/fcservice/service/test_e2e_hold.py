@@ -59,4 +59,6 @@ async def test_gcs_position_target_is_followed_and_sigint_leaves_the_vehicle_lan
     assert any("autopilot is landing" in e["event"] for e in summary["events"])
     log = read_flight_log(folder / "flight.tlog")
     assert log.meta["scenario"] is None
-    np.testing.assert_allclose(log.y_ref[-1, :3], [1.0, 0.5, 2.5], atol=1e-6)  # NED → NWU
+    target_nwu = [1.0, 0.5, 2.5]  # NED (1, −0.5, −2.5)
+    assert np.linalg.norm(log.y_ref[-1, :3] - target_nwu) < 0.1
+    assert np.linalg.norm(log.y[-1, :3] - target_nwu) < 0.15

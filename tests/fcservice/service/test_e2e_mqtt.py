@@ -10,13 +10,17 @@ import signal
 import socket
 import subprocess
 import sys
+import time
 from collections import defaultdict
 from pathlib import Path
 
 import aiomqtt
 import pytest
 
-from .conftest import run_folder_of, run_summary, start_service
+from fcservice.flightlog import read_flight_log
+from plant.link import read_tlog
+
+from .conftest import assert_steady_ticks, run_folder_of, run_summary, start_service
 
 pytestmark = pytest.mark.e2e
 MOSQUITTO = "/usr/sbin/mosquitto"
@@ -79,9 +83,11 @@ async def test_telemetry_reaches_a_subscriber_and_survives_the_broker_dying(plan
         # WHEN the broker dies mid-flight and comes back on the same port
         broker.send_signal(signal.SIGKILL)
         broker.wait(10)
+        killed = time.time()
         await asyncio.sleep(1.0)
         state_count = len(heard["fcs/1/state"])
         broker = _start_broker(port, tmp_path / "broker.log")
+        restarted = time.time()
         # THEN the service reconnects and publishes again
         await _until(lambda: len(heard["fcs/1/state"]) > state_count, 60.0)
         code = await asyncio.to_thread(service.wait, 240)
@@ -101,7 +107,14 @@ async def test_telemetry_reaches_a_subscriber_and_survives_the_broker_dying(plan
     assert code == 0, output
     summary = run_summary(run_folder_of(out))
     assert summary["result"] == "landed"
-    assert summary["timing"]["late_ticks"] == 0
+    # the loop went on stepping while the broker was gone (publishing never blocks it) ...
+    ticks_without_broker = [stamp for stamp, msg in read_tlog(run_folder_of(out) / "flight.tlog")
+                            if msg.get_type() == "DEBUG_FLOAT_ARRAY" and killed < stamp < restarted]
+    assert ticks_without_broker
+    # ... and every state of scenario time got its control step (lockstep: simulation time)
+    log = read_flight_log(run_folder_of(out) / "flight.tlog")
+    assert_steady_ticks(log.t)
+    assert log.t[-1] == pytest.approx(8.0, abs=0.25)
     assert summary["telemetry"]["connects"] >= 2
     assert sum(summary["telemetry"]["dropped"].values()) > 0
     metrics = json.loads((run_folder_of(out) / "metrics.json").read_text())
