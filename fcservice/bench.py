@@ -45,10 +45,9 @@ import socket
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -103,17 +102,6 @@ def _progress(text: str) -> None:
 def _median_p99(samples_s: list[float], scale: float) -> dict[str, float]:
     a = np.asarray(samples_s) * scale
     return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99))}
-
-
-def _per_call(fn: Callable[[], Any], repeats: int) -> float:
-    """Median wall time of `fn` [s] over `repeats` calls (after one warm-up call)."""
-    fn()
-    times = []
-    for _ in range(repeats):
-        started = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - started)
-    return float(np.median(times))
 
 
 # ---------------------------------------------------------------------- control step

@@ -69,6 +69,7 @@ class Gains:
     leakage: np.ndarray | float = 0.0
     pi_max: np.ndarray | None = None
     k2_max: np.ndarray | None = None
+    u_max: np.ndarray | float = np.inf
     chebyshev_order: int = 3
     membership: MembershipFunctions = field(default_factory=MembershipFunctions.gaussian)
 
@@ -79,6 +80,7 @@ class Gains:
             object.__setattr__(self, name, gain_array(name, getattr(self, name), positive=False))
         for name in ("pi_max", "k2_max"):
             object.__setattr__(self, name, _optional_bound(name, getattr(self, name)))
+        object.__setattr__(self, "u_max", gain_array("u_max", self.u_max, finite=False))
         order = self.chebyshev_order
         if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or order < 0:
             raise GainError(f"chebyshev_order must be an integer >= 0, got {order!r}")
@@ -143,6 +145,7 @@ class Gains:
             leakage=0.01,
             pi_max=100.0,
             k2_max=1.25 * surface.k2,
+            u_max=surface.u_max,
         )
 
     @property
@@ -211,16 +214,20 @@ def step(
     xi = regressor(g, inputs)
     f_hat = estimate_f(g, state.pi_hat, xi, inputs)
     switching = state.k2_hat * sosmc.smooth_sign(s_dot, g.boundary_layer)
-    u = sosmc.sliding_control(g.beta, g.k_p, g.k_d, g.k_i, g.k1, f_hat, switching, state.s, s_dot, inputs)
+    u_wanted = sosmc.sliding_control(g.beta, g.k_p, g.k_d, g.k_i, g.k1, f_hat, switching, state.s, s_dot, inputs)
+    new_surface, u, clipped = sosmc.limited_advance(
+        g.beta, g.k_p, g.k_d, g.k_i, g.u_max, surface, s_dot, u_wanted, inputs, dt
+    )
 
+    # While U is clipped, ṡ measures the missing authority, not a model error: learning from
+    # it would wind π̂ and k̂2 up, so the adaptation holds (the same rule as ∫e and s).
+    learning = ~clipped
     pi_dot = -g.alpha[..., None] * ((g.k_d * s_dot)[..., None] * xi + g.leakage[..., None] * state.pi_hat)
-    pi_hat = _project(state.pi_hat + pi_dot * dt, g.pi_max)
-    k2_hat = state.k2_hat + g.delta * np.abs(s_dot) * dt
+    pi_hat = _project(state.pi_hat + np.where(learning[..., None], pi_dot, 0.0) * dt, g.pi_max)
+    k2_hat = state.k2_hat + np.where(learning, g.delta * np.abs(s_dot), 0.0) * dt
     if g.k2_max is not None:
         k2_hat = np.minimum(k2_hat, g.k2_max)
-    new_state = State(
-        integral_e=state.integral_e + inputs.e1 * dt, s=state.s + s_dot * dt, pi_hat=pi_hat, k2_hat=k2_hat
-    )
+    new_state = State(integral_e=new_surface.integral_e, s=new_surface.s, pi_hat=pi_hat, k2_hat=k2_hat)
     diagnostics = sosmc.SlidingDiagnostics(
         adaptive_norm=np.linalg.norm(pi_hat, axis=-1), s_dot=s_dot, k2=state.k2_hat
     )

@@ -14,19 +14,34 @@ positive-realness of D^q, D^−r instead of cancelling them in V̇.
 
 Default ``x_term="off"``, by measurement (``tests/fcservice/control/test_fobc.py``): on the
 closed-loop mission (hover, 1 m step, slow circle; torque output on the plant) X = 0 tracks at
-least as well as the regularised X — position RMSE 0.332 m against 0.354 m (ε = 0.1) and
-0.356 m (ε = 0.01) with the tuned gains, 0.285 m against 0.286 m with the thesis gains — with
+least as well as the regularised X — position RMSE 0.389 m against 0.415 m (ε = 0.1) and
+0.418 m (ε = 0.01) with the tuned gains, 0.334 m against 0.335 m with the thesis gains — with
 an equally smooth U, also under measurement noise. The cancellation buys nothing here, and with
 a small ε it is a gain of up to 1/(2ε) on a product of errors.
 
 The operators are built for the step dt on first use (the contract's ``initial_state`` does
-not know dt); those on e1 start from the signal at that first step (Caputo, so Q has no step
-on a switch); those on ė1 start from rest, which makes Q̇ the exact derivative of Q (and
-gives it the t^−q onset of the Caputo derivative of a ramp, smoothed by the finite ω_h).
+not know dt) and start with an empty memory on the signals
+
+    e1 − e1(t0) w(t),   ė1 − e1(t0) ẇ(t),   w(t) = (1 + τ) e^−τ,  τ = (t − t0)/τ_w
+
+(τ_w = ``origin_fade``). Near t0 this is the Caputo shift of IV.3 — the operators see no step,
+Q has none on a switch, and with w(t0) = 1, ẇ(t0) = 0 the fade adds no step either — and the pair
+is a signal and its exact derivative, so Q̇ is dQ/dt (an LTI filter commutes with d/dt on a
+signal that starts at 0). Once w has died out the operators act on e1 itself, so the origin
+leaves no lasting trace. With a fixed origin it would: D^−r(e1 − e1(t0)) is an integral of
+−e1(t0), which pulls e1 back towards e1(t0) (with the Oustaloup filter's DC gain ω_b^−r ≈ 2 a
+fixed fraction of the initial error stayed for ever: 0.69 m of a 2 m altitude step with the
+tuned NNFOBC), and D^q of that step has a t^−q tail (still ≈ 0.34 e1(t0) after 15 s). On e1
+itself the operators' finite DC gains (ω_b^α, ``fractional``) act as proportional terms at
+steady state and leave no offset (``tests/fcservice/control/test_fractional_steady_state.py``).
+τ_w = 0.3 s by measurement (tuned FOBC, 2 m altitude and 0.5 rad yaw error at t0): altitude
+error after 15 s 0.3 mm (τ_w = 1 s: 1.7 mm, 3 s: 34 mm), largest U_z change per 250 Hz step
+0.11 N; τ_w = 0.1 s and 0.03 s make that 0.87 N and 8.9 N (the fade's ẇ reaches D^q ė1).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -51,7 +66,8 @@ class Gains:
     c, c_check: backstepping gains C, Č; eta1, eta2: weights η1, η2 of D^q e1, D^−r e1; q, r: the
     orders (0 < q, r < 1); x_term: ``"regularised"`` or ``"off"``; epsilon: ε of X [unit of e2];
     band (ω_b, ω_h) [rad/s] and order N of the Oustaloup approximation (None: ``fractional``'s
-    defaults).
+    defaults); origin_fade τ_w [s]: how fast the Caputo origin e1(t0) fades out of the
+    operators' input (module notes).
     """
 
     c: np.ndarray
@@ -64,8 +80,12 @@ class Gains:
     epsilon: np.ndarray = 0.1  # type: ignore[assignment]
     band: tuple[float, float] | None = None
     order: int = fractional.DEFAULT_ORDER
+    origin_fade: float = 0.3
 
     def __post_init__(self) -> None:
+        fade = self.origin_fade
+        if isinstance(fade, bool) or not (isinstance(fade, (int, float)) and math.isfinite(fade) and fade > 0.0):
+            raise GainError(f"origin_fade must be a finite time > 0 s, got {self.origin_fade!r}")
         for name in ("c", "c_check", "epsilon", "q", "r"):
             object.__setattr__(self, name, gain_array(name, getattr(self, name)))
         for name in ("eta1", "eta2"):
@@ -91,7 +111,7 @@ class Gains:
         """Ours, for this plant at 250 Hz: BC's tuned pole placement (``bc.Gains.tuned``) with
         C lowered so that C + η1 + η2 (the first step's gain near 1 rad/s) stays near BC's C,
         and small η: the D^−r term acts as a weak integral (the Oustaloup filter's DC gain is
-        ω_b^−r ≈ 2, so it reduces a constant disturbance's steady error — 0.38 m against BC's
+        ω_b^−r ≈ 2, so it reduces a constant disturbance's steady error — 0.37 m against BC's
         0.42 m with 30 % extra mass — rather than removing it) and D^q adds damping. Larger η
         (the thesis's) excite the attitude loop through the cascade. Checked in closed loop
         (hover, 1 m step, circle) and linearised at 250 Hz (spectral radius < 1).
@@ -113,9 +133,12 @@ class Gains:
 @dataclass(frozen=True, eq=False, repr=False)
 class State:
     """The Oustaloup state of D^q and D^−r applied to e1 and to ė1 (``fractional.FractionalState``
-    over (..., 2 signals, 2 orders, n)); None until the first step."""
+    over (..., 2 signals, 2 orders, n)), the Caputo origin e1(t0) (..., n) and the time since t0
+    [s]; None until the first step."""
 
     operators: fractional.FractionalState | None = None
+    origin: np.ndarray | None = None
+    elapsed: float = 0.0
 
     __repr__ = _readable_repr
 
@@ -130,6 +153,14 @@ def _signals(e1: np.ndarray, e1_dot: np.ndarray) -> np.ndarray:
     return np.stack((np.stack((e1, e1), axis=-2), np.stack((e1_dot, e1_dot), axis=-2)), axis=-3)
 
 
+def _origin_fade(elapsed: float, time_constant: float) -> tuple[float, float]:
+    """w and ẇ [1/s] of the origin's fade w = (1 + τ) e^−τ, τ = elapsed / time_constant: 1 and
+    flat at the start (no step in the operators' inputs), 0 and flat in the end."""
+    tau = elapsed / time_constant
+    decay = math.exp(-tau)
+    return (1.0 + tau) * decay, -tau * decay / time_constant
+
+
 def fractional_terms(
     gains: Gains, state: State, inputs: SubsystemInputs, dt: float
 ) -> tuple[State, np.ndarray, np.ndarray, np.ndarray]:
@@ -142,14 +173,13 @@ def fractional_terms(
     if not (np.any(gains.eta1) or np.any(gains.eta2)):
         return state, zeros, zeros, zeros
     operator = _operator((tuple(gains.q), tuple(-gains.r)), float(dt), gains.band, gains.order)
-    signals = _signals(inputs.e1, inputs.e1_dot)
-    operators = state.operators
-    if operators is None:
-        # Caputo origin e1(t0) for the operators on e1, but 0 for those on ė1: d/dt of
-        # D^α(e1 − e1(t0)) is D^α applied to ė1 from rest (an LTI filter commutes with d/dt
-        # on a signal that starts at 0). With origin ė1(t0) instead, Q̇ would carry
-        # D^−r(−ė1(t0)), a constant bias that is not the derivative of Q.
-        operators = fractional.initial_state(operator, _signals(inputs.e1, np.zeros(inputs.shape)))
+    if state.operators is None:
+        operators = fractional.initial_state(operator, _signals(zeros, zeros))
+        origin, elapsed = inputs.e1, 0.0
+    else:
+        operators, origin, elapsed = state.operators, state.origin, state.elapsed + float(dt)
+    fade, fade_rate = _origin_fade(elapsed, gains.origin_fade)
+    signals = _signals(inputs.e1 - origin * fade, inputs.e1_dot - origin * fade_rate)
     operators, d = fractional.step(operator, operators, signals)
     d_q_e1, d_r_e1 = d[..., 0, 0, :], d[..., 0, 1, :]
     d_q_e1_dot, d_r_e1_dot = d[..., 1, 0, :], d[..., 1, 1, :]
@@ -161,7 +191,7 @@ def fractional_terms(
         _, e2, _ = errors(gains.c, inputs, fo, fo_dot)
         e1 = inputs.e1
         x_term = e2 / (e2**2 + gains.epsilon**2) * (gains.eta1 * e1 * d_q_e1 + gains.eta2 * e1 * d_r_e1)
-    return State(operators), fo, fo_dot, x_term
+    return State(operators, origin, elapsed), fo, fo_dot, x_term
 
 
 def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray) -> State:

@@ -27,6 +27,26 @@ import numpy as np
 from fcservice.control.laws import gain_array, select_axes
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import LawDiagnostics, _readable_repr
+from fcservice.control.vehicle import NominalVehicle
+
+#: Share of the rotors' hover margin given to roll and pitch (each); yaw gets the rest.
+ROLL_PITCH_SHARE = 0.25
+
+
+def hover_allocation_limits(vehicle: NominalVehicle, roll_pitch_share: float = ROLL_PITCH_SHARE) -> np.ndarray:
+    """|U| each subsystem can get at hover thrust without clipping a rotor, (6,) in AXES order.
+
+    At hover every rotor runs at Ω² = m g/(4 k_f); a roll (pitch) command lowers one rotor
+    by U_φ/(2 k_f) and yaw lowers two by U_ψ/(4 k_M) (II.15–II.16), so |roll| + |yaw| and
+    |pitch| + |yaw| must fit in the margin down to Ω_min². ``roll_pitch_share`` of it goes to
+    roll and to pitch, the rest to yaw. ``torque_max`` (one pair at Ω_max, the other stopped)
+    is not reachable at hover thrust, nor on all three axes at once. x, y, z are +inf: the
+    cascade limits tilt and thrust there.
+    """
+    margin = vehicle.hover_thrust / (4.0 * vehicle.k_f) - vehicle.rotor_speed_min**2
+    roll_pitch = 2.0 * vehicle.k_f * roll_pitch_share * margin
+    yaw = 4.0 * vehicle.k_m * (1.0 - roll_pitch_share) * margin
+    return np.array([np.inf, np.inf, np.inf, roll_pitch, roll_pitch, yaw])
 
 __all__ = [
     "Gains",
@@ -57,6 +77,7 @@ class Gains:
     k1: np.ndarray
     k2: np.ndarray
     boundary_layer: np.ndarray
+    u_max: np.ndarray | float = np.inf
 
     def __post_init__(self) -> None:
         for name in ("beta", "k_p", "k_d", "k_i", "k1", "k2"):
@@ -64,6 +85,7 @@ class Gains:
         object.__setattr__(
             self, "boundary_layer", gain_array("boundary_layer", self.boundary_layer, positive=False)
         )
+        object.__setattr__(self, "u_max", gain_array("u_max", self.u_max, finite=False))
 
     @classmethod
     def thesis(cls) -> Gains:
@@ -109,6 +131,7 @@ class Gains:
             k1=[1.0, 1.0, 4.0, 4.0, 4.0, 4.0],
             k2=[3.0, 3.0, 6.0, 10.0, 10.0, 10.0],
             boundary_layer=[1.2, 1.2, 2.4, 0.5, 0.5, 0.5],
+            u_max=hover_allocation_limits(NominalVehicle()),
         )
 
     def select(self, index: object) -> Gains:
@@ -202,13 +225,47 @@ def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray)
     return on_surface(gains.beta, gains.k_p, gains.k_d, gains.k_i, inputs)
 
 
+def limited_advance(
+    beta: np.ndarray,
+    k_p: np.ndarray,
+    k_d: np.ndarray,
+    k_i: np.ndarray,
+    u_max: np.ndarray,
+    state: State,
+    s_dot: np.ndarray,
+    u_wanted: np.ndarray,
+    inputs: SubsystemInputs,
+    dt: float,
+) -> tuple[State, np.ndarray, np.ndarray]:
+    """The command clipped to ±u_max, and the surface states advanced with anti-windup.
+
+    Where U is within its limit, ∫e and s advance by forward Euler. Where it is clipped, s is
+    held (k1 s is the law's memory of a steady disturbance) and ∫e is recomputed so that
+    σ = β s, i.e. ṡ = 0 (III.44): back-calculation in its limit of immediate tracking. The
+    state then never holds more than the clipped command can deliver, and the first unclipped
+    sample continues on the surface instead of discharging a wound-up ∫e or s.
+    Returns (new state, U, clipped).
+    """
+    u = np.clip(u_wanted, -u_max, u_max)
+    clipped = u != u_wanted
+    anchored = (beta * state.s - k_d * inputs.e1_dot - k_p * inputs.e1) / k_i
+    new_state = State(
+        integral_e=np.where(clipped, anchored, state.integral_e + inputs.e1 * dt),
+        s=np.where(clipped, state.s, state.s + s_dot * dt),
+    )
+    return new_state, u, clipped
+
+
 def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tuple[State, np.ndarray, SlidingDiagnostics]:
-    """One sample of III.44, III.49 + III.52 (with +k1 s) on the nominal F, G."""
+    """One sample of III.44, III.49 + III.52 (with +k1 s) on the nominal F, G, with the
+    anti-windup of ``limited_advance``."""
     g = gains
     s_dot = sliding_rate(g.beta, g.k_p, g.k_d, g.k_i, state, inputs)
     switching = g.k2 * smooth_sign(s_dot, g.boundary_layer)
-    u = sliding_control(g.beta, g.k_p, g.k_d, g.k_i, g.k1, inputs.f_nominal, switching, state.s, s_dot, inputs)
-    new_state = State(integral_e=state.integral_e + inputs.e1 * dt, s=state.s + s_dot * dt)
+    u_wanted = sliding_control(
+        g.beta, g.k_p, g.k_d, g.k_i, g.k1, inputs.f_nominal, switching, state.s, s_dot, inputs
+    )
+    new_state, u, _ = limited_advance(g.beta, g.k_p, g.k_d, g.k_i, g.u_max, state, s_dot, u_wanted, inputs, dt)
     diagnostics = SlidingDiagnostics(
         adaptive_norm=np.zeros_like(u), s_dot=s_dot, k2=np.broadcast_to(g.k2, u.shape).copy()
     )
