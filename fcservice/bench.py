@@ -41,7 +41,6 @@ import os
 import platform
 import pstats
 import re
-import socket
 import subprocess
 import sys
 import tempfile
@@ -59,6 +58,7 @@ from fcservice.guidance import reference_series
 from plant.params import VehicleParams
 from plant.scenario import load_scenario
 from plant.simulator import Simulator
+from plant.link import free_local_port
 
 __all__ = ["BenchSettings", "TARGETS", "configure", "format_markdown", "measure", "run"]
 
@@ -289,12 +289,6 @@ def in_process(settings: BenchSettings) -> tuple[dict[str, Any], list[str]]:
 # ---------------------------------------------------------------------- over MAVLink
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 def _cpu_seconds(pid: int) -> float:
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
@@ -302,7 +296,7 @@ def _cpu_seconds(pid: int) -> float:
 
 def _mavlink_flight(folder: Path, rate: int, lockstep: bool, duration: float) -> dict[str, Any]:
     """Fly iv-eight (NNFOBC) with `fcservice run` against `fcplant`; both tlogs and the costs."""
-    api, gcs = _free_udp_port(), _free_udp_port()
+    api, gcs = free_local_port(), free_local_port()
     plant_tlog = folder / "plant.tlog"
     plant_cmd = [sys.executable, "-m", "plant", "--rate", str(rate), "--api", f"127.0.0.1:{api}",
                  "--api-bind", "127.0.0.1:0", "--gcs", f"127.0.0.1:{gcs}", "--gcs-bind", "127.0.0.1:0",

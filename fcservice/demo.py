@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -26,20 +25,13 @@ from fcservice.control.laws import LAWS, law_id
 from fcservice.errors import UserError
 from fcservice.service.app import FlightService, ServiceOptions, evaluate_run, fly, run_folder
 from fcservice.service.param_server import decode_int32, encode_int32
-from plant.link import MavlinkLink
+from plant.link import MavlinkLink, free_local_port
 from plant.scenario import ScenarioError, load_scenario
 
 DEFAULT_SCENARIO = "iv-eight"
 DEFAULT_LAW = "nnfobc"
 DEFAULT_SWITCH_TO = "fobc"
 _PLANT_STOP_TIMEOUT = 5.0
-
-
-def free_udp_port() -> int:
-    """A UDP port nobody on this machine uses right now (bound, read, released)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def plant_command(api_port: int, gcs_port: int, scenario: str, rate_hz: int) -> list[str]:
@@ -76,7 +68,7 @@ async def switch_law_as_gcs(gcs_port: int, service: FlightService, at_scenario_t
 
 
 async def _demo(args: argparse.Namespace, run_dir: Path, duration: float) -> tuple[int, str]:
-    api_port, gcs_port = free_udp_port(), free_udp_port()
+    api_port, gcs_port = free_local_port(), free_local_port()
     options = ServiceOptions(
         vehicle_url=f"udpin:127.0.0.1:{api_port}", scenario=args.scenario, law=args.law,
         output=args.output, rate_hz=args.rate, duration=args.duration, mqtt_url=args.mqtt,

@@ -182,6 +182,18 @@ def _parse_host_port(text: str, url: str) -> tuple[str, int]:
     return host, port
 
 
+def free_local_port(transport: Literal["udp", "tcp"] = "udp", host: str = "127.0.0.1") -> int:
+    """A port on `host` that nothing is bound to right now (bound, read, released).
+
+    For starting child processes on ports of their own (the demo, tests, benchmarks); another
+    program may still take it before the child binds it, so callers bind promptly.
+    """
+    kind = socket.SOCK_DGRAM if transport == "udp" else socket.SOCK_STREAM
+    with socket.socket(socket.AF_INET, kind) as probe:
+        probe.bind((host, 0))
+        return int(probe.getsockname()[1])
+
+
 def parse_url(url: str) -> LinkAddress:
     """Parse a link URL (see the module docstring); ``udp:`` is accepted as ``udpin:``.
 

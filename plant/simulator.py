@@ -19,7 +19,7 @@ from plant.dynamics import MODELS, condition_rows, step as physics_step
 from plant.frames import euler_to_quat, quat_to_euler
 from plant.mixer import mix
 from plant.params import VehicleParams
-from plant.scenario import AXES, RIGS, InitialState, Scenario
+from plant.scenario import RIGS, InitialState, Scenario
 
 __all__ = ["PlantInputError", "PlantState", "SaturationCounts", "Simulator", "world_conditions"]
 

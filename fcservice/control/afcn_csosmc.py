@@ -20,6 +20,11 @@ Guards (ours, each switchable off): ‖π̂‖ ≤ ``pi_max`` by radial projecti
 neutral direction (s̈ = −k1 s − k2 sgn(ṡ) + k_D(F̂ − F) with F̂̇ ∝ −ṡ has a continuum of
 equilibria k1 s = k_D(F̂ − F)); a small σ_π makes it decay. The thesis's pure integrators grow without bound under measurement noise
 (k̂̇2 ≥ 0 always); the tests show it. Discretisation: forward Euler, as in ``sosmc``.
+
+Anti-windup: SOSMC's (``sosmc.limited_advance``, the same ``u_max``), and while U is clipped
+π̂ and k̂2 hold too. ṡ then measures the torque the rotors cannot give, not a model error:
+learning from it drove k̂2 to its bound and π̂ to wrong values in the saturated 1 rad steps of
+iii-step (the tuned preset diverged after 3.5 s, rotors clipped 98 % of the time).
 """
 
 from __future__ import annotations
@@ -50,7 +55,7 @@ class Gains:
     delta δ (k̂2 rate), k2_initial (k̂2 at start, ≥ 0), nominal_prior (0..1: how much of the
     nominal F is F̂'s prior), x1_scale, x2_scale (Chebyshev input scaling: x/scale is clipped to
     [−1, 1]), leakage σ_π ≥ 0 (σ-modification of III.61, 0 = off), pi_max, k2_max (guards,
-    None = off). Scalars: chebyshev_order L, membership (the
+    None = off), u_max (the anti-windup's command limit, +inf = none). Scalars: chebyshev_order L, membership (the
     fuzzy sets, the same on x1 and x2).
     """
 
@@ -112,7 +117,7 @@ class Gains:
     @classmethod
     def tuned(cls) -> Gains:
         """Ours, for this plant at 250 Hz: SOSMC's tuned preset plus the adaptation, so that
-        SOSMC tuned is exactly this law with α = δ = 0. The nominal F is the prior on every
+        SOSMC tuned is exactly this law with α = δ = 0 (its boundary layer and u_max included). The nominal F is the prior on every
         axis (the network learns only the residual: inertia and mass errors, disturbances);
         k̂2 starts at SOSMC's k2 and may adapt up to 1.25 k2 (δ = 0.5; more raises the rate
         gain k̂2/φ towards what the motor lag allows). α = 1 on φ, θ, ψ: on the plant

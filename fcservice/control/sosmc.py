@@ -13,6 +13,23 @@ The printed III.52/III.60 have −k1 s; the reaching step needs +k1 s (erratum o
 sgn may be smoothed to tanh(ṡ/φ) (``boundary_layer`` φ > 0; φ = 0 is the discontinuous sgn of
 the thesis): a boundary layer trades exact sliding for less chattering at a finite control rate.
 
+Anti-windup (ours; the thesis's plant has no torque limit). ∫e and s are integrators, and
+the rotors saturate: with 1 rad steps on φ, θ, ψ at once (iii-step) the tuned preset without
+it asked up to 5 N on roll and pitch, the rotors were clipped 93 % of the time, s wound up to
+~100 and the run diverged after 3 s (pitch swung through the Euler singularity at π/2).
+Freezing ∫e and s while U is over a limit (conditional integration) was not enough: the ∫e
+that starts the law on the surface (``initial_state``) then survives the saturated transient
+and kicks the loop the other way at the end of the step (iii-step RMSE 1.96 rad over 25 s).
+So, where the wanted U exceeds ``u_max``: U is clipped, s is held (k1 s carries the
+compensation of a steady disturbance) and ∫e is reset so that σ = β s, i.e. ṡ = 0 — the
+limit of back-calculation with an immediate tracking time (``limited_advance``). The state
+then holds no more than the clipped command delivers, and the law leaves saturation on its
+sliding surface, without a reaching phase. The limit is only exact if it is the torque the
+rotors actually give, hence the tuned u_max of ``hover_allocation_limits`` (what one axis gets
+at hover thrust without clipping a rotor) instead of ``NominalVehicle.torque_max``, which the
+rotors cannot give at hover thrust (iii-step RMSE 1.49 rad with it, rotors clipped 67 % of the
+time). u_max = +inf (the thesis preset) is the law without it.
+
 Discretisation: e, ė and ṡ are evaluated at the sample; ∫e and s advance by forward Euler.
 AFCN-CSOSMC (``afcn_csosmc``) is this law with F replaced by a learned F̂ and an adaptive k2,
 so the surface, the control and the start on the surface below are shared with it.
@@ -29,23 +46,25 @@ from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import LawDiagnostics, _readable_repr
 from fcservice.control.vehicle import NominalVehicle
 
-#: Share of the rotors' hover margin given to roll and pitch (each); yaw gets the rest.
+#: Share of the rotors' hover margin that roll and pitch may each command (yaw may use all of it).
 ROLL_PITCH_SHARE = 0.25
 
 
 def hover_allocation_limits(vehicle: NominalVehicle, roll_pitch_share: float = ROLL_PITCH_SHARE) -> np.ndarray:
-    """|U| each subsystem can get at hover thrust without clipping a rotor, (6,) in AXES order.
+    """The command limits u_max of the tuned presets, (6,) in AXES order [N, N, N m for φ, θ, ψ].
 
-    At hover every rotor runs at Ω² = m g/(4 k_f); a roll (pitch) command lowers one rotor
-    by U_φ/(2 k_f) and yaw lowers two by U_ψ/(4 k_M) (II.15–II.16), so |roll| + |yaw| and
-    |pitch| + |yaw| must fit in the margin down to Ω_min². ``roll_pitch_share`` of it goes to
-    roll and to pitch, the rest to yaw. ``torque_max`` (one pair at Ω_max, the other stopped)
-    is not reachable at hover thrust, nor on all three axes at once. x, y, z are +inf: the
-    cascade limits tilt and thrust there.
+    At hover every rotor runs at Ω² = m g/(4 k_f); a roll (pitch) command lowers one rotor by
+    U_φ/(2 k_f) and a yaw command two by U_ψ/(4 k_M) (II.15–II.16), so a single axis can use
+    the margin down to Ω_min² without clipping a rotor. Yaw may use all of it (0.149 N m: its
+    authority is the smallest, and chapter III's 6 rad/s² with I_z +30 % alone needs 0.101 N m);
+    roll and pitch ``roll_pitch_share`` of it (0.77 N, 24 rad/s², four times the disturbance).
+    ``torque_max`` (one rotor pair at Ω_max, the other stopped) is no limit to wind up against:
+    it needs twice the hover thrust, and on all three axes at once the rotors clip far below
+    it. x, y, z are +inf: the cascade limits tilt and thrust there.
     """
     margin = vehicle.hover_thrust / (4.0 * vehicle.k_f) - vehicle.rotor_speed_min**2
     roll_pitch = 2.0 * vehicle.k_f * roll_pitch_share * margin
-    yaw = 4.0 * vehicle.k_m * (1.0 - roll_pitch_share) * margin
+    yaw = 4.0 * vehicle.k_m * margin
     return np.array([np.inf, np.inf, np.inf, roll_pitch, roll_pitch, yaw])
 
 __all__ = [
@@ -67,7 +86,7 @@ class Gains:
 
     beta β [1/s] (slope of σ = ṡ + β s), k_p, k_d, k_i (the PID surface), k1 (restoring gain on s),
     k2 (switching gain, > k_D·L* for a disturbance bound L*), boundary_layer φ ≥ 0 of the smooth
-    sign (0 = sgn).
+    sign (0 = sgn), u_max > 0 the command limit of the anti-windup (+inf = none, the default).
     """
 
     beta: np.ndarray
@@ -111,7 +130,14 @@ class Gains:
         ~8 times smaller), β = 1, k1 = 4; k2 = 10 meets the reaching condition k2 > k_D L* for
         chapter III's 6 rad/s² step with margin for the inertia error. Near ṡ = 0 the smooth
         sign is a rate gain K = k2/φ, which the plant's 20 ms motor lag limits to about the
-        PID's rate gain: φ = 0.5 (K = 20 /s; φ = 0.1 diverged on the plant).
+        PID's rate gain: φ = 1 (K = 10 /s; φ = 0.1 diverged on the plant). φ = 0.5 (K = 20)
+        limit-cycles at chapter III's 1 rad attitudes (error ±0.03 rad, U ±0.5 N on roll): there
+        the Euler-rate model the laws use turns the torque-to-(φ̈, θ̈, ψ̈) map by ~56°, which
+        eats the phase margin, and after iii-step's disturbance onset yaw spun away (with
+        φ = 0.75 too); φ = 1 holds iii-step and iii-square. The command limits are
+        ``hover_allocation_limits`` (0.77 N on roll, pitch; 0.149 N m on yaw, the whole margin:
+        with 0.112 N m iii-square's yaw, stepping 1 rad as the 6 rad/s² disturbance starts,
+        could not brake and spun).
         Position: k2 = 3 (IV.6's 2 m/s² wind; k2 is an acceleration at k_D = 1, and 10 m/s²
         saturates the tilt at every reference step); on z k2 = 6, k_I = 2, k1 = 4, φ = 2.4, for
         a mass error (+30 % is a 2.3 m/s² deficit): the iv-circle z RMSE with m +30 %,
@@ -121,7 +147,8 @@ class Gains:
         chosen on a lagged double integrator for a 1 m step without overshoot, then checked in
         the cascade (1 m step settled to 7 cm in 2.25 s, 1 cm overshoot, 10 cm on a 0.5 m
         circle) and on chapter III's cases (``tests/fcservice/control/test_sosmc.py``: roll
-        RMSE 0.003–0.009 rad, chattering < 0.4 N/s against ~140 N/s with the thesis's sgn).
+        RMSE 0.003–0.009 rad, chattering < 0.4 N/s against ~140 N/s with the thesis's sgn;
+        measured with φ = 0.5, before the anti-windup).
         """
         return cls(
             beta=[1.0, 1.0, 1.0, 1.0, 1.0, 1.0],
@@ -130,7 +157,7 @@ class Gains:
             k_i=[0.5, 0.5, 2.0, 64.0, 64.0, 16.0],
             k1=[1.0, 1.0, 4.0, 4.0, 4.0, 4.0],
             k2=[3.0, 3.0, 6.0, 10.0, 10.0, 10.0],
-            boundary_layer=[1.2, 1.2, 2.4, 0.5, 0.5, 0.5],
+            boundary_layer=[1.2, 1.2, 2.4, 1.0, 1.0, 1.0],
             u_max=hover_allocation_limits(NominalVehicle()),
         )
 

@@ -30,7 +30,6 @@ import os
 import re
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -47,7 +46,7 @@ import yaml
 from pymavlink.dialects.v20 import common as mavlink
 
 from fcservice.control.laws import LAWS
-from plant.link import MavlinkLink
+from plant.link import MavlinkLink, free_local_port
 
 REPO = Path(__file__).resolve().parents[2]
 DOCKER_DIR = REPO / "docker"
@@ -365,12 +364,6 @@ def test_nothing_depends_on_the_local_stand_in_images() -> None:
 # ------------------------------------------------------------------ loopback emulation
 
 
-def free_port(kind: int) -> int:
-    with socket.socket(socket.AF_INET, kind) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
-
-
 @dataclass
 class Loopback:
     """Each (service, container port) gets a free loopback port; each volume a directory."""
@@ -381,7 +374,7 @@ class Loopback:
 
     def port(self, service: str, port: int) -> int:
         if (service, port) not in self.ports:
-            self.ports[service, port] = free_port(socket.SOCK_STREAM if service == "mosquitto" else socket.SOCK_DGRAM)
+            self.ports[service, port] = free_local_port("tcp" if service == "mosquitto" else "udp")
         return self.ports[service, port]
 
     def paths(self, name: str) -> dict[str, str]:
@@ -683,7 +676,7 @@ class EngineRun:
 
 
 async def run_on_engine(env: dict[str, str], log_dir: Path) -> EngineRun:
-    mqtt_port, gcs_port = free_port(socket.SOCK_STREAM), free_port(socket.SOCK_DGRAM)
+    mqtt_port, gcs_port = free_local_port("tcp"), free_local_port("udp")
     env = {**env, "FC_MQTT_PORT": str(mqtt_port), "FC_GCS_PORT": str(gcs_port),
            "COMPOSE_PROJECT_NAME": f"fcstest{os.getpid()}"}
 

@@ -9,7 +9,6 @@ does first; it checks the identity, mode encoding, command acks and telemetry to
 from __future__ import annotations
 
 import asyncio
-import socket
 
 import pytest
 
@@ -20,14 +19,9 @@ from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync  # noqa: E40
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
 
 from plant.autopilot.server import PlantConfig, PlantServer  # noqa: E402
+from plant.link import free_local_port
 
 pytestmark = pytest.mark.timeout(60)
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
 
 
 async def first(stream, predicate, timeout: float = 10.0):
@@ -39,7 +33,7 @@ async def first(stream, predicate, timeout: float = 10.0):
 
 
 async def test_mavsdk_arms_starts_offboard_and_climbs() -> None:
-    port = free_udp_port()
+    port = free_local_port()
     config = PlantConfig(api=f"udpout:127.0.0.1:{port}?bind=127.0.0.1:0", gcs=None)  # real time
     async with PlantServer(config) as plant:
         async with Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)) as sdk:

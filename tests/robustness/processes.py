@@ -3,19 +3,12 @@
 from __future__ import annotations
 
 import asyncio
-import socket
 import subprocess
 import sys
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from plant.link import MavlinkLink
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
 
 
 def start_fcplant(service_port: int, bind_port: int, gcs_port: int | None = None, key_file=None,

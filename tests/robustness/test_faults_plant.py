@@ -15,7 +15,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot_client import Client, attitude_hover, is_offboard, start_plant, take_off
 from plant.link import MavlinkLink, read_tlog
-from processes import free_udp_port, start_fcplant
+from plant.link import free_local_port
+from processes import start_fcplant
 
 KEY = bytes(range(32))
 
@@ -59,7 +60,7 @@ async def heartbeats_from(link: MavlinkLink, count: int, timeout: float) -> list
 async def test_a_killed_plant_restarts_on_its_ports_and_signed_links_resume(tmp_path) -> None:
     key_file = tmp_path / "key"
     key_file.write_text(KEY.hex())
-    bind_port = free_udp_port()
+    bind_port = free_local_port()
     async with await MavlinkLink.open("udpin:127.0.0.1:0", system=1, component=191, signing_key=KEY) as service:
         port = service.local_address[1]
         first = start_fcplant(port, bind_port, key_file=key_file)

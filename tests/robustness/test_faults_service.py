@@ -12,11 +12,12 @@ import signal
 import time
 
 from plant.link import MavlinkLink
-from processes import flying, free_udp_port, start_fcplant, start_service
+from plant.link import free_local_port
+from processes import flying, start_fcplant, start_service
 
 
 async def test_a_killed_plant_is_detected_and_the_service_flies_the_restarted_one(tmp_path) -> None:
-    service_port, bind_port = free_udp_port(), free_udp_port()
+    service_port, bind_port = free_local_port(), free_local_port()
     async with await MavlinkLink.open("udpin:127.0.0.1:0", system=255, component=190) as gcs:
         gcs_port = gcs.local_address[1]
         service = start_service(service_port, tmp_path)

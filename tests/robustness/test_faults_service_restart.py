@@ -10,11 +10,12 @@ import signal
 import subprocess
 
 from plant.link import MavlinkLink
-from processes import flying, free_udp_port, start_fcplant, start_service, steady
+from plant.link import free_local_port
+from processes import flying, start_fcplant, start_service, steady
 
 
 async def test_a_killed_service_leaves_the_vehicle_holding_and_a_restarted_one_takes_over(tmp_path) -> None:
-    service_port, bind_port = free_udp_port(), free_udp_port()
+    service_port, bind_port = free_local_port(), free_local_port()
     async with await MavlinkLink.open("udpin:127.0.0.1:0", system=255, component=190) as gcs:
         plant = start_fcplant(service_port, bind_port, gcs.local_address[1])
         services = [start_service(service_port, tmp_path / "first")]

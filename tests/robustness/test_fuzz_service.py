@@ -21,7 +21,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from plant.autopilot.modes import Mode
 from plant.autopilot.server import PlantConfig, PlantServer
 from plant_fuzz import SERVICE_MESSAGES, fuzz_inputs
-from processes import free_udp_port, start_service
+from plant.link import free_local_port
+from processes import start_service
 
 INPUTS = int(os.environ.get("SERVICE_FUZZ_INPUTS", "20000"))
 
@@ -38,7 +39,7 @@ async def fuzz_a_flying_service(tmp_path, seed: int, spoof_vehicle: bool):
     Returns (plant stats before, plant, service process, its stderr, its run.json) — the plant
     still open; the caller closes it.
     """
-    port = free_udp_port()
+    port = free_local_port()
     plant = PlantServer(PlantConfig(api=f"udpout:127.0.0.1:{port}?bind=127.0.0.1:0", gcs=None))
     await plant.__aenter__()
     service = start_service(port, tmp_path)

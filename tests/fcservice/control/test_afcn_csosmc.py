@@ -70,7 +70,7 @@ def test_step_is_the_equation_by_hand():
 
 def test_adaptation_lowers_f_hat_while_the_error_grows_positive():
     """The corrected sign of III.61: ṡ > 0 (e rising) must lower F̂ so that U rises."""
-    gains = afcn_csosmc.Gains.tuned().select([3])
+    gains = replace(afcn_csosmc.Gains.tuned(), u_max=np.inf).select([3])  # unclipped: adapting
     inputs = _inputs()
     state = afcn_csosmc.initial_state(gains, inputs, np.zeros(1))
     state = replace(state, integral_e=state.integral_e + 0.1)  # push ṡ > 0
@@ -85,13 +85,38 @@ def test_first_step_is_sosmc_with_the_initial_k2():
     gains = afcn_csosmc.Gains.tuned()
     parent = sosmc.Gains(
         beta=gains.beta, k_p=gains.k_p, k_d=gains.k_d, k_i=gains.k_i, k1=gains.k1, k2=gains.k2_initial,
-        boundary_layer=gains.boundary_layer,
+        boundary_layer=gains.boundary_layer, u_max=gains.u_max,
     )
     inputs = random_inputs(rng, (3, 6), 1.0)
     previous_u = rng.normal(size=(3, 6))
     _, u, _ = afcn_csosmc.step(gains, afcn_csosmc.initial_state(gains, inputs, previous_u), inputs, 0.004)
     _, u_parent, _ = sosmc.step(parent, sosmc.initial_state(parent, inputs, previous_u), inputs, 0.004)
     np.testing.assert_allclose(u, u_parent, rtol=1e-9, atol=1e-9)
+
+
+def test_adaptation_and_surface_hold_while_the_command_is_clipped():
+    """Where U is clipped at ±u_max, ṡ measures the missing torque, not a model error: π̂ and k̂2
+    do not move, s is held and ∫e puts the state back on ṡ = 0, as in SOSMC."""
+    free = replace(afcn_csosmc.Gains.thesis(), boundary_layer=0.0, k_d=0.4, k_p=2.0)
+    gains = replace(free, u_max=[np.inf, np.inf, np.inf, 1e-3, np.inf, np.inf]).select([3, 4])
+    free = free.select([3, 4])
+    inputs = SubsystemInputs(
+        x1=[0.3] * 2, x2=[-0.5] * 2, yd=[1.0] * 2, yd_dot=[0.25] * 2, yd_ddot=[-0.4] * 2,
+        f_nominal=[1.2] * 2, g_nominal=[30.0] * 2,
+    )
+    xi = afcn_csosmc.regressor(gains, inputs)
+    state = afcn_csosmc.State(
+        integral_e=np.full(2, 0.2), s=np.full(2, -0.1), pi_hat=np.ones_like(xi), k2_hat=np.full(2, 0.6)
+    )
+    new_state, u, _ = afcn_csosmc.step(gains, state, inputs, 0.004)
+    free_state, u_free, _ = afcn_csosmc.step(free, state, inputs, 0.004)
+    assert u[0] == 1e-3 < u_free[0] and u[1] == u_free[1]
+    np.testing.assert_array_equal(new_state.pi_hat[0], state.pi_hat[0])
+    assert new_state.k2_hat[0] == state.k2_hat[0] and new_state.s[0] == state.s[0]
+    s_dot_after = sosmc.sliding_rate(gains.beta, gains.k_p, gains.k_d, gains.k_i, new_state, inputs)
+    assert s_dot_after[0] == pytest.approx(0.0, abs=1e-12)
+    np.testing.assert_array_equal(new_state.pi_hat[1], free_state.pi_hat[1])
+    assert new_state.k2_hat[1] == free_state.k2_hat[1]
 
 
 def test_guards_can_be_switched_off_and_are_validated():
@@ -147,7 +172,7 @@ def runs():
     thesis = replace(afcn_csosmc.Gains.thesis(), pi_max=1e300, k2_max=1e300)
     parent = sosmc.Gains(
         beta=tuned.beta, k_p=tuned.k_p, k_d=tuned.k_d, k_i=tuned.k_i, k1=tuned.k1, k2=tuned.k2_initial,
-        boundary_layer=tuned.boundary_layer,
+        boundary_layer=tuned.boundary_layer, u_max=tuned.u_max,
     )
     afcn = simulate(
         afcn_csosmc,
@@ -198,3 +223,27 @@ def test_tuned_preset_tracks_and_beats_its_parent_under_inertia_error(runs):
     parent_rmse = reference.rmse(t_from=5.0)[2:]
     assert np.all(rmse[2] < 0.75 * parent_rmse[0])  # step with inertia error
     assert np.all(rmse[3] < parent_rmse[1])  # sine with inertia error
+
+
+@pytest.fixture(scope="module")
+def saturated_steps():
+    """The tuned preset on the gimbal rig of fcservice sim (plant, mixer, 20 ms motor lag),
+    25 s: the 1 rad steps on φ, θ, ψ at once, then the 6 rad/s² disturbance and I +30 % at 20 s."""
+    from fcservice.evaluation.metrics import compute_metrics
+    from fcservice.evaluation.sim import simulate as simulate_flight
+    from plant.scenario import load_scenario
+
+    return {
+        name: compute_metrics(simulate_flight(load_scenario(name), "afcn_csosmc", "tuned", "torque", duration=25.0))
+        for name in ("iii-step", "iii-square")
+    }
+
+
+@pytest.mark.parametrize("scenario, rmse_bound", [("iii-step", 0.45), ("iii-square", 0.7)])
+def test_tuned_preset_survives_the_saturating_chapter_iii_steps(saturated_steps, scenario, rmse_bound):
+    """Without anti-windup (and with π̂, k̂2 learning while U was clipped) the preset diverged
+    here (iii-step after 3.5 s, rotors saturated 98 % of the time; iii-square at 21.7 s).
+    Measured with it: rotation RMSE RMSE_STEP (iii-step) and RMSE_SQUARE rad (iii-square)."""
+    metrics = saturated_steps[scenario]
+    assert not metrics["diverged"]
+    assert metrics["rmse_rotation"] < rmse_bound

@@ -25,6 +25,7 @@ demo = pytest.importorskip("fcservice.demo", reason="the demo helpers are not bu
 from fcservice.evaluation.metrics import compute_metrics  # noqa: E402
 from fcservice.evaluation.sim import simulate  # noqa: E402
 from fcservice.flightlog import read_flight_log  # noqa: E402
+from plant.link import free_local_port
 
 # iv-eight's first seconds: a 2 m climb and a 0.5 rad yaw step, so both sums are non-zero
 SCENARIO, DURATION, RATE_HZ = "iv-eight", 4.0, 250
@@ -33,7 +34,7 @@ RELATIVE, ABSOLUTE = 0.05, 1e-3
 
 
 async def _mavlink_flight(tmp_path, law: str, output: str):
-    api_port, gcs_port = demo.free_udp_port(), demo.free_udp_port()
+    api_port, gcs_port = free_local_port(), free_local_port()
     with (tmp_path / "plant.log").open("wb") as plant_log:
         plant = subprocess.Popen(demo.plant_command(api_port, gcs_port, SCENARIO, RATE_HZ),
                                  stdout=plant_log, stderr=subprocess.STDOUT)

@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fcservice.demo import free_udp_port, plant_command
+from fcservice.demo import plant_command
+from plant.link import free_local_port
 
 
 @dataclass
@@ -40,7 +41,7 @@ def plant_factory(tmp_path: Path) -> Iterator:
     plants: list[Plant] = []
 
     def start(scenario: str) -> Plant:
-        plant = Plant(free_udp_port(), free_udp_port(), scenario, tmp_path / f"plant{len(plants)}.log")
+        plant = Plant(free_local_port(), free_local_port(), scenario, tmp_path / f"plant{len(plants)}.log")
         plant.start()
         plants.append(plant)
         return plant

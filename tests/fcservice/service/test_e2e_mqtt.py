@@ -7,7 +7,6 @@ import contextlib
 import json
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -18,18 +17,12 @@ import aiomqtt
 import pytest
 
 from fcservice.flightlog import read_flight_log
-from plant.link import read_tlog
+from plant.link import free_local_port, read_tlog
 
 from .conftest import assert_steady_ticks, run_folder_of, run_summary, start_service
 
 pytestmark = pytest.mark.e2e
 MOSQUITTO = "/usr/sbin/mosquitto"
-
-
-def _free_tcp_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def _start_broker(port: int, log: Path) -> subprocess.Popen:
@@ -63,7 +56,7 @@ async def _until(condition, timeout: float) -> None:
 
 
 async def test_telemetry_reaches_a_subscriber_and_survives_the_broker_dying(plant_factory, tmp_path):
-    port = _free_tcp_port()
+    port = free_local_port("tcp")
     broker = _start_broker(port, tmp_path / "broker.log")
     plant = plant_factory("iv-hover")
     out = tmp_path / "runs"
