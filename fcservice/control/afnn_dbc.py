@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fcservice.control.fuzzy import MembershipFunctions, product_basis
-from fcservice.control.laws import gain_array, select_axes
+from fcservice.control.laws import AxisGains, gain_array
 from fcservice.control.rbf import RbfLayer, rbf_basis
 from fcservice.control.subsystems import SubsystemInputs, nominal_model
 from fcservice.control.types import LawDiagnostics, _readable_repr
@@ -41,7 +41,7 @@ __all__ = ["Gains", "State", "AfnnDiagnostics", "initial_state", "step", "basis"
 
 
 @dataclass(frozen=True, eq=False, repr=False)
-class Gains:
+class Gains(AxisGains):
     """Per-subsystem arrays (n,) in AXES order, plus the network.
 
     lambda1, lambda2 (backstepping gains), gamma γ, tau τ, sigma σ (III.29–III.30),
@@ -118,12 +118,6 @@ class Gains:
             nominal_feedforward=1.0,
             pi_max=extra_gain_factor * lambda2 * 2.0 * tau**2,
         )
-
-    def select(self, index: object) -> Gains:
-        """The gains of a subset of AXES (names, slice or positions)."""
-        return select_axes(self, index)
-
-    __repr__ = _readable_repr
 
 
 @dataclass(frozen=True, eq=False, repr=False)

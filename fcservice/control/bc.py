@@ -17,15 +17,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fcservice.control.laws import gain_array, select_axes
+from fcservice.control.laws import AxisGains, gain_array
 from fcservice.control.subsystems import SubsystemInputs
-from fcservice.control.types import LawDiagnostics, _readable_repr
+from fcservice.control.types import LawDiagnostics
 
 __all__ = ["Gains", "State", "initial_state", "step", "errors", "lyapunov"]
 
 
 @dataclass(frozen=True, eq=False, repr=False)
-class Gains:
+class Gains(AxisGains):
     """C (first step) and Č (second step) per subsystem, arrays (n,) in AXES order."""
 
     c: np.ndarray
@@ -52,12 +52,6 @@ class Gains:
         satisfies |λ|·dt < 0.06 at 250 Hz, far inside the discrete stability region.
         """
         return cls(c=[1.5, 1.5, 2.0, 10.0, 10.0, 4.0], c_check=[2.0, 2.0, 3.0, 14.0, 14.0, 6.0])
-
-    def select(self, index: object) -> Gains:
-        """The gains of a subset of AXES (names, slice or positions)."""
-        return select_axes(self, index)
-
-    __repr__ = _readable_repr
 
 
 @dataclass(frozen=True, eq=False)

@@ -49,7 +49,7 @@ import numpy as np
 
 from fcservice.control import fractional
 from fcservice.control.bc import errors
-from fcservice.control.laws import GainError, gain_array, select_axes
+from fcservice.control.laws import AxisGains, GainError, gain_array
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import LawDiagnostics, _readable_repr
 
@@ -60,7 +60,7 @@ X_TERMS: tuple[str, ...] = ("regularised", "off")
 
 
 @dataclass(frozen=True, eq=False, repr=False)
-class Gains:
+class Gains(AxisGains):
     """Per-subsystem gains, arrays (n,) in AXES order (scalars broadcast to all six).
 
     c, c_check: backstepping gains C, Č; eta1, eta2: weights η1, η2 of D^q e1, D^−r e1; q, r: the
@@ -122,12 +122,6 @@ class Gains:
             eta1=[0.3, 0.3, 0.3, 1.0, 1.0, 0.3],
             eta2=[0.5, 0.5, 0.5, 2.0, 2.0, 0.5],
         )
-
-    def select(self, index: object) -> Gains:
-        """The gains of a subset of AXES (names, slice or positions)."""
-        return select_axes(self, index)
-
-    __repr__ = _readable_repr
 
 
 @dataclass(frozen=True, eq=False, repr=False)

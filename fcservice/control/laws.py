@@ -15,7 +15,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from fcservice.control.subsystems import AXES, axis_indices
-from fcservice.control.types import LawDiagnostics
+from fcservice.control.types import LawDiagnostics, _readable_repr
 
 #: Law names in ``FC_CTRL`` order: the index is the parameter's value.
 LAWS: tuple[str, ...] = ("pid", "bc", "fobc", "nnbc", "nnfobc", "afnn_dbc", "sosmc", "afcn_csosmc")
@@ -85,6 +85,16 @@ def select_axes(gains: Any, index: Any) -> Any:
         if isinstance(value, np.ndarray) and value.ndim >= 1 and value.shape[-1] == len(AXES):
             changes[f.name] = value[..., idx]
     return replace(gains, **changes)
+
+
+class AxisGains:
+    """Base of every law's frozen ``Gains``: arrays over AXES, cut to a subset with `select`."""
+
+    def select(self, index: object) -> Any:
+        """The gains of a subset of AXES (names, slice or positions)."""
+        return select_axes(self, index)
+
+    __repr__ = _readable_repr
 
 
 def gain_array(name: str, value: Any, *, positive: bool = True, finite: bool = True) -> np.ndarray:

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fcservice.control.laws import gain_array, select_axes
+from fcservice.control.laws import AxisGains, gain_array
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import LawDiagnostics, _readable_repr
 from fcservice.control.vehicle import NominalVehicle
@@ -42,7 +42,7 @@ def px4_rate_scale(vehicle: NominalVehicle) -> np.ndarray:
 
 
 @dataclass(frozen=True, eq=False, repr=False)
-class Gains:
+class Gains(AxisGains):
     """Per-subsystem arrays (n,) in AXES order.
 
     k_outer [1/s] (position / attitude P), inner_limit (max |velocity| [m/s] or |rate| [rad/s]
@@ -135,12 +135,6 @@ class Gains:
             output_limit=output_limit,
             d_cutoff_hz=30.0,
         )
-
-    def select(self, index: object) -> Gains:
-        """The gains of a subset of AXES (names, slice or positions)."""
-        return select_axes(self, index)
-
-    __repr__ = _readable_repr
 
 
 @dataclass(frozen=True, eq=False, repr=False)
