@@ -55,8 +55,8 @@ class Gains:
     delta δ (k̂2 rate), k2_initial (k̂2 at start, ≥ 0), nominal_prior (0..1: how much of the
     nominal F is F̂'s prior), x1_scale, x2_scale (Chebyshev input scaling: x/scale is clipped to
     [−1, 1]), leakage σ_π ≥ 0 (σ-modification of III.61, 0 = off), pi_max, k2_max (guards,
-    None = off), u_max (the anti-windup's command limit, +inf = none). Scalars: chebyshev_order L, membership (the
-    fuzzy sets, the same on x1 and x2).
+    None = off), u_max (the anti-windup's command limit, +inf = none). Scalars:
+    chebyshev_order L, membership (the fuzzy sets, the same on x1 and x2).
     """
 
     beta: np.ndarray
@@ -117,8 +117,8 @@ class Gains:
     @classmethod
     def tuned(cls) -> Gains:
         """Ours, for this plant at 250 Hz: SOSMC's tuned preset plus the adaptation, so that
-        SOSMC tuned is exactly this law with α = δ = 0 (its boundary layer and u_max included). The nominal F is the prior on every
-        axis (the network learns only the residual: inertia and mass errors, disturbances);
+        SOSMC tuned is exactly this law with α = δ = 0 (boundary layer and u_max included). The
+        nominal F is the prior on every axis (the network learns only the residual: inertia and mass errors, disturbances);
         k̂2 starts at SOSMC's k2 and may adapt up to 1.25 k2 (δ = 0.5; more raises the rate
         gain k̂2/φ towards what the motor lag allows). α = 1 on φ, θ, ψ: on the plant
         (iii-sine-dist, torque output) α = 5 and 20 diverge once 3 sin(6t) starts, because the

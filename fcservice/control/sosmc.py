@@ -15,11 +15,12 @@ the thesis): a boundary layer trades exact sliding for less chattering at a fini
 
 Anti-windup (ours; the thesis's plant has no torque limit). ∫e and s are integrators, and
 the rotors saturate: with 1 rad steps on φ, θ, ψ at once (iii-step) the tuned preset without
-it asked up to 5 N on roll and pitch, the rotors were clipped 93 % of the time, s wound up to
-~100 and the run diverged after 3 s (pitch swung through the Euler singularity at π/2).
+it asked up to 19 N on roll and pitch (one axis alone gets 3.1 N at hover thrust), the rotors
+were clipped 93 % of the time, s wound up to ~100 and the run diverged after 3 s (pitch swung through the Euler singularity at π/2).
 Freezing ∫e and s while U is over a limit (conditional integration) was not enough: the ∫e
 that starts the law on the surface (``initial_state``) then survives the saturated transient
-and kicks the loop the other way at the end of the step (iii-step RMSE 1.96 rad over 25 s).
+and kicks the loop the other way at the end of the step (iii-step RMSE 1.96 rad over 25 s,
+φ = 0.5).
 So, where the wanted U exceeds ``u_max``: U is clipped, s is held (k1 s carries the
 compensation of a steady disturbance) and ∫e is reset so that σ = β s, i.e. ṡ = 0 — the
 limit of back-calculation with an immediate tracking time (``limited_advance``). The state
@@ -27,8 +28,15 @@ then holds no more than the clipped command delivers, and the law leaves saturat
 sliding surface, without a reaching phase. The limit is only exact if it is the torque the
 rotors actually give, hence the tuned u_max of ``hover_allocation_limits`` (what one axis gets
 at hover thrust without clipping a rotor) instead of ``NominalVehicle.torque_max``, which the
-rotors cannot give at hover thrust (iii-step RMSE 1.49 rad with it, rotors clipped 67 % of the
-time). u_max = +inf (the thesis preset) is the law without it.
+rotors cannot give at hover thrust (iii-step RMSE 1.49 rad with it at φ = 0.5, rotors clipped
+67 % of the time, errors through ±π). u_max = +inf (the thesis preset) is the law without it.
+
+Known limit: iii-step over its full 60 s still diverges at 29 s (AFCN-CSOSMC at 25 s). At
+φ = θ = 1 rad the laws' model (Euler rates taken as body rates, U applied as body torque) maps
+torque to (φ̈, θ̈, ψ̈) through a matrix that couples the axes by ~56°; with 6 rad/s² on every
+axis and I +30 %, yaw needs 0.101 of its 0.149 N m while roll and pitch share the same rotors,
+the rotors clip below the per-axis limits, and yaw drifts off. Mapping U through the inverse of
+that matrix (in the cascade) is the fix; the laws alone cannot see it.
 
 Discretisation: e, ė and ṡ are evaluated at the sample; ∫e and s advance by forward Euler.
 AFCN-CSOSMC (``afcn_csosmc``) is this law with F replaced by a learned F̂ and an adaptive k2,
@@ -77,6 +85,9 @@ __all__ = [
     "sliding_rate",
     "sliding_control",
     "on_surface",
+    "limited_advance",
+    "hover_allocation_limits",
+    "ROLL_PITCH_SHARE",
 ]
 
 

@@ -409,7 +409,7 @@ def write_results(records: Sequence[dict[str, Any]], out: Path, command: str,
         writer = csv.DictWriter(handle, fieldnames=fields)
         writer.writeheader()
         writer.writerows(rows)
-    document = {
+    document = jsonable({
         "command": command,
         "generated_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "environment": {"python": platform.python_version(), "numpy": np.__version__,
@@ -417,10 +417,9 @@ def write_results(records: Sequence[dict[str, Any]], out: Path, command: str,
         "claims": [{"statement": c.claim.statement, "verdict": c.verdict,
                     "values": None if c.values is None else list(c.values),
                     "source": c.claim.source} for c in claims],
-        "runs": [{**{k: v for k, v in r.items() if k != "metrics"},
-                  "metrics": None if r["metrics"] is None else jsonable(r["metrics"]),
+        "runs": [{**r,
                   "thesis": _thesis(scenarios[r["scenario"]], r["law"])} for r in records],
-    }
+    })
     (out / "results.json").write_text(json.dumps(document, indent=2, allow_nan=False))
     return results_md
 

@@ -167,6 +167,15 @@ def compute_metrics(log: FlightLog) -> dict[str, float]:
     return metrics
 
 
-def jsonable(metrics: dict[str, float]) -> dict[str, float | None]:
-    """The metrics with NaN/Inf as None, for strict JSON (``json.dumps(allow_nan=False)``)."""
-    return {key: (float(v) if math.isfinite(v) else None) for key, v in metrics.items()}
+def jsonable(value: Any) -> Any:
+    """`value` for strict JSON (``json.dumps(allow_nan=False)``): NaN/Inf as None at any depth
+    of dicts, lists and tuples, numpy scalars as Python numbers."""
+    if isinstance(value, dict):
+        return {key: jsonable(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(item) for item in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value

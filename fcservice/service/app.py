@@ -48,6 +48,7 @@ from fcservice.control.laws import LAWS, PRESETS, UnknownLawError, law_id, law_n
 from fcservice.control.types import Command, ControlInputError, VehicleState
 from fcservice.control.vehicle import NominalVehicle
 from fcservice.errors import UserError
+from fcservice.evaluation.metrics import jsonable
 from fcservice.flightlog import encode_meta, encode_tick
 from fcservice.service import phases
 from fcservice.service.loop_timing import LoopTiming, record_tick
@@ -799,22 +800,14 @@ class FlightService:
             "telemetry": self.telemetry.counters() if self.telemetry is not None else None,
             "events": self.events,
         }
-        (self.run_dir / "run.json").write_text(json.dumps(summary, indent=1, default=_jsonable))
+        (self.run_dir / "run.json").write_text(json.dumps(jsonable(summary), indent=1, default=str))
         save_params(self.store, self.run_dir / "params.json")
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    return str(value)
 
 
 def evaluate_run(run_dir: Path, report: bool = True) -> tuple[dict[str, Any], Path | None]:
     """metrics.json (and, when asked, the report with its plots) of a run folder, from its
     tlog (fcservice.evaluation)."""
-    from fcservice.evaluation.metrics import compute_metrics, jsonable
+    from fcservice.evaluation.metrics import compute_metrics
     from fcservice.evaluation.report import RUN_FILE, write_report
     from fcservice.flightlog import read_flight_log
 

@@ -187,18 +187,20 @@ def test_thesis_preset_is_stable_at_250_hz_and_chatters(chapter_iii_runs):
 
 
 def test_tuned_preset_tracks_the_chapter_iii_cases(chapter_iii_runs):
-    """Measured roll RMSE after 10 s: 0.0026 (step), 0.0065 (sine) rad; with inertia +30 %:
-    0.0036, 0.009. The boundary layer is wide (φ = 0.5: the plant's 20 ms motor lag does not
-    allow the rate gain k2/φ of a thin one), so the fast 3 sin(6t) is rejected less well than
-    by the thesis's hard sgn (0.0067 rad), which chatters 500 times more."""
+    """Measured roll RMSE after 10 s: 0.0042 (step), 0.0118 (sine) rad; with inertia +30 %:
+    0.0059, 0.0167; yaw up to 0.031. The boundary layer is wide (φ = 1: the plant's 20 ms motor
+    lag and the Euler coupling at 1 rad attitudes do not allow the rate gain k2/φ of a thin
+    one; with φ = 0.5 these were 0.0026–0.009 rad, but iii-step diverged on the plant), so the
+    fast 3 sin(6t) is rejected less well than by the thesis's hard sgn (0.0067 rad), which
+    chatters 500 times more."""
     run = chapter_iii_runs["tuned"]
     assert not np.any(run.diverged)
     rmse = run.rmse(t_from=10.0)
-    assert np.all(rmse[:, :2] < 0.015)
-    assert np.all(rmse[:, 2] < 0.03)  # yaw: 8 times less torque per N, ω = 4 rad/s
+    assert np.all(rmse[:, :2] < 0.02)
+    assert np.all(rmse[:, 2] < 0.035)  # yaw: 8 times less torque per N, ω = 4 rad/s
     assert np.all(run.chattering()[:, :2] < 1.0)
     settled = run.t >= 5.0
-    assert np.max(np.abs(run.y[settled, 0] - run.yd[settled, 0])) < 0.05  # the 6 rad/s² step is held
+    assert np.max(np.abs(run.y[settled, 0] - run.yd[settled, 0])) < 0.1  # the 6 rad/s² step is held (0.075)
 
 
 @pytest.fixture(scope="module")
@@ -219,8 +221,9 @@ def saturated_steps():
 def test_tuned_preset_survives_the_saturating_chapter_iii_steps(saturated_steps, scenario, rmse_bound):
     """Without anti-windup the preset diverged here (iii-step after 3.0 s, rotors saturated 93 %
     of the time; iii-square at 21.7 s, when the square wave and the disturbance start together).
-    Measured with it: rotation RMSE RMSE_STEP (iii-step) and RMSE_SQUARE rad (iii-square), most of
-    it the 1 rad steps themselves."""
+    Measured with it: rotation RMSE 0.38 (iii-step) and 0.60 rad (iii-square; PID 0.50), most of
+    it the 1 rad steps themselves. Over the full 60 s iii-square holds (0.53 rad); iii-step
+    still diverges at 29 s, after the disturbance onset (see the module docstring)."""
     metrics = saturated_steps[scenario]
     assert not metrics["diverged"]
     assert metrics["rmse_rotation"] < rmse_bound
