@@ -36,7 +36,7 @@ import numpy as np
 from fcservice.control import sosmc
 from fcservice.control.chebyshev import chebyshev_terms
 from fcservice.control.fuzzy import MembershipFunctions, product_basis
-from fcservice.control.laws import GainError, gain_array, select_axes
+from fcservice.control.laws import AxisGains, GainError, gain_array
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import _readable_repr
 
@@ -48,7 +48,7 @@ def _optional_bound(name: str, value: object) -> np.ndarray | None:
 
 
 @dataclass(frozen=True, eq=False, repr=False)
-class Gains:
+class Gains(AxisGains):
     """Per-subsystem arrays (n,) in AXES order, plus the network's shape.
 
     SOSMC's beta, k_p, k_d, k_i, k1, boundary_layer (see ``sosmc.Gains``); alpha α (π̂ rate),
@@ -157,12 +157,6 @@ class Gains:
     def regressor_size(self) -> int:
         """Length of ξ: 25 fuzzy rules (for 5 sets) + 2 (L + 1) Chebyshev terms."""
         return self.membership.size**2 + 2 * (self.chebyshev_order + 1)
-
-    def select(self, index: object) -> Gains:
-        """The gains of a subset of AXES (names, slice or positions)."""
-        return select_axes(self, index)
-
-    __repr__ = _readable_repr
 
 
 @dataclass(frozen=True, eq=False, repr=False)

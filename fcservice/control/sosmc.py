@@ -49,7 +49,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fcservice.control.laws import gain_array, select_axes
+from fcservice.control.laws import AxisGains, gain_array
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import LawDiagnostics, _readable_repr
 from fcservice.control.vehicle import NominalVehicle
@@ -92,7 +92,7 @@ __all__ = [
 
 
 @dataclass(frozen=True, eq=False, repr=False)
-class Gains:
+class Gains(AxisGains):
     """Per-subsystem gains, arrays (n,) in AXES order.
 
     beta β [1/s] (slope of σ = ṡ + β s), k_p, k_d, k_i (the PID surface), k1 (restoring gain on s),
@@ -171,12 +171,6 @@ class Gains:
             boundary_layer=[1.2, 1.2, 2.4, 1.0, 1.0, 1.0],
             u_max=hover_allocation_limits(NominalVehicle()),
         )
-
-    def select(self, index: object) -> Gains:
-        """The gains of a subset of AXES (names, slice or positions)."""
-        return select_axes(self, index)
-
-    __repr__ = _readable_repr
 
 
 @dataclass(frozen=True, eq=False, repr=False)

@@ -73,7 +73,8 @@ def test_hover_allocation_limits_are_what_one_axis_gets_without_clipping_a_rotor
                                                omega_min=vehicle.rotor_speed_min)
     assert not np.any(saturated)
     assert np.min(speeds[2]) == pytest.approx(vehicle.rotor_speed_min, rel=1e-6)  # yaw uses the whole margin
-    _, saturated = forces_to_rotor_speeds(u4 * [1.0, 4.1, 4.1, 1.01], VehicleParams(), omega_min=vehicle.rotor_speed_min)
+    beyond = u4 * [1.0, 4.1, 4.1, 1.01]  # roll, pitch past the whole margin, yaw just past it
+    _, saturated = forces_to_rotor_speeds(beyond, VehicleParams(), omega_min=vehicle.rotor_speed_min)
     assert np.all(saturated)
 
 
