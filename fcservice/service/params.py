@@ -86,6 +86,7 @@ class Parameter:
     law: str | None = None  # the law whose gain this is
     field: str | None = None  # the Gains field
     axes: tuple[int, ...] = ()  # AXES indices the value applies to (empty: a scalar field)
+    bound: bool = False  # a limit the law may go without: 0 stands for "none" (an infinite gain)
 
     def __post_init__(self) -> None:
         if len(self.name) > MAX_NAME_LENGTH or self.name != self.name.upper():
@@ -208,6 +209,19 @@ def _group_value(value: np.ndarray, axes: tuple[int, ...]) -> float:
     return float(value[axes[0]]) if axes else float(value)
 
 
+# A parameter is a finite number, but a law's bound may be switched off (an infinite gain):
+# such a bound is exposed with 0 meaning "none", a limit of 0 being no use to any law.
+_NO_BOUND_SPAN = 1e6
+
+
+def _to_param(param: Parameter, gain: float) -> float:
+    return 0.0 if param.bound and math.isinf(gain) else gain
+
+
+def _from_param(param: Parameter, value: float) -> float:
+    return math.inf if param.bound and value == 0.0 else value
+
+
 def gain_parameters(law: str, gains_cls: type) -> tuple[Parameter, ...]:
     """One parameter per tunable field of ``gains_cls`` and subsystem group (default: tuned)."""
     tuned = gains_cls.tuned()
@@ -216,20 +230,22 @@ def gain_parameters(law: str, gains_cls: type) -> tuple[Parameter, ...]:
     for path, value in _gain_leaves(tuned):
         groups = GAIN_GROUPS.items() if value.ndim == 1 else [("", ())]
         thesis_value = _gain_value(_leaf(thesis, path))
+        values = [value] if thesis_value is None else [value, thesis_value]
+        bound = any(np.any(np.isinf(v)) for v in values)
         for suffix, axes in groups:
             # the same field code for every group: room for the longest suffix ("_ATT")
             room = MAX_NAME_LENGTH - len(GAIN_PREFIX[law]) - 1 - (4 if suffix else 0)
             name = "_".join(part for part in (GAIN_PREFIX[law], _field_code(path, room), suffix) if part)
+            finite = [g for g in (_group_value(v, axes) for v in values) if math.isfinite(g)]
+            ranges = [_gain_range(g) for g in finite] or [(0.0, _NO_BOUND_SPAN)]
+            lo, hi = min(r[0] for r in ranges), max(r[1] for r in ranges)
             default = _group_value(value, axes)
-            lo, hi = _gain_range(default)
-            if thesis_value is not None:
-                t_lo, t_hi = _gain_range(_group_value(thesis_value, axes))
-                lo, hi = min(lo, t_lo), max(hi, t_hi)
             group_text = {"XY": "x, y", "Z": "z", "ATT": "roll, pitch", "YAW": "yaw"}.get(suffix, "all")
             result.append(Parameter(
-                name, "REAL32", default, lo, hi, "",
-                f"{law.upper()} gain {'.'.join(path)} ({group_text} subsystems)",
-                law=law, field=".".join(path), axes=axes,
+                name, "REAL32", 0.0 if math.isinf(default) else default, lo, hi, "",
+                f"{law.upper()} gain {'.'.join(path)} ({group_text} subsystems)"
+                + (" (0: no bound)" if bound else ""),
+                law=law, field=".".join(path), axes=axes, bound=bound,
             ))
     return tuple(result)
 
@@ -312,14 +328,15 @@ class ParamStore:
         for p in PARAMETERS:
             if p.law != law or p.field is None:
                 continue
+            value = _from_param(p, float(self.values[p.name]))
             if not p.axes:
-                updates[p.field] = float(self.values[p.name])
+                updates[p.field] = value
                 continue
             array = updates.get(p.field)
             if array is None:
                 array = np.array(_leaf(base, tuple(p.field.split("."))), dtype=float)
                 updates[p.field] = array
-            array[list(p.axes)] = self.values[p.name]
+            array[list(p.axes)] = value
         gains = base
         for field_path, value in updates.items():
             gains = _replace_leaf(gains, tuple(field_path.split(".")), value)
@@ -335,7 +352,8 @@ def preset_gain_values(preset: str) -> dict[str, float]:
             if p.law == law and p.field is not None:
                 value = _gain_value(_leaf(gains, tuple(p.field.split("."))))
                 if value is not None:  # a field the preset does not set numerically keeps its value
-                    values[p.name] = min(max(_group_value(value, p.axes), p.min), p.max)
+                    gain = _to_param(p, _group_value(value, p.axes))
+                    values[p.name] = min(max(gain, p.min), p.max)
     return values
 
 

@@ -72,3 +72,22 @@ def test_save_then_load_round_trips_and_bad_files_are_user_errors(tmp_path):
     with pytest.raises(ParamFileError, match="cannot read"):
         load_params(path)
     assert load_params(tmp_path / "absent.json") == ParamStore.defaults()
+
+
+def test_a_bound_switched_off_is_exposed_as_zero_and_comes_back_infinite(tmp_path):
+    import math
+
+    from fcservice.control import afcn_csosmc
+    from fcservice.service.params import BY_NAME, PARAMETERS, ParamStore, load_params, save_params
+
+    # every value a ground station sees is a finite number
+    assert all(math.isfinite(v) for p in PARAMETERS for v in (p.default, p.min, p.max))
+    limit = BY_NAME["CSMC_U_MAX_XY"]  # tuned AFCN-CSOSMC leaves x, y unbounded
+    assert limit.bound and limit.default == 0.0 and "0: no bound" in limit.description
+    store = ParamStore.defaults()
+    tuned = afcn_csosmc.Gains.tuned()
+    gains = store.gains("afcn_csosmc", tuned)
+    assert math.isinf(gains.u_max[0]) and gains.u_max[3] == tuned.u_max[3]
+    save_params(store.with_value("CSMC_U_MAX_XY", 2.5), tmp_path / "p.json")
+    loaded = load_params(tmp_path / "p.json")
+    assert loaded.gains("afcn_csosmc", tuned).u_max[0] == 2.5
