@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -42,6 +43,27 @@ def _save(fig: plt.Figure, path: Path) -> Path:
     return path
 
 
+def _axis_panels(axes_idx: list[int]) -> tuple[plt.Figure, np.ndarray, list[tuple[Any, int]]]:
+    """A figure with one panel per axis (two columns beyond three) and the (panel, axis) pairs."""
+    rows, cols = _grid(len(axes_idx))
+    fig, panels = plt.subplots(rows, cols, figsize=(5.0 * cols, 2.0 * rows + 0.6), sharex=True,
+                               squeeze=False)
+    return fig, panels, list(zip(panels.T.flat if cols == 2 else panels.flat, axes_idx))
+
+
+def _finish_axis_panels(fig: plt.Figure, panels: np.ndarray, used: int, legend: bool,
+                        title: str, path: Path) -> Path:
+    for panel in panels.flat[used:]:
+        panel.set_visible(False)
+    for panel in panels[-1]:
+        panel.set_xlabel("t [s]")
+    if legend:
+        panels.flat[0].legend(fontsize=7, loc="best")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return _save(fig, path)
+
+
 def plot_responses(logs: Mapping[str, FlightLog], path: Path, title: str = "") -> Path:
     """Reference (dashed black) against each run, one panel per tracked axis (Figs. III.1, IV.4).
 
@@ -50,46 +72,27 @@ def plot_responses(logs: Mapping[str, FlightLog], path: Path, title: str = "") -
     """
     first = next(iter(logs.values()))
     axes_idx = tracked_axes(first)
-    rows, cols = _grid(len(axes_idx))
-    fig, panels = plt.subplots(rows, cols, figsize=(5.0 * cols, 2.0 * rows + 0.6), sharex=True,
-                               squeeze=False)
-    for panel, k in zip(panels.T.flat if cols == 2 else panels.flat, axes_idx):
+    fig, panels, pairs = _axis_panels(axes_idx)
+    for panel, k in pairs:
         for label, log in logs.items():
             panel.plot(log.t, log.y[:, k], lw=1.0, label=label)
         panel.plot(first.t, first.y_ref[:, k], "k--", lw=0.9, label="reference")
         panel.set_ylabel(_LABELS[k])
         panel.grid(alpha=0.3)
-    for panel in panels.flat[len(axes_idx):]:
-        panel.set_visible(False)
-    for panel in panels[-1]:
-        panel.set_xlabel("t [s]")
-    panels.flat[0].legend(fontsize=7, loc="best")
-    if title:
-        fig.suptitle(title, fontsize=10)
-    return _save(fig, path)
+    return _finish_axis_panels(fig, panels, len(axes_idx), True, title, path)
 
 
 def plot_controls(logs: Mapping[str, FlightLog], path: Path, title: str = "") -> Path:
     """The control inputs U_i of each run, one panel per axis that was computed (Figs. III.2, IV.6)."""
     first = next(iter(logs.values()))
     axes_idx = [k for k in range(6) if np.isfinite(first.u[:, k]).any()]
-    rows, cols = _grid(len(axes_idx))
-    fig, panels = plt.subplots(rows, cols, figsize=(5.0 * cols, 2.0 * rows + 0.6), sharex=True,
-                               squeeze=False)
-    for panel, k in zip(panels.T.flat if cols == 2 else panels.flat, axes_idx):
+    fig, panels, pairs = _axis_panels(axes_idx)
+    for panel, k in pairs:
         for label, log in logs.items():
             panel.plot(log.t, log.u[:, k], lw=0.8, label=label)
         panel.set_ylabel(_U_LABELS[k])
         panel.grid(alpha=0.3)
-    for panel in panels.flat[len(axes_idx):]:
-        panel.set_visible(False)
-    for panel in panels[-1]:
-        panel.set_xlabel("t [s]")
-    if len(logs) > 1:
-        panels.flat[0].legend(fontsize=7, loc="best")
-    if title:
-        fig.suptitle(title, fontsize=10)
-    return _save(fig, path)
+    return _finish_axis_panels(fig, panels, len(axes_idx), len(logs) > 1, title, path)
 
 
 def plot_trajectory_3d(logs: Mapping[str, FlightLog], path: Path, title: str = "") -> Path:
