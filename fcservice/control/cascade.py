@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from fcservice.control import command_filter
+from fcservice.control import command_filter, torque as torque_limits
 from fcservice.control.attitude import clip_thrust, virtual_inputs_to_attitude
 from fcservice.control.laws import LAWS, PRESETS, UnknownLawError, law_module, preset_gains
 from fcservice.control.subsystems import ATTITUDE, AXES, POSITION, SubsystemInputs, nominal_model
@@ -96,6 +96,8 @@ class CascadeConfig:
     module: Any = field(init=False, repr=False)
     position_gains: Any = field(init=False, repr=False)
     attitude_gains: Any = field(init=False, repr=False)
+    torque_limit: np.ndarray = field(init=False, repr=False)
+    limits_torque: bool = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         # The law module and the gains of each subsystem group, resolved once, not per step.
@@ -103,6 +105,16 @@ class CascadeConfig:
         selected = (None, None) if self.gains is None else (self.gains.select(POSITION), self.gains.select(ATTITUDE))
         object.__setattr__(self, "position_gains", selected[0])
         object.__setattr__(self, "attitude_gains", selected[1])
+        # A law with a finite command limit on φ, θ, ψ (u_max) means the torque it stands for,
+        # [l U_φ, l U_θ, U_ψ]; the cascade enforces it on the body torque and tells the law's
+        # anti-windup the U that torque delivers (see `_run_law`).
+        u_max = getattr(selected[1], "u_max", None)
+        torque_max = self.vehicle.torque_max
+        limited = u_max is not None and bool(np.any(np.isfinite(u_max)))
+        limit = np.minimum(np.asarray(u_max) * np.array([self.vehicle.arm, self.vehicle.arm, 1.0]), torque_max) \
+            if limited else torque_max
+        object.__setattr__(self, "torque_limit", limit)
+        object.__setattr__(self, "limits_torque", limited)
 
 
 @dataclass(frozen=True, eq=False)
@@ -147,9 +159,17 @@ def initial_cascade_state() -> CascadeState:
     return CascadeState()
 
 
-def switched(config: CascadeConfig, state: CascadeState) -> CascadeState:
+def switched(config: CascadeConfig, state: CascadeState, immediate: bool = False,
+             previous_u: np.ndarray | None = None) -> CascadeState:
     """The state right after a switch away from ``config`` (the law in command until now):
-    the old law moves into a `Transfer`, the new one starts at the next step."""
+    the old law moves into a `Transfer`, the new one starts at the next step.
+
+    ``immediate``: a take-over from a law that is not to be trusted any more — no transfer,
+    the new law starts from ``previous_u`` (six U, AXES order; None: the hover command) and the
+    command filter starts again on the measured attitude."""
+    if immediate:
+        u = None if previous_u is None else np.array(previous_u, dtype=float)
+        return replace(state, position_law=None, attitude_law=None, attitude_filter=None, u=u, transfer=None)
     if state.u is None:
         return replace(state, position_law=None, attitude_law=None, transfer=None)
     old = Transfer(config, state.position_law, state.attitude_law)
@@ -163,6 +183,11 @@ def transfer_weight(elapsed: float, transfer_time: float) -> float:
     return x * x * (3.0 - 2.0 * x)
 
 
+def _batch(vectors: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """`vectors` broadcast to `shape` (itself when it has that shape already: the common case)."""
+    return vectors if vectors.shape == shape else np.broadcast_to(vectors, shape)
+
+
 def _hover_u(vehicle: NominalVehicle, batch_shape: tuple[int, ...]) -> np.ndarray:
     """The command a hovering vehicle had: U_z = m g, everything else 0."""
     u = np.zeros((*batch_shape, len(AXES)))
@@ -171,14 +196,47 @@ def _hover_u(vehicle: NominalVehicle, batch_shape: tuple[int, ...]) -> np.ndarra
 
 
 def _run_law(
-    config: CascadeConfig, law_state: Any, inputs: SubsystemInputs, axes: slice, previous_u: np.ndarray
-) -> tuple[Any, np.ndarray, np.ndarray]:
-    """One law step on a group of subsystems; builds the law state first when there is none."""
+    config: CascadeConfig, law_state: Any, inputs: SubsystemInputs, axes: slice, previous_u: np.ndarray,
+    torque_map: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray]:
+    """One law step on a group of subsystems; builds the law state first when there is none.
+    Returns (law state, U, adaptive norm, where the torque limit bound U).
+
+    With the attitude group's `torque_map` (A, c, thrust) and a law that limits its command, a
+    step whose torque A U + c is not feasible (`_feasible`) is taken again from the same state
+    with bounds on U at the command the feasible torque delivers, so the law's anti-windup holds
+    what the rotors give (the law's step is pure: the second call sees the same state)."""
     gains = config.position_gains if axes == POSITION else config.attitude_gains
     if law_state is None:
         law_state = config.module.initial_state(gains, inputs, previous_u[..., axes])
-    law_state, u, diagnostics = config.module.step(gains, law_state, inputs, config.dt)
-    return law_state, u, np.asarray(diagnostics.adaptive_norm)
+    limited_by_torque = torque_map is not None and config.limits_torque
+    if limited_by_torque:  # the limit is on the torque, not a box in U
+        inputs = replace(inputs, u_lower=np.full(inputs.shape, -np.inf), u_upper=np.full(inputs.shape, np.inf))
+    new_state, u, diagnostics = config.module.step(gains, law_state, inputs, config.dt)
+    bound = np.zeros(u.shape, dtype=bool)
+    if limited_by_torque:
+        a, c, thrust = torque_map
+        torque = np.einsum("...ij,...j->...i", a, u) + c
+        limited = _feasible(config, thrust, torque)
+        if np.any(limited != torque):
+            u_applied = torque_limits.applied_command(a, c, limited)
+            tolerance = 1e-9 * (1.0 + np.abs(u))
+            bound = np.abs(u_applied - u) > tolerance
+            bounded = replace(
+                inputs,
+                u_lower=np.where(bound & (u_applied > u), u_applied, -np.inf),
+                u_upper=np.where(bound & (u_applied < u), u_applied, np.inf),
+            )
+            new_state, u, diagnostics = config.module.step(gains, law_state, bounded, config.dt)
+    return new_state, u, np.asarray(diagnostics.adaptive_norm), bound
+
+
+def _feasible(config: CascadeConfig, thrust: np.ndarray, torque: np.ndarray) -> np.ndarray:
+    """The body torque the cascade commands: for a law with a command limit, what the rotors give
+    within it at this thrust (`torque.feasible_torque`); for the others, ±torque_max."""
+    if config.limits_torque:
+        return torque_limits.feasible_torque(config.vehicle, thrust, torque, config.torque_limit)
+    return np.clip(torque, -config.torque_limit, config.torque_limit)
 
 
 def _run_group(
@@ -189,18 +247,20 @@ def _run_group(
     inputs: SubsystemInputs,
     axes: slice,
     previous_u: np.ndarray,
-) -> tuple[Any, Transfer | None, np.ndarray, np.ndarray, np.ndarray]:
+    torque_map: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> tuple[Any, Transfer | None, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The active law on one group, cross-faded with the old one during a transfer.
 
-    Returns (law state, transfer, U commanded, U of the active law, adaptive norm)."""
+    Returns (law state, transfer, U commanded, U of the active law, adaptive norm, where the
+    active law's U was bound by the torque limit)."""
     name = "position_law" if axes == POSITION else "attitude_law"
-    law_state, u_new, norm = _run_law(config, getattr(state, name), inputs, axes, previous_u)
+    law_state, u_new, norm, bound = _run_law(config, getattr(state, name), inputs, axes, previous_u, torque_map)
     old_state = getattr(transfer, name) if transfer is not None else None
     if old_state is None:
-        return law_state, transfer, u_new, u_new, norm
-    old_state, u_old, _ = _run_law(transfer.config, old_state, inputs, axes, previous_u)
+        return law_state, transfer, u_new, u_new, norm, bound
+    old_state, u_old, _, _ = _run_law(transfer.config, old_state, inputs, axes, previous_u, torque_map)
     transfer = replace(transfer, **{name: old_state})
-    return law_state, transfer, weight * u_new + (1.0 - weight) * u_old, u_new, norm
+    return law_state, transfer, weight * u_new + (1.0 - weight) * u_old, u_new, norm, bound
 
 
 def cascade_step(
@@ -219,20 +279,19 @@ def cascade_step(
     if state.t is not None and t < state.t:
         raise ControlInputError(f"time went backwards: {t} after {state.t}")
     vehicle = config.vehicle
+    vectors = (*batch_shape, 3)
     euler = quat_to_euler(vehicle_state.quaternion)
-    euler_rates = body_rates_to_euler_rates(euler, vehicle_state.body_rates)
-    position = np.broadcast_to(vehicle_state.position, (*batch_shape, 3))
-    velocity = np.broadcast_to(vehicle_state.velocity, (*batch_shape, 3))
-    euler = np.broadcast_to(euler, (*batch_shape, 3))
-    euler_rates = np.broadcast_to(euler_rates, (*batch_shape, 3))
+    euler_rates = _batch(body_rates_to_euler_rates(euler, vehicle_state.body_rates), vectors)
+    euler = _batch(euler, vectors)
+    position, velocity = _batch(vehicle_state.position, vectors), _batch(vehicle_state.velocity, vectors)
     x1 = np.concatenate((position, euler), axis=-1)
     x2 = np.concatenate((velocity, euler_rates), axis=-1)
     f_nominal, g_nominal = nominal_model(vehicle, x1, x2)
     cos_tilt = np.maximum(g_nominal[..., 2] * vehicle.mass, config.tilt_compensation_floor)
     g_nominal[..., 2] = cos_tilt / vehicle.mass
 
-    previous_u = state.u if state.u is not None else _hover_u(vehicle, batch_shape)
     u_cmd = _hover_u(vehicle, batch_shape)
+    previous_u = state.u if state.u is not None else u_cmd.copy()
     u_active = u_cmd.copy()
     adaptive_norm = np.zeros((*batch_shape, len(AXES)))
     transfer = state.transfer
@@ -241,30 +300,33 @@ def cascade_step(
     weight = 1.0 if transfer is None else transfer_weight(t - transfer.t_start, config.transfer_time)
     position_law, attitude_law, filter_state = state.position_law, state.attitude_law, state.attitude_filter
 
+    # the attitude references (φ_d, θ_d, ψ_d), their rates and accelerations: (..., 3, 3)
+    attitude_refs = np.zeros((*batch_shape, 3, 3))
     if reference.is_attitude_only:
-        yd = np.broadcast_to(reference.attitude, (*batch_shape, 3)).copy()
-        yd_dot = np.broadcast_to(reference.attitude_rate, (*batch_shape, 3)).copy()
-        yd_ddot = np.broadcast_to(reference.attitude_acceleration, (*batch_shape, 3)).copy()
+        attitude_refs[..., 0, :] = reference.attitude
+        attitude_refs[..., 1, :] = reference.attitude_rate
+        attitude_refs[..., 2, :] = reference.attitude_acceleration
         tilt_clipped = np.zeros(batch_shape, dtype=bool)
         output = "torque"
     else:
         inputs = SubsystemInputs(
             x1=position,
             x2=velocity,
-            yd=np.broadcast_to(reference.position, (*batch_shape, 3)),
-            yd_dot=np.broadcast_to(reference.velocity, (*batch_shape, 3)),
-            yd_ddot=np.broadcast_to(reference.acceleration, (*batch_shape, 3)),
+            yd=_batch(reference.position, vectors),
+            yd_dot=_batch(reference.velocity, vectors),
+            yd_ddot=_batch(reference.acceleration, vectors),
             f_nominal=f_nominal[..., POSITION],
             g_nominal=g_nominal[..., POSITION],
         )
-        position_law, transfer, u_cmd[..., POSITION], u_active[..., POSITION], adaptive_norm[..., POSITION] = (
-            _run_group(config, state, transfer, weight, inputs, POSITION, previous_u)
+        position_law, transfer, u_cmd[..., POSITION], u_active[..., POSITION], adaptive_norm[..., POSITION], _ = (
+            _run_group(config, state, transfer, weight, inputs, POSITION, previous_u, None)
         )
-        zeros = np.zeros(batch_shape)
-        yd = np.stack((euler[..., 0], euler[..., 1], np.broadcast_to(reference.yaw, batch_shape)), axis=-1)
-        yd_dot = np.stack((zeros, zeros, np.broadcast_to(reference.yaw_rate, batch_shape)), axis=-1)
-        yd_ddot = np.stack((zeros, zeros, np.broadcast_to(reference.yaw_acceleration, batch_shape)), axis=-1)
+        attitude_refs[..., 0, :2] = euler[..., :2]
+        attitude_refs[..., 0, 2] = reference.yaw
+        attitude_refs[..., 1, 2] = reference.yaw_rate
+        attitude_refs[..., 2, 2] = reference.yaw_acceleration
         output = config.output
+    yd, yd_dot, yd_ddot = attitude_refs[..., 0, :], attitude_refs[..., 1, :], attitude_refs[..., 2, :]
 
     thrust, thrust_clipped = clip_thrust(u_cmd[..., 2], vehicle)
     if not reference.is_attitude_only:
@@ -290,12 +352,15 @@ def cascade_step(
             x1=euler, x2=euler_rates, yd=yd, yd_dot=yd_dot, yd_ddot=yd_ddot,
             f_nominal=f_nominal[..., ATTITUDE], g_nominal=g_nominal[..., ATTITUDE],
         )
-        attitude_law, transfer, u_cmd[..., ATTITUDE], u_active[..., ATTITUDE], adaptive_norm[..., ATTITUDE] = (
-            _run_group(config, state, transfer, weight, inputs, ATTITUDE, previous_u)
+        a, c = torque_limits.torque_map(vehicle.inertia, euler, euler_rates,
+                                        f_nominal[..., ATTITUDE], g_nominal[..., ATTITUDE])
+        attitude_law, transfer, u_cmd[..., ATTITUDE], u_active[..., ATTITUDE], adaptive_norm[..., ATTITUDE], bound = (
+            _run_group(config, state, transfer, weight, inputs, ATTITUDE, previous_u, (a, c, thrust))
         )
-        torque_wanted = u_cmd[..., ATTITUDE] * np.array([vehicle.arm, vehicle.arm, 1.0])
-        torque = np.clip(torque_wanted, -vehicle.torque_max, vehicle.torque_max)
-        torque_clipped = torque != torque_wanted
+        torque_wanted = np.einsum("...ij,...j->...i", a, u_cmd[..., ATTITUDE]) + c
+        torque = _feasible(config, thrust, torque_wanted)
+        # the law's second step lands on the limit up to rounding: that is its bound, not a new clip
+        torque_clipped = bound | (np.abs(torque - torque_wanted) > 1e-9 * config.torque_limit)
     else:
         attitude_reference[..., 2] = wrap_angle(attitude_reference[..., 2])
         attitude = euler_to_quat(attitude_reference)
@@ -444,15 +509,24 @@ class FlightController:
         self._state, command = cascade_step(self._config, self._state, float(t), state, reference)
         return command
 
-    def switch(self, law: str, preset: str | None = None, gains: Any = None) -> None:
+    def switch(self, law: str, preset: str | None = None, gains: Any = None, immediate: bool = False,
+               previous_u: Any = None) -> None:
         """Change law in flight, bumplessly: at the next `update` the new law starts from the
         current signals and the previous command, and the command cross-fades to it from the
         old law (which keeps running) over ``transfer_time``. ``preset`` defaults to the
         current one; ``gains`` overrides it. A switch during a fade starts a new fade from the
-        law then in command (the older one is dropped)."""
+        law then in command (the older one is dropped).
+
+        ``immediate=True`` is the take-over from a diverging law: the old law stops at once (no
+        fade) and the new one starts from ``previous_u`` — the last command known to be good,
+        six U in AXES order; None: the hover command (see `switched`)."""
+        if previous_u is not None:
+            previous_u = np.asarray(previous_u, dtype=float)
+            if previous_u.shape[-1:] != (len(AXES),) or not np.all(np.isfinite(previous_u)):
+                raise ControllerConfigError(f"previous_u must be six finite U (AXES order), got {previous_u!r}")
         old = self._config
         self._config = self._configured(law, preset, gains)
-        self._state = switched(old, self._state)
+        self._state = switched(old, self._state, immediate, previous_u)
 
     def reset(self) -> None:
         """Forget everything: the next `update` starts as the first one did."""

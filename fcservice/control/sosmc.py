@@ -31,12 +31,14 @@ at hover thrust without clipping a rotor) instead of ``NominalVehicle.torque_max
 rotors cannot give at hover thrust (iii-step RMSE 1.49 rad with it at φ = 0.5, rotors clipped
 67 % of the time, errors through ±π). u_max = +inf (the thesis preset) is the law without it.
 
-Known limit: iii-step over its full 60 s still diverges at 29 s (AFCN-CSOSMC at 25 s). At
-φ = θ = 1 rad the laws' model (Euler rates taken as body rates, U applied as body torque) maps
-torque to (φ̈, θ̈, ψ̈) through a matrix that couples the axes by ~56°; with 6 rad/s² on every
-axis and I +30 %, yaw needs 0.101 of its 0.149 N m while roll and pitch share the same rotors,
-the rotors clip below the per-axis limits, and yaw drifts off. Mapping U through the inverse of
-that matrix (in the cascade) is the fix; the laws alone cannot see it.
+In the cascade the limit is on the body torque, not a box on U: at φ = θ = 1 rad the laws' U
+(Euler coordinates) maps to torque through a matrix that couples the axes strongly, so the box
+bound the wrong axis there — with 6 rad/s² on every axis and I +30 % yaw was held at its limit
+while it needed less torque than that, and iii-step diverged at 29 s. The cascade
+(``fcservice.control.torque``) maps U to torque exactly, limits the torque to what the rotors
+give at the commanded thrust (roll and pitch within ``u_max``·[l, l], yaw within u_max and the
+margin left), and passes the U that torque delivers back as the inputs' ``u_lower``/``u_upper``,
+which ``limited_advance`` then clips to; iii-step now holds over 60 s (rotation RMSE 0.23 rad).
 
 Discretisation: e, ė and ṡ are evaluated at the sample; ∫e and s advance by forward Euler.
 AFCN-CSOSMC (``afcn_csosmc``) is this law with F replaced by a learned F̂ and an adaptive k2,
@@ -269,7 +271,8 @@ def limited_advance(
     inputs: SubsystemInputs,
     dt: float,
 ) -> tuple[State, np.ndarray, np.ndarray]:
-    """The command clipped to ±u_max, and the surface states advanced with anti-windup.
+    """The command clipped to ±u_max (or to the inputs' u_lower, u_upper where the caller gives
+    them), and the surface states advanced with anti-windup.
 
     Where U is within its limit, ∫e and s advance by forward Euler. Where it is clipped, s is
     held (k1 s is the law's memory of a steady disturbance) and ∫e is recomputed so that
@@ -278,7 +281,10 @@ def limited_advance(
     sample continues on the surface instead of discharging a wound-up ∫e or s.
     Returns (new state, U, clipped).
     """
-    u = np.clip(u_wanted, -u_max, u_max)
+    if inputs.u_lower is None:
+        u = np.clip(u_wanted, -u_max, u_max)
+    else:
+        u = np.clip(u_wanted, inputs.u_lower, inputs.u_upper)
     clipped = u != u_wanted
     anchored = (beta * state.s - k_d * inputs.e1_dot - k_p * inputs.e1) / k_i
     new_state = State(

@@ -93,13 +93,13 @@ def nominal_model(
     roll, pitch = x1[..., 3], x1[..., 4]
     roll_rate, pitch_rate, yaw_rate = x2[..., 3], x2[..., 4], x2[..., 5]
 
-    f = np.zeros_like(x1)
+    f = np.zeros(x1.shape)
     f[..., 2] = -vehicle.gravity
     f[..., 3] = (iy - iz) / ix * pitch_rate * yaw_rate - jr * omega_r / ix * pitch_rate
     f[..., 4] = (iz - ix) / iy * roll_rate * yaw_rate + jr * omega_r / iy * roll_rate
     f[..., 5] = (ix - iy) / iz * roll_rate * pitch_rate
 
-    g = np.empty_like(x1)
+    g = np.empty(x1.shape)
     g[..., 0] = 1.0 / vehicle.mass
     g[..., 1] = 1.0 / vehicle.mass
     g[..., 2] = np.cos(roll) * np.cos(pitch) / vehicle.mass
@@ -116,6 +116,10 @@ class SubsystemInputs:
     x1, x2: measured output and its rate; yd, yd_dot, yd_ddot: the reference and its
     derivatives (analytic, or from the command filter for roll and pitch); f_nominal,
     g_nominal: the nominal model (`nominal_model`), which the model-free laws may ignore.
+    u_lower, u_upper: bounds on U this step, set by the caller when the command limit is not a
+    fixed box in U (the cascade's torque limits seen through `torque.torque_map`); a law with a
+    command limit then clips to them instead of its own ±u_max and holds its integrators there.
+    None: no such bounds.
     """
 
     x1: np.ndarray
@@ -125,10 +129,14 @@ class SubsystemInputs:
     yd_ddot: np.ndarray
     f_nominal: np.ndarray
     g_nominal: np.ndarray
+    u_lower: np.ndarray | None = None
+    u_upper: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        if (self.u_lower is None) != (self.u_upper is None):
+            raise SubsystemShapeError("SubsystemInputs needs both u_lower and u_upper, or neither")
         shapes = {}
-        for name in _INPUT_FIELDS:
+        for name in _INPUT_FIELDS if self.u_lower is None else _INPUT_FIELDS + _BOUND_FIELDS:
             value = np.asarray(getattr(self, name), dtype=float)
             object.__setattr__(self, name, value)
             shapes[name] = value.shape
@@ -157,8 +165,10 @@ class SubsystemInputs:
         """The inputs of a subset of the subsystems: axis names (six-subsystem inputs only),
         a slice such as `ATTITUDE`, or positions on the last axis."""
         idx = axis_indices(index, self.shape[-1])
-        return SubsystemInputs(**{name: getattr(self, name)[..., idx] for name in _INPUT_FIELDS})
+        names = _INPUT_FIELDS if self.u_lower is None else _INPUT_FIELDS + _BOUND_FIELDS
+        return SubsystemInputs(**{name: getattr(self, name)[..., idx] for name in names})
 
 
+_BOUND_FIELDS = ("u_lower", "u_upper")
 # built every control step per law group: dataclasses.fields() is not free
-_INPUT_FIELDS = tuple(f.name for f in fields(SubsystemInputs))
+_INPUT_FIELDS = tuple(f.name for f in fields(SubsystemInputs) if f.name not in _BOUND_FIELDS)

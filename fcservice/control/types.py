@@ -10,7 +10,7 @@ is evaluated at once. Inputs are validated once, here, at the entry point; the l
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -53,7 +53,7 @@ def _format(value: object) -> str:
 
 
 def _readable_repr(obj: object) -> str:
-    parts = ", ".join(f"{f.name}={_format(getattr(obj, f.name))}" for f in fields(obj))
+    parts = ", ".join(f"{f.name}={_format(getattr(obj, f.name))}" for f in fields(obj) if f.init)
     return f"{type(obj).__name__}({parts})"
 
 
@@ -76,6 +76,8 @@ class VehicleState:
     velocity: FloatArray
     quaternion: FloatArray
     body_rates: FloatArray
+    #: The leading batch axes shared by all fields (``()`` for a single vehicle).
+    batch_shape: tuple[int, ...] = field(init=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "position", _as_vectors("position", self.position, 3))
@@ -88,18 +90,10 @@ class VehicleState:
                 f"quaternion must be a unit quaternion (w, x, y, z), got norm {np.squeeze(norm)}"
             )
         object.__setattr__(self, "quaternion", quaternion / norm)
-        _batch_shape(
+        object.__setattr__(self, "batch_shape", _batch_shape(
             "VehicleState",
             [a.shape[:-1] for a in (self.position, self.velocity, self.quaternion, self.body_rates)],
-        )
-
-    @property
-    def batch_shape(self) -> tuple[int, ...]:
-        """The leading batch axes shared by all fields (``()`` for a single vehicle)."""
-        return _batch_shape(
-            "VehicleState",
-            [a.shape[:-1] for a in (self.position, self.velocity, self.quaternion, self.body_rates)],
-        )
+        ))
 
     __repr__ = _readable_repr
 
@@ -125,6 +119,8 @@ class Reference:
     attitude: FloatArray | None = None
     attitude_rate: FloatArray | None = None
     attitude_acceleration: FloatArray | None = None
+    #: The leading batch axes shared by all fields (``()`` for a single vehicle).
+    batch_shape: tuple[int, ...] = field(init=False, compare=False)
 
     def __post_init__(self) -> None:
         if (self.position is None) == (self.attitude is None):
@@ -151,22 +147,17 @@ class Reference:
                 value = getattr(self, name)
                 array = np.zeros(3) if value is None else _as_vectors(name, value, 3)
                 object.__setattr__(self, name, array)
-        self.batch_shape  # noqa: B018 - validates that the batch axes agree
-
-    @property
-    def is_attitude_only(self) -> bool:
-        """True for a test-rig reference (attitude given, no position)."""
-        return self.attitude is not None
-
-    @property
-    def batch_shape(self) -> tuple[int, ...]:
-        """The leading batch axes shared by all fields (``()`` for a single vehicle)."""
         if self.is_attitude_only:
             shapes = [a.shape[:-1] for a in (self.attitude, self.attitude_rate, self.attitude_acceleration)]
         else:
             shapes = [a.shape[:-1] for a in (self.position, self.velocity, self.acceleration)]
             shapes += [np.shape(getattr(self, n)) for n in ("yaw", "yaw_rate", "yaw_acceleration")]
-        return _batch_shape("Reference", shapes)
+        object.__setattr__(self, "batch_shape", _batch_shape("Reference", shapes))
+
+    @property
+    def is_attitude_only(self) -> bool:
+        """True for a test-rig reference (attitude given, no position)."""
+        return self.attitude is not None
 
     __repr__ = _readable_repr
 
@@ -197,8 +188,8 @@ class Diagnostics:
 class Command:
     """The controller's output for one step.
 
-    thrust: U_z [N] along +z body. torque: body torques [l·U_φ, l·U_θ, U_ψ] [N m] (torque output,
-    else None). attitude: the attitude target quaternion (w, x, y, z) body→world and body_rates
+    thrust: U_z [N] along +z body. torque: body torques [N m] (torque output, else None; near
+    level flight ≈ [l·U_φ, l·U_θ, U_ψ], in general `fcservice.control.torque.torque_map`). attitude: the attitude target quaternion (w, x, y, z) body→world and body_rates
     its feed-forward [rad/s] (attitude output, else None). u: all six U_i in AXES order (forces [N]
     for x, y, z, φ, θ; torque [N m] for ψ; zero where a subsystem did not run).
     attitude_reference: (φ_d, θ_d, ψ_d) [rad] after II.29 and the command filter.

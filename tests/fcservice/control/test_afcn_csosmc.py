@@ -240,22 +240,14 @@ def saturated_steps():
     }
 
 
-KNOWN_BROKEN = pytest.mark.xfail(
-    strict=True,
-    reason="iii-step: the 1 rad steps now settle (no divergence before 20 s), but after the 6 rad/s² "
-    "onset at (1, 1, 1) rad yaw slowly loses its attitude and the run diverges at 24.9 s: the "
-    "laws' Euler-rate model (U applied as body torque) couples roll, pitch and yaw by ~56° there, "
-    "and yaw sits at its limit; see the report",
-)
-
-
-@pytest.mark.parametrize(
-    "scenario, rmse_bound", [pytest.param("iii-step", 0.45, marks=KNOWN_BROKEN), ("iii-square", 0.7)]
-)
+@pytest.mark.parametrize("scenario, rmse_bound", [("iii-step", 0.45), ("iii-square", 0.7)])
 def test_tuned_preset_survives_the_saturating_chapter_iii_steps(saturated_steps, scenario, rmse_bound):
     """Without anti-windup (and with π̂, k̂2 learning while U was clipped) the preset diverged
-    here (iii-step after 3.5 s, rotors saturated 98 % of the time; iii-square at 21.7 s).
-    With it iii-square holds over all 60 s (rotation RMSE 0.53 rad; PID 0.50 over 25 s)."""
+    here (iii-step after 3.5 s, rotors saturated 98 % of the time; iii-square at 21.7 s); with
+    it but the limit taken as a box on U, iii-step diverged at 24.9 s, after the disturbance
+    onset at (1, 1, 1) rad. With the limit on the body torque (the cascade's `torque` map),
+    measured: rotation RMSE 0.29 (iii-step) and 0.54 rad (iii-square) over these 25 s; 0.20 and
+    0.54 rad over the full 60 s."""
     metrics = saturated_steps[scenario]
     assert not metrics["diverged"]
     assert metrics["rmse_rotation"] < rmse_bound

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fcservice.control import bc
+from fcservice.control import bc, sosmc
 from fcservice.control.cascade import FlightController
 from fcservice.control.laws import LAWS, UnknownLawError
 from fcservice.control.subsystems import SubsystemInputs
@@ -96,6 +96,29 @@ def test_large_errors_clip_thrust_and_tilt_and_say_so():
         cmd = fc.update(k / 250, hovering(), Reference(position=(50.0, 0.0, 2.0)))
     assert np.all(np.abs(cmd.torque) <= VEHICLE.torque_max + 1e-12)
     assert np.all(np.abs(cmd.attitude_reference[:2]) <= VEHICLE.tilt_max + 1e-9)
+
+
+def test_a_limited_law_commands_only_torques_the_rotors_give_and_says_so():
+    """SOSMC's u_max is a body-torque limit: tilted 1 rad in roll and pitch with a large attitude
+    error the law wants more than the rotors give; the cascade limits the body torque (roll and
+    pitch to their box, yaw to what the rotors have left), so the plant's own mixer clips no
+    rotor, and the law's U is bound where it applies (Euler coordinates: U_ψ is not τ_z)."""
+    from plant.mixer import forces_to_rotor_speeds
+    from plant.params import VehicleParams
+
+    fc = FlightController(law="sosmc", output="torque")
+    tilted = hovering(euler=(1.0, 1.0, -1.0))
+    for k in range(25):
+        cmd = fc.update(k / 250, tilted, Reference(attitude=(0.0, 0.0, 1.0)))
+        u4 = np.r_[cmd.thrust, cmd.torque[0] / VEHICLE.arm, cmd.torque[1] / VEHICLE.arm, cmd.torque[2]]
+        _, saturated = forces_to_rotor_speeds(u4, VehicleParams(), omega_min=VEHICLE.rotor_speed_min * (1 - 1e-9))
+        assert not saturated
+    limit = fc.config.torque_limit
+    np.testing.assert_allclose(limit, sosmc.Gains.tuned().u_max[3:] * [VEHICLE.arm, VEHICLE.arm, 1.0])
+    assert np.all(cmd.diagnostics.torque_clipped)
+    assert cmd.torque[0] == pytest.approx(-limit[0])  # roll back towards level, at its box
+    assert 0.0 < cmd.torque[2] < limit[2]  # yaw gets the rotors' remaining margin, less than its box
+    assert abs(cmd.u[5]) > cmd.torque[2]
 
 
 def test_reset_starts_again_as_a_fresh_controller():

@@ -102,7 +102,8 @@ def test_the_batch_axis_runs_independent_vehicles(law):
     for _ in range(3):
         batch_state, u_batch, _ = module.step(gains, batch_state, inputs, DT)
     for i in range(2):
-        single = SubsystemInputs(**{f.name: getattr(inputs, f.name)[i] for f in dataclasses.fields(inputs)})
+        single = SubsystemInputs(**{f.name: getattr(inputs, f.name)[i] for f in dataclasses.fields(inputs)
+                                    if getattr(inputs, f.name) is not None})
         state = module.initial_state(gains, single, hover_u(()))
         for _ in range(3):
             state, u, _ = module.step(gains, state, single, DT)

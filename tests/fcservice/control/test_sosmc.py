@@ -1,5 +1,7 @@
 """SOSMC (III.44–III.53 with the +k1 s of controllers.md)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -54,6 +56,23 @@ def test_clipped_command_holds_s_and_puts_the_state_back_on_the_surface():
     s_dot_after = sosmc.sliding_rate(gains.beta, gains.k_p, gains.k_d, gains.k_i, new_state, inputs)
     np.testing.assert_allclose(s_dot_after[:2], 0.0, atol=1e-12)
     assert new_state.integral_e[2] == free_state.integral_e[2] and new_state.s[2] == free_state.s[2]
+
+
+def test_bounds_from_the_caller_replace_the_box_of_u_max():
+    """The cascade's torque limit arrives as bounds on U (asymmetric, per axis): the law clips to
+    them, not to ±u_max, and holds its integrators where they bind."""
+    gains = _gains(u_max=[np.inf, 0.1, 0.1, 0.05, 0.05, np.inf]).select([1, 3, 5])
+    state = sosmc.State(integral_e=np.array([0.2, 0.2, 0.2]), s=np.array([-0.1, -0.1, -0.1]))
+    inputs = SubsystemInputs(
+        x1=[0.3] * 3, x2=[-0.5] * 3, yd=[1.0] * 3, yd_dot=[0.25] * 3, yd_ddot=[-0.4] * 3,
+        f_nominal=[1.2] * 3, g_nominal=[30.0] * 3,
+    )
+    bounded = dataclasses.replace(inputs, u_lower=[-np.inf] * 3, u_upper=[np.inf, 0.15, np.inf])
+    _, u_free, _ = sosmc.step(_gains().select([1, 3, 5]), state, inputs, 0.004)
+    new_state, u, _ = sosmc.step(gains, state, bounded, 0.004)
+    assert u_free[0] > 0.1 and u_free[1] > 0.15
+    np.testing.assert_allclose(u, [u_free[0], 0.15, u_free[2]], rtol=1e-12)  # ±u_max not applied
+    assert new_state.s[1] == state.s[1] and new_state.s[0] != state.s[0]
 
 
 def test_hover_allocation_limits_are_what_one_axis_gets_without_clipping_a_rotor():
@@ -222,9 +241,9 @@ def saturated_steps():
 def test_tuned_preset_survives_the_saturating_chapter_iii_steps(saturated_steps, scenario, rmse_bound):
     """Without anti-windup the preset diverged here (iii-step after 3.0 s, rotors saturated 93 %
     of the time; iii-square at 21.7 s, when the square wave and the disturbance start together).
-    Measured with it: rotation RMSE 0.38 (iii-step) and 0.60 rad (iii-square; PID 0.50), most of
-    it the 1 rad steps themselves. Over the full 60 s iii-square holds (0.53 rad); iii-step
-    still diverges at 29 s, after the disturbance onset (see the module docstring)."""
+    With it, the limit on the body torque (the cascade's `torque` map), measured: rotation RMSE
+    0.31 (iii-step) and 0.54 rad (iii-square; PID 0.50), most of it the 1 rad steps themselves;
+    over the full 60 s 0.23 and 0.54 rad (with the limit as a box on U iii-step diverged at 29 s)."""
     metrics = saturated_steps[scenario]
     assert not metrics["diverged"]
     assert metrics["rmse_rotation"] < rmse_bound

@@ -16,27 +16,13 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(7200)]
 CHAPTER_IV = ("iv-hover", "iv-eight", "iv-circle", "iv-ramp")
 CHAPTER_III = ("iii-step", "iii-square", "iii-sine-dist", "iii-sine-inertia")
 RIG_LAWS = ("bc", "sosmc", "afnn_dbc", "afcn_csosmc")
-#: Cells that diverge today, kept visible rather than dropped: with 1 rad steps on all three
-#: axes at once the rotors are saturated most of the time, and once the 6 rad/s² disturbance
-#: and the +30 % inertia start at 20 s the sliding-mode laws' yaw command sits at its limit
-#: (the laws are written for Euler angles; at φ = θ = 1 rad that is far from the body axes).
-KNOWN_DIVERGING = {
-    ("iii-step", "sosmc"): "diverges at ~29 s after the disturbance starts (saturated yaw)",
-    ("iii-step", "afcn_csosmc"): "diverges at ~25 s after the disturbance starts (saturated yaw)",
-}
-CELLS = [
-    pytest.param(s, law, marks=pytest.mark.xfail(reason=KNOWN_DIVERGING[s, law], strict=True))
-    if (s, law) in KNOWN_DIVERGING else (s, law)
-    for s, law in [(s, law) for s in CHAPTER_IV for law in LAWS]
-    + [(s, law) for s in CHAPTER_III for law in RIG_LAWS]
-]
+CELLS = [(s, law) for s in CHAPTER_IV for law in LAWS] + [(s, law) for s in CHAPTER_III for law in RIG_LAWS]
 
 
 @pytest.fixture(scope="module")
 def campaign(tmp_path_factory):
     out = tmp_path_factory.mktemp("campaign")
-    cells = [c.values if hasattr(c, "values") else c for c in CELLS]
-    records = run_matrix([RunSettings(scenario=s, law=law) for s, law in cells], out, progress=False)
+    records = run_matrix([RunSettings(scenario=s, law=law) for s, law in CELLS], out, progress=False)
     results_md = write_results(records, out, "tests/fcservice/evaluation/test_campaign.py",
                                figures=False)
     return {(r["scenario"], r["law"]): r for r in records}, results_md.read_text(), records
