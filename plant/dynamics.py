@@ -168,10 +168,11 @@ def newton_euler_rk4(x: Sequence[float],
                             arm * (f1 - f3), km1 * s1 - km2 * s2 + km3 * s3 - km4 * s4))
     start, middle, end = rotor_terms
     half = 0.5 * dt
+    jyz, jzx, jxy = iyy - izz, izz - ixx, ixx - iyy
     svx, svy, svz, sqw, sqx, sqy, sqz, sp, sq, sr = vx, vy, vz, qw, qx, qy, qz, p, q, r
     stages = []
     for (thrust, h_rotor, mx, my, mz), advance in ((start, half), (middle, half), (middle, dt),
-                                                   (end, 0.0)):
+                                                   (end, None)):
         # the body of newton_euler_derivative on the stage values
         dvx = 2.0 * (sqx * sqz + sqw * sqy) * thrust - drag * svx + ax
         dvy = 2.0 * (sqy * sqz - sqw * sqx) * thrust - drag * svy + ay
@@ -180,10 +181,12 @@ def newton_euler_rk4(x: Sequence[float],
         dqx = 0.5 * (sqw * sp + sqy * sr - sqz * sq)
         dqy = 0.5 * (sqw * sq + sqz * sp - sqx * sr)
         dqz = 0.5 * (sqw * sr + sqx * sq - sqy * sp)
-        dp = ((iyy - izz) * sq * sr - h_rotor * sq + mx + tx) / ixx
-        dq = ((izz - ixx) * sr * sp + h_rotor * sp + my + ty) / iyy
-        dr = ((ixx - iyy) * sp * sq + mz + tz) / izz
+        dp = (jyz * sq * sr - h_rotor * sq + mx + tx) / ixx
+        dq = (jzx * sr * sp + h_rotor * sp + my + ty) / iyy
+        dr = (jxy * sp * sq + mz + tz) / izz
         stages.append((svx, svy, svz, dvx, dvy, dvz, dqw, dqx, dqy, dqz, dp, dq, dr))
+        if advance is None:   # the last stage: nothing more to advance to
+            break
         svx, svy, svz = vx + advance * dvx, vy + advance * dvy, vz + advance * dvz
         sqw, sqx, sqy, sqz = qw + advance * dqw, qx + advance * dqx, qy + advance * dqy, qz + advance * dqz
         sp, sq, sr = p + advance * dp, q + advance * dq, r + advance * dr
@@ -356,8 +359,11 @@ def step(model: Model, x: Sequence[float], landed: bool, cmd: Sequence[float],
         rate = dt * c[_INV_TAU]
         half, full = math.exp(-0.5 * rate), math.exp(-rate)
         start = x[rotor:]
-        inputs = (start, [u + (o - u) * half for o, u in zip(start, cmd)],
-                  [u + (o - u) * full for o, u in zip(start, cmd)])
+        o1, o2, o3, o4 = start
+        u1, u2, u3, u4 = cmd
+        inputs = (start,
+                  [u1 + (o1 - u1) * half, u2 + (o2 - u2) * half, u3 + (o3 - u3) * half, u4 + (o4 - u4) * half],
+                  [u1 + (o1 - u1) * full, u2 + (o2 - u2) * full, u3 + (o3 - u3) * full, u4 + (o4 - u4) * full])
     new = model.integrate(x[:rotor], inputs, c, dt)
     new += inputs[2]
     model.finish(new)

@@ -10,7 +10,10 @@ The boundary is a rotation by π about x (T = diag(1, −1, −1)) applied to bo
 vectors change sign in y and z, R_NED←FRD = T·R·T, which for a quaternion flips the signs of
 its y and z components, and Euler angles become (φ, −θ, −ψ).
 
-Every function is vectorised over leading axes and allocates its result.
+Every function is vectorised over leading axes and allocates its result. They run every
+control step on single vehicles, where a numpy call costs more than its arithmetic: components
+are read as views (``q[..., 0]``) and results written into one `_columns` array rather than
+through `np.moveaxis` and `np.stack`.
 """
 
 from __future__ import annotations
@@ -24,22 +27,28 @@ _FLIP_YZ = np.array([1.0, -1.0, -1.0])
 _FLIP_QUAT_YZ = np.array([1.0, 1.0, -1.0, -1.0])
 
 
+def _columns(lead: tuple[int, ...], *columns: ArrayLike) -> FloatArray:
+    """(*lead, len(columns)): the columns side by side on a new last axis (`np.stack`'s result)."""
+    out = np.empty(lead + (len(columns),))
+    for i, column in enumerate(columns):
+        out[..., i] = column
+    return out
+
+
 # --- quaternions -----------------------------------------------------------------------------
 
 def quat_multiply(a: ArrayLike, b: ArrayLike) -> FloatArray:
     """Hamilton product a ⊗ b of quaternions (w, x, y, z)."""
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack(
-        (
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ),
-        axis=-1,
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    return _columns(
+        np.broadcast_shapes(a.shape, b.shape)[:-1],
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
     )
 
 
@@ -51,8 +60,8 @@ def quat_conjugate(q: ArrayLike) -> FloatArray:
 def quat_normalize(q: ArrayLike) -> FloatArray:
     """Scale to unit norm, with w ≥ 0 (q and −q are the same rotation)."""
     q = np.asarray(q, dtype=float)
-    norm = np.linalg.norm(q, axis=-1, keepdims=True)
-    if np.any(norm == 0.0):
+    norm = np.sqrt((q * q).sum(axis=-1, keepdims=True))   # np.linalg.norm's own sum, cheaper
+    if (norm == 0.0).any():
         raise ValueError("a zero quaternion has no rotation")
     q = q / norm
     return np.where(q[..., :1] < 0.0, -q, q)
@@ -61,15 +70,13 @@ def quat_normalize(q: ArrayLike) -> FloatArray:
 def quat_to_rotation(q: ArrayLike) -> FloatArray:
     """Rotation matrix (…, 3, 3) of a unit quaternion; maps body vectors to world."""
     q = np.asarray(q, dtype=float)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack(
-        (
-            np.stack((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)), axis=-1),
-            np.stack((2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)), axis=-1),
-            np.stack((2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)), axis=-1),
-        ),
-        axis=-2,
-    )
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return _columns(
+        q.shape[:-1],
+        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+    ).reshape(q.shape[:-1] + (3, 3))
 
 
 def rotation_to_quat(r: ArrayLike) -> FloatArray:
@@ -98,27 +105,26 @@ def rotation_to_quat(r: ArrayLike) -> FloatArray:
 def quat_to_euler(q: ArrayLike) -> FloatArray:
     """ZYX Euler angles (…, 3) = (φ, θ, ψ) of a unit quaternion; θ is clipped at ±π/2."""
     q = np.asarray(q, dtype=float)
-    w, x, y, z = np.moveaxis(q, -1, 0)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    pitch = np.arcsin(np.minimum(np.maximum(2 * (w * y - z * x), -1.0), 1.0))  # np.clip, cheaper
     yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.stack((roll, pitch, yaw), axis=-1)
+    return _columns(q.shape[:-1], roll, pitch, yaw)
 
 
 def euler_to_quat(euler: ArrayLike) -> FloatArray:
     """Unit quaternion of ZYX Euler angles (…, 3) = (φ, θ, ψ): q = q_z(ψ) ⊗ q_y(θ) ⊗ q_x(φ)."""
     euler = np.asarray(euler, dtype=float)
     half = 0.5 * euler
-    cr, cp, cy = np.moveaxis(np.cos(half), -1, 0)
-    sr, sp, sy = np.moveaxis(np.sin(half), -1, 0)
-    q = np.stack(
-        (
-            cr * cp * cy + sr * sp * sy,
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-        ),
-        axis=-1,
+    cos, sin = np.cos(half), np.sin(half)
+    cr, cp, cy = cos[..., 0], cos[..., 1], cos[..., 2]
+    sr, sp, sy = sin[..., 0], sin[..., 1], sin[..., 2]
+    q = _columns(
+        euler.shape[:-1],
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
     )
     return np.where(q[..., :1] < 0.0, -q, q)
 
@@ -128,16 +134,14 @@ def euler_rates_to_body_rates(euler: ArrayLike, euler_rates: ArrayLike) -> Float
     euler = np.asarray(euler, dtype=float)
     rates = np.asarray(euler_rates, dtype=float)
     roll, pitch = euler[..., 0], euler[..., 1]
-    droll, dpitch, dyaw = np.moveaxis(rates, -1, 0)
+    droll, dpitch, dyaw = rates[..., 0], rates[..., 1], rates[..., 2]
     sr, cr = np.sin(roll), np.cos(roll)
     sp, cp = np.sin(pitch), np.cos(pitch)
-    return np.stack(
-        (
-            droll - sp * dyaw,
-            cr * dpitch + sr * cp * dyaw,
-            -sr * dpitch + cr * cp * dyaw,
-        ),
-        axis=-1,
+    return _columns(
+        np.broadcast_shapes(euler.shape, rates.shape)[:-1],
+        droll - sp * dyaw,
+        cr * dpitch + sr * cp * dyaw,
+        -sr * dpitch + cr * cp * dyaw,
     )
 
 
@@ -146,16 +150,14 @@ def body_rates_to_euler_rates(euler: ArrayLike, body_rates: ArrayLike) -> FloatA
     euler = np.asarray(euler, dtype=float)
     rates = np.asarray(body_rates, dtype=float)
     roll, pitch = euler[..., 0], euler[..., 1]
-    p, q, r = np.moveaxis(rates, -1, 0)
+    p, q, r = rates[..., 0], rates[..., 1], rates[..., 2]
     sr, cr = np.sin(roll), np.cos(roll)
     cp, tp = np.cos(pitch), np.tan(pitch)
-    return np.stack(
-        (
-            p + sr * tp * q + cr * tp * r,
-            cr * q - sr * r,
-            (sr * q + cr * r) / cp,
-        ),
-        axis=-1,
+    return _columns(
+        np.broadcast_shapes(euler.shape, rates.shape)[:-1],
+        p + sr * tp * q + cr * tp * r,
+        cr * q - sr * r,
+        (sr * q + cr * r) / cp,
     )
 
 

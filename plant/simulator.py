@@ -345,14 +345,15 @@ class Simulator:
 
 
 def _four_finite(values: ArrayLike, what: str) -> list[float]:
+    # map() rather than comprehensions: this runs every 1 ms physics step
     try:
-        numbers = [float(v) for v in (values.tolist() if isinstance(values, np.ndarray)
-                                      else values)]  # type: ignore[union-attr]
+        numbers = list(map(float, values.tolist() if isinstance(values, np.ndarray)
+                           else values))  # type: ignore[union-attr]
     except (TypeError, ValueError):
         raise PlantInputError(f"{what} must be 4 numbers, got {values!r}") from None
     if len(numbers) != 4:
         raise PlantInputError(f"{what} needs 4 values, got {len(numbers)}")
-    if not all(math.isfinite(v) for v in numbers):
+    if not all(map(math.isfinite, numbers)):
         raise PlantInputError(f"{what} must be finite, got {numbers}")
     return numbers
 

@@ -27,6 +27,7 @@ switch bumpless with: ``initial_state`` starts π̂ at ``pi_initial``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -67,6 +68,11 @@ class Gains(AxisGains):
             object.__setattr__(self, name, gain_array(name, getattr(self, name), positive=False))
         if self.pi_max is not None:
             object.__setattr__(self, "pi_max", gain_array("pi_max", self.pi_max))
+
+    @cached_property
+    def inv_2tau2(self) -> np.ndarray:
+        """1/(2τ²), the gain of III.29–III.30 (derived once per gains: the fields are frozen)."""
+        return 1.0 / (2.0 * self.tau**2)
 
     @classmethod
     def thesis(cls) -> Gains:
@@ -140,11 +146,18 @@ class AfnnDiagnostics(LawDiagnostics):
     __repr__ = _readable_repr
 
 
+def _basis_parts(gains: Gains, inputs: SubsystemInputs) -> tuple[np.ndarray, np.ndarray]:
+    """The fuzzy part (…, n, 25) and the RBF part (…, n, 5) of Φ(X)."""
+    fuzzy = product_basis(gains.membership, inputs.x1, gains.membership, inputs.x2)
+    network_input = np.empty(inputs.shape + (5,))
+    for column, signal in enumerate((inputs.x1, inputs.x2, inputs.yd, inputs.yd_dot, inputs.yd_ddot)):
+        network_input[..., column] = signal
+    return fuzzy, rbf_basis(gains.rbf, network_input)
+
+
 def basis(gains: Gains, inputs: SubsystemInputs) -> np.ndarray:
     """Φ(X) (…, n, 30): the 25 fuzzy rules on (x1, x2) then the 5 RBF nodes on X (III.22–III.24)."""
-    fuzzy = product_basis(gains.membership, inputs.x1, gains.membership, inputs.x2)
-    network_input = np.stack([inputs.x1, inputs.x2, inputs.yd, inputs.yd_dot, inputs.yd_ddot], axis=-1)
-    return np.concatenate([fuzzy, rbf_basis(gains.rbf, network_input)], axis=-1)
+    return np.concatenate(_basis_parts(gains, inputs), axis=-1)
 
 
 def stable_pi_max(gains: Gains, g_nominal: np.ndarray, phi_norm2: float | np.ndarray, dt: float) -> np.ndarray:
@@ -166,17 +179,19 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     g = gains
     e1 = inputs.e1
     e2 = inputs.x2 - (inputs.yd_dot + g.lambda1 * e1)
-    phi = basis(g, inputs)
-    phi_norm2 = np.sum(phi * phi, axis=-1)
-    inv_2tau2 = 1.0 / (2.0 * g.tau**2)
+    # only ΦᵀΦ enters the law: the sum of the two parts' squares, Φ itself is never formed
+    fuzzy, network = _basis_parts(g, inputs)
+    phi_norm2 = (fuzzy * fuzzy).sum(axis=-1) + (network * network).sum(axis=-1)
+    inv_2tau2 = g.inv_2tau2
     robust_gain = inv_2tau2 * state.pi_hat * phi_norm2
     model = (-inputs.f_nominal + e1 + inputs.yd_ddot + g.lambda1 * inputs.e1_dot) / inputs.g_nominal
     u = -g.lambda2 * e2 - robust_gain * e2 + g.nominal_feedforward * model
 
     pi_hat = state.pi_hat + dt * g.gamma * (inv_2tau2 * e2**2 * phi_norm2 - g.sigma * state.pi_hat)
-    pi_clipped = np.zeros(pi_hat.shape, dtype=bool)
     if g.pi_max is not None:
         pi_clipped = pi_hat > g.pi_max
         pi_hat = np.minimum(pi_hat, g.pi_max)
+    else:
+        pi_clipped = np.zeros(pi_hat.shape, dtype=bool)
     diagnostics = AfnnDiagnostics(adaptive_norm=np.abs(pi_hat), robust_gain=robust_gain, pi_clipped=pi_clipped)
     return State(pi_hat=pi_hat), u, diagnostics

@@ -88,4 +88,4 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     """U = G⁻¹ (−F + e1 − Č e2 + Q̇) with the nominal F, G (III.19)."""
     e1, e2, q_dot = errors(gains.c, inputs)
     u = (-inputs.f_nominal + e1 - gains.c_check * e2 + q_dot) / inputs.g_nominal
-    return state, u, LawDiagnostics(adaptive_norm=np.zeros_like(u))
+    return state, u, LawDiagnostics(adaptive_norm=np.zeros(u.shape))

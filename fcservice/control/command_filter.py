@@ -121,7 +121,7 @@ def step(
     else:
         limit = command_filter.rate_max
         rate_limited = np.abs(rate) > limit
-        rate = np.clip(rate, -limit, limit)
+        rate = np.minimum(np.maximum(rate, -limit), limit)  # np.clip, cheaper on a few elements
     acceleration = (rate - state.rate) / command_filter.dt
     return (
         CommandFilterState(value=value, rate=rate),

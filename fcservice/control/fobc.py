@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -95,6 +95,17 @@ class Gains(AxisGains):
         if self.x_term not in X_TERMS:
             raise GainError(f"x_term must be one of {', '.join(X_TERMS)}, got {self.x_term!r}")
 
+    # Constants of every step, derived once per gains (the fields are frozen).
+    @cached_property
+    def fractional_active(self) -> bool:
+        """Whether any η is non-zero (with η1 = η2 = 0 the operators are not run)."""
+        return bool(np.any(self.eta1) or np.any(self.eta2))
+
+    @cached_property
+    def operator_orders(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """The orders (q, −r) of the two operators, as the key of their cached filter."""
+        return tuple(self.q.tolist()), tuple((-self.r).tolist())
+
     @classmethod
     def thesis(cls) -> Gains:
         """Table IV.1, verbatim (q = 0.3, r = 0.1, N = 3): x, y C = 1.5, Č = 4, η1 = 4.5,
@@ -143,8 +154,11 @@ def _operator(orders: tuple[tuple[float, ...], tuple[float, ...]], dt: float, ba
 
 
 def _signals(e1: np.ndarray, e1_dot: np.ndarray) -> np.ndarray:
-    """(..., 2, 2, n): [e1, e1] and [ė1, ė1], one copy per operator order."""
-    return np.stack((np.stack((e1, e1), axis=-2), np.stack((e1_dot, e1_dot), axis=-2)), axis=-3)
+    """(..., 2, 1, n): e1 and ė1, each to be broadcast over the two operator orders."""
+    signals = np.empty(e1.shape[:-1] + (2, 1, e1.shape[-1]))
+    signals[..., 0, 0, :] = e1
+    signals[..., 1, 0, :] = e1_dot
+    return signals
 
 
 def _origin_fade(elapsed: float, time_constant: float) -> tuple[float, float]:
@@ -164,26 +178,25 @@ def fractional_terms(
     chosen by ``x_term``. With η1 = η2 = 0 nothing is computed (NNBC, and BC's limit).
     """
     zeros = np.zeros(inputs.shape)
-    if not (np.any(gains.eta1) or np.any(gains.eta2)):
+    if not gains.fractional_active:
         return state, zeros, zeros, zeros
-    operator = _operator((tuple(gains.q), tuple(-gains.r)), float(dt), gains.band, gains.order)
+    operator = _operator(gains.operator_orders, float(dt), gains.band, gains.order)
+    e1 = inputs.e1
     if state.operators is None:
         operators = fractional.initial_state(operator, _signals(zeros, zeros))
-        origin, elapsed = inputs.e1, 0.0
+        origin, elapsed = e1, 0.0
     else:
         operators, origin, elapsed = state.operators, state.origin, state.elapsed + float(dt)
     fade, fade_rate = _origin_fade(elapsed, gains.origin_fade)
-    signals = _signals(inputs.e1 - origin * fade, inputs.e1_dot - origin * fade_rate)
+    signals = _signals(e1 - origin * fade, inputs.e1_dot - origin * fade_rate)
     operators, d = fractional.step(operator, operators, signals)
     d_q_e1, d_r_e1 = d[..., 0, 0, :], d[..., 0, 1, :]
-    d_q_e1_dot, d_r_e1_dot = d[..., 1, 0, :], d[..., 1, 1, :]
     fo = gains.eta1 * d_q_e1 + gains.eta2 * d_r_e1
-    fo_dot = gains.eta1 * d_q_e1_dot + gains.eta2 * d_r_e1_dot
+    fo_dot = gains.eta1 * d[..., 1, 0, :] + gains.eta2 * d[..., 1, 1, :]
     if gains.x_term == "off":
         x_term = zeros
     else:
         _, e2, _ = errors(gains.c, inputs, fo, fo_dot)
-        e1 = inputs.e1
         x_term = e2 / (e2**2 + gains.epsilon**2) * (gains.eta1 * e1 * d_q_e1 + gains.eta2 * e1 * d_r_e1)
     return State(operators, origin, elapsed), fo, fo_dot, x_term
 
@@ -198,4 +211,4 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     state, fo, fo_dot, x_term = fractional_terms(gains, state, inputs, dt)
     e1, e2, q_dot = errors(gains.c, inputs, fo, fo_dot)
     u = (-inputs.f_nominal + e1 - gains.c_check * e2 + x_term + q_dot) / inputs.g_nominal
-    return state, u, LawDiagnostics(adaptive_norm=np.zeros_like(u))
+    return state, u, LawDiagnostics(adaptive_norm=np.zeros(u.shape))

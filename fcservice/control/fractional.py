@@ -222,20 +222,31 @@ def step(
             sections[..., j] = operator.b1[..., j] * signal - operator.a1[..., j] * out
             signal = out
         return FractionalState(sections=sections, origin=state.origin), operator.gain * signal
-    outputs = _apply_output_map(operator, state.sections) + operator.input_map * signal[..., None]
-    section_inputs = np.concatenate((signal[..., None], outputs[..., :-1]), axis=-1)
-    sections = operator.b1 * section_inputs - operator.a1 * outputs
+    outputs = _apply_output_map(operator, state.sections)
+    outputs += operator.input_map * signal[..., None]
+    section_inputs = np.empty_like(outputs)
+    section_inputs[..., 0] = signal
+    section_inputs[..., 1:] = outputs[..., :-1]
+    sections = operator.b1 * section_inputs
+    sections -= operator.a1 * outputs
     return FractionalState(sections=sections, origin=state.origin), operator.gain * outputs[..., -1]
 
 
 # Section states above which `step` runs section by section (measured crossover: ~100 runs
 # of FOBC's 12 operators x 7 sections).
 _MATRIX_FORM_LIMIT = 10_000
+# Section states up to which each operator's row vector is multiplied on its own (a
+# broadcast matmul of 1 x (2N+1) rows, 2 us for one vehicle) instead of regrouped by order
+# (9 us of moveaxis and reshape, but fewer, larger products: faster from ~10 runs up).
+_ROW_FORM_LIMIT = 1_000
 
 
 def _apply_output_map(operator: FractionalOperator, sections: np.ndarray) -> np.ndarray:
-    """M s for sections (..., *alpha.shape, 2N+1): one (rows x 2N+1) @ (2N+1 x 2N+1) product
-    per order, so a batch of runs is a few large matrix products, not many tiny ones."""
+    """M s for sections (..., *alpha.shape, 2N+1): for a few runs one small product per
+    operator; for a batch one (rows x 2N+1) @ (2N+1 x 2N+1) product per order, so that a
+    batch of runs is a few large matrix products, not many tiny ones."""
+    if sections.size <= _ROW_FORM_LIMIT:
+        return np.matmul(sections[..., None, :], operator.output_map_t)[..., 0, :]
     orders = operator.alpha.ndim
     lead = sections.ndim - orders - 1
     order_axes, front = tuple(range(lead, lead + orders)), tuple(range(orders))

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.special import log_expit
@@ -85,6 +86,11 @@ class MembershipFunctions:
         thesis's five centres linspace(-3, 3, 5) with std 0.034."""
         return cls(np.linspace(-3.0, 3.0, 5) if centres is None else centres, std)
 
+    @cached_property
+    def reach(self) -> tuple[float, float]:
+        """The range chi is clipped to: 1e6 std beyond the outermost centres."""
+        return float(self.centres.min()) - _FAR * self.std, float(self.centres.max()) + _FAR * self.std
+
     @property
     def size(self) -> int:
         """Number of fuzzy sets."""
@@ -97,18 +103,19 @@ def log_membership(sets: MembershipFunctions, chi: np.ndarray) -> np.ndarray:
     chi is first clipped to 1e6 std beyond the outermost centre, where every Gaussian degree
     has long underflowed: this keeps which set is nearest and avoids overflow in the square.
     """
-    reach = _FAR * sets.std
-    chi = np.minimum(np.maximum(np.asarray(chi, dtype=float), sets.centres.min() - reach),
-                     sets.centres.max() + reach)  # np.clip, cheaper on a few elements
-    chi = chi[..., None]
-    gaussians = -0.5 * ((chi - sets.centres) / sets.std) ** 2
+    low, high = sets.reach
+    chi = np.minimum(np.maximum(np.asarray(chi, dtype=float), low), high)  # np.clip, cheaper on a few elements
+    gaussians = -0.5 * ((chi[..., None] - sets.centres) / sets.std) ** 2
     if sets.shoulders is None:
         return gaussians
     left, right = sets.shoulders
     slope = sets.shoulder_slope
-    return np.concatenate(
-        [log_expit(-slope * (chi - left)), gaussians, log_expit(slope * (chi - right))], axis=-1
-    )
+    # written into one array: np.concatenate costs more than the three parts on a few inputs
+    log_mu = np.empty(chi.shape + (sets.size,))
+    log_mu[..., 0] = log_expit(-slope * (chi - left))
+    log_mu[..., 1:-1] = gaussians
+    log_mu[..., -1] = log_expit(slope * (chi - right))
+    return log_mu
 
 
 def membership(sets: MembershipFunctions, chi: np.ndarray) -> np.ndarray:
@@ -126,7 +133,10 @@ def product_basis(
     log_1 = log_membership(sets_1, x1)
     log_2 = log_membership(sets_2, x2)
     log_rules = log_1[..., :, None] + log_2[..., None, :]
-    flat = log_rules.reshape(*log_rules.shape[:-2], -1)
-    # the softmax, written out: scipy.special.softmax's dispatch costs more than the sums here
-    weights = np.exp(flat - flat.max(axis=-1, keepdims=True))
-    return weights / weights.sum(axis=-1, keepdims=True)
+    weights = log_rules.reshape(*log_rules.shape[:-2], -1)
+    # the softmax, written out and in place: scipy.special.softmax's dispatch costs more than
+    # the sums here
+    weights -= weights.max(axis=-1, keepdims=True)
+    np.exp(weights, out=weights)
+    weights /= weights.sum(axis=-1, keepdims=True)
+    return weights

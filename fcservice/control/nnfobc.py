@@ -35,6 +35,7 @@ thesis preset keeps the raw Gaussians). Adaptation advances by forward Euler at 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -144,6 +145,17 @@ class Gains:
         see `from_fractional`."""
         return cls.from_fractional(fobc.Gains.tuned())
 
+    # Constants of every step, derived once per gains (the fields are frozen).
+    @cached_property
+    def g_floor_factor(self) -> np.ndarray:
+        """G_min / |G_nominal| = g_min_factor · g0_factor."""
+        return self.g_min_factor * self.g0_factor
+
+    @cached_property
+    def smooth_sign_everywhere(self) -> bool:
+        """Whether every φ > 0, so that sgn is tanh(e2/φ) on every subsystem."""
+        return bool(np.all(self.sign_width > 0.0))
+
     def select(self, index: object) -> Gains:
         """The gains of a subset of AXES (names, slice or positions)."""
         selected = select_axes(self, index)
@@ -185,10 +197,17 @@ class NetworkDiagnostics(LawDiagnostics):
 
 def basis(gains: Gains, inputs: SubsystemInputs) -> np.ndarray:
     """H(χ) (..., n, 5) on χ = [x1, x2] / input_scale, clamped to the centres' span."""
-    scaled = np.stack((inputs.x1, inputs.x2), axis=-1) / gains.input_scale
-    h = rbf_basis(NETWORK, np.clip(scaled, -_SPAN, _SPAN))
+    # χ written into one array rather than stacked, clamped in place: each numpy call is
+    # ~1 µs of overhead on these (3, 2) arrays, more than its arithmetic
+    chi = np.empty(inputs.shape + (2,))
+    chi[..., 0] = inputs.x1
+    chi[..., 1] = inputs.x2
+    chi /= gains.input_scale
+    np.maximum(chi, -_SPAN, out=chi)
+    np.minimum(chi, _SPAN, out=chi)
+    h = rbf_basis(NETWORK, chi)
     if gains.normalised_basis:
-        h = h / np.sum(h, axis=-1, keepdims=True)
+        h /= h.sum(axis=-1, keepdims=True)
     return h
 
 
@@ -215,7 +234,7 @@ def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray)
 
 
 def _bounded(pi: np.ndarray, bound: np.ndarray) -> np.ndarray:
-    norm = np.linalg.norm(pi, axis=-1, keepdims=True)
+    norm = np.sqrt((pi * pi).sum(axis=-1, keepdims=True))
     return pi * np.minimum(1.0, bound[..., None] / np.maximum(norm, 1e-300))
 
 
@@ -224,12 +243,16 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     fo_state, fo, fo_dot, x_term = fobc.fractional_terms(gains.fractional, state.fractional, inputs, dt)
     e1, e2, q_dot = errors(gains.fractional.c, inputs, fo, fo_dot)
     h = basis(gains, inputs)
-    g_min = gains.g_min_factor * gains.g0_factor * np.abs(inputs.g_nominal)
-    f_hat = np.sum(state.pi_f * h, axis=-1)
-    g_hat = np.maximum(np.sum(state.pi_g * h, axis=-1), g_min)
+    g_min = gains.g_floor_factor * np.abs(inputs.g_nominal)
+    f_hat = (state.pi_f * h).sum(axis=-1)
+    g_hat = np.maximum((state.pi_g * h).sum(axis=-1), g_min)
     k = g_hat / (g_hat**2 + gains.alpha)
     u_nn = k * (-f_hat + e1 - gains.fractional.c_check * e2 + x_term + q_dot)
-    sign = smooth_sign(e2, gains.sign_width)
+    if gains.smooth_sign_everywhere:
+        sign = np.tanh(e2 / gains.sign_width)   # smooth_sign's value where every φ > 0
+    else:
+        sign = smooth_sign(e2, gains.sign_width)
+    e2_u_nn = e2 * u_nn
     u_rob = k * (-gains.rho * e2 - (state.eps_f + state.eps_g * np.abs(u_nn)) * sign)
     u = u_nn + u_rob
 
@@ -237,20 +260,18 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
         e2[..., None] * h - gains.sigma_f[..., None] * (state.pi_f - state.pi_f0)
     )
     pi_g = state.pi_g + dt * gains.gamma_g[..., None] * (
-        (e2 * u_nn)[..., None] * h - gains.sigma_g[..., None] * (state.pi_g - state.pi_g0)
+        e2_u_nn[..., None] * h - gains.sigma_g[..., None] * (state.pi_g - state.pi_g0)
     )
     # Projection Ĝ ≥ G_min at the current χ: the smallest weight change along H that lifts Ĝ.
-    shortfall = np.maximum(g_min - np.sum(pi_g * h, axis=-1), 0.0)
-    pi_g = pi_g + (shortfall / np.maximum(np.sum(h * h, axis=-1), 1e-300))[..., None] * h
+    shortfall = np.maximum(g_min - (pi_g * h).sum(axis=-1), 0.0)
+    pi_g = pi_g + (shortfall / np.maximum((h * h).sum(axis=-1), 1e-300))[..., None] * h
     # The norm bound has the last word (where H is tiny the projection's step is large);
     # Ĝ is floored at G_min where it is used anyway.
     pi_f = _bounded(pi_f, gains.weight_bound)
     pi_g = _bounded(pi_g, gains.weight_bound)
     eps_f = np.minimum(state.eps_f + dt * gains.rho_f * np.abs(e2), gains.robust_bound)
-    eps_g = np.minimum(state.eps_g + dt * gains.rho_g * np.abs(e2 * u_nn), gains.robust_bound)
+    eps_g = np.minimum(state.eps_g + dt * gains.rho_g * np.abs(e2_u_nn), gains.robust_bound)
 
     new_state = State(fo_state, pi_f, pi_g, state.pi_f0, state.pi_g0, eps_f, eps_g)
-    norm = np.sqrt(
-        np.sum(pi_f**2, axis=-1) + np.sum(pi_g**2, axis=-1) + eps_f**2 + eps_g**2
-    )
+    norm = np.sqrt((pi_f * pi_f).sum(axis=-1) + (pi_g * pi_g).sum(axis=-1) + eps_f**2 + eps_g**2)
     return new_state, u, NetworkDiagnostics(adaptive_norm=norm, f_hat=f_hat, g_hat=g_hat)

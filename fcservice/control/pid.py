@@ -25,6 +25,7 @@ rates, and ẏ_d, ÿ_d in the body frame; the law is unchanged.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -65,6 +66,11 @@ class Gains(AxisGains):
             object.__setattr__(self, name, gain_array(name, getattr(self, name)))
         for name in ("k_i", "k_d"):
             object.__setattr__(self, name, gain_array(name, getattr(self, name), positive=False))
+
+    @cached_property
+    def d_time_constant(self) -> np.ndarray:
+        """1/(2π f_c) [s] of the D-term low-pass (derived once per gains: the fields are frozen)."""
+        return 1.0 / (2.0 * np.pi * self.d_cutoff_hz)
 
     @classmethod
     def thesis(cls) -> Gains:
@@ -161,7 +167,7 @@ class PidDiagnostics(LawDiagnostics):
 
 def _inner_error(gains: Gains, inputs: SubsystemInputs) -> tuple[np.ndarray, np.ndarray]:
     raw = gains.k_outer * inputs.e1 + inputs.yd_dot
-    setpoint = np.clip(raw, -gains.inner_limit, gains.inner_limit)
+    setpoint = np.minimum(np.maximum(raw, -gains.inner_limit), gains.inner_limit)  # np.clip, cheaper
     return setpoint - inputs.x2, setpoint != raw
 
 
@@ -179,18 +185,18 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     """One sample of the cascade; see the module doc for the equations."""
     g = gains
     error, inner_clipped = _inner_error(g, inputs)
-    smoothing = dt / (dt + 1.0 / (2.0 * np.pi * g.d_cutoff_hz))
+    smoothing = dt / (dt + g.d_time_constant)
     x2_rate = state.x2_rate + smoothing * ((inputs.x2 - state.previous_x2) / dt - state.x2_rate)
     raw = g.k_p * error + state.integral - g.k_d * x2_rate + inputs.yd_ddot
-    accel = np.clip(raw, -g.output_limit, g.output_limit)
+    accel = np.minimum(np.maximum(raw, -g.output_limit), g.output_limit)  # np.clip, cheaper
     output_clipped = accel != raw
     # anti-windup: do not integrate further into a saturated output
     winding_up = output_clipped & (np.sign(error) == np.sign(raw - accel))
     integral = np.where(winding_up, state.integral, state.integral + g.k_i * error * dt)
-    integral = np.clip(integral, -g.integral_limit, g.integral_limit)
+    integral = np.minimum(np.maximum(integral, -g.integral_limit), g.integral_limit)
     u = (accel - inputs.f_nominal) / inputs.g_nominal
     new_state = State(integral=integral, previous_x2=inputs.x2.copy(), x2_rate=x2_rate)
     diagnostics = PidDiagnostics(
-        adaptive_norm=np.zeros_like(u), integral=integral, inner_clipped=inner_clipped, output_clipped=output_clipped
+        adaptive_norm=np.zeros(u.shape), integral=integral, inner_clipped=inner_clipped, output_clipped=output_clipped
     )
     return new_state, u, diagnostics

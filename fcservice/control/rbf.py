@@ -9,6 +9,7 @@ signals of any magnitude can be mapped onto the centres' span).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -65,6 +66,11 @@ class RbfLayer:
         """
         return cls(_diagonal_centres(inputs, nodes, span), width, input_scale)
 
+    @cached_property
+    def unit_scale(self) -> bool:
+        """Whether the input scale is 1 everywhere (then chi is used as it is)."""
+        return bool(np.all(self.input_scale == 1.0))
+
     @property
     def nodes(self) -> int:
         """Number of hidden nodes m."""
@@ -88,6 +94,7 @@ def rbf_basis(layer: RbfLayer, chi: np.ndarray) -> np.ndarray:
         raise RbfParameterError(
             f"this RBF layer takes inputs shaped (..., {layer.inputs}), got {chi.shape}"
         )
-    scaled = chi / layer.input_scale
-    distance2 = np.sum((scaled[..., None, :] - layer.centres) ** 2, axis=-1)
-    return np.exp(-distance2 / (2.0 * layer.width**2))
+    scaled = chi if layer.unit_scale else chi / layer.input_scale
+    distance2 = ((scaled[..., None, :] - layer.centres) ** 2).sum(axis=-1)
+    distance2 /= -2.0 * layer.width**2
+    return np.exp(distance2, out=distance2)

@@ -93,8 +93,8 @@ def command_to_setpoint(command: Command, vehicle: NominalVehicle,
     thrust_norm = min(max(wanted, thrust_range[0]), thrust_range[1])
     limited = abs(thrust_norm - wanted) > 1e-9
     if command.torque is not None:
-        torque_norm = np.clip(np.asarray(command.torque) / vehicle.torque_max, -1.0, 1.0)
-        return TorqueSetpoint(tuple(float(v) for v in torque_norm), thrust_norm), limited  # type: ignore[arg-type]
+        torque_norm = np.minimum(np.maximum(np.asarray(command.torque) / vehicle.torque_max, -1.0), 1.0)
+        return TorqueSetpoint(tuple(torque_norm.tolist()), thrust_norm), limited  # type: ignore[arg-type]
     return AttitudeSetpoint(
         tuple(float(v) for v in command.attitude),  # type: ignore[arg-type, union-attr]
         thrust_norm,
@@ -189,9 +189,9 @@ def simulate(scenario: str | Scenario, law: str, preset: str = "tuned", output: 
         setpoint, thrust_limited = command_to_setpoint(command, vehicle, thrust_range)
         core.step(setpoint)
         diagnostics = command.diagnostics
-        clipped[k] = bool(thrust_limited or np.any(diagnostics.tilt_clipped)
-                          or np.any(diagnostics.thrust_clipped)
-                          or np.any(diagnostics.torque_clipped)
+        clipped[k] = bool(thrust_limited or diagnostics.tilt_clipped.any()
+                          or diagnostics.thrust_clipped.any()
+                          or diagnostics.torque_clipped.any()
                           or simulator.saturation.saturated_steps > saturated_before)
         count = k + 1
         if not outside_envelope(wrapped_errors(y_ref[k], y[k])):

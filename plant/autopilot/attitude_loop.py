@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Sequence
 
 __all__ = ["AttitudeLoopGains", "RateLoopState", "attitude_rate_setpoint", "rate_loop_step"]
@@ -47,7 +48,7 @@ class AttitudeLoopGains:
     integrator_limit: Vector3 = (30.0, 30.0, 10.0)
     # [rad/s²]: bound of the integral term
 
-    @property
+    @cached_property   # read every physics step; the gains are frozen
     def yaw_weight(self) -> float:
         """How much of the yaw error the attitude loop corrects relative to tilt (PX4)."""
         return min(max(self.attitude_p[2] / self.attitude_p[0], 0.0), 1.0) if self.attitude_p[0] > 0 else 1.0
