@@ -16,9 +16,13 @@ result is a markdown table, or with ``--json`` one JSON object whose top-level k
     sim_time_share           {control, plant_and_loop}: where the in-process run's time goes
     lockstep_realtime_factor scenario s / wall s of `fcservice run` against `fcplant --lockstep`
     lockstep_round_trip_ms   {median, p99}: wall time per control period in lockstep
+    lockstep_period_split_ms {service, plant, transport}: medians of where a lockstep period goes
     loop_jitter_ms           {rate: {p50, p99, max, late_ticks}}: real-time control period − nominal
     latency_ms               {rate: {p50, p99}}: ODOMETRY sent → next setpoint received, plant clock
+    latency_split_ms         {rate: {service, transport}}: medians of that latency's two parts
     cpu_percent              {rate: {service, plant}}: CPU time / wall time of each process
+    cpu_us_per_period        {lockstep | rate: {service, plant}}: CPU µs per control period while
+                             the scenario flew
     mavlink_notes            {lockstep | rate: text} where a flight did not end in time
     mavlink_scenario_attempts {lockstep | rate: n}: the figures above are of the last attempt
     rss_growth_mb            {in_process_sim, service_realtime}
@@ -310,6 +314,7 @@ def _mavlink_flight(folder: Path, rate: int, lockstep: bool, duration: float) ->
         service = subprocess.Popen(service_cmd, stdout=service_log, stderr=subprocess.STDOUT)
         rss: list[float] = []
         cpu = {"service": 0.0, "plant": 0.0}
+        cpu_samples: list[tuple[float, float, float]] = []  # (UNIX time, service CPU s, plant CPU s)
         # take-off, hold and landing come on top, and a link loss restarts the scenario
         timeout = 60.0 + duration * (30.0 if lockstep else 4.0)
         timed_out = False
@@ -324,6 +329,7 @@ def _mavlink_flight(folder: Path, rate: int, lockstep: bool, duration: float) ->
                     rss.append(_rss_mb(service.pid))
                     cpu["service"] = _cpu_seconds(service.pid)
                     cpu["plant"] = _cpu_seconds(plant.pid)
+                    cpu_samples.append((time.time(), cpu["service"], cpu["plant"]))
                 time.sleep(0.5)
         finally:
             wall = time.perf_counter() - started
@@ -339,7 +345,7 @@ def _mavlink_flight(folder: Path, rate: int, lockstep: bool, duration: float) ->
     if not tlogs:
         raise RuntimeError(f"the service wrote no flight.tlog (exit {service.returncode}); see {folder}")
     return {"service_tlog": tlogs[-1], "plant_tlog": plant_tlog, "wall": wall, "rss": rss, "cpu": cpu,
-            "timed_out": timed_out, "timeout": timeout}
+            "cpu_samples": cpu_samples, "timed_out": timed_out, "timeout": timeout}
 
 
 _SCENARIO_DONE = "scenario done"   # what `fcservice run` prints when the scenario has been flown
@@ -382,11 +388,67 @@ def _latencies(plant_tlog: Path, t_from: float, t_to: float) -> np.ndarray:
     return np.asarray(latencies)
 
 
+def _cpu_per_period(samples: list[tuple[float, float, float]], wall: np.ndarray) -> dict[str, float] | None:
+    """CPU µs per control period of each process while the scenario flew (its FCTICK wall
+    span): the CPU-time slope between the samples inside it, so start-up and landing stay out."""
+    inside = [row for row in samples if wall[0] <= row[0] <= wall[-1]]
+    if len(inside) < 2 or inside[-1][0] <= inside[0][0]:
+        return None
+    span = inside[-1][0] - inside[0][0]
+    ticks = float(len(wall) - 1) / float(wall[-1] - wall[0]) * span
+    return {"service": (inside[-1][1] - inside[0][1]) / ticks * 1e6,
+            "plant": (inside[-1][2] - inside[0][2]) / ticks * 1e6}
+
+
+def _period_split(plant_tlog: Path, service_tlog: Path, t_from: float, t_to: float) -> dict[str, float]:
+    """Where one control period's wall time goes, medians [ms], from the two tlogs.
+
+    Both processes stamp their tlogs with the same host clock (time.time), so the stamps
+    compare across them: ``service`` is ODOMETRY received → setpoint sent (the service's
+    tlog), ``plant`` is setpoint received → the next ODOMETRY sent, and ``transport`` the
+    two UDP hops with the wake-ups of both event loops (the plant's state → setpoint latency
+    minus the service's share).
+    """
+    from plant.link import read_tlog
+
+    setpoints = {"SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET"}
+    answered: dict[int, float] = {}  # ODOMETRY time_usec → service time to its setpoint [s]
+    received: tuple[int, float] | None = None
+    for stamp, msg in read_tlog(service_tlog):
+        kind = msg.get_type()
+        if kind == "ODOMETRY":
+            received = (msg.time_usec, stamp)
+        elif kind in setpoints and received is not None:
+            answered.setdefault(received[0], stamp - received[1])
+            received = None
+    service, plant, transport = [], [], []
+    sent: tuple[int, float] | None = None  # the latest ODOMETRY out (time_usec, stamp)
+    setpoint_in: float | None = None
+    for stamp, msg in read_tlog(plant_tlog):
+        kind = msg.get_type()
+        if kind == "ODOMETRY" and (sent is None or msg.time_usec != sent[0]):  # not the GCS copy
+            if setpoint_in is not None and t_from <= stamp <= t_to:
+                plant.append(stamp - setpoint_in)
+            sent, setpoint_in = (msg.time_usec, stamp), None
+        elif kind in setpoints and sent is not None and setpoint_in is None:
+            setpoint_in = stamp
+            share = answered.get(sent[0])
+            if share is not None and t_from <= stamp <= t_to:
+                service.append(share)
+                transport.append(stamp - sent[1] - share)
+    if not (service and plant):
+        raise RuntimeError("the tlogs hold no matching ODOMETRY → setpoint pairs")
+    return {"service": float(np.median(service)) * 1e3, "plant": float(np.median(plant)) * 1e3,
+            "transport": float(np.median(transport)) * 1e3}
+
+
 def over_mavlink(settings: BenchSettings) -> tuple[dict[str, Any], dict[str, str]]:
     figures: dict[str, Any] = {}
     unavailable: dict[str, str] = {}
     attempts: dict[str, int] = {}
     notes: dict[str, str] = {}
+    per_period: dict[str, Any] = {}
+    latency_split: dict[str, Any] = {}
     with tempfile.TemporaryDirectory(prefix="fcbench-") as tmp:
         folder = Path(tmp) / "lockstep"
         folder.mkdir()
@@ -396,12 +458,19 @@ def over_mavlink(settings: BenchSettings) -> tuple[dict[str, Any], dict[str, str
             wall, scenario_t, attempts["lockstep"] = _ticks(flight["service_tlog"])
             figures["lockstep_realtime_factor"] = float((scenario_t[-1] - scenario_t[0]) / (wall[-1] - wall[0]))
             figures["lockstep_round_trip_ms"] = _median_p99(list(np.diff(wall)), 1e3)
+            per_period["lockstep"] = _cpu_per_period(flight["cpu_samples"], wall)
+            try:
+                figures["lockstep_period_split_ms"] = _period_split(flight["plant_tlog"], flight["service_tlog"],
+                                                                    wall[0], wall[-1])
+            except RuntimeError as exc:
+                figures["lockstep_period_split_ms"] = None
+                unavailable["lockstep_period_split_ms"] = str(exc)
             if flight["timed_out"]:
                 notes["lockstep"] = f"the scenario was not done after {flight['timeout']:.0f} s: figures of the ticks flown"
             _progress(f"lockstep: {figures['lockstep_realtime_factor']:.2f}x real time, round trip "
                       f"{figures['lockstep_round_trip_ms']['median']:.2f} ms")
         except (OSError, RuntimeError, TimeoutError) as exc:
-            for key in ("lockstep_realtime_factor", "lockstep_round_trip_ms"):
+            for key in ("lockstep_realtime_factor", "lockstep_round_trip_ms", "lockstep_period_split_ms"):
                 figures[key] = None
                 unavailable[key] = f"lockstep flight failed: {exc}"
         jitter: dict[str, Any] = {}
@@ -424,6 +493,9 @@ def over_mavlink(settings: BenchSettings) -> tuple[dict[str, Any], dict[str, str
                     raise RuntimeError("the plant's tlog shows no setpoint answering a state")
                 latency[str(rate)] = {"p50": float(np.median(lat)), "p99": float(np.percentile(lat, 99))}
                 cpu[str(rate)] = {k: 100.0 * v / flight["wall"] for k, v in flight["cpu"].items()}
+                per_period[str(rate)] = _cpu_per_period(flight["cpu_samples"], wall)
+                split = _period_split(flight["plant_tlog"], flight["service_tlog"], wall[0], wall[-1])
+                latency_split[str(rate)] = {"service": split["service"], "transport": split["transport"]}
                 if flight["timed_out"]:
                     notes[str(rate)] = (f"the scenario was not done after {flight['timeout']:.0f} s: "
                                         "figures of the ticks flown")
@@ -436,10 +508,15 @@ def over_mavlink(settings: BenchSettings) -> tuple[dict[str, Any], dict[str, str
                           f"latency p99 {latency[str(rate)]['p99']:.2f} ms")
             except (OSError, RuntimeError, TimeoutError, ValueError) as exc:
                 jitter[str(rate)] = latency[str(rate)] = cpu[str(rate)] = None
-                for key in ("loop_jitter_ms", "latency_ms", "cpu_percent"):
+                per_period[str(rate)] = latency_split[str(rate)] = None
+                for key in ("loop_jitter_ms", "latency_ms", "cpu_percent", "cpu_us_per_period", "latency_split_ms"):
                     unavailable[f"{key}.{rate}"] = f"real-time flight failed: {exc}"
         figures.update(loop_jitter_ms=jitter, latency_ms=latency, cpu_percent=cpu,
+                       cpu_us_per_period=per_period, latency_split_ms=latency_split,
                        mavlink_scenario_attempts=attempts)
+        for key, value in per_period.items():
+            if value is None and f"cpu_us_per_period.{key}" not in unavailable:
+                unavailable[f"cpu_us_per_period.{key}"] = "fewer than two CPU samples while the scenario flew"
     figures["mavlink_notes"] = notes
     return figures, unavailable
 
@@ -519,8 +596,9 @@ def measure(settings: BenchSettings) -> dict[str, Any]:
             unavailable["rss_growth_mb.service_realtime"] = "the real-time flight did not run long enough"
     else:
         reason = "not run with --quick (each MAVLink flight takes minutes here)"
-        for key in ("lockstep_realtime_factor", "lockstep_round_trip_ms", "loop_jitter_ms", "latency_ms",
-                    "cpu_percent", "mavlink_scenario_attempts"):
+        for key in ("lockstep_realtime_factor", "lockstep_round_trip_ms", "lockstep_period_split_ms",
+                    "loop_jitter_ms", "latency_ms", "cpu_percent", "cpu_us_per_period", "latency_split_ms",
+                    "mavlink_scenario_attempts"):
             result[key] = None
             unavailable[key] = reason
         result["rss_growth_mb"]["service_realtime"] = None

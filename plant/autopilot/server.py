@@ -64,6 +64,7 @@ GCS_DEFAULT = "udpout:127.0.0.1:14550?bind=0.0.0.0:18570"
 _HEARTBEAT_PERIOD_S = 1.0
 _REJECT_TEXT_PERIOD_S = 1.0  # wall clock: rejection STATUSTEXTs are for people
 _TAKEOFF_REACHED_M = 0.1
+_EPOLL_MARGIN_S = 5e-5  # see _epoll_sleep
 
 # Default streams [Hz] per link, PX4-like: the API link ("onboard") fast, the GCS link slower.
 _API_RATES = {
@@ -128,6 +129,18 @@ class _Channel:
     link: MavlinkLink
     intervals: dict[int, float]              # message id → period [s, simulation time]
     next_due: dict[int, float] = field(default_factory=dict)
+
+
+def _epoll_sleep(delay: float) -> float:
+    """The asyncio sleep that wakes nearest ``delay`` [s] from now.
+
+    The event loop's epoll rounds every timeout up to a whole millisecond, so sleeping
+    ``delay`` wakes 0–1 ms late (0.5 ms on average, the clock's jitter). Asking for the
+    nearest whole millisecond, a hair less so the loop's own time before epoll cannot
+    round it up once more, wakes within ±0.5 ms instead, at no CPU cost; the next tick's
+    deadline is still ``next_tick`` exactly, so nothing drifts.
+    """
+    return max(round(delay, 3) - _EPOLL_MARGIN_S, 0.0)
 
 
 def _whole(value: float, unused: int = 0) -> int:
@@ -276,14 +289,22 @@ class PlantServer:
         period = self.core.control_period
         next_tick = loop.time()
         while True:
+            if self.config.lockstep:
+                # While setpoints come they are the clock: sleep until the stream would count
+                # as stopped, not every period (a wake-up per period costs the lockstep loop).
+                resume = self._last_setpoint_wall + self.config.lockstep_wait_s
+                if loop.time() < resume:
+                    await asyncio.sleep(resume - loop.time())
+                    next_tick = loop.time()
+                    continue
             next_tick += period
             delay = next_tick - loop.time()
             if delay < -5 * period:  # fell behind (a slow machine): carry on, do not burst
                 next_tick = loop.time()
                 delay = 0.0
-            await asyncio.sleep(max(delay, 0.0))
+            await asyncio.sleep(_epoll_sleep(delay))
             if self.config.lockstep and loop.time() - self._last_setpoint_wall < self.config.lockstep_wait_s:
-                continue  # the setpoints are the clock
+                continue  # a setpoint came while sleeping: it is the clock again
             self._advance()
 
     def _physics_setpoint(self) -> Setpoint | None:

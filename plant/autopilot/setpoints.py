@@ -16,10 +16,9 @@ functions are the only place where MAVLink's NED/FRD values come in, converted b
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol, Sequence
-
-import numpy as np
 
 from plant import frames
 
@@ -128,11 +127,12 @@ def _check_target(msg: _AttitudeTargetFields | _ActuatorControlFields, system: i
             f"setpoint for {msg.target_system}/{msg.target_component}, this is {system}/{component}")
 
 
-def _finite(values: Sequence[float], what: str) -> np.ndarray:
-    array = np.asarray(values, dtype=float)
-    if not np.all(np.isfinite(array)):
-        raise InvalidSetpoint(f"{what} is not finite: {array.tolist()}")
-    return array
+def _finite(values: Sequence[float], what: str) -> tuple[float, ...]:
+    # Python floats, not an array: a setpoint is a handful of numbers, checked every period.
+    floats = tuple(map(float, values))
+    if not all(map(math.isfinite, floats)):
+        raise InvalidSetpoint(f"{what} is not finite: {list(floats)}")
+    return floats
 
 
 def attitude_setpoint_from_mavlink(
@@ -155,29 +155,28 @@ def attitude_setpoint_from_mavlink(
     _check_target(msg, system, component)
     mask = int(msg.type_mask)
     rates_frd = _finite((msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate), "body rate")
-    rates_frd = np.where([bool(mask & bit) for bit in RATE_IGNORE], 0.0, rates_frd)
+    rates_frd = tuple(0.0 if mask & bit else rate for rate, bit in zip(rates_frd, RATE_IGNORE))
     rates_only = bool(mask & ATTITUDE_IGNORE)
     if rates_only and all(mask & bit for bit in RATE_IGNORE):
         raise InvalidSetpoint("type_mask ignores both the attitude and every body rate")
     if mask & THROTTLE_IGNORE:
         thrust = previous.thrust_norm if previous is not None else 0.0
     else:
-        thrust = float(_finite((msg.thrust,), "thrust")[0])
+        thrust = _finite((msg.thrust,), "thrust")[0]
         if not 0.0 <= thrust <= 1.0:
             raise InvalidSetpoint(f"thrust {thrust:g} outside 0..1")
     if rates_only:
         q = previous.q_nwu_flu if previous is not None else (1.0, 0.0, 0.0, 0.0)
     else:
         q_ned_frd = _finite(msg.q, "quaternion")
-        norm = float(np.linalg.norm(q_ned_frd))
+        norm = math.hypot(*q_ned_frd)
         if abs(norm - 1.0) > QUATERNION_TOLERANCE:
             raise InvalidSetpoint(f"quaternion norm {norm:.4g} is not 1")
-        q = tuple(float(v) for v in frames.quat_normalize(frames.quat_ned_frd_to_nwu_flu(q_ned_frd)))
-    rates_flu = frames.frd_to_flu(rates_frd)
+        q = tuple(frames.quat_normalize(frames.quat_ned_frd_to_nwu_flu(q_ned_frd)).tolist())
     return AttitudeSetpoint(
         q_nwu_flu=q,  # type: ignore[arg-type]
         thrust_norm=thrust,
-        body_rates_ff=tuple(float(v) for v in rates_flu),  # type: ignore[arg-type]
+        body_rates_ff=tuple(frames.frd_to_flu(rates_frd).tolist()),  # type: ignore[arg-type]
         rates_only=rates_only,
     )
 
@@ -197,10 +196,10 @@ def torque_setpoint_from_mavlink(msg: _ActuatorControlFields, system: int, compo
     if msg.group_mlx != 0:
         raise InvalidSetpoint(f"actuator control group {msg.group_mlx} is not supported (only 0)")
     controls = _finite(msg.controls, "actuator control")
-    torque_frd, thrust = controls[:3], float(controls[3])
-    if np.any(np.abs(torque_frd) > 1.0):
-        raise InvalidSetpoint(f"normalised torque {torque_frd.tolist()} outside -1..1")
+    torque_frd, thrust = controls[:3], controls[3]
+    if any(abs(v) > 1.0 for v in torque_frd):
+        raise InvalidSetpoint(f"normalised torque {list(torque_frd)} outside -1..1")
     if not 0.0 <= thrust <= 1.0:
         raise InvalidSetpoint(f"thrust {thrust:g} outside 0..1")
     torque_flu = frames.frd_to_flu(torque_frd)
-    return TorqueSetpoint(torque_norm=tuple(float(v) for v in torque_flu), thrust_norm=thrust)  # type: ignore[arg-type]
+    return TorqueSetpoint(torque_norm=tuple(torque_flu.tolist()), thrust_norm=thrust)  # type: ignore[arg-type]

@@ -12,7 +12,7 @@ import pytest
 from autopilot_client import Client, attitude_hover, is_offboard, start_plant, take_off
 from pymavlink.dialects.v20 import common as mavlink
 
-from plant.autopilot.server import PlantConfig, PlantServer
+from plant.autopilot.server import PlantConfig, PlantServer, _epoll_sleep
 from plant.scenario import scenario_names
 
 HOVER = np.array([0.0, 0.0, 1.0])
@@ -279,3 +279,12 @@ async def test_stale_answers_alone_let_the_lockstep_clock_fall_back_to_real_time
         assert plant.stats.stale_setpoints >= 5
     finally:
         await plant.close()
+
+
+def test_the_real_time_clock_sleeps_to_the_nearest_whole_millisecond_epoll_can_give() -> None:
+    # epoll rounds a timeout up to whole ms: asking for the nearest ms (minus a margin that
+    # cannot round up again) wakes within ±0.5 ms of the tick instead of 0–1 ms late.
+    assert _epoll_sleep(0.0032) == pytest.approx(0.00295)
+    assert _epoll_sleep(0.0037) == pytest.approx(0.00395)
+    assert _epoll_sleep(0.004) == pytest.approx(0.00395)
+    assert _epoll_sleep(0.0004) == 0.0 and _epoll_sleep(-0.01) == 0.0
