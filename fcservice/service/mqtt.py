@@ -10,6 +10,14 @@ jittered exponential back-off, for ever; the control loop never waits for any of
 Topics under ``fcs/<vehicle>/``: ``status`` (retained; the last will sets it to ``offline``),
 ``state``, ``setpoint``, ``tracking`` (errors and running RMSE over scenario time),
 ``controller`` (law, preset, adaptive-weight norms, loop timing), ``params`` (retained).
+
+Security: ``mqtts://`` connects over TLS (port 8883 by default), verifying the broker's
+certificate against ``--mqtt-ca`` (or the system's trust store) and its host name; a client
+certificate is optional. A user name comes with ``--mqtt-user``, its password from
+``--mqtt-password-file`` or else the ``FCS_MQTT_PASSWORD`` environment variable — never from
+the command line or the URL, where ``ps`` would show it. A refused connection (bad
+credentials, an untrusted certificate) is an event, said once per reason, and retried with
+the same back-off: the broker may be fixed while the vehicle flies.
 """
 
 from __future__ import annotations
@@ -17,14 +25,19 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+import os
+import ssl
 import time
 from collections import Counter
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
 import aiomqtt
 import numpy as np
+from aiomqtt.exceptions import MqttConnectError  # a refused CONNECT (not exported at the top)
 
 from plant.frames import quat_to_euler, wrap_angle
 
@@ -32,9 +45,15 @@ STREAMS = ("state", "setpoint", "tracking", "controller")
 BACKOFF_MIN_S = 0.2
 BACKOFF_MAX_S = 5.0
 _PUBLISH_TIMEOUT_S = 1.0
+DEFAULT_PORTS = {"mqtt": 1883, "tcp": 1883, "mqtts": 8883}
+PASSWORD_ENV = "FCS_MQTT_PASSWORD"
 
 
-class BrokerUrlError(ValueError):
+class BrokerConfigError(ValueError):
+    """MQTT connection settings that cannot be used (the message names what and why)."""
+
+
+class BrokerUrlError(BrokerConfigError):
     """An MQTT broker URL that cannot be used."""
 
 
@@ -42,20 +61,126 @@ class BrokerUrlError(ValueError):
 class BrokerAddress:
     host: str
     port: int
+    tls: bool = False
+
+    def __str__(self) -> str:
+        return f"{'mqtts' if self.tls else 'mqtt'}://{self.host}:{self.port}"
 
 
 def parse_broker_url(url: str) -> BrokerAddress:
-    """``mqtt://HOST[:PORT]`` or ``HOST[:PORT]`` (port 1883 by default)."""
+    """``mqtt://HOST[:PORT]`` (1883), ``mqtts://HOST[:PORT]`` (TLS, 8883) or ``HOST[:PORT]``."""
     parts = urlsplit(url if "://" in url else f"mqtt://{url}")
-    if parts.scheme not in ("mqtt", "tcp"):
-        raise BrokerUrlError(f"MQTT broker {url!r}: scheme must be mqtt://, got {parts.scheme!r}")
+    if parts.scheme not in DEFAULT_PORTS:
+        raise BrokerUrlError(f"MQTT broker {url!r}: scheme must be mqtt:// or mqtts://, got {parts.scheme!r}")
+    if "@" in parts.netloc:
+        raise BrokerUrlError(f"MQTT broker {url!r}: no user or password in the URL (ps shows it); use "
+                             f"--mqtt-user and --mqtt-password-file or {PASSWORD_ENV}")
     try:
-        port = parts.port or 1883
+        port = parts.port or DEFAULT_PORTS[parts.scheme]
     except ValueError:
         raise BrokerUrlError(f"MQTT broker {url!r}: the port is not a number 0..65535") from None
     if not parts.hostname:
-        raise BrokerUrlError(f"MQTT broker {url!r}: no host; expected mqtt://HOST[:PORT]")
-    return BrokerAddress(parts.hostname, port)
+        raise BrokerUrlError(f"MQTT broker {url!r}: no host; expected mqtt://HOST[:PORT] or mqtts://HOST[:PORT]")
+    return BrokerAddress(parts.hostname, port, tls=parts.scheme == "mqtts")
+
+
+@dataclass(frozen=True)
+class BrokerSecurity:
+    """Where the credentials and certificates come from (paths only: no secret in here)."""
+
+    user: str | None = None
+    password_file: Path | None = None
+    ca_file: Path | None = None  # PEM CA bundle to trust instead of the system's
+    cert_file: Path | None = None  # client certificate (PEM; may hold the key too)
+    key_file: Path | None = None
+
+
+@dataclass(frozen=True)
+class BrokerConfig:
+    """Everything needed to connect: the address, the credentials read, the TLS context."""
+
+    address: BrokerAddress
+    user: str | None = None
+    password: str | None = field(default=None, repr=False)
+    tls: ssl.SSLContext | None = field(default=None, repr=False, compare=False)
+
+
+def read_password_file(path: Path) -> str:
+    """The password in `path`: its first line, without the line end."""
+    try:
+        text = Path(path).read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        why = getattr(exc, "strerror", None) or exc
+        raise BrokerConfigError(f"MQTT password file {path}: cannot read it ({why})") from None
+    password = text.splitlines()[0] if text else ""
+    if not password:
+        raise BrokerConfigError(f"MQTT password file {path}: it is empty")
+    return password
+
+
+def tls_context(address: BrokerAddress, security: BrokerSecurity) -> ssl.SSLContext | None:
+    """A verifying client context for ``mqtts://`` (None for plain MQTT, which takes no TLS options)."""
+    options = {"--mqtt-ca": security.ca_file, "--mqtt-cert": security.cert_file, "--mqtt-key": security.key_file}
+    if not address.tls:
+        given = [name for name, value in options.items() if value is not None]
+        if given:
+            raise BrokerConfigError(f"{', '.join(given)}: TLS options need an mqtts:// broker URL, got {address}")
+        return None
+    if security.key_file is not None and security.cert_file is None:
+        raise BrokerConfigError("--mqtt-key needs --mqtt-cert (the client certificate it belongs to)")
+    for name, value in options.items():
+        if value is not None and not Path(value).is_file():
+            raise BrokerConfigError(f"{name} {value}: no such file")
+    try:
+        context = ssl.create_default_context(cafile=None if security.ca_file is None else str(security.ca_file))
+    except (ssl.SSLError, OSError) as exc:
+        raise BrokerConfigError(f"--mqtt-ca {security.ca_file}: not PEM CA certificates ({_ssl_reason(exc)})") \
+            from None
+    if security.cert_file is not None:
+        try:
+            context.load_cert_chain(str(security.cert_file),
+                                    None if security.key_file is None else str(security.key_file))
+        except (ssl.SSLError, OSError) as exc:
+            raise BrokerConfigError(f"--mqtt-cert {security.cert_file}: not a PEM certificate with its key "
+                                    f"({_ssl_reason(exc)})") from None
+    return context
+
+
+def _ssl_reason(exc: OSError) -> str:
+    return str(getattr(exc, "reason", None) or exc.strerror or exc)
+
+
+def broker_config(url: str, security: BrokerSecurity = BrokerSecurity(),
+                  environ: Mapping[str, str] = os.environ) -> BrokerConfig:
+    """Check the URL and the security options and read the password; BrokerConfigError (one
+    line) for anything a user got wrong."""
+    address = parse_broker_url(url)
+    password = None
+    if security.password_file is not None:
+        password = read_password_file(security.password_file)
+    elif environ.get(PASSWORD_ENV):
+        password = environ[PASSWORD_ENV]
+    if password is not None and not security.user:
+        source = "--mqtt-password-file" if security.password_file is not None else PASSWORD_ENV
+        raise BrokerConfigError(f"{source}: a password needs a user name (--mqtt-user)")
+    return BrokerConfig(address, security.user or None, password, tls_context(address, security))
+
+
+def describe_failure(exc: BaseException, tls: bool = False) -> str:
+    """Why a connection attempt failed, in a user's words (what follows the broker's address)."""
+    if isinstance(exc, MqttConnectError):
+        code = getattr(exc.rc, "value", exc.rc)
+        reason = {4: "bad user name or password", 5: "not authorised", 134: "bad user name or password",
+                  135: "not authorised"}.get(code, str(exc))
+        return f"refused the connection: {reason}"
+    text = str(exc) or type(exc).__name__
+    if "SSL" in text or "certificate" in text:
+        return f"TLS handshake failed: {text}"
+    if tls and "timed out" in text:
+        # TLS 1.3: a broker that wants a client certificate drops the session after the
+        # handshake, so the client only sees that no CONNACK comes.
+        return f"no answer after the TLS handshake ({text}): does it want a client certificate (--mqtt-cert)?"
+    return f"unreachable: {text}"
 
 
 def backoff_delay(attempt: int, rng: np.random.Generator) -> float:
@@ -71,9 +196,12 @@ def _floats(values: Any) -> list[float | None]:
 class Telemetry:
     """The MQTT side of the service: latest-value slots, running sums and the publisher task."""
 
-    def __init__(self, url: str, vehicle: str, rate_hz: float = 10.0,
-                 rng: np.random.Generator | None = None) -> None:
-        self.address = parse_broker_url(url)
+    def __init__(self, broker: BrokerConfig, vehicle: str, rate_hz: float = 10.0,
+                 rng: np.random.Generator | None = None, on_event: Callable[[str], None] | None = None) -> None:
+        self.broker = broker
+        self.address = broker.address
+        self.on_event = on_event if on_event is not None else self.status
+        self._said: str | None = None  # the last connection event told, so a retry loop says it once
         self.prefix = f"fcs/{vehicle}"
         self.rate_hz = rate_hz
         self.rng = rng if rng is not None else np.random.default_rng()
@@ -129,21 +257,31 @@ class Telemetry:
             try:
                 async with aiomqtt.Client(
                     self.address.host, self.address.port, timeout=2.0, keepalive=5,
+                    username=self.broker.user, password=self.broker.password, tls_context=self.broker.tls,
                     will=aiomqtt.Will(f"{self.prefix}/status", "offline", qos=1, retain=True),
                 ) as client:
                     self._client = client
                     self.connected = True
                     self.connects += 1
                     attempt = 0
+                    self._tell(f"MQTT connected to {self.address}" + (" again" if self.connects > 1 else ""))
                     self._status_dirty = self._params_dirty = True
                     await self._publish_loop(client)
-            except (aiomqtt.MqttError, OSError, TimeoutError):
-                pass
+            except (aiomqtt.MqttError, OSError, TimeoutError) as exc:
+                if self.connected:
+                    self._tell(f"MQTT broker {self.address} lost; telemetry dropped until it is back")
+                else:
+                    self._tell(f"MQTT broker {self.address} {describe_failure(exc, self.address.tls)}; retrying")
             finally:
                 self.connected = False
                 self._client = None
             await asyncio.sleep(backoff_delay(attempt, self.rng))
             attempt += 1
+
+    def _tell(self, event: str) -> None:
+        if event != self._said:
+            self._said = event
+            self.on_event(event)
 
     async def close(self) -> None:
         """Say "offline" (retained) on the way out, as the last will would."""
