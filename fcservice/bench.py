@@ -25,7 +25,8 @@ result is a markdown table, or with ``--json`` one JSON object whose top-level k
                              the scenario flew
     mavlink_notes            {lockstep | rate: text} where a flight did not end in time
     mavlink_scenario_attempts {lockstep | rate: n}: the figures above are of the last attempt
-    rss_growth_mb            {in_process_sim, service_realtime}
+    rss_growth_mb            {in_process_sim, service_realtime}: service_realtime from after start-up to
+                             the end of the 250 Hz real-time flight (--memory-minutes, 10 by default)
     peers                    rotorpy's SE3Control.update and simulate, and our ratios to them
     targets                  {figure: target}; unavailable {figure: reason}; meta (machine, run)
 
@@ -58,6 +59,7 @@ from fcservice.control import fractional
 from fcservice.control.cascade import FlightController
 from fcservice.control.laws import LAWS
 from fcservice.control.types import Reference, VehicleState
+from fcservice.errors import UserError
 from fcservice.guidance import reference_series
 from plant.params import VehicleParams
 from plant.scenario import load_scenario
@@ -86,7 +88,7 @@ TARGETS: dict[str, tuple[str, float]] = {
 class BenchSettings:
     """How long each section runs: ``quick`` for CI (well under a minute), else full."""
 
-    def __init__(self, quick: bool) -> None:
+    def __init__(self, quick: bool, memory_minutes: float = 10.0) -> None:
         self.quick = quick
         self.control_samples = 100 if quick else 2000
         self.batch_repeats = 2 if quick else 7
@@ -97,6 +99,8 @@ class BenchSettings:
         self.peer_duration: float | None = 0.5 if quick else None
         self.mavlink = not quick
         self.mavlink_duration = 60.0
+        # the first real-time flight is also the memory flight: RSS after start-up and at its end
+        self.memory_flight = 60.0 * memory_minutes
 
 
 def _progress(text: str) -> None:
@@ -479,9 +483,10 @@ def over_mavlink(settings: BenchSettings) -> tuple[dict[str, Any], dict[str, str
         for rate in REALTIME_RATES:
             folder = Path(tmp) / f"realtime-{rate}"
             folder.mkdir()
-            _progress(f"real-time flight at {rate} Hz: {settings.mavlink_duration:g} s of {SCENARIO} ...")
+            duration = settings.memory_flight if rate == REALTIME_RATES[0] else settings.mavlink_duration
+            _progress(f"real-time flight at {rate} Hz: {duration:g} s of {SCENARIO} ...")
             try:
-                flight = _mavlink_flight(folder, rate, False, settings.mavlink_duration)
+                flight = _mavlink_flight(folder, rate, False, duration)
                 wall, _, attempts[str(rate)] = _ticks(flight["service_tlog"])
                 periods = np.diff(wall)
                 deviation = np.abs(periods - 1.0 / rate) * 1e3
@@ -571,6 +576,7 @@ def _meta(settings: BenchSettings) -> dict[str, Any]:
     return {"quick": settings.quick, "python": platform.python_version(), "numpy": np.__version__,
             "machine": f"{platform.machine()}, {os.cpu_count()} cores ({platform.processor() or 'unknown cpu'})",
             "load_average": list(os.getloadavg()), "scenario": SCENARIO, "rate_hz": RATE_HZ,
+            "memory_flight_s": None if settings.quick else settings.memory_flight,
             "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
 
@@ -674,10 +680,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     parser.add_argument("--profile", action="store_true",
                         help="also print the cProfile of a 1 s in-process run to stderr")
+    parser.add_argument("--memory-minutes", type=float, default=10.0, metavar="M",
+                        help="length of the 250 Hz real-time flight that also measures the service's "
+                             "memory (default 10)")
 
 
 def run(args: argparse.Namespace) -> int:
-    result = measure(BenchSettings(quick=args.quick))
+    if not args.memory_minutes > 0:
+        raise UserError(f"--memory-minutes must be > 0, got {args.memory_minutes:g}")
+    result = measure(BenchSettings(quick=args.quick, memory_minutes=args.memory_minutes))
     if args.profile:
         print("\n".join(result["profile"]), file=sys.stderr)
     if args.json:

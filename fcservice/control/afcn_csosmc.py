@@ -40,7 +40,10 @@ from fcservice.control.laws import AxisGains, GainError, gain_array
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import _readable_repr
 
-__all__ = ["Gains", "State", "initial_state", "step", "regressor", "estimate_f"]
+__all__ = ["Gains", "State", "initial_state", "step", "regressor", "estimate_f", "torque_limit"]
+
+#: SOSMC's: the same u_max, the same meaning.
+torque_limit = sosmc.torque_limit
 
 
 def _optional_bound(name: str, value: object) -> np.ndarray | None:

@@ -105,16 +105,13 @@ class CascadeConfig:
         selected = (None, None) if self.gains is None else (self.gains.select(POSITION), self.gains.select(ATTITUDE))
         object.__setattr__(self, "position_gains", selected[0])
         object.__setattr__(self, "attitude_gains", selected[1])
-        # A law with a finite command limit on φ, θ, ψ (u_max) means the torque it stands for,
-        # [l U_φ, l U_θ, U_ψ]; the cascade enforces it on the body torque and tells the law's
-        # anti-windup the U that torque delivers (see `_run_law`).
-        u_max = getattr(selected[1], "u_max", None)
-        torque_max = self.vehicle.torque_max
-        limited = u_max is not None and bool(np.any(np.isfinite(u_max)))
-        limit = np.minimum(np.asarray(u_max) * np.array([self.vehicle.arm, self.vehicle.arm, 1.0]), torque_max) \
-            if limited else torque_max
-        object.__setattr__(self, "torque_limit", limit)
-        object.__setattr__(self, "limits_torque", limited)
+        # A law whose φ, θ, ψ command is limited (its module's `torque_limit`: SOSMC's and
+        # AFCN-CSOSMC's u_max, PID's output limit) means a body-torque box; the cascade enforces
+        # it on the torque and tells the law's anti-windup the U that torque delivers (`_run_law`).
+        box_of = getattr(self.module, "torque_limit", None)
+        box = box_of(selected[1], self.vehicle) if box_of is not None and selected[1] is not None else None
+        object.__setattr__(self, "torque_limit", self.vehicle.torque_max if box is None else box)
+        object.__setattr__(self, "limits_torque", box is not None)
 
 
 @dataclass(frozen=True, eq=False)

@@ -4,7 +4,8 @@ The same structure for every subsystem i, outer loop on x1, inner loop on x2:
 
     r   = clip(k_outer e1 + ẏ_d, ±inner_limit)               setpoint of x2 (velocity / rate)
     ε   = r − x2
-    a_d = clip(k_p ε + I − k_d ẋ2_f + ÿ_d, ±output_limit)     desired ẋ2 (acceleration)
+    a_d = clip(k_p ε + I − k_d ẋ2_f + ÿ_d, ±output_limit)     desired ẋ2 (acceleration; or
+                                                              within the caller's u_lower, u_upper)
     İ   = k_i ε, |I| ≤ integral_limit, frozen while a_d is clipped in the direction of ε
     U   = (a_d − F)/G                                         with the nominal F, G
 
@@ -34,7 +35,7 @@ from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import LawDiagnostics, _readable_repr
 from fcservice.control.vehicle import NominalVehicle
 
-__all__ = ["Gains", "State", "PidDiagnostics", "initial_state", "step", "px4_rate_scale"]
+__all__ = ["Gains", "State", "PidDiagnostics", "initial_state", "step", "px4_rate_scale", "torque_limit"]
 
 
 def px4_rate_scale(vehicle: NominalVehicle) -> np.ndarray:
@@ -165,6 +166,14 @@ class PidDiagnostics(LawDiagnostics):
     __repr__ = _readable_repr
 
 
+def torque_limit(gains: Gains, vehicle: NominalVehicle) -> np.ndarray | None:
+    """The body-torque box [N m] the φ, θ, ψ output limits stand for, I·output_limit (the
+    cascade enforces it on the torque, where the Euler-angle acceleration limit would bind the
+    wrong axes at large angles; see ``fcservice.control.torque``)."""
+    limit = np.asarray(gains.output_limit, dtype=float) * vehicle.inertia
+    return np.minimum(limit, vehicle.torque_max) if np.any(np.isfinite(limit)) else None
+
+
 def _inner_error(gains: Gains, inputs: SubsystemInputs) -> tuple[np.ndarray, np.ndarray]:
     raw = gains.k_outer * inputs.e1 + inputs.yd_dot
     setpoint = np.minimum(np.maximum(raw, -gains.inner_limit), gains.inner_limit)  # np.clip, cheaper
@@ -188,7 +197,11 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     smoothing = dt / (dt + g.d_time_constant)
     x2_rate = state.x2_rate + smoothing * ((inputs.x2 - state.previous_x2) / dt - state.x2_rate)
     raw = g.k_p * error + state.integral - g.k_d * x2_rate + inputs.yd_ddot
-    accel = np.minimum(np.maximum(raw, -g.output_limit), g.output_limit)  # np.clip, cheaper
+    if inputs.u_lower is None:
+        accel = np.minimum(np.maximum(raw, -g.output_limit), g.output_limit)  # np.clip, cheaper
+    else:  # the caller's bounds on U (G > 0) replace ±output_limit
+        accel = np.minimum(np.maximum(raw, inputs.f_nominal + inputs.g_nominal * inputs.u_lower),
+                           inputs.f_nominal + inputs.g_nominal * inputs.u_upper)
     output_clipped = accel != raw
     # anti-windup: do not integrate further into a saturated output
     winding_up = output_clipped & (np.sign(error) == np.sign(raw - accel))

@@ -48,6 +48,7 @@ so the surface, the control and the start on the surface below are shared with i
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -81,6 +82,7 @@ __all__ = [
     "Gains",
     "State",
     "SlidingDiagnostics",
+    "torque_limit",
     "initial_state",
     "step",
     "smooth_sign",
@@ -257,6 +259,16 @@ def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray)
     phase from σ = k_D ė + k_P e.
     """
     return on_surface(gains.beta, gains.k_p, gains.k_d, gains.k_i, inputs)
+
+
+def torque_limit(gains: Any, vehicle: NominalVehicle) -> np.ndarray | None:
+    """The body-torque box [N m] that the φ, θ, ψ gains' u_max stands for, [l, l, 1]·u_max (the
+    cascade enforces it on the torque, see ``fcservice.control.torque``); None when u_max is off.
+    `gains`: the three attitude subsystems' (SOSMC's or AFCN-CSOSMC's, which share u_max)."""
+    u_max = np.asarray(gains.u_max, dtype=float)
+    if not np.any(np.isfinite(u_max)):
+        return None
+    return np.minimum(u_max * np.array([vehicle.arm, vehicle.arm, 1.0]), vehicle.torque_max)
 
 
 def limited_advance(

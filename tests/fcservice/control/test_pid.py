@@ -63,6 +63,24 @@ def test_limits_and_anti_windup():
     assert wound.integral[0] == pytest.approx(0.95)
 
 
+def test_bounds_from_the_caller_replace_the_output_limit():
+    """The cascade's torque limit arrives as bounds on U: the acceleration is clipped to
+    F + G·bounds instead of ±output_limit, and the integrator is frozen there as before."""
+    gains = _gains(output_limit=1.0, inner_limit=0.5).select([0])
+    state = pid.State(integral=np.array([0.9]), previous_x2=np.array([-0.5]), x2_rate=np.zeros(1))
+    bounded = replace(_inputs(), u_lower=np.array([-np.inf]), u_upper=np.array([(1.5 - 1.2) / 30.0]))
+    new_state, u, diagnostics = pid.step(gains, state, bounded, DT)
+    assert u[0] == pytest.approx((1.5 - 1.2) / 30.0)  # beyond ±output_limit: the bound rules
+    assert diagnostics.output_clipped[0] and new_state.integral[0] == 0.9
+
+
+def test_its_torque_box_is_the_output_limit_in_torque():
+    vehicle = NominalVehicle()
+    box = pid.torque_limit(pid.Gains.tuned().select([3, 4, 5]), vehicle)
+    np.testing.assert_allclose(box, np.minimum(pid.Gains.tuned().output_limit[3:] * vehicle.inertia,
+                                               vehicle.torque_max))
+
+
 def test_bumpless_start_gives_the_previous_command():
     rng = np.random.default_rng(3)
     gains = pid.Gains.tuned()
