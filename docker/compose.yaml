@@ -6,7 +6,10 @@
 #
 # Variables (all optional): FC_SCENARIO (default iv-circle; `fcplant --help` lists them),
 # FC_LAW (default nnfobc), FC_MQTT_PORT (host port of the broker, default 1883, on the
-# host's loopback only), FC_GCS_PORT (host UDP port of the ground-station link, default 14550).
+# host's loopback only), FC_GCS_PORT (host UDP port of the ground-station link, default 14550),
+# FC_MQTT_USER (default fcs) and FC_MQTT_PASSWORD_FILE (default docker/mqtt_password, the demo's
+# password: set your own, docker/README.md says how). The broker lets in only that user; the
+# password reaches each container as a secret file, never on a command line.
 #
 # Inside the compose network the containers find each other by service name, like PX4 SITL
 # does on one host: the plant's API link sends to fcservice:14540, the service publishes to
@@ -25,6 +28,19 @@ services:
     image: eclipse-mosquitto:2
     volumes:
       - ./mosquitto.conf:/mosquitto/config/mosquitto.conf:ro
+    secrets: [mqtt_password]
+    # The password file mosquitto.conf names, made from the secret at each start: a
+    # "user:password" line hashed in place by mosquitto_passwd -U (no password in argv), handed
+    # to the user mosquitto drops to when started as root, as the image does.
+    command:
+      - sh
+      - -c
+      - >-
+        umask 077 &&
+        printf '%s:%s\n' "${FC_MQTT_USER:-fcs}" "$$(head -n 1 /run/secrets/mqtt_password)" >/mosquitto/data/passwd &&
+        mosquitto_passwd -U /mosquitto/data/passwd &&
+        { [ "$$(id -u)" != 0 ] || chown mosquitto:mosquitto /mosquitto/data/passwd; } &&
+        exec mosquitto -c /mosquitto/config/mosquitto.conf
     ports:
       - "127.0.0.1:${FC_MQTT_PORT:-1883}:1883"
     restart: unless-stopped
@@ -73,10 +89,15 @@ services:
       - ${FC_LAW:-nnfobc}
       - --mqtt
       - mqtt://mosquitto:1883
+      - --mqtt-user
+      - ${FC_MQTT_USER:-fcs}
+      - --mqtt-password-file
+      - /run/secrets/mqtt_password
       - --out
       - /home/fc/runs
     volumes:
       - runs:/home/fc/runs
+    secrets: [mqtt_password]
     depends_on:
       mosquitto:
         condition: service_healthy
@@ -111,14 +132,20 @@ services:
       - |
         import asyncio, sys, aiomqtt
 
-        async def main(host, port):
-            async with aiomqtt.Client(host, int(port)) as client:
+        async def main(broker, user, password_file):
+            host, port = broker.rsplit(":", 1)
+            with open(password_file) as file:
+                password = file.readline().rstrip("\n")
+            async with aiomqtt.Client(host, int(port), username=user, password=password) as client:
                 await client.subscribe("fcs/#")
                 async for message in client.messages:
                     print(message.topic, message.payload.decode(), flush=True)
 
-        asyncio.run(main(*sys.argv[1].rsplit(":", 1)))
+        asyncio.run(main(*sys.argv[1:]))
       - mosquitto:1883
+      - ${FC_MQTT_USER:-fcs}
+      - /run/secrets/mqtt_password
+    secrets: [mqtt_password]
     depends_on:
       mosquitto:
         condition: service_healthy
@@ -126,3 +153,7 @@ services:
 
 volumes:
   runs:
+
+secrets:
+  mqtt_password:
+    file: ${FC_MQTT_PASSWORD_FILE:-./mqtt_password}

@@ -6,7 +6,8 @@ half way through, switches law over MAVLink as a ground station would: a second 
 endpoint on the plant's GCS port sends PARAM_SET FC_CTRL to component 191, which the plant
 forwards. Then it writes the run folder (``flight.tlog``, ``metrics.json``, the report) and
 prints the key figures and where the files are. No broker is needed; ``--mqtt URL`` adds
-telemetry.
+telemetry; ``--signing-key FILE`` turns MAVLink 2 signing on for the plant, the service and
+the ground station alike.
 """
 
 from __future__ import annotations
@@ -23,7 +24,15 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from fcservice.control.laws import LAWS, law_id
 from fcservice.errors import UserError
-from fcservice.service.app import FlightService, ServiceOptions, evaluate_run, fly, run_folder
+from fcservice.service.app import (
+    FlightService,
+    ServiceOptions,
+    StopSignals,
+    evaluate_run,
+    fly,
+    run_folder,
+    signing_key_from_args,
+)
 from fcservice.service.param_server import decode_int32, encode_int32
 from plant.link import MavlinkLink, free_local_port
 from plant.scenario import ScenarioError, load_scenario
@@ -34,18 +43,23 @@ DEFAULT_SWITCH_TO = "fobc"
 _PLANT_STOP_TIMEOUT = 5.0
 
 
-def plant_command(api_port: int, gcs_port: int, scenario: str, rate_hz: int) -> list[str]:
-    """The fcplant command line of a lockstep plant sending to the given local ports."""
+def plant_command(api_port: int, gcs_port: int, scenario: str, rate_hz: int,
+                  key_file: Path | None = None) -> list[str]:
+    """The fcplant command line of a lockstep plant sending to the given local ports (signing
+    with the key in `key_file`, when given)."""
+    signing = ["--signing-key", str(key_file)] if key_file is not None else []
     return [sys.executable, "-m", "plant", "--lockstep", "--rate", str(rate_hz),
             "--api", f"127.0.0.1:{api_port}", "--api-bind", "127.0.0.1:0",
-            "--gcs", f"127.0.0.1:{gcs_port}", "--gcs-bind", "127.0.0.1:0", "--scenario", scenario]
+            "--gcs", f"127.0.0.1:{gcs_port}", "--gcs-bind", "127.0.0.1:0", "--scenario", scenario, *signing]
 
 
 async def switch_law_as_gcs(gcs_port: int, service: FlightService, at_scenario_time: float,
-                            law: str) -> str:
+                            law: str, signing_key: bytes | None = None) -> str:
     """Wait until scenario time reaches `at_scenario_time`, then PARAM_SET FC_CTRL from a
-    ground-station endpoint on the plant's GCS link; returns what happened, in words."""
-    gcs = await MavlinkLink.open(f"udpin:127.0.0.1:{gcs_port}", system=255, component=190)
+    ground-station endpoint on the plant's GCS link (signed with `signing_key`, when given);
+    returns what happened, in words."""
+    gcs = await MavlinkLink.open(f"udpin:127.0.0.1:{gcs_port}", system=255, component=190,
+                                 signing_key=signing_key)
     try:
         while service.scenario_time is None or service.scenario_time < at_scenario_time:
             if service.result != "not flown":
@@ -67,16 +81,18 @@ async def switch_law_as_gcs(gcs_port: int, service: FlightService, at_scenario_t
         await gcs.close()
 
 
-async def _demo(args: argparse.Namespace, run_dir: Path, duration: float) -> tuple[int, str]:
+async def _demo(args: argparse.Namespace, run_dir: Path, duration: float, signing_key: bytes | None,
+                signals: StopSignals) -> tuple[int, str]:
     api_port, gcs_port = free_local_port(), free_local_port()
     options = ServiceOptions(
         vehicle_url=f"udpin:127.0.0.1:{api_port}", scenario=args.scenario, law=args.law,
         output=args.output, rate_hz=args.rate, duration=args.duration, mqtt_url=args.mqtt,
-        out_dir=run_dir.parent,
+        out_dir=run_dir.parent, signing_key=signing_key,
     )
     run_dir.mkdir(parents=True, exist_ok=True)
     plant_log = (run_dir / "plant.log").open("wb")
-    plant = subprocess.Popen(plant_command(api_port, gcs_port, args.scenario, args.rate),
+    plant = subprocess.Popen(plant_command(api_port, gcs_port, args.scenario, args.rate,
+                                           args.signing_key if signing_key is not None else None),
                              stdout=plant_log, stderr=subprocess.STDOUT)
     switch_note: list[str] = []
     switch_task: list[asyncio.Task[str]] = []
@@ -84,10 +100,12 @@ async def _demo(args: argparse.Namespace, run_dir: Path, duration: float) -> tup
     def started(service: FlightService) -> None:
         if args.switch_to != "none":
             switch_task.append(asyncio.create_task(
-                switch_law_as_gcs(gcs_port, service, duration / 2, args.switch_to), name="gcs-switch"))
+                switch_law_as_gcs(gcs_port, service, duration / 2, args.switch_to, signing_key),
+                name="gcs-switch"))
 
     try:
-        code = await fly(options, run_dir, lambda text: print(text, flush=True), on_start=started)
+        code = await fly(options, run_dir, lambda text: print(text, flush=True), on_start=started,
+                         signals=signals)
         for task in switch_task:
             if task.done() and task.exception() is None:
                 switch_note.append(task.result())
@@ -114,6 +132,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=int, default=250, metavar="HZ", help="control and lockstep rate")
     parser.add_argument("--duration", type=float, metavar="S", help="scenario seconds to fly (default: all)")
     parser.add_argument("--mqtt", metavar="URL", help="MQTT broker for telemetry, mqtt://HOST[:PORT]")
+    parser.add_argument("--signing-key", type=Path, metavar="FILE",
+                        help="MAVLink 2 signing for the plant, the service and the ground station: "
+                             "the 32-byte secret as 64 hex characters")
 
 
 def _check(args: argparse.Namespace) -> float:
@@ -149,10 +170,18 @@ def _figures(metrics: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    with StopSignals() as signals:
+        return _run(args, signals)
+
+
+def _run(args: argparse.Namespace, signals: StopSignals) -> int:
     duration = _check(args)
+    signing_key = signing_key_from_args(args)
     run_dir = run_folder(args.out, args.scenario, args.law)
-    print(f"fcservice demo: {args.scenario} with {args.law.upper()} ({args.output}), lockstep plant", flush=True)
-    code, switch_note = asyncio.run(_demo(args, run_dir, duration))
+    signing = ", MAVLink 2 signing" if signing_key is not None else ""
+    print(f"fcservice demo: {args.scenario} with {args.law.upper()} ({args.output}), lockstep plant{signing}",
+          flush=True)
+    code, switch_note = asyncio.run(_demo(args, run_dir, duration, signing_key, signals))
     if switch_note:
         print(switch_note)
     if code != 0:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import os
 import signal
 import sys
 from typing import NoReturn, Sequence
@@ -53,10 +54,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="local address of the GCS link (default %(default)s; port 0: any)")
     links.add_argument("--no-gcs", action="store_true", help="run without the GCS link")
     links.add_argument("--tlog", metavar="FILE", help="record every frame sent and received to a .tlog")
-    links.add_argument("--signing-key", metavar="FILE",
+    links.add_argument("--signing-key", metavar="FILE", default=os.environ.get("FC_SIGNING_KEY_FILE") or None,
                        help="MAVLink 2 signing: FILE holds the 32-byte secret as 64 hex characters; frames sent "
                             "are signed, unsigned ones (but HEARTBEAT), bad signatures, replays and MAVLink 1 "
-                            "are refused and counted")
+                            "are refused and counted (default: $FC_SIGNING_KEY_FILE, if set)")
     links.add_argument("--api-rate-limit", metavar="N", type=float, default=20_000.0,
                        help="frames/s each peer may send on the API link, the rest dropped and counted "
                             "(default %(default)g; 0: no limit)")

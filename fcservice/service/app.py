@@ -31,19 +31,21 @@ import contextlib
 import dataclasses
 import json
 import math
+import os
 import signal
 import sys
 import time
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Callable
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from fcservice.control.cascade import FlightController
+from fcservice.control.divergence import Bounds, GuardLimits, GuardState, Verdict, bounds_for, check
 from fcservice.control.laws import LAWS, PRESETS, UnknownLawError, law_id, law_name, preset_gains
 from fcservice.control.types import Command, ControlInputError, VehicleState
 from fcservice.control.vehicle import NominalVehicle
@@ -52,8 +54,16 @@ from fcservice.evaluation.metrics import jsonable
 from fcservice.flightlog import encode_meta, encode_tick
 from fcservice.service import phases
 from fcservice.service.loop_timing import LoopTiming, record_tick
-from fcservice.service.param_server import handle_param_message
-from fcservice.service.params import PARAMETERS, ParamFileError, ParamStore, load_params, save_params
+from fcservice.service.param_server import ParamReply, handle_param_message, param_value_message
+from fcservice.service.params import (
+    PARAMETERS,
+    ParamFileError,
+    ParamStore,
+    guard_limits,
+    load_params,
+    lookup,
+    save_params,
+)
 from plant.frames import (
     euler_ned_to_nwu,
     euler_to_quat,
@@ -64,10 +74,22 @@ from plant.frames import (
     quat_to_euler,
     quat_to_rotation,
 )
-from plant.link import LinkUrlError, MavlinkLink, TlogWriter, parse_url
+if TYPE_CHECKING:
+    from fcservice.service.mqtt import BrokerConfig, BrokerSecurity
+
+from plant.link import (
+    LinkUrlError,
+    MavlinkLink,
+    Received,
+    SigningKeyError,
+    TlogWriter,
+    load_signing_key,
+    parse_url,
+)
 from plant.scenario import Scenario, ScenarioError, load_scenario, scenario_index, scenario_names
 
 DEFAULT_VEHICLE_URL = "udpin:0.0.0.0:14540"
+SIGNING_KEY_ENV = "FC_SIGNING_KEY_FILE"  # the --signing-key of fcservice run and fcplant when not given
 HEARTBEAT_LOSS_S = 3.0
 # s wall without a new state: send the last setpoint again, so OFFBOARD (≥ 2 Hz) survives a
 # slow stream; longer than a lockstep plant's own fallback (0.2 s), so lockstep stays 1:1.
@@ -90,6 +112,15 @@ _MESSAGE_RATES = {
     mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET: -1,
 }
 _MAV_CMD_SCENARIO_START = mavlink.MAV_CMD_USER_1
+#: What only the vehicle may tell us (anything else may come from a ground station, forwarded).
+_VEHICLE_MESSAGES = frozenset({"HEARTBEAT", "ODOMETRY", "COMMAND_ACK", "STATUSTEXT", "EXTENDED_SYS_STATE"})
+_MAV_RESULTS = frozenset(mavlink.enums["MAV_RESULT"])
+_OUR_IDS = (1, 191)  # the service's system and component (MAV_COMP_ID_ONBOARD_COMPUTER)
+_STATUSTEXT_CHUNK = 50  # characters of text in one STATUSTEXT
+_STATUSTEXT_MAX_CHUNKS = 20
+_MAX_SPOOFERS = 1024  # spoofing addresses remembered (the oldest forgotten first)
+_HEARD_RECENTLY_S = 0.5  # s: a claim of the vehicle's ids this close to its own frames is a spoof
+_PARAM_QUEUE = 2 * len(PARAMETERS)  # parameter replies waiting to be sent: two full lists
 
 
 class VehicleLost(Exception):
@@ -113,10 +144,31 @@ class ServiceOptions:
     rate_hz: int | None = None  # overrides FC_RATE_HZ
     duration: float | None = None  # scenario seconds to fly (default: the scenario's)
     mqtt_url: str | None = None
+    mqtt_security: BrokerSecurity | None = None  # user, password file, TLS files (None: none)
     vehicle_name: str = "1"
     params_file: Path | None = None
     out_dir: Path = Path("runs")
     quiet: bool = False
+    signing_key: bytes | None = dataclasses.field(default=None, repr=False)  # MAVLink 2 signing secret
+
+
+#: The law a diverging one hands the vehicle to (never guarded itself: there is nothing behind it).
+FALLBACK_LAW = "pid"
+
+
+@dataclasses.dataclass
+class GuardWatch:
+    """The divergence detector's shell state (written only by the control loop): the store and
+    controller configuration it is armed for, its limits and bounds from them, the detector's
+    state, the last command it found good, and every fallback it made (for run.json)."""
+
+    store: ParamStore | None = None
+    limits: GuardLimits | None = None
+    config: Any = None
+    bounds: Bounds | None = None
+    state: GuardState = dataclasses.field(default_factory=GuardState)
+    good_u: np.ndarray | None = None
+    fallbacks: list[dict[str, Any]] = dataclasses.field(default_factory=list)
 
 
 @dataclasses.dataclass
@@ -133,10 +185,34 @@ class VehicleStatus:
     telemetry_wall: float = -math.inf
     state: VehicleState | None = None
     state_time: float = -math.inf  # simulation time of `state` [s]
+    address: tuple[str, int] | None = None  # where the vehicle's heartbeats come from
 
     @property
     def offboard(self) -> bool:
         return (self.custom_mode >> 16) & 0xFF == _PX4_OFFBOARD
+
+
+def printable(text: str) -> str:
+    """Received text made safe to log and publish: what is not printable (control characters,
+    terminal escapes, a byte pymavlink could not decode) becomes U+FFFD."""
+    return "".join(char if char.isprintable() else "\ufffd" for char in text)
+
+
+def statustext_messages(text: str, severity: int, chunk_id: int) -> list[Any]:
+    """The STATUSTEXT messages of `text` (ASCII, anything else becomes '?').
+
+    Up to 50 characters: one message, id 0. Longer (cut at 1000): chunks of 50 with id
+    `chunk_id` (1..65535) and chunk_seq 0, 1, …; the last holds fewer than 50 characters — an
+    empty one follows a text that fills its chunks — because a NUL ends a long STATUSTEXT
+    (MAVLink common.xml).
+    """
+    data = text.encode("ascii", "replace")[: _STATUSTEXT_CHUNK * _STATUSTEXT_MAX_CHUNKS]
+    if len(data) <= _STATUSTEXT_CHUNK:
+        return [mavlink.MAVLink_statustext_message(severity, data, 0, 0)]
+    chunks = [data[k:k + _STATUSTEXT_CHUNK] for k in range(0, len(data), _STATUSTEXT_CHUNK)]
+    if len(chunks[-1]) == _STATUSTEXT_CHUNK:
+        chunks.append(b"")
+    return [mavlink.MAVLink_statustext_message(severity, chunk, chunk_id, seq) for seq, chunk in enumerate(chunks)]
 
 
 def odometry_to_state(msg: Any) -> VehicleState:
@@ -207,7 +283,7 @@ class FlightService:
         self._losses = 0
         self._losses_seen = 0
         self._acks: dict[int, asyncio.Future[int]] = {}
-        self._param_out: deque[Any] = deque()
+        self._param_out: deque[Any] = deque(maxlen=_PARAM_QUEUE)
         self._param_ready = asyncio.Event()
         self._stop = asyncio.Event()
         self.result: str = "not flown"
@@ -217,6 +293,10 @@ class FlightService:
         self._controller_store: ParamStore | None = None
         self._controller_built_from: tuple[Any, ...] = ()
         self._follow_target: phases.Hold | None = None
+        self.guard = GuardWatch()
+        self.refused: Counter[str] = Counter()  # frames not obeyed: spoofed, stray COMMAND_ACKs
+        self._spoofers: dict[tuple[str, int], None] = {}  # addresses caught spoofing (insertion-ordered set)
+        self._statustext_id = 0
 
     # ------------------------------------------------------------------ setup
 
@@ -238,13 +318,15 @@ class FlightService:
             overrides["FC_SCENARIO"] = -1
         return store.with_values(overrides)
 
-    def event(self, text: str, **data: Any) -> None:
-        """Something worth telling the user (and the run folder)."""
+    def event(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO, **data: Any) -> None:
+        """Something worth telling the user (and the run folder); `severity`: its STATUSTEXT's."""
         self.events.append({"wall_time": time.time(), "sim_time": self.status.state_time,
                             "event": text, **data})
         self.progress(text)
         if self.link is not None and not text.startswith("vehicle:"):
-            self.link.send(self.link.mav.statustext_encode(mavlink.MAV_SEVERITY_INFO, text.encode()[:50]))
+            self._statustext_id = self._statustext_id % 65535 + 1
+            for message in statustext_messages(text, severity, self._statustext_id):
+                self.link.send(message)
         if self.telemetry is not None:
             self.telemetry.status(text)
 
@@ -254,17 +336,30 @@ class FlightService:
 
     # ------------------------------------------------------------------ main
 
+    def _broker_config(self) -> BrokerConfig | None:
+        """The MQTT connection settings, the password read (None: no broker); UserError for a bad option."""
+        if not self.options.mqtt_url:
+            return None
+        from fcservice.service.mqtt import BrokerConfigError, BrokerSecurity, broker_config
+
+        try:
+            return broker_config(self.options.mqtt_url, self.options.mqtt_security or BrokerSecurity())
+        except BrokerConfigError as exc:
+            raise UserError(str(exc)) from None
+
     async def run(self) -> int:
         """Fly; returns the exit code (0: landed, or stopped on request and left safe; 1: aborted)."""
+        broker = self._broker_config()
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.tlog = TlogWriter(self.run_dir / "flight.tlog")
         try:
-            self.link = await MavlinkLink.open(self.options.vehicle_url, system=1, component=191,
-                                               tlog=self.tlog)
+            self.link = await MavlinkLink.open(self.options.vehicle_url, *_OUR_IDS,
+                                               tlog=self.tlog, signing_key=self.options.signing_key)
         except LinkUrlError as exc:
             self.tlog.close()
             raise UserError(str(exc)) from None
-        self.event(f"listening on {self.options.vehicle_url}; run folder {self.run_dir}")
+        signing = "; MAVLink 2 signing on" if self.options.signing_key is not None else ""
+        self.event(f"listening on {self.options.vehicle_url}{signing}; run folder {self.run_dir}")
         try:
             async with asyncio.TaskGroup() as group:
                 tasks = [
@@ -274,11 +369,11 @@ class FlightService:
                     group.create_task(self._send_params(), name="params-out"),
                     group.create_task(self._watch_link(), name="link-watchdog"),
                 ]
-                if self.options.mqtt_url:
+                if broker is not None:
                     from fcservice.service.mqtt import Telemetry
 
-                    self.telemetry = Telemetry(self.options.mqtt_url, self.options.vehicle_name,
-                                               rate_hz=float(self.store["FC_TEL_HZ"]))
+                    self.telemetry = Telemetry(broker, self.options.vehicle_name,
+                                               rate_hz=float(self.store["FC_TEL_HZ"]), on_event=self.event)
                     tasks.append(group.create_task(self.telemetry.run(), name="mqtt"))
                     self.telemetry.params(dict(self.store.values))
                 await self._supervise()
@@ -340,32 +435,71 @@ class FlightService:
     async def _receive(self) -> None:
         assert self.link is not None
         async for rx in self.link.messages():
-            self._dispatch(rx.msg)
+            self._dispatch(rx)
 
-    def _is_vehicle(self, msg: Any) -> bool:
-        header = msg.get_header()
-        if self.status.system is None:
-            return False
-        return header.srcSystem == self.status.system and header.srcComponent == self.status.component
+    def _signed_enough(self, rx: Received) -> bool:
+        """Signed, when we sign (the link lets unsigned heartbeats through, as PX4 does)."""
+        return self.link is None or not self.link.signing or bool(rx.raw[2] & mavlink.MAVLINK_IFLAG_SIGNED)
 
-    def _dispatch(self, msg: Any) -> None:
+    def _claims_vehicle(self, rx: Received) -> bool:
+        header = rx.msg.get_header()
+        return self.status.system is not None and (header.srcSystem, header.srcComponent) == (
+            self.status.system, self.status.component)
+
+    def _is_vehicle(self, rx: Received) -> bool:
+        """From the vehicle: its system and component, from the address its heartbeats come
+        from and, with signing, signed. Anyone can write the ids; the address and the
+        signature are what a spoofer on another port or without the key cannot fake."""
+        return self._claims_vehicle(rx) and rx.addr == self.status.address and self._signed_enough(rx)
+
+    def _adopt_vehicle(self, rx: Received) -> None:
+        """The first autopilot heartbeat names the vehicle and its address; after a link loss
+        its heartbeat may come from a new address (a restarted vehicle, a new container), but
+        never from one caught spoofing it before."""
+        msg = rx.msg
+        if msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID or not self._signed_enough(rx) \
+                or msg.type in (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER):
+            return
+        if self.status.system is None or (self._lost and self._claims_vehicle(rx) and rx.addr != self.status.address
+                                          and rx.addr not in self._spoofers):
+            if self.status.address is not None:
+                self.event(f"vehicle heard from {rx.addr[0]}:{rx.addr[1]} now")
+            header = msg.get_header()
+            self.status.system, self.status.component = header.srcSystem, header.srcComponent
+            self.status.address = rx.addr
+
+    def _refuse(self, what: str, rx: Received) -> None:
+        """Count a frame not obeyed; say so on the 1st, 10th, 100th, … of each kind (bounded output)."""
+        self.refused[what] += 1
+        count = self.refused[what]
+        if count == 10 ** int(math.log10(count)):
+            self.event(f"ignored {what} from {rx.addr[0]}:{rx.addr[1]} ({count} so far)")
+
+    def _dispatch(self, rx: Received) -> None:
+        msg = rx.msg
         kind = msg.get_type()
         now = time.monotonic()
         if kind == "HEARTBEAT":
-            if self.status.system is None and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID \
-                    and msg.type not in (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER):
-                header = msg.get_header()
-                self.status.system, self.status.component = header.srcSystem, header.srcComponent
-            if self._is_vehicle(msg):
-                self.status.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-                self.status.custom_mode = msg.custom_mode
-                self.status.heartbeat_wall = now
-                self.status.heartbeat_sim = self.status.state_time
-                self._lost = False
+            self._adopt_vehicle(rx)
+        if kind in _VEHICLE_MESSAGES and not self._is_vehicle(rx):
+            if self._claims_vehicle(rx):
+                self._refuse(f"spoofed {kind}", rx)
+                if now - max(self.status.heartbeat_wall, self.status.telemetry_wall) < _HEARD_RECENTLY_S:
+                    # Heard from the vehicle meanwhile: a spoofer, not the vehicle restarting elsewhere.
+                    self._spoofers[rx.addr] = None
+                    if len(self._spoofers) > _MAX_SPOOFERS:
+                        del self._spoofers[next(iter(self._spoofers))]
             return
-        if self._is_vehicle(msg):
+        if kind == "HEARTBEAT":
+            self.status.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            self.status.custom_mode = msg.custom_mode
+            self.status.heartbeat_wall = now
+            self.status.heartbeat_sim = self.status.state_time
+            self._lost = False
+            return
+        if self._is_vehicle(rx):
             self.status.telemetry_wall = now
-        if kind == "ODOMETRY" and self._is_vehicle(msg):
+        if kind == "ODOMETRY":
             t = msg.time_usec * 1e-6
             if t < self.status.state_time - 0.5:
                 # A restarted vehicle: treat it as a loss, so the flow restarts from the top.
@@ -380,16 +514,19 @@ class FlightService:
                 self.status.state_time = t
                 self._new_state.set()
             return
-        if kind == "EXTENDED_SYS_STATE" and self._is_vehicle(msg):
+        if kind == "EXTENDED_SYS_STATE":
             self.status.landed_state = msg.landed_state
             return
-        if kind == "COMMAND_ACK" and self._is_vehicle(msg):
+        if kind == "COMMAND_ACK":
             future = self._acks.get(msg.command)
-            if future is not None and not future.done():
+            if future is None or future.done() or msg.result not in _MAV_RESULTS \
+                    or msg.target_system not in (0, _OUR_IDS[0]) or msg.target_component not in (0, _OUR_IDS[1]):
+                self._refuse("COMMAND_ACK answering no command of ours", rx)
+            else:
                 future.set_result(msg.result)
             return
-        if kind == "STATUSTEXT" and self._is_vehicle(msg):
-            self.event(f"vehicle: {msg.text}")
+        if kind == "STATUSTEXT":
+            self.event(f"vehicle: {printable(msg.text)}")
             return
         if kind == "SET_POSITION_TARGET_LOCAL_NED":
             self._follow(msg)
@@ -400,6 +537,9 @@ class FlightService:
 
     def _apply_params(self, reply: Any) -> None:
         self.store = reply.store
+        overflow = len(self._param_out) + len(reply.messages) - _PARAM_QUEUE
+        if overflow > 0:  # a list request costs 376 replies: never let a flood of them pile up
+            self.refused["parameter replies dropped (queue full)"] += overflow
         self._param_out.extend(reply.messages)
         self._param_ready.set()
         if reply.changed:
@@ -425,6 +565,8 @@ class FlightService:
             position = ned_to_nwu([msg.x, msg.y, msg.z])
         yaw = float(current.yaw)
         if not msg.type_mask & mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE:
+            if not math.isfinite(msg.yaw):
+                return
             yaw = float(euler_ned_to_nwu([0.0, 0.0, msg.yaw])[2])
         if np.all(np.isfinite(position)) and math.isfinite(yaw):
             position[2] = max(position[2], 0.3)  # never a target in the ground
@@ -538,9 +680,13 @@ class FlightService:
         if reference is None or self.controller is None:
             setpoint, command, clipped = self._idle_setpoint(), None, False
         else:
-            self._follow_parameters(self.controller)
             try:
-                command = self.controller.update(t, state, reference)
+                self._follow_parameters(self.controller)
+            except ValueError as exc:  # GainError: values each in range, together refused by the law
+                self.event(f"gains not applied, {self.controller.law.upper()} flies on: {exc}",
+                           mavlink.MAV_SEVERITY_WARNING)
+            try:
+                command = self._guarded(t, state, reference, self.controller.update(t, state, reference))
             except ControlInputError as exc:
                 self.skipped_ticks += 1
                 if self.skipped_ticks == 1 or self.skipped_ticks % 1000 == 0:
@@ -557,6 +703,49 @@ class FlightService:
             self._log_tick(t, state, reference, command, clipped, compute_time)
         if self.telemetry is not None:
             self.telemetry.tick(self, state, reference, command)
+
+    def _guarded(self, t: float, state: VehicleState, reference: Any, command: Command) -> Command:
+        """The command to fly: this tick's, or, when the divergence detector finds the law
+        diverging, the fallback law's (`_fall_back`). The detector re-arms whenever the
+        controller's configuration changes (a switch, new gains, a new controller)."""
+        assert self.controller is not None
+        guard = self.guard
+        if guard.store is not self.store:
+            guard.store, guard.limits = self.store, guard_limits(self.store)
+        if guard.limits is None or self.controller.law == FALLBACK_LAW:
+            return command
+        if guard.config is not self.controller.config:
+            guard.config = self.controller.config
+            guard.bounds = bounds_for(guard.config.vehicle, guard.config.gains)
+            guard.state, guard.good_u = GuardState(), None
+        assert guard.bounds is not None
+        guard.state, verdict = check(guard.limits, guard.bounds, guard.state, t, state, command,
+                                     None if reference.is_attitude_only else reference.position)
+        if verdict is None:
+            if guard.state.quiet:
+                guard.good_u = command.u
+            return command
+        return self._fall_back(verdict, t, state, reference)
+
+    def _fall_back(self, verdict: Verdict, t: float, state: VehicleState, reference: Any) -> Command:
+        """Hand the vehicle to FALLBACK_LAW at once — a cross-fade would keep mixing in the
+        diverging law — starting from the last good command; FC_CTRL follows (PARAM_VALUE to
+        every peer, the parameter file, MQTT), the event goes out as STATUSTEXT and on MQTT."""
+        assert self.controller is not None
+        diverged = self.controller.law
+        preset = PRESETS[int(self.store["FC_PRESET"])]
+        self.controller.switch(FALLBACK_LAW, gains=self.store.gains(FALLBACK_LAW, preset_gains(FALLBACK_LAW, preset)),
+                               immediate=True, previous_u=self.guard.good_u)
+        store = self.store.with_value("FC_CTRL", law_id(FALLBACK_LAW))
+        self._apply_params(ParamReply(store, (param_value_message(lookup("FC_CTRL"), store["FC_CTRL"]),),
+                                      ("FC_CTRL",)))
+        self._controller_store, self._controller_built_from = self.store, self._controller_key()
+        record = {**dataclasses.asdict(verdict), "law": diverged, "fallback": FALLBACK_LAW}
+        self.guard.fallbacks.append(record)
+        # the last event of the tick: MQTT's status topic holds the latest one
+        self.event(f"guard: {diverged.upper()} diverged ({verdict.reason}); {FALLBACK_LAW.upper()} in command",
+                   mavlink.MAV_SEVERITY_CRITICAL, guard=record)
+        return self.controller.update(t, state, reference)
 
     def _log_tick(self, t: float, state: VehicleState, reference: Any, command: Command,
                   clipped: bool, compute_time: float) -> None:
@@ -797,7 +986,10 @@ class FlightService:
             "rate_hz": int(self.store["FC_RATE_HZ"]),
             "timing": self.timing.summary(),
             "link": dataclasses.asdict(self.link.stats) if self.link is not None else None,
+            "signing": self.options.signing_key is not None,
+            "refused": dict(self.refused),
             "telemetry": self.telemetry.counters() if self.telemetry is not None else None,
+            "guard_fallbacks": self.guard.fallbacks,
             "events": self.events,
         }
         (self.run_dir / "run.json").write_text(json.dumps(jsonable(summary), indent=1, default=str))
@@ -848,11 +1040,51 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=int, metavar="HZ", help="control rate (FC_RATE_HZ)")
     parser.add_argument("--duration", type=float, metavar="S",
                         help="scenario seconds to fly (default: the whole scenario; hold: until stopped)")
-    parser.add_argument("--mqtt", metavar="URL", help="MQTT broker for telemetry, mqtt://HOST[:PORT]")
+    parser.add_argument("--mqtt", metavar="URL",
+                        help="MQTT broker for telemetry: mqtt://HOST[:PORT] (1883), mqtts://HOST[:PORT] (TLS, 8883)")
+    parser.add_argument("--mqtt-user", metavar="NAME", help="MQTT user name")
+    parser.add_argument("--mqtt-password-file", type=Path, metavar="FILE",
+                        help="file holding the MQTT password (default: the FCS_MQTT_PASSWORD environment variable)")
+    parser.add_argument("--mqtt-ca", type=Path, metavar="FILE",
+                        help="mqtts: PEM CA certificate(s) to trust for the broker (default: the system's)")
+    parser.add_argument("--mqtt-cert", type=Path, metavar="FILE", help="mqtts: client certificate (PEM)")
+    parser.add_argument("--mqtt-key", type=Path, metavar="FILE", help="mqtts: the client certificate's key (PEM)")
     parser.add_argument("--name", default="1", help="vehicle name in the MQTT topics fcs/<name>/…")
     parser.add_argument("--params", type=Path, metavar="FILE", help="JSON parameter file, kept up to date")
     parser.add_argument("--out", type=Path, default=Path("runs"), metavar="DIR", help="where run folders go")
     parser.add_argument("--quiet", action="store_true", help="print only the result")
+    parser.add_argument("--signing-key", type=Path, metavar="FILE", default=os.environ.get(SIGNING_KEY_ENV) or None,
+                        help="MAVLink 2 signing: the 32-byte secret as 64 hex characters; frames are then "
+                             "signed, and unsigned or badly signed ones (but heartbeats) refused "
+                             f"(default: ${SIGNING_KEY_ENV}, if set)")
+
+
+def signing_key_from_args(args: argparse.Namespace) -> bytes | None:
+    """The key of ``--signing-key FILE`` (None without it); UserError (one line) for a bad file."""
+    if args.signing_key is None:
+        return None
+    try:
+        return load_signing_key(args.signing_key)
+    except SigningKeyError as exc:
+        raise UserError(str(exc)) from None
+
+
+def mqtt_security_from_args(args: argparse.Namespace) -> BrokerSecurity | None:
+    """The ``--mqtt-*`` options, checked against ``--mqtt`` (password read, TLS files loaded)."""
+    given = [f"--{name.replace('_', '-')}" for name in ("mqtt_user", "mqtt_password_file", "mqtt_ca", "mqtt_cert",
+                                                         "mqtt_key") if getattr(args, name) is not None]
+    if args.mqtt is None:
+        if given:
+            raise UserError(f"{', '.join(given)}: needs a broker (--mqtt URL)")
+        return None
+    from fcservice.service.mqtt import BrokerConfigError, BrokerSecurity, broker_config
+
+    security = BrokerSecurity(args.mqtt_user, args.mqtt_password_file, args.mqtt_ca, args.mqtt_cert, args.mqtt_key)
+    try:
+        broker_config(args.mqtt, security)
+    except BrokerConfigError as exc:
+        raise UserError(str(exc)) from None
+    return security
 
 
 def options_from_args(args: argparse.Namespace) -> ServiceOptions:
@@ -866,21 +1098,17 @@ def options_from_args(args: argparse.Namespace) -> ServiceOptions:
             load_scenario(args.scenario)
         except ScenarioError as exc:
             raise UserError(str(exc)) from None
-    if args.mqtt is not None:
-        from fcservice.service.mqtt import parse_broker_url
-
-        try:
-            parse_broker_url(args.mqtt)
-        except ValueError as exc:
-            raise UserError(str(exc)) from None
+    mqtt_security = mqtt_security_from_args(args)
     if args.duration is not None and not args.duration > 0:
         raise UserError(f"--duration must be > 0 s, got {args.duration}")
+    signing_key = signing_key_from_args(args)
     if args.law is not None and args.law not in LAWS:
         raise UserError(f"unknown law {args.law!r}; choose one of {', '.join(LAWS)}")
     options = ServiceOptions(
         vehicle_url=args.vehicle, scenario=args.scenario, law=args.law, output=args.output,
         hold=args.hold, preset=args.preset, rate_hz=args.rate, duration=args.duration, mqtt_url=args.mqtt,
-        vehicle_name=args.name, params_file=args.params, out_dir=args.out, quiet=args.quiet,
+        mqtt_security=mqtt_security, vehicle_name=args.name, params_file=args.params, out_dir=args.out,
+        quiet=args.quiet, signing_key=signing_key,
     )
     try:
         FlightService._initial_store(options)
@@ -889,30 +1117,79 @@ def options_from_args(args: argparse.Namespace) -> ServiceOptions:
     return options
 
 
+class StopSignals:
+    """SIGINT and SIGTERM for the whole life of a command (enter it first, in the main thread).
+
+    While a service is attached a signal asks it to stop (land, or leave the vehicle safe); one
+    that comes before is kept for the service to stop at once, one after it has flown is
+    ignored: the run folder and the metrics are always written, the exit is always clean.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.received: list[int] = []
+        self._stop: Callable[[], object] | None = None
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> StopSignals:
+        self._previous = {sig: signal.signal(sig, self._on_signal) for sig in self.SIGNALS}
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+    def _on_signal(self, signum: int, frame: object) -> None:
+        self.received.append(signum)
+        if self._stop is not None:
+            self._stop()
+
+    def attach(self, service: FlightService) -> None:
+        """Route signals to `service` (from inside its event loop) until :meth:`detach`."""
+        loop = asyncio.get_running_loop()
+        # A Python signal handler runs between two bytecodes of the loop's thread: hand the
+        # stop to the loop, which also wakes it.
+        self._stop = lambda: loop.call_soon_threadsafe(service.stop)
+        if self.received:
+            service.stop()
+
+    def detach(self) -> None:
+        self._stop = None
+
+
 async def fly(options: ServiceOptions, run_dir: Path, progress: Callable[[str], None] | None = None,
-              on_start: Callable[[FlightService], None] | None = None) -> int:
-    """Run one service until it has flown (or is stopped by SIGINT/SIGTERM)."""
+              on_start: Callable[[FlightService], None] | None = None,
+              signals: StopSignals | None = None) -> int:
+    """Run one service until it has flown (or is stopped by SIGINT/SIGTERM).
+
+    `signals`: the command's own :class:`StopSignals` (installed for its whole life); without,
+    they are installed for the flight only.
+    """
     service = FlightService(options, run_dir, progress)
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, service.stop)
-    if on_start is not None:
-        on_start(service)
-    try:
+    with contextlib.ExitStack() as stack:
+        if signals is None:
+            signals = stack.enter_context(StopSignals())
+        signals.attach(service)
+        stack.callback(signals.detach)
+        if on_start is not None:
+            on_start(service)
         return await service.run()
-    finally:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.remove_signal_handler(sig)
 
 
 def run(args: argparse.Namespace) -> int:
+    with StopSignals() as signals:
+        return _run(args, signals)
+
+
+def _run(args: argparse.Namespace, signals: StopSignals) -> int:
     options = options_from_args(args)
     store = FlightService._initial_store(options)
     scenario = options.scenario or (
         scenario_names()[int(store["FC_SCENARIO"])] if int(store["FC_SCENARIO"]) >= 0 else None)
     run_dir = run_folder(options.out_dir, scenario and Path(scenario).stem, law_name(int(store["FC_CTRL"])))
     progress = None if options.quiet else (lambda text: print(text, flush=True))
-    code = asyncio.run(fly(options, run_dir, progress))
+    code = asyncio.run(fly(options, run_dir, progress, signals=signals))
     summary = json.loads((run_dir / "run.json").read_text())
     if summary["scenario"] is not None:
         try:

@@ -287,9 +287,10 @@ class Telemetry:
         """Say "offline" (retained) on the way out, as the last will would."""
         client = self._client
         if client is not None and self.connected:
-            try:
-                await client.publish(f"{self.prefix}/status", "offline", qos=1, retain=True,
-                                     timeout=_PUBLISH_TIMEOUT_S)
+            try:  # bounded: a broker that stopped answering must not hold the exit
+                async with asyncio.timeout(_PUBLISH_TIMEOUT_S):
+                    await client.publish(f"{self.prefix}/status", "offline", qos=1, retain=True,
+                                         timeout=_PUBLISH_TIMEOUT_S)
             except (aiomqtt.MqttError, OSError, TimeoutError):
                 pass
 

@@ -28,6 +28,7 @@ from typing import Any, Literal
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from fcservice.control.divergence import GuardLimits
 from fcservice.control.laws import LAWS, PRESETS
 
 ParamType = Literal["INT32", "REAL32"]
@@ -153,6 +154,39 @@ def _core_parameters(scenario_count: int) -> tuple[Parameter, ...]:
     )
 
 
+def _guard_parameters() -> tuple[Parameter, ...]:
+    """The divergence detector (`fcservice.control.divergence`); defaults from `GuardLimits`."""
+    limits = GuardLimits()
+    return (
+        Parameter("FC_GUARD_EN", "INT32", 1, 0, 1, "",
+                  "Divergence detector: a diverging law hands the vehicle to PID (FC_CTRL becomes PID)",
+                  enum=("OFF", "ON")),
+        Parameter("FC_GUARD_UFAC", "REAL32", limits.command_factor, 1.5, 1000.0, "",
+                  "Runaway command: |U| beyond this many times the vehicle's authority for FC_GUARD_WIN"),
+        Parameter("FC_GUARD_TILT", "REAL32", round(math.degrees(limits.tilt), 6), 10.0, 180.0, "deg",
+                  "Runaway attitude: tilt beyond this for FC_GUARD_WIN"),
+        Parameter("FC_GUARD_RATE", "REAL32", limits.body_rate, 1.0, 100.0, "rad/s",
+                  "Runaway rates: a body rate beyond this for FC_GUARD_WIN"),
+        Parameter("FC_GUARD_WIN", "REAL32", limits.window, 0.0, 5.0, "s",
+                  "How long a runaway command, tilt or rate must last"),
+        Parameter("FC_GUARD_POS", "REAL32", limits.position_error, 0.1, 1000.0, "m",
+                  "Runaway position: error beyond this for FC_GUARD_POSWIN"),
+        Parameter("FC_GUARD_POSWIN", "REAL32", limits.position_window, 0.0, 30.0, "s",
+                  "How long a runaway position error must last"),
+    )
+
+
+def guard_limits(store: ParamStore) -> GuardLimits | None:
+    """The detector's limits from the FC_GUARD_* values; None when FC_GUARD_EN is 0."""
+    if not int(store["FC_GUARD_EN"]):
+        return None
+    return GuardLimits(
+        command_factor=float(store["FC_GUARD_UFAC"]), tilt=math.radians(float(store["FC_GUARD_TILT"])),
+        body_rate=float(store["FC_GUARD_RATE"]), window=float(store["FC_GUARD_WIN"]),
+        position_error=float(store["FC_GUARD_POS"]), position_window=float(store["FC_GUARD_POSWIN"]),
+    )
+
+
 def _field_code(path: tuple[str, ...], room: int) -> str:
     """A gain field's part of the parameter name, at most `room` characters."""
     words = path[-1].split("_")
@@ -266,7 +300,7 @@ def declare_parameters() -> tuple[Parameter, ...]:
     """Every parameter of the service: the core ones, then each law's gains, names unique."""
     from plant.scenario import scenario_names
 
-    params = list(_core_parameters(len(scenario_names())))
+    params = [*_core_parameters(len(scenario_names())), *_guard_parameters()]
     for law, gains_cls in _law_gains_classes():
         params.extend(gain_parameters(law, gains_cls))
     names = [p.name for p in params]

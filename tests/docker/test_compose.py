@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import getpass
 import hashlib
 import json
 import os
@@ -55,6 +56,7 @@ SCHEMA_FILE = Path(__file__).with_name("compose-spec.json")
 SCHEMA_SHA256 = "56bab44c85c0ce8affb74474950293f37d510673283a243bcd7eeadb900fa35c"  # as published
 DOCKER_LOCAL = REPO.parent / "shared" / "tools" / "docker-local"
 MOSQUITTO = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
+MQTT_USER = "fcs"  # FC_MQTT_USER's default
 APP_SERVICES = ("plant", "fcservice", "viewer")
 
 # The loopback flight: stop once the scenario has run this long (before iv-circle's circle
@@ -309,6 +311,8 @@ def test_every_file_the_build_and_the_mounts_name_exists(compose: dict[str, Any]
                 assert (DOCKER_DIR / source).is_file(), f"{name}: mounts {source}, which does not exist"
             else:
                 assert source in compose["volumes"], f"{name}: volume {source} is not declared"
+        for secret in service.get("secrets", []):
+            assert secret_file(compose, secret).is_file(), f"{name}: secret {secret} has no file"
 
 
 def test_every_port_named_is_one_a_container_listens_on(compose: dict[str, Any]) -> None:
@@ -347,11 +351,39 @@ def test_the_commands_are_console_scripts_that_accept_their_options(compose: dic
     service = service_command(compose, "fcservice")
     assert service[:2] == ["fcservice", "run"]
     parser, _ = fcservice_cli.build_parser()
-    options = app.options_from_args(parser.parse_args(service[1:]))
+    secret = str(secret_file(compose, "mqtt_password"))  # where the container has /run/secrets/…
+    options = app.options_from_args(parser.parse_args(
+        [part.replace("/run/secrets/mqtt_password", secret) for part in service[1:]]))
     assert options.scenario == "iv-circle" and options.mqtt_url == "mqtt://mosquitto:1883"
+    assert options.mqtt_security.user == MQTT_USER and str(options.mqtt_security.password_file) == secret
     viewer = service_command(compose, "viewer")
     assert viewer[:2] == ["python", "-c"]
     compile(viewer[2], "viewer", "exec")
+
+
+def test_the_broker_lets_in_only_the_user_of_the_password_secret(compose: dict[str, Any]) -> None:
+    conf = {line.split()[0]: line.split()[1:] for line in (DOCKER_DIR / "mosquitto.conf").read_text().splitlines()
+            if line.strip() and not line.startswith("#")}
+    assert conf["allow_anonymous"] == ["false"]
+    [password_file] = conf["password_file"]
+    [script] = service_command(compose, "mosquitto")[2:]
+    assert service_command(compose, "mosquitto")[:2] == ["sh", "-c"]
+    assert f">{password_file} " in script and f"mosquitto_passwd -U {password_file} " in script, \
+        "the command writes and hashes the file mosquitto.conf names"
+    assert script.endswith("exec mosquitto -c /mosquitto/config/mosquitto.conf")
+    password = mqtt_password(compose)
+    assert len(password) >= 12 and password not in COMPOSE_FILE.read_text(), "a password file, not a literal"
+    for name, service in compose["services"].items():  # whoever reads a secret is given it
+        used = set(re.findall(r"/run/secrets/(\w+)", " ".join(map(str, service.get("command", [])))))
+        assert used <= set(service.get("secrets", [])), name
+    for name in ("mosquitto", "fcservice", "viewer"):
+        assert "mqtt_password" in compose["services"][name]["secrets"], name
+    # a user's own name and password file
+    own = load_compose({**default_env(), "FC_MQTT_USER": "pilot", "FC_MQTT_PASSWORD_FILE": "/etc/fc/mqtt"})
+    assert own["secrets"]["mqtt_password"]["file"] == "/etc/fc/mqtt"
+    assert "'pilot'" not in script and '"pilot"' in service_command(own, "mosquitto")[2]
+    for name in ("fcservice", "viewer"):
+        assert "pilot" in service_command(own, name) and MQTT_USER not in service_command(own, name), name
 
 
 def test_nothing_depends_on_the_local_stand_in_images() -> None:
@@ -385,6 +417,13 @@ class Loopback:
                 local = self.root / source
                 local.mkdir(exist_ok=True)
                 mapping[target] = str(local)
+        for secret in self.compose["services"][name].get("secrets", []):
+            mapping[f"/run/secrets/{secret}"] = str(secret_file(self.compose, secret))
+        if name == "mosquitto":  # the image's config mount, its data folder and its PATH
+            data = self.root / "mosquitto-data"
+            data.mkdir(exist_ok=True)
+            mapping |= {"/mosquitto/config/mosquitto.conf": str(self.mosquitto_conf()),
+                        "/mosquitto/data": str(data), "exec mosquitto ": f"exec {MOSQUITTO} "}
         return mapping
 
     def command(self, name: str) -> list[str]:
@@ -410,6 +449,10 @@ class Loopback:
         conf = (DOCKER_DIR / "mosquitto.conf").read_text()
         [port] = mosquitto_listeners(conf)
         local = re.sub(rf"^listener {port}$", f"listener {self.port('mosquitto', port)} 127.0.0.1", conf, flags=re.M)
+        local = local.replace("/mosquitto/data", str(self.root / "mosquitto-data"))
+        # Started as root, mosquitto would drop to its own user, who cannot read pytest's
+        # private folders (in the container the command hands it the file): stay who we are.
+        local += f"user {getpass.getuser()}\n"
         path = self.root / "mosquitto.conf"
         path.write_text(local)
         return path
@@ -436,10 +479,19 @@ class Telemetry:
         return [m["event"] for m in self.messages.get("fcs/1/status", []) if isinstance(m, dict)]
 
 
-async def subscribe(port: int, telemetry: Telemetry, ready: asyncio.Event) -> None:
+def secret_file(compose: dict[str, Any], name: str) -> Path:
+    return (DOCKER_DIR / compose["secrets"][name]["file"]).resolve()
+
+
+def mqtt_password(compose: dict[str, Any]) -> str:
+    """The demo's password, read the way fcservice's --mqtt-password-file reads it."""
+    return secret_file(compose, "mqtt_password").read_text().splitlines()[0]
+
+
+async def subscribe(port: int, telemetry: Telemetry, ready: asyncio.Event, password: str) -> None:
     while True:
         try:
-            async with aiomqtt.Client("127.0.0.1", port) as client:
+            async with aiomqtt.Client("127.0.0.1", port, username=MQTT_USER, password=password) as client:
                 await client.subscribe("fcs/#")
                 ready.set()
                 async for message in client.messages:
@@ -550,6 +602,16 @@ class LoopbackRun:
     exit_codes: dict[str, int | None]  # after SIGTERM (service) and SIGINT (plant)
     viewer_topics: set[str]
     law_answered: int | None  # FC_CTRL in the service's PARAM_VALUE to the ground station
+    strangers: dict[str, str | None]  # why the broker refused a client without the credentials
+
+
+async def refused(port: int, **credentials: str) -> str | None:
+    """Why the broker refused a client with these credentials (None: it let it in)."""
+    try:
+        async with aiomqtt.Client("127.0.0.1", port, timeout=5, **credentials):
+            return None
+    except aiomqtt.MqttError as exc:
+        return str(exc)
 
 
 async def run_on_loopback(compose: dict[str, Any], root: Path) -> LoopbackRun:
@@ -562,10 +624,12 @@ async def run_on_loopback(compose: dict[str, Any], root: Path) -> LoopbackRun:
     async with contextlib.AsyncExitStack() as stack:
         stack.callback(print_logs, root)  # shown by pytest when a test fails
         broker = await stack.enter_async_context(
-            process([MOSQUITTO, "-c", str(loopback.mosquitto_conf())], root / "mosquitto.log"))
-        subscriber = asyncio.create_task(subscribe(broker_port, telemetry, ready))
+            process(local_argv(loopback.command("mosquitto")), root / "mosquitto.log"))
+        subscriber = asyncio.create_task(subscribe(broker_port, telemetry, ready, mqtt_password(compose)))
         stack.callback(subscriber.cancel)
         await asyncio.wait_for(ready.wait(), 10)
+        strangers = {"anonymous": await refused(broker_port),
+                     "wrong password": await refused(broker_port, username=MQTT_USER, password="guess")}
         healthy["mosquitto"] = await asyncio.to_thread(is_healthy, loopback.healthcheck("mosquitto"))
         healthy["fcservice before start"] = await asyncio.to_thread(is_healthy, loopback.healthcheck("fcservice"))
         plant = await stack.enter_async_context(
@@ -586,7 +650,7 @@ async def run_on_loopback(compose: dict[str, Any], root: Path) -> LoopbackRun:
                 exit_codes[name] = await asyncio.wait_for(proc.wait(), 15)
         await asyncio.sleep(0.5)  # the last messages on their way to the subscriber
     viewer_topics = {line.split(" ", 1)[0] for line in (root / "viewer.log").read_text().splitlines()}
-    return LoopbackRun(telemetry, failure, healthy, exit_codes, viewer_topics, law_answered)
+    return LoopbackRun(telemetry, failure, healthy, exit_codes, viewer_topics, law_answered, strangers)
 
 
 def is_healthy(argv: list[str]) -> bool:
@@ -595,8 +659,8 @@ def is_healthy(argv: list[str]) -> bool:
 
 @pytest.fixture(scope="module")
 def loopback_run(compose: dict[str, Any], tmp_path_factory: pytest.TempPathFactory) -> LoopbackRun:
-    if not Path(MOSQUITTO).exists():
-        pytest.skip("mosquitto is not installed")
+    if not Path(MOSQUITTO).exists() or shutil.which("mosquitto_passwd") is None:
+        pytest.skip("mosquitto (with mosquitto_passwd) is not installed")
     return asyncio.run(run_on_loopback(compose, tmp_path_factory.mktemp("loopback")))
 
 
@@ -610,6 +674,13 @@ def test_on_loopback_the_containers_commands_run_publish_and_stop(loopback_run: 
     assert loopback_run.exit_codes["plant"] == 0
     assert loopback_run.exit_codes["fcservice"] is not None, "the service did not stop on SIGTERM"
     assert "offline" in loopback_run.telemetry.messages["fcs/1/status"], "no 'offline' status on the way out"
+
+
+@pytest.mark.e2e
+def test_on_loopback_the_broker_refuses_clients_without_the_password(loopback_run: LoopbackRun) -> None:
+    assert loopback_run.telemetry.messages.get("fcs/1/state"), "the credentialed subscriber heard nothing"
+    for who, why in loopback_run.strangers.items():
+        assert why is not None and "Not authori" in why, f"{who}: {why}"
 
 
 @pytest.mark.e2e
@@ -690,7 +761,7 @@ async def run_on_engine(env: dict[str, str], log_dir: Path) -> EngineRun:
     try:
         up = await asyncio.to_thread(compose_cli, "up", "-d", "--build", timeout=800)
         if up.returncode == 0:
-            subscriber = asyncio.create_task(subscribe(mqtt_port, telemetry, ready))
+            subscriber = asyncio.create_task(subscribe(mqtt_port, telemetry, ready, mqtt_password(load_compose())))
             try:
                 await asyncio.wait_for(ready.wait(), 30)
                 failure = await fly_until(telemetry, SCENARIO_SECONDS, 90.0, {})

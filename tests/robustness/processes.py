@@ -49,9 +49,9 @@ async def steady(gcs: MavlinkLink, timeout: float) -> None:
     raise AssertionError("link closed")
 
 
-def start_service(service_port: int, out) -> subprocess.Popen:
-    """``fcservice run --hold`` listening on ``service_port``, its run folder under ``out``."""
+def start_service(service_port: int, out, *options: str) -> subprocess.Popen:
+    """``fcservice run --hold [OPTIONS]`` listening on ``service_port``, its run folder under ``out``."""
     return subprocess.Popen(
         [sys.executable, "-m", "fcservice", "run", "--vehicle", f"udpin:127.0.0.1:{service_port}", "--hold",
-         "--out", str(out), "--quiet"],
+         "--out", str(out), "--quiet", *options],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
