@@ -110,7 +110,7 @@ class Gains:
             rho=[1.0, 1.0, 1.0, 2.0, 2.0, 2.0],
             alpha=0.01 * g_nominal**2,
             gamma_f=[10.0, 10.0, 20.0, 100.0, 100.0, 50.0],
-            gamma_g=[0.5, 0.5, 0.5, 20.0, 20.0, 50.0],
+            gamma_g=[0.05, 0.05, 0.5, 20.0, 20.0, 50.0],
             sigma_f=0.01,
             sigma_g=0.01,
             rho_f=0.05,
@@ -140,7 +140,11 @@ class Gains:
         were set by trial in closed loop on the plant (hover, 1 m step, circle, +30 % mass,
         +50 % inertia): the loop e2 ↔ F̂ behaves like s² + Č s + γ_F‖H‖², so γ_F (10 x, y;
         20 z; 100 φ, θ; 50 ψ) keeps its damping ζ ≳ 0.3 with ‖H‖² ≤ 1 while F̂ absorbs a 30 %
-        mass error within ~1 s; γ_G is small for the translational axes, where U·e2 is large.
+        mass error within ~1 s; γ_G is small for the translational axes, where U·e2 is large,
+        and smaller still on x, y (0.05): there Ĝ learns through the vehicle's attitude loop,
+        whose lag (and, on iv-ramp, +50 % inertia) it cannot tell from a smaller input gain — at
+        0.5, in attitude output, NNFOBC's iv-ramp grew into an x–y oscillation with 50–80° tilts
+        (position RMSE 1.73 m; 0.14 m at 0.05; torque output 0.129 → 0.140 m).
         ϱ, α = 0.01 G_nominal², σ = 0.01, ρ_F = 0.05, ρ_G = 0 (ε̂_G off), φ = 0.05, bounds:
         see `from_fractional`."""
         return cls.from_fractional(fobc.Gains.tuned())

@@ -1,29 +1,24 @@
-"""Chapter IV in attitude output (the service's default: the vehicle's own attitude loop under
-the position laws), where it differs from the torque output of the campaign.
+"""iv-ramp in attitude output (the service's default: the vehicle's own attitude loop under the
+position laws), which the torque-output campaign does not fly.
 
-Known and kept visible: after iv-ramp's 1 m step in x at t = 10 s (the circle starts at its
-radius) NNBC and NNFOBC drive the vehicle into a lasting x–y oscillation with tilts of 0.7–1.4
-rad, beyond the 35° tilt limit: the plant's PX4-like attitude loop lags the position laws'
-tilt commands while II.29 clips them, and the networks adapt to the clipped loop (position
-RMSE measured 0.62 and 1.73 m against 0.14 and 0.13 m in torque output, where the attitude laws
-run here too). The service's divergence guard hands NNFOBC's flight to PID at ~37 s.
-PID, BC, FOBC, AFNN-DBC, SOSMC and AFCN-CSOSMC stay within 0.31 m there.
+A regression test: with NNFOBC's former x, y learning rate of Ĝ (γ_G = 0.5) NNBC and NNFOBC
+grew an x–y oscillation here after the 1 m step at t = 10 s, with 50–80° tilts (position RMSE
+0.62 and 1.73 m; torque output 0.14 and 0.13 m): Ĝ learnt the attitude loop's lag and the
++50 % inertia as a smaller input gain. The service's divergence guard handed NNFOBC's flight
+to PID at ~37 s. With γ_G = 0.05 on x, y both fly it within 0.15 m (``nnfobc.Gains.tuned``).
 """
 
 import pytest
 
+from fcservice.control.laws import LAWS
 from fcservice.evaluation.metrics import compute_metrics
 from fcservice.evaluation.sim import simulate
 
 pytestmark = pytest.mark.slow
 
-OSCILLATING = pytest.mark.xfail(strict=True, reason="NN position laws oscillate behind the attitude loop "
-                                "after iv-ramp's 1 m step (module docstring)")
 
-
-@pytest.mark.parametrize("law, bound", [("bc", 0.5), pytest.param("nnbc", 0.5, marks=OSCILLATING),
-                                        pytest.param("nnfobc", 0.5, marks=OSCILLATING)])
-def test_iv_ramp_in_attitude_output_tracks_within_half_a_metre(law, bound):
+@pytest.mark.parametrize("law", LAWS)
+def test_every_tuned_law_flies_iv_ramp_in_attitude_output_within_half_a_metre(law):
     metrics = compute_metrics(simulate("iv-ramp", law, output="attitude"))
     assert not metrics["diverged"]
-    assert metrics["rmse_position"] < bound
+    assert metrics["rmse_position"] < 0.5
