@@ -331,3 +331,14 @@ def closed_loop_jacobian(law: str, preset: str, rate_hz: float = 250.0) -> np.nd
 
 def spectral_radius(jacobian: np.ndarray) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(jacobian))))
+
+
+#: Mass +30 %, inertia +50 %: the plant on which an adaptive law must keep its tracking.
+HEAVY = VehicleParams().scaled(mass=1.3, ixx=1.5, iyy=1.5, izz=1.5)
+
+
+def heavy_mission_rmse(law: str) -> float:
+    """Position RMSE after 1 s of a 4 s step-and-circle `mission` on HEAVY, torque output."""
+    log = fly(FlightController(law=law, output="torque"), mission(0.25, 2.5), 4.0, params=HEAVY)
+    assert log.finite
+    return log.rmse(1.0)

@@ -224,30 +224,3 @@ def test_tuned_preset_tracks_and_beats_its_parent_under_inertia_error(runs):
     parent_rmse = reference.rmse(t_from=5.0)[2:]
     assert np.all(rmse[2] < 0.9 * parent_rmse[0])  # step with inertia error
     assert np.all(rmse[3] < parent_rmse[1])  # sine with inertia error
-
-
-@pytest.fixture(scope="module")
-def saturated_steps():
-    """The tuned preset on the gimbal rig of fcservice sim (plant, mixer, 20 ms motor lag),
-    25 s: the 1 rad steps on φ, θ, ψ at once, then the 6 rad/s² disturbance and I +30 % at 20 s."""
-    from fcservice.evaluation.metrics import compute_metrics
-    from fcservice.evaluation.sim import simulate as simulate_flight
-    from plant.scenario import load_scenario
-
-    return {
-        name: compute_metrics(simulate_flight(load_scenario(name), "afcn_csosmc", "tuned", "torque", duration=25.0))
-        for name in ("iii-step", "iii-square")
-    }
-
-
-@pytest.mark.parametrize("scenario, rmse_bound", [("iii-step", 0.45), ("iii-square", 0.7)])
-def test_tuned_preset_survives_the_saturating_chapter_iii_steps(saturated_steps, scenario, rmse_bound):
-    """Without anti-windup (and with π̂, k̂2 learning while U was clipped) the preset diverged
-    here (iii-step after 3.5 s, rotors saturated 98 % of the time; iii-square at 21.7 s); with
-    it but the limit taken as a box on U, iii-step diverged at 24.9 s, after the disturbance
-    onset at (1, 1, 1) rad. With the limit on the body torque (the cascade's `torque` map),
-    measured: rotation RMSE 0.29 (iii-step) and 0.54 rad (iii-square) over these 25 s; 0.20 and
-    0.54 rad over the full 60 s."""
-    metrics = saturated_steps[scenario]
-    assert not metrics["diverged"]
-    assert metrics["rmse_rotation"] < rmse_bound

@@ -6,16 +6,12 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from flight_harness import fly, mission
+from flight_harness import heavy_mission_rmse
 
 from fcservice.control import bc, fobc, nnbc, nnfobc
-from fcservice.control.cascade import FlightController
 from fcservice.control.laws import GainError
 from fcservice.control.subsystems import SubsystemInputs, nominal_model
 from fcservice.control.vehicle import NominalVehicle
-from plant.params import VehicleParams
-
-HEAVY = VehicleParams().scaled(mass=1.3, ixx=1.5, iyy=1.5, izz=1.5)
 
 
 def test_nnbc_is_nnfobc_without_fractional_terms():
@@ -47,9 +43,5 @@ def test_fractional_terms_are_refused():
 
 
 def test_tracks_better_than_bc_when_mass_and_inertia_are_above_nominal():
-    rmse = {}
-    for law in ("bc", "nnbc"):
-        log = fly(FlightController(law=law, output="torque"), mission(0.25, 2.5), 4.0, params=HEAVY)
-        assert log.finite
-        rmse[law] = log.rmse(1.0)
+    rmse = {law: heavy_mission_rmse(law) for law in ("bc", "nnbc")}
     assert rmse["nnbc"] < 0.5 * rmse["bc"], rmse

@@ -7,19 +7,16 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from flight_harness import fly, fly_subsystems, mission, sinusoid_reference
+from flight_harness import fly_subsystems, heavy_mission_rmse, sinusoid_reference
 
 from fcservice.control import nnfobc
-from fcservice.control.cascade import FlightController
 from fcservice.control.subsystems import SubsystemInputs, nominal_model
 from fcservice.control.vehicle import NominalVehicle
-from plant.params import VehicleParams
 
 DT = 1.0 / 250.0
 HOVER = np.array([0.0, 0.0, 2.0, 0.0, 0.0, 0.0])
 HOVER_U = np.array([0.0, 0.0, NominalVehicle().hover_thrust, 0.0, 0.0, 0.0])
 #: mass 30 % and inertia 50 % above what the laws assume (issue 3)
-HEAVY = VehicleParams().scaled(mass=1.3, ixx=1.5, iyy=1.5, izz=1.5)
 
 
 def hover_inputs(x1=HOVER, x2=np.zeros(6)) -> SubsystemInputs:
@@ -114,11 +111,7 @@ def test_without_the_guards_the_adaptive_parameters_grow_for_ever_under_noise(un
 
 
 def test_tracks_better_than_fobc_when_mass_and_inertia_are_above_nominal():
-    rmse = {}
-    for law in ("fobc", "nnfobc"):
-        log = fly(FlightController(law=law, output="torque"), mission(0.25, 2.5), 4.0, params=HEAVY)
-        assert log.finite
-        rmse[law] = log.rmse(1.0)
+    rmse = {law: heavy_mission_rmse(law) for law in ("fobc", "nnfobc")}
     assert rmse["nnfobc"] < 0.5 * rmse["fobc"], rmse
 
 

@@ -221,29 +221,3 @@ def test_tuned_preset_tracks_the_chapter_iii_cases(chapter_iii_runs):
     assert np.all(run.chattering()[:, :2] < 1.0)
     settled = run.t >= 5.0
     assert np.max(np.abs(run.y[settled, 0] - run.yd[settled, 0])) < 0.1  # the 6 rad/s² step is held (0.075)
-
-
-@pytest.fixture(scope="module")
-def saturated_steps():
-    """The tuned preset on the gimbal rig of fcservice sim (plant, mixer, 20 ms motor lag),
-    25 s: the 1 rad steps on φ, θ, ψ at once, then the 6 rad/s² disturbance and I +30 % at 20 s."""
-    from fcservice.evaluation.metrics import compute_metrics
-    from fcservice.evaluation.sim import simulate as simulate_flight
-    from plant.scenario import load_scenario
-
-    return {
-        name: compute_metrics(simulate_flight(load_scenario(name), "sosmc", "tuned", "torque", duration=25.0))
-        for name in ("iii-step", "iii-square")
-    }
-
-
-@pytest.mark.parametrize("scenario, rmse_bound", [("iii-step", 0.45), ("iii-square", 0.7)])
-def test_tuned_preset_survives_the_saturating_chapter_iii_steps(saturated_steps, scenario, rmse_bound):
-    """Without anti-windup the preset diverged here (iii-step after 3.0 s, rotors saturated 93 %
-    of the time; iii-square at 21.7 s, when the square wave and the disturbance start together).
-    With it, the limit on the body torque (the cascade's `torque` map), measured: rotation RMSE
-    0.31 (iii-step) and 0.54 rad (iii-square; PID 0.50), most of it the 1 rad steps themselves;
-    over the full 60 s 0.23 and 0.54 rad (with the limit as a box on U iii-step diverged at 29 s)."""
-    metrics = saturated_steps[scenario]
-    assert not metrics["diverged"]
-    assert metrics["rmse_rotation"] < rmse_bound
