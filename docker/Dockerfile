@@ -6,6 +6,7 @@ FROM python:3.11-slim
 
 ENV PYTHONUNBUFFERED=1 \
     PYTHONDONTWRITEBYTECODE=1 \
+    NUMBA_CACHE_DIR=/home/fc/.cache/numba \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
     PIP_ROOT_USER_ACTION=ignore
@@ -27,4 +28,7 @@ RUN python -m pip install --no-deps --no-build-isolation /src \
 # Flights write their run folders (tlog, metrics, report) under /home/fc/runs.
 USER fc
 WORKDIR /home/fc
+# The numba kernels of the laws and the plant compiled here, once, by the user that runs them:
+# a container's service and plant load them from this cache instead of compiling at start.
+RUN python -m fcservice.warm_up
 CMD ["fcservice", "--help"]

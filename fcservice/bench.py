@@ -17,6 +17,12 @@ result is a markdown table, or with ``--json`` one JSON object whose top-level k
     lockstep_realtime_factor scenario s / wall s of `fcservice run` against `fcplant --lockstep`
     lockstep_round_trip_ms   {median, p99}: wall time per control period in lockstep
     lockstep_period_split_ms {service, plant, transport}: medians of where a lockstep period goes
+    startup_s                {import_control, warm_up}: in a fresh process, importing the controller
+                             library and `cascade.warm_up` (every law's kernels from numba's cache)
+    mavlink_ping_pong_us     {median, p99}: one ODOMETRY → SET_ATTITUDE_TARGET exchange between two
+                             bare Python processes over UDP (pymavlink, blocking sockets, no work)
+    lockstep_floor_realtime_factor  the control period / that median: the lockstep factor two Python
+                             processes could reach over UDP with zero cost for control and physics
     loop_jitter_ms           {rate: {p50, p99, max, late_ticks}}: real-time control period − nominal
     latency_ms               {rate: {p50, p99}}: ODOMETRY sent → next setpoint received, plant clock
     latency_split_ms         {rate: {service, transport}}: medians of that latency's two parts
@@ -42,10 +48,12 @@ import cProfile
 import io
 import json
 import math
+import multiprocessing
 import os
 import platform
 import pstats
 import re
+import socket
 import subprocess
 import sys
 import tempfile
@@ -99,6 +107,7 @@ class BenchSettings:
         self.peer_duration: float | None = 0.5 if quick else None
         self.mavlink = not quick
         self.mavlink_duration = 60.0
+        self.ping_pongs = 500 if quick else 5000
         # the first real-time flight is also the memory flight: RSS after start-up and at its end
         self.memory_flight = 60.0 * memory_minutes
 
@@ -526,6 +535,89 @@ def over_mavlink(settings: BenchSettings) -> tuple[dict[str, Any], dict[str, str
     return figures, unavailable
 
 
+# ---------------------------------------------------------------------- start-up
+
+_STARTUP_PROBE = """
+import json, time
+started = time.perf_counter()
+from fcservice.control.cascade import warm_up
+imported = time.perf_counter()
+warm_up()
+print(json.dumps({"import_control": imported - started, "warm_up": time.perf_counter() - imported}))
+"""
+
+
+def startup() -> dict[str, float]:
+    """What a new process pays before its first control tick: the import and the kernels (from
+    numba's cache: this process has compiled them already)."""
+    done = subprocess.run([sys.executable, "-c", _STARTUP_PROBE], capture_output=True, text=True, timeout=600,
+                          check=True)
+    figures = json.loads(done.stdout)
+    _progress(f"start-up: import {figures['import_control']:.2f} s, warm-up {figures['warm_up']:.2f} s")
+    return figures
+
+
+# ---------------------------------------------------------------------- transport floor
+
+
+def _mavlink_codec() -> Any:
+    from pymavlink.dialects.v20 import common
+
+    return common.MAVLink(None, srcSystem=1, srcComponent=1)
+
+
+def _echo_setpoints(connection: Any) -> None:
+    """The other process of `transport_floor`: answers every ODOMETRY with a SET_ATTITUDE_TARGET,
+    doing nothing else, until it receives an empty datagram."""
+    codec = _mavlink_codec()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        connection.send(sock.getsockname()[1])
+        while True:
+            data, peer = sock.recvfrom(512)
+            if not data:
+                return
+            for message in codec.parse_buffer(data) or []:
+                if message.get_type() == "ODOMETRY":
+                    reply = codec.set_attitude_target_encode(message.time_usec // 1000, 1, 1, 0,
+                                                             [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.5)
+                    sock.sendto(reply.pack(codec), peer)
+
+
+def transport_floor(settings: BenchSettings) -> dict[str, Any]:
+    """What one lockstep exchange costs with nothing else to do: the floor under
+    `lockstep_round_trip_ms` for two Python processes on this machine."""
+    context = multiprocessing.get_context("spawn")
+    here, there = context.Pipe()
+    peer = context.Process(target=_echo_setpoints, args=(there,), daemon=True)
+    peer.start()
+    codec = _mavlink_codec()
+    samples = []
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        try:
+            if not here.poll(30.0):
+                raise RuntimeError("the echo process did not start")
+            address = ("127.0.0.1", here.recv())
+            sock.settimeout(5.0)
+            for k in range(settings.ping_pongs):
+                odometry = codec.odometry_encode(k * 4000, 1, 12, 0.0, 0.0, -2.0, [1.0, 0.0, 0.0, 0.0],
+                                                 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, [math.nan] * 21, [math.nan] * 21)
+                started = time.perf_counter()
+                sock.sendto(odometry.pack(codec), address)
+                while not any(m.get_type() == "SET_ATTITUDE_TARGET" for m in codec.parse_buffer(sock.recv(512)) or []):
+                    pass
+                samples.append(time.perf_counter() - started)
+        finally:
+            sock.sendto(b"", address)
+            peer.join(5.0)
+            if peer.is_alive():
+                peer.kill()
+    figures = _median_p99(samples[50:], 1e6)
+    _progress(f"MAVLink ping-pong between two processes: median {figures['median']:.0f} µs")
+    return {"mavlink_ping_pong_us": figures,
+            "lockstep_floor_realtime_factor": 1e6 / RATE_HZ / figures["median"]}
+
+
 # ---------------------------------------------------------------------- peers
 
 
@@ -590,6 +682,8 @@ def measure(settings: BenchSettings) -> dict[str, Any]:
     result["physics_step_us"] = physics_step(settings)
     figures, profile = in_process(settings)
     result.update(figures)
+    result["startup_s"] = startup()
+    result.update(transport_floor(settings))
     if settings.mavlink:
         figures, missing = over_mavlink(settings)
         result.update(figures)

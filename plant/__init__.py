@@ -1,0 +1,1 @@
+"""The simulated quadrotor and its emulated PX4-like autopilot."""

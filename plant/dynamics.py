@@ -8,14 +8,16 @@ Two models share one interface:
 - ``thesis``: the state-space model II.25–II.27 as corrected in `model.md`: p, v, the Euler
   angles and their rates (taken as body rates), instantaneous rotors; 16 floats.
 
-Why plain floats and lists here rather than numpy: the state is 17 numbers and numpy's per-call
-overhead (~1 µs) is larger than the arithmetic, while a whole 60 s scenario is 60 000 steps.
-The derivatives are therefore written out in scalar maths (the rotation entries inline the
-quaternion → matrix formula of `plant.frames.quat_to_rotation`); everything that is not per
-step goes through `plant.frames` and numpy.
+Why compiled scalar kernels (numba) rather than numpy: the state is 17 numbers and numpy's
+per-call overhead (~1 µs) is larger than the arithmetic, while a whole 60 s scenario is 60 000
+steps. One physics step is therefore one call of `step_kernel` (the derivatives written out in
+scalar maths, the rotation entries inlining the quaternion → matrix formula of
+`plant.frames.quat_to_rotation`), which the simulator and the autopilot core's fused control
+period call directly on float arrays; the public functions below wrap the same kernels for
+sequences of floats. Everything that is not per step goes through `plant.frames` and numpy.
 
 What is constant over one step (zero-order hold) is a *conditions* row of floats, built by
-`condition_rows` from the vehicle parameters actually in force and the external accelerations
+`condition_rows` (or `condition_table`, as an array) from the vehicle parameters actually in force and the external accelerations
 and torques; the layout is `CONDITION_FIELDS`.
 """
 
@@ -23,10 +25,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import partial
 from typing import Callable, Sequence
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike
 
 from plant.frames import euler_to_quat, quat_normalize, quat_to_euler
@@ -37,6 +39,7 @@ __all__ = [
     "MODELS",
     "Model",
     "condition_rows",
+    "condition_table",
     "conditions",
     "newton_euler_derivative",
     "newton_euler_rk4",
@@ -77,6 +80,27 @@ def condition_rows(
 ) -> list[list[float]]:
     """Conditions rows (layout `CONDITION_FIELDS`), one per entry of the broadcast leading axis.
 
+    The keywords are those of `condition_table`, which gives the same rows as an array.
+    """
+    return condition_table(params, mass_factor=mass_factor, inertia_factor=inertia_factor,
+                           efficiency_factor=efficiency_factor, linear_accel=linear_accel,
+                           angular_accel=angular_accel, force_world=force_world,
+                           torque_body=torque_body).tolist()
+
+
+def condition_table(
+    params: VehicleParams,
+    *,
+    mass_factor: ArrayLike = 1.0,
+    inertia_factor: ArrayLike = (1.0, 1.0, 1.0),
+    efficiency_factor: ArrayLike = (1.0, 1.0, 1.0, 1.0),
+    linear_accel: ArrayLike = (0.0, 0.0, 0.0),
+    angular_accel: ArrayLike = (0.0, 0.0, 0.0),
+    force_world: ArrayLike = (0.0, 0.0, 0.0),
+    torque_body: ArrayLike = (0.0, 0.0, 0.0),
+) -> np.ndarray:
+    """Conditions rows as an array (rows, len(CONDITION_FIELDS)), one per broadcast entry.
+
     The factors multiply the nominal `params` (a scenario's parameter changes). The additive
     disturbances p_i(t) enter as `model.md` says: F_dist,W = m·p_xyz and τ_dist,B = J·p_φθψ
     with the mass and inertia in force, so they are exactly accelerations in both models;
@@ -105,7 +129,7 @@ def condition_rows(
     rows = max(len(column) for column in columns)
     table = np.concatenate([np.broadcast_to(column, (rows, column.shape[1])) for column in columns],
                            axis=1)
-    return table.tolist()
+    return table
 
 
 def conditions(params: VehicleParams, **kwargs: ArrayLike) -> list[float]:
@@ -116,83 +140,182 @@ def conditions(params: VehicleParams, **kwargs: ArrayLike) -> list[float]:
     return rows[0]
 
 
+# --- kernels: the per-step arithmetic, compiled ------------------------------------------------
+# The state is 17 numbers and a scenario is 60 000 steps: per-call overhead decides the cost, so
+# one physics step is one kernel call. Conditions index by `CONDITION_FIELDS`; the expressions
+# keep the order of operations of the scalar maths they replaced (no fastmath: bit for bit).
+
+NEWTON_EULER, THESIS = 0, 1   # `step_kernel`'s model kinds
+
+
+@njit(cache=True)
+def _rotor_terms(o1: float, o2: float, o3: float, o4: float, c: np.ndarray
+                 ) -> tuple[float, float, float, float, float]:
+    """(U_z/m, J_r Ω_r, l(f4 − f2), l(f1 − f3), yaw reaction torque) of the rotor speeds."""
+    s1, s2, s3, s4 = o1 * o1, o2 * o2, o3 * o3, o4 * o4
+    f1, f2, f3, f4 = c[0] * s1, c[1] * s2, c[2] * s3, c[3] * s4
+    return ((f1 + f2 + f3 + f4) * c[13], c[9] * (o2 + o4 - o1 - o3), c[8] * (f4 - f2),
+            c[8] * (f1 - f3), c[4] * s1 - c[5] * s2 + c[6] * s3 - c[7] * s4)
+
+
+@njit(cache=True)
+def _ne_derivative(x: np.ndarray, o: np.ndarray, c: np.ndarray, out: np.ndarray) -> None:
+    thrust, h_rotor, mx, my, mz = _rotor_terms(o[0], o[1], o[2], o[3], c)
+    vx, vy, vz = x[3], x[4], x[5]
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    p, q, r = x[10], x[11], x[12]
+    ixx, iyy, izz, g, drag = c[10], c[11], c[12], c[14], c[15]
+    out[0], out[1], out[2] = vx, vy, vz
+    # R·[0, 0, U_z]/m: the third column of quat_to_rotation
+    out[3] = 2.0 * (qx * qz + qw * qy) * thrust - drag * vx + c[17]
+    out[4] = 2.0 * (qy * qz - qw * qx) * thrust - drag * vy + c[18]
+    out[5] = (1.0 - 2.0 * (qx * qx + qy * qy)) * thrust - g - drag * vz + c[19]
+    out[6] = -0.5 * (qx * p + qy * q + qz * r)
+    out[7] = 0.5 * (qw * p + qy * r - qz * q)
+    out[8] = 0.5 * (qw * q + qz * p - qx * r)
+    out[9] = 0.5 * (qw * r + qx * q - qy * p)
+    # J ω̇ = M_B − ω × Jω − ω × [0, 0, J_r Ω_r] + τ_ext   (II.2)
+    out[10] = ((iyy - izz) * q * r - h_rotor * q + mx + c[20]) / ixx
+    out[11] = ((izz - ixx) * r * p + h_rotor * p + my + c[21]) / iyy
+    out[12] = ((ixx - iyy) * p * q + mz + c[22]) / izz
+
+
+@njit(cache=True)
+def _thesis_derivative(x: np.ndarray, o: np.ndarray, c: np.ndarray, out: np.ndarray) -> None:
+    thrust, h_rotor, mx, my, mz = _rotor_terms(o[0], o[1], o[2], o[3], c)
+    phi, theta, psi, dphi, dtheta, dpsi = x[6], x[7], x[8], x[9], x[10], x[11]
+    ixx, iyy, izz, g, drag = c[10], c[11], c[12], c[14], c[15]
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    cpsi, spsi = math.cos(psi), math.sin(psi)
+    out[0], out[1], out[2] = x[3], x[4], x[5]
+    # II.25–II.27: ẍ_i = F_i + G_i U_i + p_i
+    out[3] = thrust * (cphi * sth * cpsi + sphi * spsi) - drag * x[3] + c[17]
+    out[4] = thrust * (cphi * sth * spsi - sphi * cpsi) - drag * x[4] + c[18]
+    out[5] = thrust * cphi * cth - g - drag * x[5] + c[19]
+    out[6], out[7], out[8] = dphi, dtheta, dpsi
+    out[9] = ((iyy - izz) * dtheta * dpsi - h_rotor * dtheta + mx + c[20]) / ixx
+    out[10] = ((izz - ixx) * dphi * dpsi + h_rotor * dphi + my + c[21]) / iyy
+    o1, o2, o3, o4 = o[0], o[1], o[2], o[3]   # the yaw torque summed term by term, as II.27 reads
+    out[11] = ((ixx - iyy) * dphi * dtheta + c[4] * (o1 * o1) - c[5] * (o2 * o2) + c[6] * (o3 * o3)
+               - c[7] * (o4 * o4) + c[22]) / izz
+
+
+@njit(cache=True)
+def _derivative(kind: int, x: np.ndarray, o: np.ndarray, c: np.ndarray, out: np.ndarray) -> None:
+    if kind == NEWTON_EULER:
+        _ne_derivative(x, o, c, out)
+    else:
+        _thesis_derivative(x, o, c, out)
+
+
+@njit(cache=True)
+def _rk4(kind: int, x: np.ndarray, start: np.ndarray, middle: np.ndarray, end: np.ndarray,
+         c: np.ndarray, dt: float, out: np.ndarray) -> None:
+    """Classical RK4 of the rigid body (x without the rotors) into `out`."""
+    n = x.shape[0]
+    k = np.empty((4, n))
+    stage = np.empty(n)
+    half = 0.5 * dt
+    _derivative(kind, x, start, c, k[0])
+    for i in range(n):
+        stage[i] = x[i] + half * k[0, i]
+    _derivative(kind, stage, middle, c, k[1])
+    for i in range(n):
+        stage[i] = x[i] + half * k[1, i]
+    _derivative(kind, stage, middle, c, k[2])
+    for i in range(n):
+        stage[i] = x[i] + dt * k[2, i]
+    _derivative(kind, stage, end, c, k[3])
+    sixth = dt / 6.0
+    for i in range(n):
+        out[i] = x[i] + sixth * (k[0, i] + 2.0 * (k[1, i] + k[2, i]) + k[3, i])
+
+
+@njit(cache=True)
+def step_kernel(kind: int, x: np.ndarray, landed: bool, cmd: np.ndarray, c: np.ndarray,
+                  dt: float, gimbal: bool, new: np.ndarray) -> bool:
+    """`step` into `new` (the next state); returns whether the vehicle now rests on the ground."""
+    rotor = x.shape[0] - 4
+    end = np.empty(4)
+    if kind == THESIS:   # instantaneous rotors
+        for i in range(4):
+            end[i] = cmd[i]
+        _rk4(kind, x[:rotor], end, end, end, c, dt, new[:rotor])
+    else:
+        # First-order motors under a held command, solved exactly: Ω(t) = u + (Ω0 − u)·e^(−t/τ)
+        rate = dt * c[_INV_TAU]
+        half, full = math.exp(-0.5 * rate), math.exp(-rate)
+        middle = np.empty(4)
+        for i in range(4):
+            middle[i] = cmd[i] + (x[rotor + i] - cmd[i]) * half
+            end[i] = cmd[i] + (x[rotor + i] - cmd[i]) * full
+        _rk4(kind, x[:rotor], x[rotor:], middle, end, c, dt, new[:rotor])
+    for i in range(4):
+        new[rotor + i] = end[i]
+    if kind == NEWTON_EULER:
+        norm = 1.0 / math.sqrt(new[6] * new[6] + new[7] * new[7] + new[8] * new[8] + new[9] * new[9])
+        for i in range(6, 10):
+            new[i] *= norm
+    if gimbal:   # the rig holds position and velocity
+        for i in range(6):
+            new[i] = x[i]
+        return False
+    if new[2] > 0.0:
+        return False
+    # z = 0 is the ground (`model.md`, "Ground")
+    lift = (c[0] * end[0] * end[0] + c[1] * end[1] * end[1] + c[2] * end[2] * end[2]
+            + c[3] * end[3] * end[3]) * c[_INV_MASS]
+    if kind == NEWTON_EULER:
+        tilt_cosine = 1.0 - 2.0 * (new[7] * new[7] + new[8] * new[8])
+    else:
+        tilt_cosine = math.cos(new[6]) * math.cos(new[7])
+    if lift * tilt_cosine + c[_AZ] > c[_GRAVITY]:
+        new[2] = 0.0
+        if 0.0 > new[5]:
+            new[5] = 0.0
+        return False
+    if landed:
+        new[0], new[1] = x[0], x[1]
+    new[2] = new[3] = new[4] = new[5] = 0.0
+    # level, same yaw, no rotation
+    if kind == NEWTON_EULER:
+        qw, qx, qy, qz = new[6], new[7], new[8], new[9]
+        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        new[6], new[7], new[8], new[9] = math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)
+        new[10] = new[11] = new[12] = 0.0
+    else:
+        new[6] = new[7] = 0.0
+        new[9] = new[10] = new[11] = 0.0
+    return True
+
+
+def _floats(values: Sequence[float]) -> np.ndarray:
+    return np.ascontiguousarray(values, dtype=float)
+
+
 def newton_euler_derivative(x: Sequence[float], rotors: Sequence[float],
                             c: Sequence[float]) -> Vector:
     """ẋ of the rigid body in the Newton–Euler model (II.2, II.9, II.17 with z up).
 
     `x` is the state without the rotor speeds (13 floats), `rotors` the rotor speeds Ω_i.
     """
-    (_, _, _, vx, vy, vz, qw, qx, qy, qz, p, q, r) = x
-    o1, o2, o3, o4 = rotors
-    (kf1, kf2, kf3, kf4, km1, km2, km3, km4, arm, jr, ixx, iyy, izz,
-     inv_m, g, drag, _, ax, ay, az, tx, ty, tz) = c
-    s1, s2, s3, s4 = o1 * o1, o2 * o2, o3 * o3, o4 * o4
-    f1, f2, f3, f4 = kf1 * s1, kf2 * s2, kf3 * s3, kf4 * s4
-    thrust = (f1 + f2 + f3 + f4) * inv_m
-    h_rotor = jr * (o2 + o4 - o1 - o3)   # J_r Ω_r along z_B
-    return [
-        vx, vy, vz,
-        # R·[0, 0, U_z]/m: the third column of quat_to_rotation
-        2.0 * (qx * qz + qw * qy) * thrust - drag * vx + ax,
-        2.0 * (qy * qz - qw * qx) * thrust - drag * vy + ay,
-        (1.0 - 2.0 * (qx * qx + qy * qy)) * thrust - g - drag * vz + az,
-        -0.5 * (qx * p + qy * q + qz * r),
-        0.5 * (qw * p + qy * r - qz * q),
-        0.5 * (qw * q + qz * p - qx * r),
-        0.5 * (qw * r + qx * q - qy * p),
-        # J ω̇ = M_B − ω × Jω − ω × [0, 0, J_r Ω_r] + τ_ext   (II.2)
-        ((iyy - izz) * q * r - h_rotor * q + arm * (f4 - f2) + tx) / ixx,
-        ((izz - ixx) * r * p + h_rotor * p + arm * (f1 - f3) + ty) / iyy,
-        ((ixx - iyy) * p * q + (km1 * s1 - km2 * s2 + km3 * s3 - km4 * s4) + tz) / izz,
-    ]
+    out = np.empty(13)
+    _ne_derivative(_floats(x), _floats(rotors), _floats(c), out)
+    return out.tolist()
 
 
 def newton_euler_rk4(x: Sequence[float],
                      inputs: tuple[Sequence[float], Sequence[float], Sequence[float]],
                      c: Sequence[float], dt: float) -> Vector:
-    """`rk4(newton_euler_derivative, x, inputs, c, dt)`, fused: the same numbers, bit for bit.
+    """`rk4(newton_euler_derivative, x, inputs, c, dt)` as one kernel: the same numbers, bit for bit.
 
-    The physics step runs 60 000 times per scenario and the generic form spends half its time
-    building the intermediate state lists; here the conditions are unpacked once, the rotor
-    terms are computed once per distinct rotor input (start, middle, end) and the stages run on
-    local floats. `tests/plant/test_dynamics.py` holds the two forms equal.
+    `tests/plant/test_dynamics.py` holds the two forms equal.
     """
-    (kf1, kf2, kf3, kf4, km1, km2, km3, km4, arm, jr, ixx, iyy, izz,
-     inv_m, g, drag, _, ax, ay, az, tx, ty, tz) = c
-    (px, py, pz, vx, vy, vz, qw, qx, qy, qz, p, q, r) = x
-    rotor_terms = []
-    for o1, o2, o3, o4 in inputs:
-        s1, s2, s3, s4 = o1 * o1, o2 * o2, o3 * o3, o4 * o4
-        f1, f2, f3, f4 = kf1 * s1, kf2 * s2, kf3 * s3, kf4 * s4
-        rotor_terms.append(((f1 + f2 + f3 + f4) * inv_m, jr * (o2 + o4 - o1 - o3), arm * (f4 - f2),
-                            arm * (f1 - f3), km1 * s1 - km2 * s2 + km3 * s3 - km4 * s4))
-    start, middle, end = rotor_terms
-    half = 0.5 * dt
-    jyz, jzx, jxy = iyy - izz, izz - ixx, ixx - iyy
-    svx, svy, svz, sqw, sqx, sqy, sqz, sp, sq, sr = vx, vy, vz, qw, qx, qy, qz, p, q, r
-    stages = []
-    for (thrust, h_rotor, mx, my, mz), advance in ((start, half), (middle, half), (middle, dt),
-                                                   (end, None)):
-        # the body of newton_euler_derivative on the stage values
-        dvx = 2.0 * (sqx * sqz + sqw * sqy) * thrust - drag * svx + ax
-        dvy = 2.0 * (sqy * sqz - sqw * sqx) * thrust - drag * svy + ay
-        dvz = (1.0 - 2.0 * (sqx * sqx + sqy * sqy)) * thrust - g - drag * svz + az
-        dqw = -0.5 * (sqx * sp + sqy * sq + sqz * sr)
-        dqx = 0.5 * (sqw * sp + sqy * sr - sqz * sq)
-        dqy = 0.5 * (sqw * sq + sqz * sp - sqx * sr)
-        dqz = 0.5 * (sqw * sr + sqx * sq - sqy * sp)
-        dp = (jyz * sq * sr - h_rotor * sq + mx + tx) / ixx
-        dq = (jzx * sr * sp + h_rotor * sp + my + ty) / iyy
-        dr = (jxy * sp * sq + mz + tz) / izz
-        stages.append((svx, svy, svz, dvx, dvy, dvz, dqw, dqx, dqy, dqz, dp, dq, dr))
-        if advance is None:   # the last stage: nothing more to advance to
-            break
-        svx, svy, svz = vx + advance * dvx, vy + advance * dvy, vz + advance * dvz
-        sqw, sqx, sqy, sqz = qw + advance * dqw, qx + advance * dqx, qy + advance * dqy, qz + advance * dqz
-        sp, sq, sr = p + advance * dp, q + advance * dq, r + advance * dr
-    sixth = dt / 6.0
-    k1, k2, k3, k4 = stages
-    return [a + sixth * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+    out = np.empty(13)
+    start, middle, end = (_floats(u) for u in inputs)
+    _rk4(NEWTON_EULER, _floats(x), start, middle, end, _floats(c), float(dt), out)
+    return out.tolist()
 
 
 def thesis_derivative(x: Sequence[float], rotors: Sequence[float], c: Sequence[float]) -> Vector:
@@ -201,27 +324,18 @@ def thesis_derivative(x: Sequence[float], rotors: Sequence[float], c: Sequence[f
     Each subsystem is ẍ_i = F_i + G_i U_i + p_i; the Euler rates stand for the body rates.
     `x` is the state without the rotor speeds (12 floats), `rotors` the rotor speeds Ω_i.
     """
-    (_, _, _, vx, vy, vz, phi, theta, psi, dphi, dtheta, dpsi) = x
-    o1, o2, o3, o4 = rotors
-    (kf1, kf2, kf3, kf4, km1, km2, km3, km4, arm, jr, ixx, iyy, izz,
-     inv_m, g, drag, _, ax, ay, az, tx, ty, tz) = c
-    s1, s2, s3, s4 = o1 * o1, o2 * o2, o3 * o3, o4 * o4
-    f1, f2, f3, f4 = kf1 * s1, kf2 * s2, kf3 * s3, kf4 * s4
-    thrust = (f1 + f2 + f3 + f4) * inv_m
-    h_rotor = jr * (o2 + o4 - o1 - o3)
-    cphi, sphi = math.cos(phi), math.sin(phi)
-    cth, sth = math.cos(theta), math.sin(theta)
-    cpsi, spsi = math.cos(psi), math.sin(psi)
-    return [
-        vx, vy, vz,
-        thrust * (cphi * sth * cpsi + sphi * spsi) - drag * vx + ax,
-        thrust * (cphi * sth * spsi - sphi * cpsi) - drag * vy + ay,
-        thrust * cphi * cth - g - drag * vz + az,
-        dphi, dtheta, dpsi,
-        ((iyy - izz) * dtheta * dpsi - h_rotor * dtheta + arm * (f4 - f2) + tx) / ixx,
-        ((izz - ixx) * dphi * dpsi + h_rotor * dphi + arm * (f1 - f3) + ty) / iyy,
-        ((ixx - iyy) * dphi * dtheta + km1 * s1 - km2 * s2 + km3 * s3 - km4 * s4 + tz) / izz,
-    ]
+    out = np.empty(12)
+    _thesis_derivative(_floats(x), _floats(rotors), _floats(c), out)
+    return out.tolist()
+
+
+def _thesis_rk4(x: Sequence[float],
+                inputs: tuple[Sequence[float], Sequence[float], Sequence[float]],
+                c: Sequence[float], dt: float) -> Vector:
+    out = np.empty(12)
+    start, middle, end = (_floats(u) for u in inputs)
+    _rk4(THESIS, _floats(x), start, middle, end, _floats(c), float(dt), out)
+    return out.tolist()
 
 
 def rk4(derivative: Derivative, x: Sequence[float],
@@ -338,8 +452,10 @@ MODELS = {
                           newton_euler_rk4),
     "thesis": Model("thesis", 12, thesis_derivative, True,
                     _thesis_finish, _thesis_tilt_cosine, _thesis_level, _thesis_pack,
-                    _thesis_unpack, partial(rk4, thesis_derivative)),
+                    _thesis_unpack, _thesis_rk4),
 }
+
+_MODEL_KINDS = {"newton-euler": NEWTON_EULER, "thesis": THESIS}
 
 
 def step(model: Model, x: Sequence[float], landed: bool, cmd: Sequence[float],
@@ -351,36 +467,7 @@ def step(model: Model, x: Sequence[float], landed: bool, cmd: Sequence[float],
     cannot pass below it, and while the net vertical force does not lift it, it rests there
     level, at rest, without drifting (`model.md`, "Ground").
     """
-    rotor = model.rotor_index
-    if model.instantaneous_rotors:
-        inputs = (cmd, cmd, cmd)
-    else:
-        # First-order motors under a held command, solved exactly: Ω(t) = u + (Ω0 − u)·e^(−t/τ)
-        rate = dt * c[_INV_TAU]
-        half, full = math.exp(-0.5 * rate), math.exp(-rate)
-        start = x[rotor:]
-        o1, o2, o3, o4 = start
-        u1, u2, u3, u4 = cmd
-        inputs = (start,
-                  [u1 + (o1 - u1) * half, u2 + (o2 - u2) * half, u3 + (o3 - u3) * half, u4 + (o4 - u4) * half],
-                  [u1 + (o1 - u1) * full, u2 + (o2 - u2) * full, u3 + (o3 - u3) * full, u4 + (o4 - u4) * full])
-    new = model.integrate(x[:rotor], inputs, c, dt)
-    new += inputs[2]
-    model.finish(new)
-    if gimbal:
-        new[0:6] = x[0:6]
-        return new, False
-    if new[2] > 0.0:
-        return new, False
-    o1, o2, o3, o4 = inputs[2]
-    lift = (c[0] * o1 * o1 + c[1] * o2 * o2 + c[2] * o3 * o3 + c[3] * o4 * o4) * c[_INV_MASS]
-    if lift * model.tilt_cosine(new) + c[_AZ] > c[_GRAVITY]:
-        new[2] = 0.0
-        new[5] = max(new[5], 0.0)
-        return new, False
-    if landed:
-        new[0:2] = x[0:2]
-    new[2] = 0.0
-    new[3] = new[4] = new[5] = 0.0
-    model.level(new)
-    return new, True
+    new = np.empty(len(x))
+    landed = step_kernel(_MODEL_KINDS[model.name], _floats(x), bool(landed), _floats(cmd),
+                         _floats(c), float(dt), bool(gimbal), new)
+    return new.tolist(), landed

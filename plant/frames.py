@@ -10,15 +10,19 @@ The boundary is a rotation by π about x (T = diag(1, −1, −1)) applied to bo
 vectors change sign in y and z, R_NED←FRD = T·R·T, which for a quaternion flips the signs of
 its y and z components, and Euler angles become (φ, −θ, −ψ).
 
-Every function is vectorised over leading axes and allocates its result. They run every
-control step on single vehicles, where a numpy call costs more than its arithmetic: components
-are read as views (``q[..., 0]``) and results written into one `_columns` array rather than
-through `np.moveaxis` and `np.stack`.
+Every function is vectorised over leading axes and allocates its result. The ones the control
+step runs (quaternion → Euler, Euler ↔ body rates, angle wrapping) are numba kernels over rows
+of scalar code: on single vehicles a numpy call costs more than its arithmetic. Their per-row
+functions (`quat_to_euler_row`, …) are what the controller's fused kernels call. The others
+read components as views (``q[..., 0]``) and write results into one `_columns` array.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
@@ -102,70 +106,142 @@ def rotation_to_quat(r: ArrayLike) -> FloatArray:
     return quat_normalize(q)
 
 
+def _rows(a: ArrayLike, lead: tuple[int, ...], width: int) -> FloatArray:
+    """`a` as C-contiguous float rows (-1, width) over the leading axes `lead` (a view when it
+    already has that shape and layout: the common case; a copy when it must be broadcast)."""
+    a = np.asarray(a, dtype=float)
+    if a.shape[:-1] != lead:
+        a = np.broadcast_to(a, lead + (width,)).copy()
+    return np.ascontiguousarray(a).reshape(-1, width)
+
+
+def _pair(a: ArrayLike, b: ArrayLike) -> tuple[tuple[int, ...], FloatArray, FloatArray]:
+    """The common leading axes of two (…, 3) arrays and both as rows over them."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    lead = np.broadcast_shapes(a.shape[:-1], b.shape[:-1]) if a.shape != b.shape else a.shape[:-1]
+    return lead, _rows(a, lead, 3), _rows(b, lead, 3)
+
+
+@njit(cache=True)
+def quat_to_euler_row(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """(φ, θ, ψ) of one unit quaternion; θ clipped at ±π/2."""
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(min(max(2.0 * (w * y - z * x), -1.0), 1.0))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+@njit(cache=True)
+def _quat_to_euler_kernel(q: FloatArray) -> FloatArray:
+    out = np.empty((q.shape[0], 3))
+    for r in range(q.shape[0]):
+        out[r, 0], out[r, 1], out[r, 2] = quat_to_euler_row(q[r, 0], q[r, 1], q[r, 2], q[r, 3])
+    return out
+
+
 def quat_to_euler(q: ArrayLike) -> FloatArray:
     """ZYX Euler angles (…, 3) = (φ, θ, ψ) of a unit quaternion; θ is clipped at ±π/2."""
     q = np.asarray(q, dtype=float)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.minimum(np.maximum(2 * (w * y - z * x), -1.0), 1.0))  # np.clip, cheaper
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return _columns(q.shape[:-1], roll, pitch, yaw)
+    lead = q.shape[:-1]
+    return _quat_to_euler_kernel(_rows(q, lead, 4)).reshape(lead + (3,))
+
+
+@njit(cache=True)
+def euler_to_quat_row(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """(w, x, y, z), w ≥ 0, of one set of ZYX angles: q_z(ψ) ⊗ q_y(θ) ⊗ q_x(φ)."""
+    cr, cp, cy = math.cos(0.5 * roll), math.cos(0.5 * pitch), math.cos(0.5 * yaw)
+    sr, sp, sy = math.sin(0.5 * roll), math.sin(0.5 * pitch), math.sin(0.5 * yaw)
+    w = cr * cp * cy + sr * sp * sy
+    x = sr * cp * cy - cr * sp * sy
+    y = cr * sp * cy + sr * cp * sy
+    z = cr * cp * sy - sr * sp * cy
+    if w < 0.0:
+        return -w, -x, -y, -z
+    return w, x, y, z
+
+
+@njit(cache=True)
+def _euler_to_quat_kernel(euler: FloatArray) -> FloatArray:
+    out = np.empty((euler.shape[0], 4))
+    for r in range(euler.shape[0]):
+        out[r, 0], out[r, 1], out[r, 2], out[r, 3] = euler_to_quat_row(euler[r, 0], euler[r, 1], euler[r, 2])
+    return out
 
 
 def euler_to_quat(euler: ArrayLike) -> FloatArray:
     """Unit quaternion of ZYX Euler angles (…, 3) = (φ, θ, ψ): q = q_z(ψ) ⊗ q_y(θ) ⊗ q_x(φ)."""
     euler = np.asarray(euler, dtype=float)
-    half = 0.5 * euler
-    cos, sin = np.cos(half), np.sin(half)
-    cr, cp, cy = cos[..., 0], cos[..., 1], cos[..., 2]
-    sr, sp, sy = sin[..., 0], sin[..., 1], sin[..., 2]
-    q = _columns(
-        euler.shape[:-1],
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
-    return np.where(q[..., :1] < 0.0, -q, q)
+    lead = euler.shape[:-1]
+    return _euler_to_quat_kernel(_rows(euler, lead, 3)).reshape(lead + (4,))
+
+
+@njit(cache=True)
+def euler_rates_to_body_rates_row(roll: float, pitch: float, droll: float, dpitch: float,
+                                  dyaw: float) -> tuple[float, float, float]:
+    """(p, q, r) of one set of ZYX angles and their rates."""
+    sr, cr = math.sin(roll), math.cos(roll)
+    sp, cp = math.sin(pitch), math.cos(pitch)
+    return droll - sp * dyaw, cr * dpitch + sr * cp * dyaw, -sr * dpitch + cr * cp * dyaw
+
+
+@njit(cache=True)
+def body_rates_to_euler_rates_row(roll: float, pitch: float, p: float, q: float,
+                                  r: float) -> tuple[float, float, float]:
+    """(φ̇, θ̇, ψ̇) of one set of ZYX angles and body rates."""
+    sr, cr = math.sin(roll), math.cos(roll)
+    cp, tp = math.cos(pitch), math.tan(pitch)
+    return p + sr * tp * q + cr * tp * r, cr * q - sr * r, (sr * q + cr * r) / cp
+
+
+@njit(cache=True)
+def _euler_rates_to_body_rates_kernel(euler: FloatArray, rates: FloatArray) -> FloatArray:
+    out = np.empty((euler.shape[0], 3))
+    for r in range(euler.shape[0]):
+        out[r, 0], out[r, 1], out[r, 2] = euler_rates_to_body_rates_row(
+            euler[r, 0], euler[r, 1], rates[r, 0], rates[r, 1], rates[r, 2])
+    return out
+
+
+@njit(cache=True)
+def _body_rates_to_euler_rates_kernel(euler: FloatArray, rates: FloatArray) -> FloatArray:
+    out = np.empty((euler.shape[0], 3))
+    for r in range(euler.shape[0]):
+        out[r, 0], out[r, 1], out[r, 2] = body_rates_to_euler_rates_row(
+            euler[r, 0], euler[r, 1], rates[r, 0], rates[r, 1], rates[r, 2])
+    return out
 
 
 def euler_rates_to_body_rates(euler: ArrayLike, euler_rates: ArrayLike) -> FloatArray:
     """Body rates (p, q, r) of ZYX Euler angle rates (φ̇, θ̇, ψ̇)."""
-    euler = np.asarray(euler, dtype=float)
-    rates = np.asarray(euler_rates, dtype=float)
-    roll, pitch = euler[..., 0], euler[..., 1]
-    droll, dpitch, dyaw = rates[..., 0], rates[..., 1], rates[..., 2]
-    sr, cr = np.sin(roll), np.cos(roll)
-    sp, cp = np.sin(pitch), np.cos(pitch)
-    return _columns(
-        np.broadcast_shapes(euler.shape, rates.shape)[:-1],
-        droll - sp * dyaw,
-        cr * dpitch + sr * cp * dyaw,
-        -sr * dpitch + cr * cp * dyaw,
-    )
+    lead, euler, rates = _pair(euler, euler_rates)
+    return _euler_rates_to_body_rates_kernel(euler, rates).reshape(lead + (3,))
 
 
 def body_rates_to_euler_rates(euler: ArrayLike, body_rates: ArrayLike) -> FloatArray:
     """ZYX Euler angle rates of body rates; singular at θ = ±π/2 (gimbal lock)."""
-    euler = np.asarray(euler, dtype=float)
-    rates = np.asarray(body_rates, dtype=float)
-    roll, pitch = euler[..., 0], euler[..., 1]
-    p, q, r = rates[..., 0], rates[..., 1], rates[..., 2]
-    sr, cr = np.sin(roll), np.cos(roll)
-    cp, tp = np.cos(pitch), np.tan(pitch)
-    return _columns(
-        np.broadcast_shapes(euler.shape, rates.shape)[:-1],
-        p + sr * tp * q + cr * tp * r,
-        cr * q - sr * r,
-        (sr * q + cr * r) / cp,
-    )
+    lead, euler, rates = _pair(euler, body_rates)
+    return _body_rates_to_euler_rates_kernel(euler, rates).reshape(lead + (3,))
+
+
+@njit(cache=True)
+def wrap_angle_scalar(angle: float) -> float:
+    """One angle wrapped to (−π, π] (Python's and numpy's float modulo: sign of the divisor)."""
+    wrapped = (angle + math.pi) % (2.0 * math.pi) - math.pi
+    return math.pi if wrapped == -math.pi else wrapped
+
+
+@njit(cache=True)
+def _wrap_angle_kernel(angles: FloatArray) -> FloatArray:
+    out = np.empty(angles.shape[0])
+    for r in range(angles.shape[0]):
+        out[r] = wrap_angle_scalar(angles[r])
+    return out
 
 
 def wrap_angle(angle: ArrayLike) -> FloatArray:
     """Angle wrapped to (−π, π]."""
     angle = np.asarray(angle, dtype=float)
-    wrapped = np.mod(angle + np.pi, 2.0 * np.pi) - np.pi
-    return np.where(wrapped == -np.pi, np.pi, wrapped)
+    return _wrap_angle_kernel(np.ascontiguousarray(angle).reshape(-1)).reshape(angle.shape)
 
 
 # --- the MAVLink boundary --------------------------------------------------------------------

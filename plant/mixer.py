@@ -12,6 +12,7 @@ import math
 from typing import Sequence
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from plant.params import VehicleParams
@@ -74,25 +75,42 @@ def forces_to_rotor_speeds(
 
 def mix(u4: Sequence[float], params: VehicleParams, omega_min: float = 0.0
         ) -> tuple[list[float], bool]:
-    """`forces_to_rotor_speeds` for one U4 in plain floats: the simulator's per-step form.
+    """`forces_to_rotor_speeds` for one U4: the simulator's per-step form (one kernel call).
 
     The autopilot mixes once per 1 ms physics step, where numpy's call overhead is ~20× the
     arithmetic; a test holds the two forms equal.
     """
     uz, uphi, utheta, upsi = u4
-    kf, km = params.thrust_coefficient, params.torque_coefficient
-    high = params.rotor_speed_max
+    omega = np.empty(4)
+    saturated = mix_into(float(uz), float(uphi), float(utheta), float(upsi),
+                         params.thrust_coefficient, params.torque_coefficient,
+                         params.rotor_speed_max, float(omega_min), omega)
+    return omega.tolist(), saturated
+
+
+@njit(cache=True)
+def mix_into(uz: float, uphi: float, utheta: float, upsi: float, kf: float, km: float,
+             high: float, omega_min: float, omega: np.ndarray) -> bool:
+    """`mix` for kernels: the rotor speeds into `omega` (4,), returns whether saturated."""
     tolerance = 1e-9 * high
     collective = uz / (4.0 * kf)
     roll, pitch, yaw = uphi / (2.0 * kf), utheta / (2.0 * kf), upsi / (4.0 * km)
-    omega = []
     saturated = False
-    for squared in (collective + pitch + yaw, collective - roll - yaw,
-                    collective - pitch + yaw, collective + roll - yaw):
+    for i in range(4):
+        # II.15–II.16 (corrected)
+        if i == 0:
+            squared = collective + pitch + yaw
+        elif i == 1:
+            squared = collective - roll - yaw
+        elif i == 2:
+            squared = collective - pitch + yaw
+        else:
+            squared = collective + roll - yaw
         asked = math.sqrt(squared) if squared >= 0.0 else -math.sqrt(-squared)
         saturated = saturated or asked < omega_min - tolerance or asked > high + tolerance
-        omega.append(min(max(asked, omega_min), high))
-    return omega, saturated
+        value = omega_min if omega_min > asked else asked   # Python's max/min, NaN included
+        omega[i] = high if high < value else value
+    return saturated
 
 
 def relative_rotor_speed(omega: ArrayLike) -> FloatArray:

@@ -15,9 +15,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from plant.dynamics import MODELS, condition_rows, step as physics_step
+from numba import njit
+
+from plant.dynamics import MODELS, NEWTON_EULER, THESIS, condition_table, step_kernel
 from plant.frames import euler_to_quat, quat_to_euler
-from plant.mixer import mix
+from plant.mixer import mix_into
 from plant.params import VehicleParams
 from plant.scenario import RIGS, InitialState, Scenario
 
@@ -67,13 +69,18 @@ def world_conditions(
 
     Before scenario time 0 nothing of the scenario applies (the Scenario's own rule).
     """
+    return _world_table(params, scenario, scenario_times).tolist()
+
+
+def _world_table(params: VehicleParams, scenario: Scenario | None,
+                 scenario_times: ArrayLike) -> np.ndarray:
     times = np.atleast_1d(np.asarray(scenario_times, dtype=float))
     if scenario is None:
-        return condition_rows(params, mass_factor=np.ones_like(times))
+        return condition_table(params, mass_factor=np.ones_like(times))
     accel = scenario.accelerations(times)
     force, torque = scenario.wind(times)
     factors = scenario.multipliers(times)
-    return condition_rows(
+    return condition_table(
         params,
         mass_factor=factors.mass,
         inertia_factor=factors.inertia,
@@ -124,7 +131,10 @@ class Simulator:
         self.armed = False   # disarmed, the rotors are commanded to 0
         self._model = MODELS[model]
         self._gimbal = rig == "gimbal"
-        self._nominal = condition_rows(params)[0]
+        self._kind = NEWTON_EULER if model == "newton-euler" else THESIS
+        self._nominal_rows = condition_table(params)
+        self._nominal = self._nominal_rows[0]
+        self._mixer = (params.thrust_coefficient, params.torque_coefficient, params.rotor_speed_max)
         self.reset()
 
     @property
@@ -141,7 +151,7 @@ class Simulator:
         """Another world for this vehicle from the next `start_scenario` (the rig stays)."""
         self._scenario = scenario
         self._scenario_start = None
-        self._rows = []
+        self._rows = _NO_ROWS
 
     @property
     def model(self) -> str:
@@ -199,8 +209,8 @@ class Simulator:
         if speeds.shape != (4,) or not np.all(np.isfinite(speeds)):
             raise PlantInputError(f"rotor speeds must be 4 finite numbers, got {speeds!r}")
         try:
-            self._x = self._model.pack(*vectors,
-                                       np.clip(speeds, 0.0, self._params.rotor_speed_max))
+            self._x = np.array(self._model.pack(*vectors,
+                                                np.clip(speeds, 0.0, self._params.rotor_speed_max)))
         except ValueError as exc:
             raise PlantInputError(f"initial state: {exc}") from None
         self._landed = False
@@ -212,7 +222,8 @@ class Simulator:
         self._step_index = 0
         self._clock = 0.0   # the time the vehicle has been asked to reach [s]
         self._scenario_start: float | None = None
-        self._rows: list[list[float]] = []
+        self._next = np.empty_like(self._x)   # the step writes here, then the two swap
+        self._rows = _NO_ROWS
         self._rows_from = 0
         self._saturated_steps = 0
         self._last_saturated = False
@@ -245,7 +256,7 @@ class Simulator:
         if not math.isfinite(start):
             raise PlantInputError(f"scenario start must be a finite time, got {t0}")
         self._scenario_start = start
-        self._rows = []
+        self._rows = _NO_ROWS
 
     @property
     def scenario_time(self) -> float | None:
@@ -263,7 +274,7 @@ class Simulator:
         return self._params.scaled(mass=float(factors.mass), ixx=ixx, iyy=iyy, izz=izz,
                                    rotor_efficiency=factors.rotor_efficiency)
 
-    def _conditions(self) -> list[float]:
+    def _conditions(self) -> np.ndarray:
         if self._scenario_start is None or self._scenario is None or not self._disturbances:
             return self._nominal
         index = self._step_index - self._rows_from
@@ -272,7 +283,7 @@ class Simulator:
             steps = self._step_index + np.arange(_ROWS_PER_BLOCK)
             # held over a step, the world is sampled at the step's midpoint
             times = (steps + 0.5) * self._dt - self._scenario_start
-            self._rows = world_conditions(self._params, self._scenario, times)
+            self._rows = _world_table(self._params, self._scenario, times)
             index = 0
         return self._rows[index]
 
@@ -306,14 +317,16 @@ class Simulator:
         The mixer knows only the nominal parameters (not a rotor's lost efficiency); what it
         cannot give within `rotor_speed_limits` counts as saturation.
         """
-        u4 = _four_finite(u4, "U4")
+        uz, uphi, utheta, upsi = _four_finite(u4, "U4")
         self._clock += self._dt
         if not self.armed:
-            self._advance_one([0.0] * 4, False)
+            self._step_clipped([0.0] * 4)
             return
-        low, _ = self.rotor_speed_limits
-        omega, saturated = mix(u4, self._params, low)
-        self._advance_one(omega, saturated)
+        kf, km, high = self._mixer
+        landed, saturated = _mixed_step(
+            self._kind, self._x, self._landed, uz, uphi, utheta, upsi, kf, km, high,
+            self._params.idle_rotor_speed, self._conditions(), self._dt, self._gimbal, self._next)
+        self._stepped(landed, saturated)
 
     def advance(self, rotor_speed_cmd: ArrayLike, duration: float) -> PlantState:
         """Step with one held command for `duration`, to the nearest whole physics step.
@@ -332,16 +345,77 @@ class Simulator:
 
     def _step_clipped(self, command: list[float]) -> None:
         low, high = self.rotor_speed_limits
-        clipped = [min(max(v, low), high) for v in command]
-        self._advance_one(clipped, self.armed and clipped != command)
+        c1, c2, c3, c4 = command
+        landed, clipped = _clipped_step(self._kind, self._x, self._landed, c1, c2, c3, c4, low,
+                                        high, self._conditions(), self._dt, self._gimbal,
+                                        self._next)
+        self._stepped(landed, self.armed and clipped)
 
-    def _advance_one(self, command: list[float], saturated: bool) -> None:
-        self._x, self._landed = physics_step(self._model, self._x, self._landed, command,
-                                             self._conditions(), self._dt, self._gimbal)
+    def _physics_block(self, steps: int) -> tuple[np.ndarray, int]:
+        """(conditions rows, n) for the next n ≤ `steps` physics steps: one row per step, n
+        smaller at the end of a block of the scenario's world; one row for all `steps` while
+        the world is held nominal.
+
+        For `plant.autopilot.core`, whose fused control period steps `_x` in place with
+        `plant.dynamics.step_kernel` and reports back through `_advanced`.
+        """
+        if self._scenario_start is None or self._scenario is None or not self._disturbances:
+            return self._nominal_rows, steps
+        index = self._step_index - self._rows_from
+        if not 0 <= index < len(self._rows):
+            self._conditions()   # starts the block at this step
+            index = 0
+        rows = self._rows[index:index + steps]
+        return rows, len(rows)
+
+    def _advanced(self, steps: int, landed: bool, saturated_steps: int,
+                  last_saturated: bool) -> None:
+        """`steps` physics steps were taken in `_x` (see `_physics_block`)."""
+        for _ in range(steps):
+            self._clock += self._dt   # summed step by step, as `step_forces` does
+        self._landed = landed
+        self._step_index += steps
+        self._saturated_steps += saturated_steps
+        if steps:
+            self._last_saturated = last_saturated
+        self._state = None
+
+    def _stepped(self, landed: bool, saturated: bool) -> None:
+        self._x, self._next = self._next, self._x
+        self._landed = landed
         self._step_index += 1
         self._saturated_steps += saturated
         self._last_saturated = saturated
         self._state = None
+
+
+_NO_ROWS = np.empty((0, 0))
+
+
+@njit(cache=True)
+def _clipped_step(kind: int, x: np.ndarray, landed: bool, c1: float, c2: float, c3: float,
+                  c4: float, low: float, high: float, c: np.ndarray, dt: float, gimbal: bool,
+                  new: np.ndarray) -> tuple[bool, bool]:
+    """One physics step into `new` under the command clipped to [low, high]: (landed, clipped)."""
+    command = np.empty(4)
+    command[0], command[1], command[2], command[3] = c1, c2, c3, c4
+    clipped = False
+    for i in range(4):
+        value = low if low > command[i] else command[i]   # Python's max/min
+        value = high if high < value else value
+        clipped = clipped or value != command[i]
+        command[i] = value
+    return step_kernel(kind, x, landed, command, c, dt, gimbal, new), clipped
+
+
+@njit(cache=True)
+def _mixed_step(kind: int, x: np.ndarray, landed: bool, uz: float, uphi: float, utheta: float,
+                upsi: float, kf: float, km: float, high: float, low: float, c: np.ndarray,
+                dt: float, gimbal: bool, new: np.ndarray) -> tuple[bool, bool]:
+    """One physics step into `new` under U4 through the nominal mixer: (landed, saturated)."""
+    omega = np.empty(4)
+    saturated = mix_into(uz, uphi, utheta, upsi, kf, km, high, low, omega)
+    return step_kernel(kind, x, landed, omega, c, dt, gimbal, new), saturated
 
 
 def _four_finite(values: ArrayLike, what: str) -> list[float]:

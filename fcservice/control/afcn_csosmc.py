@@ -30,15 +30,17 @@ iii-step (the tuned preset diverged after 3.5 s, rotors clipped 98 % of the time
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
+from numba import njit
 
 from fcservice.control import sosmc
-from fcservice.control.chebyshev import chebyshev_terms
-from fcservice.control.fuzzy import MembershipFunctions, product_basis
+from fcservice.control.chebyshev import chebyshev_row, chebyshev_terms
+from fcservice.control.fuzzy import MembershipFunctions, log_membership_row, product_basis, product_basis_row
 from fcservice.control.laws import AxisGains, GainError, gain_array
 from fcservice.control.subsystems import SubsystemInputs
-from fcservice.control.types import _readable_repr
+from fcservice.control.types import _readable_repr, trusted_record
 
 __all__ = ["Gains", "State", "initial_state", "step", "regressor", "estimate_f", "torque_limit"]
 
@@ -161,6 +163,18 @@ class Gains(AxisGains):
         """Length of ξ: 25 fuzzy rules (for 5 sets) + 2 (L + 1) Chebyshev terms."""
         return self.membership.size**2 + 2 * (self.chebyshev_order + 1)
 
+    @cached_property
+    def _kernel_gains(self) -> tuple[np.ndarray, tuple[int, ...]]:
+        """The per-subsystem gains of ``_step_kernel`` stacked (``sosmc._stacked_gains``), the
+        guards that are off as +inf (built once per gains: the fields are frozen)."""
+        off = np.inf
+        return sosmc._stacked_gains(
+            self.beta, self.k_p, self.k_d, self.k_i, self.k1, self.boundary_layer, self.alpha, self.delta,
+            self.nominal_prior, self.x1_scale, self.x2_scale, self.leakage,
+            off if self.pi_max is None else self.pi_max, off if self.k2_max is None else self.k2_max,
+            -self.u_max, self.u_max,
+        )
+
 
 @dataclass(frozen=True, eq=False, repr=False)
 class State:
@@ -197,40 +211,97 @@ def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray)
     return State(integral_e=surface.integral_e, s=surface.s, pi_hat=pi_hat, k2_hat=k2_hat)
 
 
-def _project(pi_hat: np.ndarray, pi_max: np.ndarray | None) -> np.ndarray:
-    if pi_max is None:
-        return pi_hat
-    norm = np.linalg.norm(pi_hat, axis=-1)
-    outside = norm > pi_max
-    factor = np.where(outside, pi_max / np.where(outside, norm, 1.0), 1.0)
-    return pi_hat * factor[..., None]
+@njit(cache=True)
+def _step_kernel(gains: np.ndarray, sets: tuple, set_count: int, order: int, x1: np.ndarray, x2: np.ndarray,
+                 yd: np.ndarray, yd_dot: np.ndarray, yd_ddot: np.ndarray, f: np.ndarray, g: np.ndarray,
+                 u_lower: np.ndarray, u_upper: np.ndarray, integral_e: np.ndarray, s: np.ndarray, pi_hat: np.ndarray,
+                 k2_hat: np.ndarray, n: int, dt: float, out: np.ndarray, new_pi: np.ndarray) -> None:
+    """``step`` on flat (runs·n) arrays, π̂ (runs·n, N); gains (16, n or runs·n) as
+    ``Gains._kernel_gains``, bounds (n or runs·n), the fuzzy sets (`set_count` of them) as
+    ``MembershipFunctions.kernel_args``. Writes out (6, runs·n): ∫e, s, U, ṡ, k̂2, ‖π̂‖; and new_pi
+    (runs·n, N): π̂."""
+    size, regressors = pi_hat.shape
+    rules = regressors - 2 * (order + 1)
+    log_1 = np.empty(set_count)
+    log_2 = np.empty_like(log_1)
+    xi = np.empty(regressors)
+    per_run_gains = gains.shape[1] > n
+    per_run_bounds = u_lower.shape[0] > n
+    for k in range(size):
+        j = k if per_run_gains else k % n
+        b = k if per_run_bounds else k % n
+        beta, k_p, k_d, k_i, k1, layer = gains[0, j], gains[1, j], gains[2, j], gains[3, j], gains[4, j], gains[5, j]
+        alpha, delta, prior, leakage = gains[6, j], gains[7, j], gains[8, j], gains[11, j]
+        pi_max, k2_max = gains[12, j], gains[13, j]
+        e = yd[k] - x1[k]
+        e_dot = yd_dot[k] - x2[k]
+        s_dot = sosmc._sliding_rate(beta, k_p, k_d, k_i, e, e_dot, integral_e[k], s[k])
+        # ξ(x): the fuzzy product basis of (x1, x2), then T_0..T_L(x1), T_0..T_L(x2) (III.55–III.58)
+        log_membership_row(*sets, x1[k], log_1)
+        log_membership_row(*sets, x2[k], log_2)
+        product_basis_row(log_1, log_2, xi[:rules])
+        chebyshev_row(x1[k], gains[9, j], xi[rules:rules + order + 1])
+        chebyshev_row(x2[k], gains[10, j], xi[rules + order + 1:])
+        f_hat = 0.0
+        for m in range(regressors):
+            f_hat += pi_hat[k, m] * xi[m]
+        f_hat = prior * f[k] + f_hat  # F̂ = prior·F_nominal + π̂ᵀξ (III.54)
+        switching = k2_hat[k] * sosmc._smooth_sign(s_dot, layer)
+        u_wanted = sosmc._sliding_control(beta, k_p, k_d, k_i, k1, f_hat, switching, s[k], s_dot, yd_ddot[k], e, e_dot,
+                                          g[k])
+        u = sosmc._clip(u_wanted, u_lower[b], u_upper[b])
+        clipped = u != u_wanted  # SOSMC's anti-windup (``sosmc.limited_advance``)
+        out[0, k] = sosmc._advanced_integral(beta, k_p, k_d, k_i, integral_e[k], s[k], e, e_dot, clipped, dt)
+        out[1, k] = sosmc._advanced_s(s[k], s_dot, clipped, dt)
+        out[2, k] = u
+        out[3, k] = s_dot
+        # While U is clipped, ṡ measures the missing authority, not a model error: learning from
+        # it would wind π̂ and k̂2 up, so the adaptation holds (the same rule as ∫e and s).
+        norm2 = 0.0
+        for m in range(regressors):
+            pi_dot = 0.0 if clipped else -alpha * ((k_d * s_dot) * xi[m] + leakage * pi_hat[k, m])  # III.61, σ-mod
+            weight = pi_hat[k, m] + pi_dot * dt
+            new_pi[k, m] = weight
+            norm2 += weight * weight
+        norm = np.sqrt(norm2)
+        if norm > pi_max:  # ‖π̂‖ ≤ pi_max by radial projection
+            factor = pi_max / norm
+            norm2 = 0.0
+            for m in range(regressors):
+                new_pi[k, m] *= factor
+                norm2 += new_pi[k, m] * new_pi[k, m]
+            norm = np.sqrt(norm2)
+        out[5, k] = norm
+        k2_dot = 0.0 if clipped else delta * abs(s_dot)  # III.62
+        out[4, k] = min(k2_hat[k] + k2_dot * dt, k2_max)
 
 
 def step(
     gains: Gains, state: State, inputs: SubsystemInputs, dt: float
 ) -> tuple[State, np.ndarray, sosmc.SlidingDiagnostics]:
-    """One sample of III.60 with F̂ (III.54) and k̂2, then the adaptation III.61–III.62."""
+    """One sample of III.60 with F̂ (III.54) and k̂2, then the adaptation III.61–III.62, with
+    SOSMC's anti-windup (``sosmc.limited_advance``): one kernel call."""
     g = gains
-    surface = sosmc.State(integral_e=state.integral_e, s=state.s)
-    s_dot = sosmc.sliding_rate(g.beta, g.k_p, g.k_d, g.k_i, surface, inputs)
-    xi = regressor(g, inputs)
-    f_hat = estimate_f(g, state.pi_hat, xi, inputs)
-    switching = state.k2_hat * sosmc.smooth_sign(s_dot, g.boundary_layer)
-    u_wanted = sosmc.sliding_control(g.beta, g.k_p, g.k_d, g.k_i, g.k1, f_hat, switching, state.s, s_dot, inputs)
-    new_surface, u, clipped = sosmc.limited_advance(
-        g.beta, g.k_p, g.k_d, g.k_i, g.u_max, surface, s_dot, u_wanted, inputs, dt
+    shape = inputs.shape
+    size = inputs.x1.size
+    stacked = sosmc._gain_rows(g._kernel_gains, shape)
+    if inputs.u_lower is None:
+        u_lower, u_upper = stacked[14], stacked[15]
+    else:
+        u_lower, u_upper = sosmc._flats(shape, size, inputs.u_lower, inputs.u_upper)
+    integral_e, s, k2_hat = sosmc._flats(shape, size, state.integral_e, state.s, state.k2_hat)
+    regressors = g.regressor_size
+    pi_shape = (*shape, regressors)
+    pi_hat = state.pi_hat
+    if pi_hat.size != size * regressors:
+        pi_hat = np.array(np.broadcast_to(pi_hat, pi_shape))
+    out, out_flat = sosmc._output(6, shape)
+    new_pi = np.empty(pi_shape)
+    _step_kernel(
+        stacked, g.membership.kernel_args, g.membership.size, int(g.chebyshev_order), *sosmc._input_flats(inputs),
+        u_lower, u_upper, integral_e, s, pi_hat if pi_hat.ndim == 2 else pi_hat.reshape(size, regressors), k2_hat,
+        shape[-1], float(dt), out_flat, new_pi if len(shape) == 1 else new_pi.reshape(size, regressors),
     )
-
-    # While U is clipped, ṡ measures the missing authority, not a model error: learning from
-    # it would wind π̂ and k̂2 up, so the adaptation holds (the same rule as ∫e and s).
-    learning = ~clipped
-    pi_dot = -g.alpha[..., None] * ((g.k_d * s_dot)[..., None] * xi + g.leakage[..., None] * state.pi_hat)
-    pi_hat = _project(state.pi_hat + np.where(learning[..., None], pi_dot, 0.0) * dt, g.pi_max)
-    k2_hat = state.k2_hat + np.where(learning, g.delta * np.abs(s_dot), 0.0) * dt
-    if g.k2_max is not None:
-        k2_hat = np.minimum(k2_hat, g.k2_max)
-    new_state = State(integral_e=new_surface.integral_e, s=new_surface.s, pi_hat=pi_hat, k2_hat=k2_hat)
-    diagnostics = sosmc.SlidingDiagnostics(
-        adaptive_norm=np.linalg.norm(pi_hat, axis=-1), s_dot=s_dot, k2=state.k2_hat
-    )
-    return new_state, u, diagnostics
+    integral_e, s, u, s_dot, k2_hat, norm = out
+    new_state = trusted_record(State, integral_e=integral_e, s=s, pi_hat=new_pi, k2_hat=k2_hat)
+    return new_state, u, trusted_record(sosmc.SlidingDiagnostics, adaptive_norm=norm, s_dot=s_dot, k2=state.k2_hat)

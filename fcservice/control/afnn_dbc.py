@@ -22,6 +22,9 @@ time the loop is stable only while G dt (λ2 + π̂ΦᵀΦ/(2τ²)) < 2, which t
 (1/(2τ²) ≈ 1.7e5) breaks within a sample; ``stable_pi_max`` gives the bound that keeps it.
 Discretisation: forward Euler on π̂. π̂ has no role as an offset, so there is nothing to make a
 switch bumpless with: ``initial_state`` starts π̂ at ``pi_initial``.
+
+``step`` is one numba kernel call: per run and subsystem it evaluates ΦᵀΦ from the scalar cores
+of ``fuzzy`` and ``rbf`` and the law in scalar code, with no temporaries of batch size.
 """
 
 from __future__ import annotations
@@ -30,10 +33,11 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
+from numba import njit
 
-from fcservice.control.fuzzy import MembershipFunctions, product_basis
+from fcservice.control.fuzzy import MembershipFunctions, normalised_norm2, product_basis
 from fcservice.control.laws import AxisGains, gain_array
-from fcservice.control.rbf import RbfLayer, rbf_basis
+from fcservice.control.rbf import RbfLayer, RbfParameterError, gaussians_into, rbf_basis
 from fcservice.control.subsystems import SubsystemInputs, nominal_model
 from fcservice.control.types import LawDiagnostics, _readable_repr
 from fcservice.control.vehicle import NominalVehicle
@@ -73,6 +77,23 @@ class Gains(AxisGains):
     def inv_2tau2(self) -> np.ndarray:
         """1/(2τ²), the gain of III.29–III.30 (derived once per gains: the fields are frozen)."""
         return 1.0 / (2.0 * self.tau**2)
+
+    @cached_property
+    def _kernel_parameters(self) -> np.ndarray:
+        """(…, n, 12) for `_step_kernel`: per subsystem λ1, λ2, γ, 1/(2τ²), σ, ν, pi_max (+inf
+        when off), then the RBF input scale of each of the 5 signals of X."""
+        if self.rbf.inputs != _NETWORK_INPUTS:
+            raise RbfParameterError(
+                f"the AFNN-DBC network takes X = [x1, x2, yd, yd_dot, yd_ddot]: it needs {_NETWORK_INPUTS} "
+                f"inputs, this RBF layer has {self.rbf.inputs}"
+            )
+        pi_max = np.inf if self.pi_max is None else self.pi_max
+        per_axis = np.stack(np.broadcast_arrays(self.lambda1, self.lambda2, self.gamma, self.inv_2tau2, self.sigma,
+                                                self.nominal_feedforward, pi_max), axis=-1)
+        scale = self.rbf.input_scale  # broadcasts against X (…, n, 5)
+        lead = np.broadcast_shapes(per_axis.shape[:-1], scale.shape[:-1])
+        return np.concatenate([np.broadcast_to(per_axis, lead + per_axis.shape[-1:]),
+                               np.broadcast_to(scale, lead + (_NETWORK_INPUTS,))], axis=-1)
 
     @classmethod
     def thesis(cls) -> Gains:
@@ -146,18 +167,16 @@ class AfnnDiagnostics(LawDiagnostics):
     __repr__ = _readable_repr
 
 
-def _basis_parts(gains: Gains, inputs: SubsystemInputs) -> tuple[np.ndarray, np.ndarray]:
-    """The fuzzy part (…, n, 25) and the RBF part (…, n, 5) of Φ(X)."""
-    fuzzy = product_basis(gains.membership, inputs.x1, gains.membership, inputs.x2)
-    network_input = np.empty(inputs.shape + (5,))
-    for column, signal in enumerate((inputs.x1, inputs.x2, inputs.yd, inputs.yd_dot, inputs.yd_ddot)):
-        network_input[..., column] = signal
-    return fuzzy, rbf_basis(gains.rbf, network_input)
+_NETWORK_INPUTS = 5
 
 
 def basis(gains: Gains, inputs: SubsystemInputs) -> np.ndarray:
     """Φ(X) (…, n, 30): the 25 fuzzy rules on (x1, x2) then the 5 RBF nodes on X (III.22–III.24)."""
-    return np.concatenate(_basis_parts(gains, inputs), axis=-1)
+    fuzzy = product_basis(gains.membership, inputs.x1, gains.membership, inputs.x2)
+    network_input = np.empty(inputs.shape + (_NETWORK_INPUTS,))
+    for column, signal in enumerate((inputs.x1, inputs.x2, inputs.yd, inputs.yd_dot, inputs.yd_ddot)):
+        network_input[..., column] = signal
+    return np.concatenate([fuzzy, rbf_basis(gains.rbf, network_input)], axis=-1)
 
 
 def stable_pi_max(gains: Gains, g_nominal: np.ndarray, phi_norm2: float | np.ndarray, dt: float) -> np.ndarray:
@@ -176,22 +195,82 @@ def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray)
 
 def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tuple[State, np.ndarray, AfnnDiagnostics]:
     """One sample of III.29 (with the optional nominal part) and III.30."""
-    g = gains
-    e1 = inputs.e1
-    e2 = inputs.x2 - (inputs.yd_dot + g.lambda1 * e1)
-    # only ΦᵀΦ enters the law: the sum of the two parts' squares, Φ itself is never formed
-    fuzzy, network = _basis_parts(g, inputs)
-    phi_norm2 = (fuzzy * fuzzy).sum(axis=-1) + (network * network).sum(axis=-1)
-    inv_2tau2 = g.inv_2tau2
-    robust_gain = inv_2tau2 * state.pi_hat * phi_norm2
-    model = (-inputs.f_nominal + e1 + inputs.yd_ddot + g.lambda1 * inputs.e1_dot) / inputs.g_nominal
-    u = -g.lambda2 * e2 - robust_gain * e2 + g.nominal_feedforward * model
+    shape = inputs.shape
+    pi_hat = state.pi_hat
+    parameters = gains._kernel_parameters
+    if pi_hat.shape != shape or parameters.shape[:-1] not in (shape[-1:], shape):
+        # π̂ or gains with batch axes of their own: everything broadcast to one shape (…, n)
+        shape = np.broadcast_shapes(shape, pi_hat.shape, parameters.shape[:-1])
+        parameters = np.array(np.broadcast_to(parameters, shape + parameters.shape[-1:]))
+        inputs = SubsystemInputs(*(np.array(np.broadcast_to(x, shape), dtype=float) for x in (
+            inputs.x1, inputs.x2, inputs.yd, inputs.yd_dot, inputs.yd_ddot, inputs.f_nominal, inputs.g_nominal)))
+        pi_hat = np.array(np.broadcast_to(pi_hat, shape), dtype=float)
+    n = shape[-1]
+    # pi_hat, u, robust_gain, adaptive_norm
+    results = np.empty((4,) + shape)
+    pi_clipped = np.empty(shape, dtype=bool)
+    _step_kernel(
+        parameters.reshape(-1, n, parameters.shape[-1]), *gains.membership.kernel_args,
+        gains.rbf.centres, float(gains.rbf.width), float(dt),
+        _flat(inputs.x1), _flat(inputs.x2), _flat(inputs.yd), _flat(inputs.yd_dot), _flat(inputs.yd_ddot),
+        _flat(inputs.f_nominal), _flat(inputs.g_nominal), _flat(pi_hat),
+        results.reshape(4, -1), _flat(pi_clipped),
+    )
+    new_pi_hat, u, robust_gain, adaptive_norm = results
+    diagnostics = AfnnDiagnostics(adaptive_norm=adaptive_norm, robust_gain=robust_gain, pi_clipped=pi_clipped)
+    return State(pi_hat=new_pi_hat), u, diagnostics
 
-    pi_hat = state.pi_hat + dt * g.gamma * (inv_2tau2 * e2**2 * phi_norm2 - g.sigma * state.pi_hat)
-    if g.pi_max is not None:
-        pi_clipped = pi_hat > g.pi_max
-        pi_hat = np.minimum(pi_hat, g.pi_max)
-    else:
-        pi_clipped = np.zeros(pi_hat.shape, dtype=bool)
-    diagnostics = AfnnDiagnostics(adaptive_norm=np.abs(pi_hat), robust_gain=robust_gain, pi_clipped=pi_clipped)
-    return State(pi_hat=pi_hat), u, diagnostics
+
+def _flat(x: np.ndarray) -> np.ndarray:
+    """x (…, n) as the flat (runs·n,) array the kernel takes: a view when x is contiguous."""
+    return x if x.ndim == 1 else x.reshape(-1)
+
+
+@njit(cache=True)
+def _step_kernel(parameters: np.ndarray, centres: np.ndarray, std: float, shoulders: bool, left: float,
+                 right: float, slope: float, low: float, high: float, rbf_centres: np.ndarray, rbf_width: float,
+                 dt: float,
+                 x1: np.ndarray, x2: np.ndarray, yd: np.ndarray, yd_dot: np.ndarray, yd_ddot: np.ndarray,
+                 f_nominal: np.ndarray, g_nominal: np.ndarray, pi_hat: np.ndarray,
+                 results: np.ndarray, pi_clipped: np.ndarray) -> None:
+    n = parameters.shape[1]
+    runs = x1.shape[0] // n
+    shared = parameters.shape[0] == 1
+    network_input = np.empty(rbf_centres.shape[1])
+    nodes = np.empty(rbf_centres.shape[0])
+    for r in range(runs):
+        p = parameters[0] if shared else parameters[r]
+        for i in range(n):
+            k = r * n + i
+            lambda1, lambda2, gamma, inv_2tau2, sigma, nominal_feedforward, pi_max = (
+                p[i, 0], p[i, 1], p[i, 2], p[i, 3], p[i, 4], p[i, 5], p[i, 6])
+            e1 = yd[k] - x1[k]
+            e1_dot = yd_dot[k] - x2[k]
+            e2 = x2[k] - (yd_dot[k] + lambda1 * e1)  # III.11, III.13
+            # only ΦᵀΦ enters the law: the sum of the two parts' squares, Φ itself is never formed;
+            # the fuzzy part's is that of the rules on x1 times that of the rules on x2 (III.23)
+            phi_norm2 = (normalised_norm2(centres, std, shoulders, left, right, slope, low, high, x1[k])
+                         * normalised_norm2(centres, std, shoulders, left, right, slope, low, high, x2[k]))
+            # X = [x1, x2, y_d, ẏ_d, ÿ_d] (III.22) through the RBF layer (III.24)
+            network_input[0] = x1[k] / p[i, 7]
+            network_input[1] = x2[k] / p[i, 8]
+            network_input[2] = yd[k] / p[i, 9]
+            network_input[3] = yd_dot[k] / p[i, 10]
+            network_input[4] = yd_ddot[k] / p[i, 11]
+            gaussians_into(network_input, rbf_centres, rbf_width, nodes)
+            network_norm2 = 0.0
+            for j in range(nodes.shape[0]):
+                network_norm2 += nodes[j] * nodes[j]
+            phi_norm2 += network_norm2
+            robust_gain = inv_2tau2 * pi_hat[k] * phi_norm2
+            model = (-f_nominal[k] + e1 + yd_ddot[k] + lambda1 * e1_dot) / g_nominal[k]
+            u = -lambda2 * e2 - robust_gain * e2 + nominal_feedforward * model  # III.29
+            pi_next = pi_hat[k] + dt * gamma * (inv_2tau2 * (e2 * e2) * phi_norm2 - sigma * pi_hat[k])  # III.30
+            clipped = pi_next > pi_max
+            if clipped:
+                pi_next = pi_max
+            results[0, k] = pi_next
+            results[1, k] = u
+            results[2, k] = robust_gain
+            results[3, k] = abs(pi_next)
+            pi_clipped[k] = clipped

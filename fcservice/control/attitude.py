@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from fcservice.control.vehicle import NominalVehicle
 
@@ -58,21 +59,13 @@ def virtual_inputs_to_attitude(
     force cannot be met and the attitude saturates towards it (level if U_x = U_y = 0).
     Returns (roll_d, pitch_d, clipped) [rad, rad, bool].
     """
-    limit = _tilt_sine(tilt_max)
-    u_x, u_y, u_z, yaw = (np.asarray(a, dtype=float) for a in (u_x, u_y, u_z, yaw))
-    cy, sy = np.cos(yaw), np.sin(yaw)
-    # Clip the numerators against limit*U_z before dividing: no overflow for tiny U_z.
-    # (The arithmetic broadcasts all four inputs: the outputs have their common shape.)
-    lateral = u_x * sy - u_y * cy  # U_z sin(phi_d)
-    forward = u_x * cy + u_y * sy  # U_z cos(phi_d) sin(theta_d)
-    positive = u_z > 0.0
-    safe_uz = np.where(positive, u_z, 1.0)
-
-    roll_arg, roll_clipped = _clipped_ratio(lateral, safe_uz, positive, limit)
-    roll_d = np.arcsin(roll_arg)
-    pitch_arg, pitch_clipped = _clipped_ratio(forward, safe_uz * np.cos(roll_d), positive, limit)
-    pitch_d = np.arcsin(pitch_arg)
-    return roll_d, pitch_d, roll_clipped | pitch_clipped
+    limit = np.asarray(_tilt_sine(tilt_max), dtype=float)
+    arrays = [np.asarray(a, dtype=float) for a in (u_x, u_y, u_z, yaw, limit)]
+    lead = np.broadcast_shapes(*(a.shape for a in arrays))
+    rows = [np.ascontiguousarray(a if a.shape == lead else np.broadcast_to(a, lead).copy()).reshape(-1)
+            for a in arrays]
+    roll_d, pitch_d, clipped = _attitude_kernel(*rows)
+    return roll_d.reshape(lead), pitch_d.reshape(lead), clipped.reshape(lead)
 
 
 def _tilt_sine(tilt_max: float | np.ndarray) -> float | np.ndarray:
@@ -87,30 +80,66 @@ def _tilt_sine(tilt_max: float | np.ndarray) -> float | np.ndarray:
     return np.sin(tilt_max)
 
 
-def _clipped_ratio(
-    numerator: np.ndarray, denominator: np.ndarray, valid: np.ndarray, limit: float | np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """numerator/denominator clipped to [-limit, limit], and where it was clipped.
+@njit(cache=True)
+def _clipped_ratio(numerator: float, denominator: float, valid: bool, limit: float) -> tuple[float, bool]:
+    """numerator/denominator clipped to [-limit, limit], and whether it was clipped.
 
     Where `valid` is False (no positive thrust) the ratio is +-limit in the numerator's sign.
-    The denominator is > 0, so the bounds are ordered and minimum/maximum are the clips
-    (np.clip costs several times more on the few-element arrays of one vehicle).
-    """
+    The denominator is > 0, so the bounds are ordered."""
+    if not valid:
+        return math.copysign(limit, numerator) if numerator != 0.0 else 0.0, numerator != 0.0
     bound = limit * denominator
     # The outer clip only matters for subnormal thrust, where limit * denominator rounds.
-    inside = np.minimum(np.maximum(np.minimum(np.maximum(numerator, -bound), bound) / denominator, -limit), limit)
-    clipped = np.abs(numerator) > bound
-    if np.all(valid):
-        return inside, clipped
-    ratio = np.where(valid, inside, np.sign(numerator) * limit)
-    return ratio, np.where(valid, clipped, numerator != 0.0)
+    inside = min(max(min(max(numerator, -bound), bound) / denominator, -limit), limit)
+    return inside, abs(numerator) > bound
+
+
+@njit(cache=True)
+def attitude_row(u_x: float, u_y: float, u_z: float, yaw: float, limit: float) -> tuple[float, float, bool]:
+    """(φ_d, θ_d, clipped) of one vehicle (II.29); `limit` = sin(tilt_max)."""
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    # Clip the numerators against limit*U_z before dividing: no overflow for tiny U_z.
+    lateral = u_x * sy - u_y * cy  # U_z sin(phi_d)
+    forward = u_x * cy + u_y * sy  # U_z cos(phi_d) sin(theta_d)
+    positive = u_z > 0.0
+    safe_uz = u_z if positive else 1.0
+    roll_arg, roll_clipped = _clipped_ratio(lateral, safe_uz, positive, limit)
+    roll_d = math.asin(roll_arg)
+    pitch_arg, pitch_clipped = _clipped_ratio(forward, safe_uz * math.cos(roll_d), positive, limit)
+    return roll_d, math.asin(pitch_arg), roll_clipped or pitch_clipped
+
+
+@njit(cache=True)
+def _attitude_kernel(u_x: np.ndarray, u_y: np.ndarray, u_z: np.ndarray, yaw: np.ndarray,
+                     limit: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    runs = u_x.shape[0]
+    roll_d, pitch_d, clipped = np.empty(runs), np.empty(runs), np.empty(runs, dtype=np.bool_)
+    for r in range(runs):
+        roll_d[r], pitch_d[r], clipped[r] = attitude_row(u_x[r], u_y[r], u_z[r], yaw[r], limit[r])
+    return roll_d, pitch_d, clipped
+
+
+@njit(cache=True)
+def clip_thrust_scalar(u_z: float, thrust_min: float, thrust_max: float) -> tuple[float, bool]:
+    """One U_z clipped to [thrust_min, thrust_max], and whether the clip engaged."""
+    clipped = min(max(u_z, thrust_min), thrust_max)
+    return clipped, clipped != u_z
+
+
+@njit(cache=True)
+def _clip_thrust_kernel(u_z: np.ndarray, thrust_min: float, thrust_max: float) -> tuple[np.ndarray, np.ndarray]:
+    value, clipped = np.empty(u_z.shape[0]), np.empty(u_z.shape[0], dtype=np.bool_)
+    for r in range(u_z.shape[0]):
+        value[r], clipped[r] = clip_thrust_scalar(u_z[r], thrust_min, thrust_max)
+    return value, clipped
 
 
 def clip_thrust(u_z: np.ndarray, vehicle: NominalVehicle) -> tuple[np.ndarray, np.ndarray]:
     """U_z clipped to [thrust_min, thrust_max] [N], and where the clip engaged."""
     u_z = np.asarray(u_z, dtype=float)
-    clipped_value = np.minimum(np.maximum(u_z, vehicle.thrust_min), vehicle.thrust_max)
-    return clipped_value, clipped_value != u_z
+    value, clipped = _clip_thrust_kernel(np.ascontiguousarray(u_z).reshape(-1), vehicle.thrust_min,
+                                         vehicle.thrust_max)
+    return value.reshape(u_z.shape), clipped.reshape(u_z.shape)
 
 
 def normalised_thrust(u_z: np.ndarray, vehicle: NominalVehicle) -> np.ndarray:

@@ -19,33 +19,50 @@ it while the command cross-fades from the old law's output to the new one's (smo
 A decaying offset alone would not do: several laws have a fast transient of their own in their
 first steps after a start (FOBC's D^q ė1 onset, a sliding-mode law reaching its surface), which the fade
 hides while it settles. Thrust, attitude and torque therefore continue without a jump.
+
+Speed: the numbers between the laws are numba kernels over the runs (any leading batch axes,
+flattened inside), built from the per-vehicle row functions of ``plant.frames``, `subsystems`,
+`attitude`, `command_filter` and `torque` — the same ones their public vectorised functions
+run: `_measured_kernel` (Euler angles and rates, nominal F and G) before the position laws,
+`_attitude_command_kernel` (thrust clip, II.29, command filter, yaw wrap, torque map or
+attitude target) between the groups, `_torque_kernel` and `_commands_kernel` after them.
+They write into arrays allocated here (returning arrays from a kernel costs more than making
+them). Call `warm_up` at start so the first real tick does not compile or load them.
+numba's cache tracks only the file of the kernel itself: after editing one of those row
+functions, clear ``fcservice/control/__pycache__`` (or touch this file).
 """
 
 from __future__ import annotations
 
+import math
+import time
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
+from numba import njit
 
-from fcservice.control import command_filter, torque as torque_limits
-from fcservice.control.attitude import clip_thrust, virtual_inputs_to_attitude
+from fcservice.control import command_filter
+from fcservice.control.attitude import attitude_row, clip_thrust_scalar
+from fcservice.control.command_filter import CommandFilterState, element_coefficients, step_element
 from fcservice.control.laws import LAWS, PRESETS, UnknownLawError, law_module, preset_gains
-from fcservice.control.subsystems import ATTITUDE, AXES, POSITION, SubsystemInputs, nominal_model
+from fcservice.control.subsystems import ATTITUDE, AXES, POSITION, SubsystemInputs, model_parameters, nominal_row
+from fcservice.control.torque import feasible_row, rotor_parameters, solve3, torque_map_row
 from fcservice.control.types import (
     Command,
     ControlInputError,
     Diagnostics,
     Reference,
     VehicleState,
+    trusted_record,
 )
 from fcservice.control.vehicle import NominalVehicle
 from plant.frames import (
-    body_rates_to_euler_rates,
-    euler_rates_to_body_rates,
-    euler_to_quat,
-    quat_to_euler,
-    wrap_angle,
+    body_rates_to_euler_rates_row,
+    euler_rates_to_body_rates_row,
+    euler_to_quat_row,
+    quat_to_euler_row,
+    wrap_angle_scalar,
 )
 
 __all__ = [
@@ -59,6 +76,7 @@ __all__ = [
     "initial_cascade_state",
     "switched",
     "transfer_weight",
+    "warm_up",
 ]
 
 #: Output modes in ``FC_OUTPUT`` order.
@@ -98,6 +116,13 @@ class CascadeConfig:
     attitude_gains: Any = field(init=False, repr=False)
     torque_limit: np.ndarray = field(init=False, repr=False)
     limits_torque: bool = field(init=False, repr=False)
+    # the vehicle's numbers the kernels read, in arrays, made once
+    model: np.ndarray = field(init=False, repr=False)  # subsystems.model_parameters
+    rotors: np.ndarray = field(init=False, repr=False)  # torque.rotor_parameters
+    inertia: np.ndarray = field(init=False, repr=False)
+    limits: np.ndarray = field(init=False, repr=False)  # [thrust_min, thrust_max, sin(tilt_max)]
+    # the command filter's kernel rows for (φ_d, θ_d) of any batch (None: they depend on it)
+    filter_rows: np.ndarray | None = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         # The law module and the gains of each subsystem group, resolved once, not per step.
@@ -110,8 +135,17 @@ class CascadeConfig:
         # it on the torque and tells the law's anti-windup the U that torque delivers (`_run_law`).
         box_of = getattr(self.module, "torque_limit", None)
         box = box_of(selected[1], self.vehicle) if box_of is not None and selected[1] is not None else None
-        object.__setattr__(self, "torque_limit", self.vehicle.torque_max if box is None else box)
+        limit = self.vehicle.torque_max if box is None else box
+        object.__setattr__(self, "torque_limit", np.array(np.broadcast_to(limit, (3,)), dtype=float))
         object.__setattr__(self, "limits_torque", box is not None)
+        vehicle = self.vehicle
+        object.__setattr__(self, "model", model_parameters(vehicle))
+        object.__setattr__(self, "rotors", rotor_parameters(vehicle))
+        object.__setattr__(self, "inertia", vehicle.inertia)
+        object.__setattr__(self, "limits", np.array([vehicle.thrust_min, vehicle.thrust_max,
+                                                     math.sin(vehicle.tilt_max)]))
+        trailing = self.attitude_filter.kernel_coefficients.shape[:-1] in ((), (1,), (2,))
+        object.__setattr__(self, "filter_rows", element_coefficients(self.attitude_filter, (2,)) if trailing else None)
 
 
 @dataclass(frozen=True, eq=False)
@@ -185,22 +219,202 @@ def _batch(vectors: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     return vectors if vectors.shape == shape else np.broadcast_to(vectors, shape)
 
 
-def _hover_u(vehicle: NominalVehicle, batch_shape: tuple[int, ...]) -> np.ndarray:
-    """The command a hovering vehicle had: U_z = m g, everything else 0."""
-    u = np.zeros((*batch_shape, len(AXES)))
-    u[..., 2] = vehicle.hover_thrust
-    return u
+def _rows(a: np.ndarray, lead: tuple[int, ...]) -> np.ndarray:
+    """`a` (..., k) C-contiguous over the batch `lead` (itself in the common case; a copy when
+    it has to be broadcast). The kernels take any batch axes and flatten them themselves."""
+    if a.shape[:-1] != lead:
+        a = np.broadcast_to(a, lead + a.shape[-1:]).copy()
+    return np.ascontiguousarray(a)
+
+
+def _per_run(a: np.ndarray, lead: tuple[int, ...]) -> np.ndarray:
+    """A per-run scalar: one value for all runs (shape ()) or one per run (`lead`)."""
+    if a.shape != lead and a.shape != ():
+        a = np.broadcast_to(a, lead).copy()
+    return np.ascontiguousarray(a, dtype=float)
+
+
+_NO_RIG_REFERENCES = np.empty((3, 0, 3))
+# Stand-ins for the arrays an output mode does not have, one per number of axes, so the
+# kernels see the same array types (one compiled version) in every mode for a given batch.
+_PLACEHOLDERS = tuple(np.zeros((0,) * ndim) if ndim else np.zeros(()) for ndim in range(8))
+
+
+@njit(cache=True)
+def _measured_kernel(quaternion: np.ndarray, body_rates: np.ndarray, position: np.ndarray,
+                     velocity: np.ndarray, model: np.ndarray, tilt_floor: float, signals: np.ndarray) -> None:
+    """What the laws read of the measured state, into `signals` (8, ..., 3): x1, x2, F, G of
+    (x, y, z), then x1 (Euler angles), x2 (Euler rates), F, G of (φ, θ, ψ) (II.25–II.27)."""
+    quaternion, body_rates = quaternion.reshape(-1, 4), body_rates.reshape(-1, 3)
+    position, velocity = position.reshape(-1, 3), velocity.reshape(-1, 3)
+    out = signals.reshape(8, -1, 3)
+    mass = model[0]
+    for r in range(quaternion.shape[0]):
+        roll, pitch, yaw = quat_to_euler_row(quaternion[r, 0], quaternion[r, 1], quaternion[r, 2], quaternion[r, 3])
+        droll, dpitch, dyaw = body_rates_to_euler_rates_row(roll, pitch, body_rates[r, 0], body_rates[r, 1],
+                                                            body_rates[r, 2])
+        f0, f1, f2, f3, f4, f5, g0, g1, g2, g3, g4, g5 = nominal_row(model, roll, pitch, droll, dpitch, dyaw, 0.0)
+        # G_z's cos φ cos θ bounded below: the z laws never divide by ~0 when far tilted
+        g2 = max(g2 * mass, tilt_floor) / mass
+        for i in range(3):
+            out[0, r, i] = position[r, i]
+            out[1, r, i] = velocity[r, i]
+        out[2, r, 0], out[2, r, 1], out[2, r, 2] = f0, f1, f2
+        out[3, r, 0], out[3, r, 1], out[3, r, 2] = g0, g1, g2
+        out[4, r, 0], out[4, r, 1], out[4, r, 2] = roll, pitch, yaw
+        out[5, r, 0], out[5, r, 1], out[5, r, 2] = droll, dpitch, dyaw
+        out[6, r, 0], out[6, r, 1], out[6, r, 2] = f3, f4, f5
+        out[7, r, 0], out[7, r, 1], out[7, r, 2] = g3, g4, g5
+
+
+@njit(cache=True)
+def _attitude_command_kernel(
+    u_position: np.ndarray, signals: np.ndarray, free_flight: bool, torque_output: bool,
+    yaw: np.ndarray, yaw_rate: np.ndarray, yaw_acceleration: np.ndarray, rig_references: np.ndarray,
+    filter_value: np.ndarray, filter_rate: np.ndarray, filter_coefficients: np.ndarray, dt: float,
+    limits: np.ndarray, inertia: np.ndarray,
+    thrust: np.ndarray, clips: np.ndarray, filter_out: np.ndarray, references: np.ndarray,
+    a: np.ndarray, c: np.ndarray, quaternion: np.ndarray, body_rates: np.ndarray,
+) -> None:
+    """From U_x, U_y, U_z to the attitude laws' references: the thrust clip, II.29 with the tilt
+    clip, the command filter on (φ_d, θ_d), ψ_d next to the measured yaw; then either the
+    torque map (A, c) or the attitude target (quaternion, body-rate feed-forward).
+
+    Writes thrust, clips (2, ...) = (thrust clipped, tilt clipped), filter_out (2, ..., 2) =
+    the filter's new value and rate, references (4, ..., 3) = the laws' y_d, ẏ_d, ÿ_d and the
+    attitude reference, and A, c (torque output) or quaternion, body rates (attitude output)."""
+    u_position, yaw, yaw_rate, yaw_acceleration = (u_position.reshape(-1, 3), yaw.reshape(-1),
+                                                   yaw_rate.reshape(-1), yaw_acceleration.reshape(-1))
+    filter_value, filter_rate = filter_value.reshape(-1, 2), filter_rate.reshape(-1, 2)
+    euler, euler_rates, f, g = signals.reshape(8, -1, 3)[4], signals.reshape(8, -1, 3)[5], \
+        signals.reshape(8, -1, 3)[6], signals.reshape(8, -1, 3)[7]
+    thrust, clips, filter_out = thrust.reshape(-1), clips.reshape(2, -1), filter_out.reshape(2, -1, 2)
+    references = references.reshape(4, -1, 3)
+    a, c = a.reshape(-1, 3, 3), c.reshape(-1, 3)
+    quaternion, body_rates = quaternion.reshape(-1, 4), body_rates.reshape(-1, 3)
+    period = filter_coefficients.shape[0]  # the filter's parameters repeat over the runs
+    for r in range(u_position.shape[0]):
+        thrust[r], clips[0, r] = clip_thrust_scalar(u_position[r, 2], limits[0], limits[1])
+        clips[1, r] = False
+        if free_flight:
+            roll_d, pitch_d, clips[1, r] = attitude_row(u_position[r, 0], u_position[r, 1], thrust[r],
+                                                        yaw[r % yaw.shape[0]], limits[2])  # II.29
+            for j, command in enumerate((roll_d, pitch_d)):
+                value, rate, acceleration, _ = step_element(
+                    filter_coefficients[(2 * r + j) % period], filter_value[r, j], filter_rate[r, j], command, dt)
+                filter_out[0, r, j], filter_out[1, r, j] = value, rate
+                references[0, r, j], references[1, r, j], references[2, r, j] = value, rate, acceleration
+            references[0, r, 2] = yaw[r % yaw.shape[0]]
+            references[1, r, 2] = yaw_rate[r % yaw_rate.shape[0]]
+            references[2, r, 2] = yaw_acceleration[r % yaw_acceleration.shape[0]]
+        else:
+            for i in range(3):
+                for j in range(3):
+                    references[i, r, j] = rig_references[i, r, j]
+        for j in range(3):
+            references[3, r, j] = references[0, r, j]
+        if torque_output:
+            # e1 = ψ_d − ψ wrapped to (−π, π]: the law sees a reference next to the measured yaw
+            references[0, r, 2] = euler[r, 2] + wrap_angle_scalar(references[0, r, 2] - euler[r, 2])
+            torque_map_row(inertia[0], inertia[1], inertia[2], euler[r, 0], euler[r, 1], euler_rates[r, 0],
+                           euler_rates[r, 1], euler_rates[r, 2], f[r, 0], f[r, 1], f[r, 2], g[r, 0], g[r, 1],
+                           g[r, 2], a[r], c[r])
+        else:
+            roll_d, pitch_d = references[3, r, 0], references[3, r, 1]
+            yaw_d = wrap_angle_scalar(references[3, r, 2])
+            references[3, r, 2] = yaw_d
+            quaternion[r, 0], quaternion[r, 1], quaternion[r, 2], quaternion[r, 3] = euler_to_quat_row(
+                roll_d, pitch_d, yaw_d)
+            body_rates[r, 0], body_rates[r, 1], body_rates[r, 2] = euler_rates_to_body_rates_row(
+                roll_d, pitch_d, references[1, r, 0], references[1, r, 1], references[1, r, 2])
+
+
+@njit(cache=True)
+def _torque_wanted(a: np.ndarray, c: np.ndarray, u: np.ndarray, r: int) -> tuple[float, float, float]:
+    """A U + c of run r."""
+    return (a[r, 0, 0] * u[r, 0] + a[r, 0, 1] * u[r, 1] + a[r, 0, 2] * u[r, 2] + c[r, 0],
+            a[r, 1, 0] * u[r, 0] + a[r, 1, 1] * u[r, 1] + a[r, 1, 2] * u[r, 2] + c[r, 1],
+            a[r, 2, 0] * u[r, 0] + a[r, 2, 1] * u[r, 1] + a[r, 2, 2] * u[r, 2] + c[r, 2])
+
+
+@njit(cache=True)
+def _torque_bounds_kernel(a: np.ndarray, c: np.ndarray, u: np.ndarray, thrust: np.ndarray,
+                          rotors: np.ndarray, box: np.ndarray, bound: np.ndarray, lower: np.ndarray,
+                          upper: np.ndarray) -> bool:
+    """Whether the torque A U + c is infeasible anywhere (`torque.feasible_torque`); if so,
+    writes where the U the feasible torque delivers binds U (`bound`) and the bounds on U
+    there (`lower`, `upper`; ∓inf elsewhere)."""
+    a, c, u, thrust = a.reshape(-1, 3, 3), c.reshape(-1, 3), u.reshape(-1, 3), thrust.reshape(-1)
+    bound, lower, upper = bound.reshape(-1, 3), lower.reshape(-1, 3), upper.reshape(-1, 3)
+    runs = u.shape[0]
+    limited = np.empty((runs, 3))
+    infeasible = False
+    for r in range(runs):
+        t0, t1, t2 = _torque_wanted(a, c, u, r)
+        limited[r, 0], limited[r, 1], limited[r, 2] = feasible_row(rotors, box, thrust[r], t0, t1, t2)
+        infeasible = infeasible or limited[r, 0] != t0 or limited[r, 1] != t1 or limited[r, 2] != t2
+    for r in range(runs):
+        applied = solve3(a[r], limited[r, 0] - c[r, 0], limited[r, 1] - c[r, 1], limited[r, 2] - c[r, 2]) \
+            if infeasible else (u[r, 0], u[r, 1], u[r, 2])
+        for i in range(3):
+            bound[r, i] = abs(applied[i] - u[r, i]) > 1e-9 * (1.0 + abs(u[r, i]))
+            lower[r, i] = applied[i] if bound[r, i] and applied[i] > u[r, i] else -np.inf
+            upper[r, i] = applied[i] if bound[r, i] and applied[i] < u[r, i] else np.inf
+    return infeasible
+
+
+@njit(cache=True)
+def _torque_kernel(a: np.ndarray, c: np.ndarray, u: np.ndarray, thrust: np.ndarray, limits_torque: bool,
+                   rotors: np.ndarray, box: np.ndarray, torque: np.ndarray, clipped: np.ndarray) -> None:
+    """The body torque commanded, A U + c limited (`torque.feasible_torque` for a law with a
+    command limit, else ±torque_max), and where a limit engaged: `clipped` comes in holding
+    where the law's U was bound by the limit already."""
+    a, c, u, thrust = a.reshape(-1, 3, 3), c.reshape(-1, 3), u.reshape(-1, 3), thrust.reshape(-1)
+    torque, clipped = torque.reshape(-1, 3), clipped.reshape(-1, 3)
+    for r in range(u.shape[0]):
+        wanted = _torque_wanted(a, c, u, r)
+        if limits_torque:
+            torque[r, 0], torque[r, 1], torque[r, 2] = feasible_row(rotors, box, thrust[r], *wanted)
+        else:
+            for i in range(3):
+                torque[r, i] = min(max(wanted[i], -box[i]), box[i])
+        # the law's second step lands on the limit up to rounding: that is its bound, not a new clip
+        for i in range(3):
+            clipped[r, i] = clipped[r, i] or abs(torque[r, i] - wanted[i]) > 1e-9 * box[i]
+
+
+@njit(cache=True)
+def _commands_kernel(u_position: np.ndarray, active_position: np.ndarray, norm_position: np.ndarray,
+                     u_attitude: np.ndarray, active_attitude: np.ndarray, norm_attitude: np.ndarray,
+                     out: np.ndarray) -> None:
+    """The six U (AXES order) of both groups into `out` (3, ..., 6): commanded, adaptive norm,
+    and the command minus the active law's own U (the switch offset)."""
+    groups = ((u_position.reshape(-1, 3), active_position.reshape(-1, 3), norm_position.reshape(-1, 3)),
+              (u_attitude.reshape(-1, 3), active_attitude.reshape(-1, 3), norm_attitude.reshape(-1, 3)))
+    out = out.reshape(3, -1, 6)
+    for g in range(2):
+        u, active, norm = groups[g]
+        for r in range(out.shape[1]):
+            for i in range(3):
+                out[0, r, 3 * g + i] = u[r, i]
+                out[1, r, 3 * g + i] = norm[r, i]
+                out[2, r, 3 * g + i] = u[r, i] - active[r, i]
+
+
+def _with_bounds(inputs: SubsystemInputs, lower: np.ndarray, upper: np.ndarray) -> SubsystemInputs:
+    return SubsystemInputs.trusted(inputs.x1, inputs.x2, inputs.yd, inputs.yd_dot, inputs.yd_ddot,
+                                   inputs.f_nominal, inputs.g_nominal, lower, upper)
 
 
 def _run_law(
     config: CascadeConfig, law_state: Any, inputs: SubsystemInputs, axes: slice, previous_u: np.ndarray,
     torque_map: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
-) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray | None]:
     """One law step on a group of subsystems; builds the law state first when there is none.
-    Returns (law state, U, adaptive norm, where the torque limit bound U).
+    Returns (law state, U, adaptive norm, where the torque limit bound U (None: nowhere)).
 
-    With the attitude group's `torque_map` (A, c, thrust) and a law that limits its command, a
-    step whose torque A U + c is not feasible (`_feasible`) is taken again from the same state
+    With the attitude group's `torque_map` (A, c, thrust as rows) and a law that limits its
+    command, a step whose torque A U + c is not feasible is taken again from the same state
     with bounds on U at the command the feasible torque delivers, so the law's anti-windup holds
     what the rotors give (the law's step is pure: the second call sees the same state)."""
     gains = config.position_gains if axes == POSITION else config.attitude_gains
@@ -208,32 +422,18 @@ def _run_law(
         law_state = config.module.initial_state(gains, inputs, previous_u[..., axes])
     limited_by_torque = torque_map is not None and config.limits_torque
     if limited_by_torque:  # the limit is on the torque, not a box in U
-        inputs = replace(inputs, u_lower=np.full(inputs.shape, -np.inf), u_upper=np.full(inputs.shape, np.inf))
+        unbounded = np.full(inputs.shape, np.inf)
+        inputs = _with_bounds(inputs, -unbounded, unbounded)
     new_state, u, diagnostics = config.module.step(gains, law_state, inputs, config.dt)
-    bound = np.zeros(u.shape, dtype=bool)
+    bound = None
     if limited_by_torque:
         a, c, thrust = torque_map
-        torque = np.einsum("...ij,...j->...i", a, u) + c
-        limited = _feasible(config, thrust, torque)
-        if np.any(limited != torque):
-            u_applied = torque_limits.applied_command(a, c, limited)
-            tolerance = 1e-9 * (1.0 + np.abs(u))
-            bound = np.abs(u_applied - u) > tolerance
-            bounded = replace(
-                inputs,
-                u_lower=np.where(bound & (u_applied > u), u_applied, -np.inf),
-                u_upper=np.where(bound & (u_applied < u), u_applied, np.inf),
-            )
+        bound, lower, upper = np.empty(u.shape, dtype=bool), np.empty(u.shape), np.empty(u.shape)
+        if _torque_bounds_kernel(a, c, np.ascontiguousarray(u, dtype=float), thrust, config.rotors,
+                                 config.torque_limit, bound, lower, upper):
+            bounded = _with_bounds(inputs, lower, upper)
             new_state, u, diagnostics = config.module.step(gains, law_state, bounded, config.dt)
     return new_state, u, np.asarray(diagnostics.adaptive_norm), bound
-
-
-def _feasible(config: CascadeConfig, thrust: np.ndarray, torque: np.ndarray) -> np.ndarray:
-    """The body torque the cascade commands: for a law with a command limit, what the rotors give
-    within it at this thrust (`torque.feasible_torque`); for the others, ±torque_max."""
-    if config.limits_torque:
-        return torque_limits.feasible_torque(config.vehicle, thrust, torque, config.torque_limit)
-    return np.clip(torque, -config.torque_limit, config.torque_limit)
 
 
 def _run_group(
@@ -245,11 +445,11 @@ def _run_group(
     axes: slice,
     previous_u: np.ndarray,
     torque_map: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
-) -> tuple[Any, Transfer | None, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[Any, Transfer | None, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """The active law on one group, cross-faded with the old one during a transfer.
 
     Returns (law state, transfer, U commanded, U of the active law, adaptive norm, where the
-    active law's U was bound by the torque limit)."""
+    active law's U was bound by the torque limit (None: nowhere))."""
     name = "position_law" if axes == POSITION else "attitude_law"
     law_state, u_new, norm, bound = _run_law(config, getattr(state, name), inputs, axes, previous_u, torque_map)
     old_state = getattr(transfer, name) if transfer is not None else None
@@ -268,7 +468,9 @@ def cascade_step(
     reference: Reference,
 ) -> tuple[CascadeState, Command]:
     """One control step: validated inputs in, the new cascade state and the `Command` out."""
-    batch_shape = np.broadcast_shapes(vehicle_state.batch_shape, reference.batch_shape)
+    batch_shape = vehicle_state.batch_shape
+    if reference.batch_shape != batch_shape:
+        batch_shape = np.broadcast_shapes(batch_shape, reference.batch_shape)
     if state.batch_shape is not None and batch_shape != state.batch_shape:
         raise ControlInputError(
             f"batch shape changed from {state.batch_shape} to {batch_shape}; call reset() first"
@@ -277,93 +479,93 @@ def cascade_step(
         raise ControlInputError(f"time went backwards: {t} after {state.t}")
     vehicle = config.vehicle
     vectors = (*batch_shape, 3)
-    euler = quat_to_euler(vehicle_state.quaternion)
-    euler_rates = _batch(body_rates_to_euler_rates(euler, vehicle_state.body_rates), vectors)
-    euler = _batch(euler, vectors)
-    position, velocity = _batch(vehicle_state.position, vectors), _batch(vehicle_state.velocity, vectors)
-    x1 = np.concatenate((position, euler), axis=-1)
-    x2 = np.concatenate((velocity, euler_rates), axis=-1)
-    f_nominal, g_nominal = nominal_model(vehicle, x1, x2)
-    cos_tilt = np.maximum(g_nominal[..., 2] * vehicle.mass, config.tilt_compensation_floor)
-    g_nominal[..., 2] = cos_tilt / vehicle.mass
+    signals = np.empty((8, *vectors))
+    _measured_kernel(
+        _rows(vehicle_state.quaternion, batch_shape), _rows(vehicle_state.body_rates, batch_shape),
+        _rows(vehicle_state.position, batch_shape), _rows(vehicle_state.velocity, batch_shape),
+        config.model, config.tilt_compensation_floor, signals,
+    )
+    position, velocity, f_position, g_position, euler, euler_rates, f_attitude, g_attitude = signals
 
-    u_cmd = _hover_u(vehicle, batch_shape)
-    previous_u = state.u if state.u is not None else u_cmd.copy()
-    u_active = u_cmd.copy()
-    adaptive_norm = np.zeros((*batch_shape, len(AXES)))
+    previous_u = state.u
+    if previous_u is None:
+        previous_u = np.zeros((*batch_shape, len(AXES)))
+        previous_u[..., 2] = vehicle.hover_thrust
     transfer = state.transfer
     if transfer is not None and transfer.t_start is None:
         transfer = replace(transfer, t_start=float(t))
     weight = 1.0 if transfer is None else transfer_weight(t - transfer.t_start, config.transfer_time)
     position_law, attitude_law, filter_state = state.position_law, state.attitude_law, state.attitude_filter
 
-    # the attitude references (φ_d, θ_d, ψ_d), their rates and accelerations: (..., 3, 3)
-    attitude_refs = np.zeros((*batch_shape, 3, 3))
-    if reference.is_attitude_only:
-        attitude_refs[..., 0, :] = reference.attitude
-        attitude_refs[..., 1, :] = reference.attitude_rate
-        attitude_refs[..., 2, :] = reference.attitude_acceleration
-        tilt_clipped = np.zeros(batch_shape, dtype=bool)
-        output = "torque"
-    else:
-        inputs = SubsystemInputs(
-            x1=position,
-            x2=velocity,
-            yd=_batch(reference.position, vectors),
-            yd_dot=_batch(reference.velocity, vectors),
-            yd_ddot=_batch(reference.acceleration, vectors),
-            f_nominal=f_nominal[..., POSITION],
-            g_nominal=g_nominal[..., POSITION],
+    free_flight = not reference.is_attitude_only
+    if free_flight:
+        inputs = SubsystemInputs.trusted(
+            position, velocity, _batch(reference.position, vectors), _batch(reference.velocity, vectors),
+            _batch(reference.acceleration, vectors), f_position, g_position,
         )
-        position_law, transfer, u_cmd[..., POSITION], u_active[..., POSITION], adaptive_norm[..., POSITION], _ = (
+        position_law, transfer, u_position, active_position, norm_position, _ = (
             _run_group(config, state, transfer, weight, inputs, POSITION, previous_u, None)
         )
-        attitude_refs[..., 0, :2] = euler[..., :2]
-        attitude_refs[..., 0, 2] = reference.yaw
-        attitude_refs[..., 1, 2] = reference.yaw_rate
-        attitude_refs[..., 2, 2] = reference.yaw_acceleration
-        output = config.output
-    yd, yd_dot, yd_ddot = attitude_refs[..., 0, :], attitude_refs[..., 1, :], attitude_refs[..., 2, :]
-
-    thrust, thrust_clipped = clip_thrust(u_cmd[..., 2], vehicle)
-    if not reference.is_attitude_only:
-        roll_d, pitch_d, tilt_clipped = virtual_inputs_to_attitude(
-            u_cmd[..., 0], u_cmd[..., 1], thrust, yd[..., 2], vehicle.tilt_max
-        )
         if filter_state is None:
-            filter_state = command_filter.initial_state(config.attitude_filter, euler[..., :2])
-        filter_state, tilt = command_filter.step(
-            config.attitude_filter, filter_state, np.stack((roll_d, pitch_d), axis=-1)
-        )
-        yd[..., :2] = tilt.value
-        yd_dot[..., :2] = tilt.rate
-        yd_ddot[..., :2] = tilt.acceleration
-    attitude_reference = yd.copy()
+            filter_state = command_filter.initial_state(config.attitude_filter, np.ascontiguousarray(euler[..., :2]))
+        output = config.output
+        yaw = (reference.yaw, reference.yaw_rate, reference.yaw_acceleration)
+        if reference.yaw.shape or reference.yaw_rate.shape or reference.yaw_acceleration.shape:
+            yaw = tuple(_per_run(a, batch_shape) for a in yaw)
+        filter_in = (filter_state.value, filter_state.rate)  # the cascade's own: contiguous, this batch
+        rig_references = _NO_RIG_REFERENCES
+    else:
+        u_position = np.zeros(vectors)
+        u_position[..., 2] = vehicle.hover_thrust
+        active_position, norm_position = u_position, np.zeros(vectors)
+        output = "torque"
+        yaw = (_PLACEHOLDERS[len(batch_shape)],) * 3
+        filter_in = (_PLACEHOLDERS[len(batch_shape) + 1],) * 2
+        rig_references = np.stack([_rows(a, batch_shape).reshape(-1, 3) for a in (
+            reference.attitude, reference.attitude_rate, reference.attitude_acceleration)])
+    torque_output = output == "torque"
+    u_position = np.ascontiguousarray(u_position, dtype=float)
+    thrust, clips = np.empty(batch_shape), np.empty((2, *batch_shape), dtype=bool)
+    filter_out, references = np.empty((2, *batch_shape, 2)), np.empty((4, *vectors))
+    # (A, c) of the torque map for torque output, the attitude target for attitude output
+    vector, matrix = _PLACEHOLDERS[len(vectors)], _PLACEHOLDERS[len(vectors) + 1]
+    if torque_output:
+        a, c, attitude, body_rates = np.empty((*vectors, 3)), np.empty(vectors), vector, vector
+    else:
+        a, c, attitude, body_rates = matrix, vector, np.empty((*batch_shape, 4)), np.empty(vectors)
+    _attitude_command_kernel(
+        u_position, signals, free_flight, torque_output, *yaw, rig_references,
+        *filter_in,
+        element_coefficients(config.attitude_filter, (*batch_shape, 2)) if config.filter_rows is None
+        else config.filter_rows, config.attitude_filter.dt,
+        config.limits, config.inertia, thrust, clips, filter_out, references, a, c, attitude, body_rates,
+    )
+    if free_flight:
+        filter_state = trusted_record(CommandFilterState, value=filter_out[0], rate=filter_out[1])
+    yd, yd_dot, yd_ddot, attitude_reference = references
 
-    torque = attitude = body_rates = None
-    torque_clipped = np.zeros((*batch_shape, 3), dtype=bool)
-    if output == "torque":
-        # e1 = ψ_d − ψ wrapped to (−π, π]: the law sees a reference next to the measured yaw.
-        yd[..., 2] = euler[..., 2] + wrap_angle(yd[..., 2] - euler[..., 2])
-        inputs = SubsystemInputs(
-            x1=euler, x2=euler_rates, yd=yd, yd_dot=yd_dot, yd_ddot=yd_ddot,
-            f_nominal=f_nominal[..., ATTITUDE], g_nominal=g_nominal[..., ATTITUDE],
-        )
-        a, c = torque_limits.torque_map(vehicle.inertia, euler, euler_rates,
-                                        f_nominal[..., ATTITUDE], g_nominal[..., ATTITUDE])
-        attitude_law, transfer, u_cmd[..., ATTITUDE], u_active[..., ATTITUDE], adaptive_norm[..., ATTITUDE], bound = (
+    if torque_output:
+        inputs = SubsystemInputs.trusted(euler, euler_rates, yd, yd_dot, yd_ddot, f_attitude, g_attitude)
+        attitude_law, transfer, u_attitude, active_attitude, norm_attitude, bound = (
             _run_group(config, state, transfer, weight, inputs, ATTITUDE, previous_u, (a, c, thrust))
         )
-        torque_wanted = np.einsum("...ij,...j->...i", a, u_cmd[..., ATTITUDE]) + c
-        torque = _feasible(config, thrust, torque_wanted)
-        # the law's second step lands on the limit up to rounding: that is its bound, not a new clip
-        torque_clipped = bound | (np.abs(torque - torque_wanted) > 1e-9 * config.torque_limit)
+        u_attitude = np.ascontiguousarray(u_attitude, dtype=float)
+        torque, torque_clipped = np.empty(vectors), np.zeros(vectors, dtype=bool) if bound is None else bound
+        _torque_kernel(a, c, u_attitude, thrust, config.limits_torque, config.rotors, config.torque_limit,
+                       torque, torque_clipped)
+        attitude = body_rates = None
     else:
-        attitude_reference[..., 2] = wrap_angle(attitude_reference[..., 2])
-        attitude = euler_to_quat(attitude_reference)
-        body_rates = euler_rates_to_body_rates(attitude_reference, yd_dot)
+        u_attitude = active_attitude = norm_attitude = np.zeros(vectors)
+        torque, torque_clipped = None, np.zeros(vectors, dtype=bool)
+    commands = np.empty((3, *batch_shape, len(AXES)))
+    _commands_kernel(u_position, np.ascontiguousarray(active_position, dtype=float),
+                     np.ascontiguousarray(norm_position, dtype=float), u_attitude,
+                     np.ascontiguousarray(active_attitude, dtype=float),
+                     np.ascontiguousarray(norm_attitude, dtype=float), commands)
+    u_cmd, adaptive_norm, switch_offset = commands
 
-    new_state = CascadeState(
+    new_state = trusted_record(
+        CascadeState,
         t=float(t),
         batch_shape=batch_shape,
         position_law=position_law,
@@ -372,16 +574,18 @@ def cascade_step(
         u=u_cmd,
         transfer=transfer if weight < 1.0 else None,
     )
-    diagnostics = Diagnostics(
+    diagnostics = trusted_record(
+        Diagnostics,
         law=config.law,
         preset=config.preset,
-        tilt_clipped=np.asarray(tilt_clipped),
-        thrust_clipped=np.asarray(thrust_clipped),
+        tilt_clipped=clips[1],
+        thrust_clipped=clips[0],
         torque_clipped=torque_clipped,
         adaptive_norm=adaptive_norm,
-        switch_offset=u_cmd - u_active,
+        switch_offset=switch_offset,
     )
-    command = Command(
+    command = trusted_record(
+        Command,
         thrust=thrust,
         torque=torque,
         attitude=attitude,
@@ -534,3 +738,20 @@ class FlightController:
             f"FlightController(law={self.law!r}, preset={self.preset!r}, output={self.output!r}, "
             f"rate_hz={1.0 / self._config.dt:g})"
         )
+
+
+def warm_up(laws: tuple[str, ...] = LAWS, outputs: tuple[str, ...] = OUTPUTS) -> float:
+    """Compile (or load from numba's cache) every kernel a flight uses, before the first real
+    control tick: a few updates of every law × output on a hovering vehicle (one vehicle; the
+    attitude-only rig as well for the torque output). Returns the seconds it took."""
+    start = time.perf_counter()
+    hover = VehicleState(position=np.zeros(3), velocity=np.zeros(3), quaternion=np.array([1.0, 0.0, 0.0, 0.0]),
+                         body_rates=np.zeros(3))
+    free_flight, rig = Reference(position=np.zeros(3)), Reference(attitude=np.zeros(3))
+    for law in laws:
+        for output in outputs:
+            for reference in (free_flight, rig) if output == "torque" else (free_flight,):
+                controller = FlightController(law=law, output=output)
+                for k in range(3):  # a law's first step starts its state; the later ones run on it
+                    controller.update(k * controller.config.dt, hover, reference)
+    return time.perf_counter() - start

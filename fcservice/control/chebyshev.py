@@ -4,13 +4,15 @@
 
 on x = clip(chi / scale, -1, 1): the polynomials are bounded by 1 only on [-1, 1], so the
 input is scaled there (scale a parameter) and clipped, which keeps the regressor bounded.
+`chebyshev_row` is the scalar numba core, callable from the laws' kernels.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-__all__ = ["ChebyshevParameterError", "chebyshev_terms"]
+__all__ = ["ChebyshevParameterError", "chebyshev_terms", "chebyshev_row"]
 
 
 class ChebyshevParameterError(ValueError):
@@ -27,8 +29,40 @@ def chebyshev_terms(chi: np.ndarray, order: int, scale: float | np.ndarray = 1.0
     scale = np.asarray(scale, dtype=float)
     if not (np.all(np.isfinite(scale)) and np.all(scale > 0.0)):
         raise ChebyshevParameterError(f"scale must be finite and > 0, got {scale!r}")
-    x = np.minimum(np.maximum(np.asarray(chi, dtype=float) / scale, -1.0), 1.0)  # np.clip, cheaper
-    terms = [np.ones_like(x), x]
-    for _ in range(1, order):
-        terms.append(2.0 * x * terms[-1] - terms[-2])
-    return np.stack(terms[: order + 1], axis=-1)
+    chi = np.asarray(chi, dtype=float)
+    shape = np.broadcast_shapes(chi.shape, scale.shape)
+    out = np.empty(shape + (order + 1,))
+    _terms_kernel(_flat(chi, shape), _flat(scale, shape), out.reshape(-1, order + 1))
+    return out
+
+
+def _flat(x: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """x broadcast to shape, as the flat C-contiguous writeable float array the kernel takes."""
+    if x.shape != shape:
+        return np.array(np.broadcast_to(x, shape)).reshape(-1)
+    flat = np.ascontiguousarray(x).reshape(-1)
+    return flat if flat.flags.writeable else flat.copy()
+
+
+@njit(cache=True)
+def chebyshev_row(chi: float, scale: float, out: np.ndarray) -> None:
+    """T_0..T_L of clip(chi/scale, -1, 1) into out (L + 1,), for one input (III.58)."""
+    x = chi / scale
+    # not min/max: a NaN input stays NaN
+    if x < -1.0:
+        x = -1.0
+    elif x > 1.0:
+        x = 1.0
+    previous, current = 1.0, x
+    out[0] = previous
+    if out.shape[0] > 1:
+        out[1] = current
+    for order in range(2, out.shape[0]):
+        previous, current = current, 2.0 * x * current - previous
+        out[order] = current
+
+
+@njit(cache=True)
+def _terms_kernel(chi: np.ndarray, scale: np.ndarray, out: np.ndarray) -> None:
+    for r in range(chi.shape[0]):
+        chebyshev_row(chi[r], scale[r], out[r])

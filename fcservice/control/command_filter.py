@@ -17,6 +17,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 from scipy.linalg import expm
 
 __all__ = [
@@ -46,6 +47,9 @@ class CommandFilter:
     input_gain: np.ndarray = field(init=False, repr=False)  # (I - exp(A dt)) e_1, (..., 2)
     # the entries of both, sliced once: ((Phi00, Phi01, gain0), (Phi10, Phi11, gain1))
     coefficients: tuple[tuple[np.ndarray, ...], ...] = field(init=False, repr=False)
+    # what the kernel reads: (..., 7) rows [Phi00, Phi01, gain0, Phi10, Phi11, gain1, rate_max]
+    # (rate_max = inf without a limit) over the parameters' own shape
+    kernel_coefficients: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         wn = np.asarray(self.natural_frequency, dtype=float)
@@ -76,6 +80,9 @@ class CommandFilter:
         object.__setattr__(self, "input_gain", input_gain)
         object.__setattr__(self, "coefficients", tuple(
             (transition[..., row, 0], transition[..., row, 1], input_gain[..., row]) for row in (0, 1)))
+        rate_max = np.inf if self.rate_max is None else self.rate_max
+        columns = np.broadcast_arrays(*(c for row in self.coefficients for c in row), np.asarray(rate_max, dtype=float))
+        object.__setattr__(self, "kernel_coefficients", np.ascontiguousarray(np.stack(columns, axis=-1)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -113,17 +120,54 @@ def step(
     filter, sums back to y', and is zero while the rate limit holds y' constant.
     """
     command = np.asarray(command, dtype=float)
-    (p00, p01, g0), (p10, p11, g1) = command_filter.coefficients
-    value = p00 * state.value + p01 * state.rate + g0 * command
-    rate = p10 * state.value + p11 * state.rate + g1 * command
-    if command_filter.rate_max is None:
-        rate_limited = np.zeros(np.shape(rate), dtype=bool)
-    else:
-        limit = command_filter.rate_max
-        rate_limited = np.abs(rate) > limit
-        rate = np.minimum(np.maximum(rate, -limit), limit)  # np.clip, cheaper on a few elements
-    acceleration = (rate - state.rate) / command_filter.dt
+    value, rate = np.asarray(state.value, dtype=float), np.asarray(state.rate, dtype=float)
+    shape = np.broadcast_shapes(value.shape, rate.shape, command.shape,
+                                command_filter.kernel_coefficients.shape[:-1])
+    value, rate, acceleration, rate_limited = _step_kernel(
+        element_coefficients(command_filter, shape), *(_flat(a, shape) for a in (value, rate, command)),
+        command_filter.dt)
+    value, rate, acceleration, rate_limited = (a.reshape(shape) for a in (value, rate, acceleration, rate_limited))
     return (
         CommandFilterState(value=value, rate=rate),
         FilteredCommand(value=value, rate=rate, acceleration=acceleration, rate_limited=rate_limited),
     )
+
+
+def element_coefficients(command_filter: CommandFilter, shape: tuple[int, ...]) -> np.ndarray:
+    """The kernel's coefficient rows (m, 7) for commands of `shape`: element k of the flattened
+    commands uses row k % m (the parameters repeat over the leading axes)."""
+    coefficients = command_filter.kernel_coefficients
+    parameter_shape = coefficients.shape[:-1]
+    if shape[len(shape) - len(parameter_shape):] != parameter_shape:
+        # parameters with leading axes of their own: one row per element
+        coefficients = np.broadcast_to(coefficients, shape + (7,)).copy()
+    return coefficients.reshape(-1, 7)
+
+
+def _flat(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    return np.ascontiguousarray(a if a.shape == shape else np.broadcast_to(a, shape).copy()).reshape(-1)
+
+
+@njit(cache=True)
+def step_element(coefficients: np.ndarray, value: float, rate: float, command: float,
+                 dt: float) -> tuple[float, float, float, bool]:
+    """(y, y', y'', rate limited) after one step of one filtered command; `coefficients` is one
+    row of `CommandFilter.kernel_coefficients`."""
+    new_value = coefficients[0] * value + coefficients[1] * rate + coefficients[2] * command
+    new_rate = coefficients[3] * value + coefficients[4] * rate + coefficients[5] * command
+    limit = coefficients[6]
+    rate_limited = abs(new_rate) > limit
+    new_rate = min(max(new_rate, -limit), limit)
+    return new_value, new_rate, (new_rate - rate) / dt, rate_limited
+
+
+@njit(cache=True)
+def _step_kernel(coefficients: np.ndarray, value: np.ndarray, rate: np.ndarray, command: np.ndarray,
+                 dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    size, period = value.shape[0], coefficients.shape[0]  # parameters repeat over the leading axes
+    new_value, new_rate, acceleration = np.empty(size), np.empty(size), np.empty(size)
+    rate_limited = np.empty(size, dtype=np.bool_)
+    for k in range(size):
+        new_value[k], new_rate[k], acceleration[k], rate_limited[k] = step_element(
+            coefficients[k % period], value[k], rate[k], command[k], dt)
+    return new_value, new_rate, acceleration, rate_limited

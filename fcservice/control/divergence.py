@@ -140,6 +140,10 @@ class Verdict:
 
 
 def _first_non_finite(arrays: dict[str, Any]) -> str | None:
+    present = [np.ravel(value) for value in arrays.values() if value is not None]
+    # one isfinite over everything on the common path; the name is looked up only on a failure
+    if np.isfinite(np.concatenate(present)).all():
+        return None
     for name, value in arrays.items():
         if value is not None and not np.all(np.isfinite(value)):
             return name
@@ -176,7 +180,7 @@ def check(limits: GuardLimits, bounds: Bounds, state: GuardState, t: float, vehi
     norm = np.asarray(diagnostics.adaptive_norm, dtype=float)
     norm_limit = np.minimum(bounds.adaptive * (1.0 + limits.adaptive_margin), limits.adaptive_norm_max)
     beyond = norm > norm_limit
-    if np.any(beyond):
+    if beyond.any():
         i = int(np.argmax(norm - norm_limit))
         return state, Verdict("adaptive", f"adaptive {AXES[i]} {norm[i]:.4g} > {norm_limit[i]:.4g}",
                               AXES[i], float(norm[i]), float(norm_limit[i]), t)
@@ -184,12 +188,11 @@ def check(limits: GuardLimits, bounds: Bounds, state: GuardState, t: float, vehi
     u_ratio = np.abs(np.asarray(command.u, dtype=float)) / bounds.authority
     tilt = _tilt(np.asarray(vehicle_state.quaternion, dtype=float))
     rates = np.abs(np.asarray(vehicle_state.body_rates, dtype=float))
-    error = math.inf if reference_position is None else float(
-        np.linalg.norm(np.asarray(vehicle_state.position) - reference_position))
+    error = math.inf if reference_position is None else math.dist(vehicle_state.position, reference_position)
     new = GuardState(
-        command_since=_held(state.command_since, bool(np.max(u_ratio) > limits.command_factor), t),
+        command_since=_held(state.command_since, bool(u_ratio.max() > limits.command_factor), t),
         tilt_since=_held(state.tilt_since, tilt > limits.tilt, t),
-        rate_since=_held(state.rate_since, bool(np.max(rates) > limits.body_rate), t),
+        rate_since=_held(state.rate_since, bool(rates.max() > limits.body_rate), t),
         position_since=_held(state.position_since,
                              reference_position is not None and error > limits.position_error, t),
     )

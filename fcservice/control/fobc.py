@@ -46,12 +46,14 @@ from dataclasses import dataclass
 from functools import cached_property, lru_cache
 
 import numpy as np
+from numba import njit
 
 from fcservice.control import fractional
-from fcservice.control.bc import errors
+from fcservice.control.bc import backstepping_errors, gain_row, gain_rows, input_rows, shared_gain_rows, subsystem_rows
+from fcservice.control.fractional import oustaloup_sample
 from fcservice.control.laws import AxisGains, GainError, gain_array
 from fcservice.control.subsystems import SubsystemInputs
-from fcservice.control.types import LawDiagnostics, _readable_repr
+from fcservice.control.types import LawDiagnostics, _readable_repr, trusted_record
 
 __all__ = ["X_TERMS", "Gains", "State", "fractional_terms", "initial_state", "step"]
 
@@ -106,6 +108,11 @@ class Gains(AxisGains):
         """The orders (q, −r) of the two operators, as the key of their cached filter."""
         return tuple(self.q.tolist()), tuple((-self.r).tolist())
 
+    @cached_property
+    def _kernel_rows(self) -> tuple[np.ndarray, ...] | None:
+        """C, Č, η1, η2, ε as the kernel's shared gain rows (``bc.shared_gain_rows``)."""
+        return shared_gain_rows(self.c, self.c_check, self.eta1, self.eta2, self.epsilon)
+
     @classmethod
     def thesis(cls) -> Gains:
         """Table IV.1, verbatim (q = 0.3, r = 0.1, N = 3): x, y C = 1.5, Č = 4, η1 = 4.5,
@@ -153,14 +160,6 @@ def _operator(orders: tuple[tuple[float, ...], tuple[float, ...]], dt: float, ba
     return fractional.oustaloup(np.array(orders), dt, band, order)
 
 
-def _signals(e1: np.ndarray, e1_dot: np.ndarray) -> np.ndarray:
-    """(..., 2, 1, n): e1 and ė1, each to be broadcast over the two operator orders."""
-    signals = np.empty(e1.shape[:-1] + (2, 1, e1.shape[-1]))
-    signals[..., 0, 0, :] = e1
-    signals[..., 1, 0, :] = e1_dot
-    return signals
-
-
 def _origin_fade(elapsed: float, time_constant: float) -> tuple[float, float]:
     """w and ẇ [1/s] of the origin's fade w = (1 + τ) e^−τ, τ = elapsed / time_constant: 1 and
     flat at the start (no step in the operators' inputs), 0 and flat in the end."""
@@ -175,30 +174,14 @@ def fractional_terms(
     """Advance the operators one sample; returns (state, fo, fo_dot, X).
 
     fo = η1 D^q e1 + η2 D^−r e1, fo_dot = η1 D^q ė1 + η2 D^−r ė1 (IV.5, IV.7), X of IV.8 as
-    chosen by ``x_term``. With η1 = η2 = 0 nothing is computed (NNBC, and BC's limit).
+    chosen by ``x_term``. With η1 = η2 = 0 nothing is computed (NNBC, and BC's limit): the terms
+    are 0 and the state is returned as it is.
     """
-    zeros = np.zeros(inputs.shape)
     if not gains.fractional_active:
-        return state, zeros, zeros, zeros
-    operator = _operator(gains.operator_orders, float(dt), gains.band, gains.order)
-    e1 = inputs.e1
-    if state.operators is None:
-        operators = fractional.initial_state(operator, _signals(zeros, zeros))
-        origin, elapsed = e1, 0.0
-    else:
-        operators, origin, elapsed = state.operators, state.origin, state.elapsed + float(dt)
-    fade, fade_rate = _origin_fade(elapsed, gains.origin_fade)
-    signals = _signals(e1 - origin * fade, inputs.e1_dot - origin * fade_rate)
-    operators, d = fractional.step(operator, operators, signals)
-    d_q_e1, d_r_e1 = d[..., 0, 0, :], d[..., 0, 1, :]
-    fo = gains.eta1 * d_q_e1 + gains.eta2 * d_r_e1
-    fo_dot = gains.eta1 * d[..., 1, 0, :] + gains.eta2 * d[..., 1, 1, :]
-    if gains.x_term == "off":
-        x_term = zeros
-    else:
-        _, e2, _ = errors(gains.c, inputs, fo, fo_dot)
-        x_term = e2 / (e2**2 + gains.epsilon**2) * (gains.eta1 * e1 * d_q_e1 + gains.eta2 * e1 * d_r_e1)
-    return State(operators, origin, elapsed), fo, fo_dot, x_term
+        zeros = np.zeros(inputs.shape)
+        return state, zeros, zeros.copy(), zeros.copy()
+    state, outputs = _advance(gains, state, inputs, dt)
+    return state, outputs[0], outputs[1], outputs[2]
 
 
 def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray) -> State:
@@ -208,7 +191,110 @@ def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray)
 
 def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tuple[State, np.ndarray, LawDiagnostics]:
     """U = G⁻¹ (−F + e1 − Č e2 + X + Q̇) with the nominal F, G (IV.8)."""
-    state, fo, fo_dot, x_term = fractional_terms(gains, state, inputs, dt)
-    e1, e2, q_dot = errors(gains.c, inputs, fo, fo_dot)
-    u = (-inputs.f_nominal + e1 - gains.c_check * e2 + x_term + q_dot) / inputs.g_nominal
-    return state, u, LawDiagnostics(adaptive_norm=np.zeros(u.shape))
+    state, outputs = _advance(gains, state, inputs, dt)
+    return state, outputs[3], LawDiagnostics(adaptive_norm=np.zeros(inputs.shape))
+
+
+# what the kernel gets in place of the operators when they are not run (η1 = η2 = 0)
+_NO_ROWS = (np.empty(0), np.empty((0, 0)), np.empty((0, 0, 0)), np.empty((0, 0, 0, 0)))
+_NO_OPERATOR_ROWS = (_NO_ROWS[0], _NO_ROWS[1], _NO_ROWS[1], _NO_ROWS[1], _NO_ROWS[3], _NO_ROWS[2], _NO_ROWS[3])
+
+
+def _advance(
+    gains: Gains, state: State, inputs: SubsystemInputs, dt: float,
+    rows: tuple[np.ndarray, ...] | None = None, outputs: np.ndarray | None = None,
+) -> tuple[State, np.ndarray]:
+    """One step of the operators and of the law: (state, [fo, fo_dot, X, U] (4, ..., n)).
+
+    `rows`: the inputs' ``subsystem_rows`` when the caller has them already; `outputs`: where
+    to write, (4, runs, n) rows (then the returned array is that)."""
+    shape = inputs.shape
+    n = shape[-1]
+    runs = math.prod(shape[:-1])
+    if outputs is None:
+        outputs = np.empty((4,) + shape)
+        output_rows = outputs.reshape(4, runs, n)
+    else:
+        output_rows = outputs
+    if rows is None:
+        rows = subsystem_rows(inputs, runs)
+    active = gains.fractional_active
+    if active:
+        operator = _operator(gains.operator_orders, float(dt), gains.band, gains.order)
+        if state.operators is None:
+            operators = fractional.initial_state(operator, np.zeros(shape[:-1] + (2, 2, n)))
+            origin, elapsed = inputs.e1, 0.0
+        else:
+            operators, origin, elapsed = state.operators, state.origin, state.elapsed + float(dt)
+        fade, fade_rate = _origin_fade(elapsed, gains.origin_fade)
+        old_sections = operators.sections
+        sections = np.empty(old_sections.shape)
+        section_rows = (runs, 2, 2 * n, old_sections.shape[-1])
+        gain, b0, b1, a1 = operator.kernel_rows
+        _step_kernel(
+            True, gains.x_term == "regularised", *(gains._kernel_rows or _gain_rows(gains, shape)), *rows,
+            input_rows(origin, runs), fade, fade_rate, gain, b0, b1, a1,
+            np.ascontiguousarray(old_sections).reshape(section_rows),
+            np.ascontiguousarray(operators.origin).reshape(runs, 2, 2 * n),
+            sections.reshape(section_rows), output_rows,
+        )
+        state = trusted_record(
+            State, operators=trusted_record(fractional.FractionalState, sections=sections, origin=operators.origin),
+            origin=origin, elapsed=elapsed,
+        )
+    else:
+        _step_kernel(False, False, *(gains._kernel_rows or _gain_rows(gains, shape)), *rows, _NO_ROWS[1], 0.0, 0.0,
+                     *_NO_OPERATOR_ROWS, output_rows)
+    return state, outputs
+
+
+def _gain_rows(gains: Gains, shape: tuple[int, ...]) -> list[np.ndarray]:
+    """C, Č, η1, η2, ε as ``bc.gain_rows`` for gains with batch axes of their own."""
+    return [gain_rows(g, shape) for g in (gains.c, gains.c_check, gains.eta1, gains.eta2, gains.epsilon)]
+
+
+@njit(cache=True)
+def _step_kernel(  # type: ignore[no-untyped-def]
+    active, regularised, c, c_check, eta1, eta2, epsilon, x1, x2, yd, yd_dot, yd_ddot, f, g,
+    origin, fade, fade_rate, gain, b0, b1, a1, sections, fractional_origin, new_sections, outputs,
+):
+    # operators: [signal e1 | ė1, order q (rows 0..n-1) | −r (rows n..2n−1), subsystem]
+    n = outputs.shape[2]
+    for r in range(outputs.shape[1]):
+        rc, rc_check, re1, re2, reps = (
+            gain_row(c, r), gain_row(c_check, r), gain_row(eta1, r), gain_row(eta2, r), gain_row(epsilon, r)
+        )
+        for i in range(n):
+            fo = fo_dot = d_q_e1 = d_r_e1 = 0.0
+            if active:
+                # the operators' inputs with the fading Caputo origin (module notes)
+                signal = yd[r, i] - x1[r, i] - origin[r, i] * fade
+                signal_dot = yd_dot[r, i] - x2[r, i] - origin[r, i] * fade_rate
+                d_q_e1 = oustaloup_sample(
+                    gain, b0, b1, a1, sections[r, 0, i], new_sections[r, 0, i], i,
+                    signal - fractional_origin[r, 0, i],
+                )
+                d_r_e1 = oustaloup_sample(
+                    gain, b0, b1, a1, sections[r, 0, n + i], new_sections[r, 0, n + i], n + i,
+                    signal - fractional_origin[r, 0, n + i],
+                )
+                d_q_e1_dot = oustaloup_sample(
+                    gain, b0, b1, a1, sections[r, 1, i], new_sections[r, 1, i], i,
+                    signal_dot - fractional_origin[r, 1, i],
+                )
+                d_r_e1_dot = oustaloup_sample(
+                    gain, b0, b1, a1, sections[r, 1, n + i], new_sections[r, 1, n + i], n + i,
+                    signal_dot - fractional_origin[r, 1, n + i],
+                )
+                fo = eta1[re1, i] * d_q_e1 + eta2[re2, i] * d_r_e1  # IV.5
+                fo_dot = eta1[re1, i] * d_q_e1_dot + eta2[re2, i] * d_r_e1_dot  # IV.7
+            e1, _, e2, q_dot = backstepping_errors(
+                c[rc, i], x1[r, i], x2[r, i], yd[r, i], yd_dot[r, i], yd_ddot[r, i], fo, fo_dot
+            )
+            x_term = 0.0
+            if active and regularised:  # X of IV.8 with e2⁻¹ → e2/(e2² + ε²)
+                x_term = e2 / (e2 * e2 + epsilon[reps, i] * epsilon[reps, i]) * (
+                    eta1[re1, i] * e1 * d_q_e1 + eta2[re2, i] * e1 * d_r_e1
+                )
+            outputs[0, r, i], outputs[1, r, i], outputs[2, r, i] = fo, fo_dot, x_term
+            outputs[3, r, i] = (-f[r, i] + e1 - c_check[rc_check, i] * e2 + x_term + q_dot) / g[r, i]  # IV.8

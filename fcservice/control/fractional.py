@@ -36,6 +36,7 @@ import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 __all__ = [
     "DEFAULT_BAND",
@@ -89,23 +90,14 @@ class FractionalOperator:
     b0: np.ndarray = field(repr=False)
     b1: np.ndarray = field(repr=False)
     a1: np.ndarray = field(repr=False)
-    # The cascade in one matrix product: the section outputs are y = M s + d x for states s
-    # and input x (y_j = b0_j y_{j-1} + s_j unrolled), so a sample costs a few array
-    # operations instead of a Python loop over the sections: about 2x less for one vehicle.
-    # Stored as M^T (alpha.shape + (2N+1, 2N+1)).
-    output_map_t: np.ndarray = field(init=False, repr=False)
-    input_map: np.ndarray = field(init=False, repr=False)
+    # gain (k,), b0, b1, a1 (k, 2N+1) over the k = alpha.size operators: what the kernel reads
+    kernel_rows: tuple[np.ndarray, ...] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         pairs = self.b0.shape[-1]
-        # M[j, i] = prod_{k=i+1..j} b0_k (i <= j), d_j = prod_{k=0..j} b0_k
-        output_map = np.zeros(self.b0.shape + (pairs,))
-        for i in range(pairs):
-            output_map[..., i, i] = 1.0
-            for j in range(i + 1, pairs):
-                output_map[..., j, i] = output_map[..., j - 1, i] * self.b0[..., j]
-        object.__setattr__(self, "output_map_t", np.swapaxes(output_map, -1, -2).copy())
-        object.__setattr__(self, "input_map", np.cumprod(self.b0, axis=-1))
+        rows = [np.array(np.reshape(self.gain, -1), dtype=float)]
+        rows += [np.array(c.reshape(-1, pairs), dtype=float) for c in (self.b0, self.b1, self.a1)]
+        object.__setattr__(self, "kernel_rows", tuple(rows))
 
 
 def oustaloup(
@@ -165,6 +157,8 @@ class GrunwaldLetnikov:
     alpha: np.ndarray
     dt: float
     memory: int | None = None
+    # alpha and h^-alpha (k,) over the k = alpha.size operators: what the kernel reads
+    kernel_rows: tuple[np.ndarray, ...] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "alpha", _check_alpha(self.alpha))
@@ -173,6 +167,8 @@ class GrunwaldLetnikov:
             isinstance(self.memory, bool) or not isinstance(self.memory, (int, np.integer)) or self.memory < 1
         ):
             raise FractionalParameterError(f"memory L must be an integer >= 1 or None, got {self.memory!r}")
+        flat = self.alpha.reshape(-1)
+        object.__setattr__(self, "kernel_rows", (flat.copy(), self.dt ** (-flat)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -208,68 +204,116 @@ def step(
     x: np.ndarray,
 ) -> tuple[FractionalState | GrunwaldLetnikovState, np.ndarray]:
     """Take the next sample x (..., n); returns the new state and D^alpha (x - x(t0))."""
+    x = np.asarray(x, dtype=float)
+    origin = state.origin
+    memory = state.history if isinstance(operator, GrunwaldLetnikov) else state.sections
+    if x.shape != origin.shape:
+        shape = np.broadcast_shapes(x.shape, origin.shape)
+        x, origin = np.broadcast_to(x, shape), np.broadcast_to(origin, shape)
+        memory = np.broadcast_to(memory, shape + memory.shape[-1:])
+    shape = x.shape
+    runs, coefficients = _operator_rows(operator, shape)
+    rows = (runs, coefficients[0].shape[0])
+    y = np.empty(shape)
+    signal_rows = (np.ascontiguousarray(x).reshape(rows), np.ascontiguousarray(origin).reshape(rows))
+    memory_rows = np.ascontiguousarray(memory).reshape(rows + memory.shape[-1:])
     if isinstance(operator, GrunwaldLetnikov):
-        return _step_grunwald_letnikov(operator, state, x)
-    signal = np.asarray(x, dtype=float) - state.origin
+        length = memory.shape[-1] + 1
+        if operator.memory is not None:
+            length = min(length, operator.memory + 1)
+        alpha_rows, scale = coefficients
+        history = np.empty(shape + (length,))
+        _grunwald_letnikov_kernel(
+            grunwald_letnikov_weights(alpha_rows, length),
+            scale,
+            memory_rows,
+            *signal_rows,
+            history.reshape(rows + (length,)),
+            y.reshape(rows),
+        )
+        return GrunwaldLetnikovState(history=history, origin=state.origin), y
+    sections = np.empty(memory.shape)
+    _oustaloup_kernel(*coefficients, memory_rows, *signal_rows, sections.reshape(memory_rows.shape), y.reshape(rows))
+    return FractionalState(sections=sections, origin=state.origin), y
+
+
+def _operator_rows(
+    operator: FractionalOperator | GrunwaldLetnikov, shape: tuple[int, ...]
+) -> tuple[int, tuple[np.ndarray, ...]]:
+    """How many runs a signal of `shape` holds, and the operator's kernel coefficients, one row
+    per operator: the stored rows when the signal ends in alpha's shape (the common case), else
+    alpha broadcast against the signal, one operator per element."""
+    alpha = operator.alpha
+    lead = len(shape) - alpha.ndim
+    if lead >= 0 and shape[lead:] == alpha.shape:
+        return math.prod(shape[:lead]), operator.kernel_rows
+    return 1, tuple(
+        np.ascontiguousarray(np.broadcast_to(c.reshape(alpha.shape + c.shape[1:]), shape + c.shape[1:])).reshape(
+            (-1,) + c.shape[1:]
+        )
+        for c in operator.kernel_rows
+    )
+
+
+@njit(cache=True)
+def oustaloup_sample(
+    gain: np.ndarray,
+    b0: np.ndarray,
+    b1: np.ndarray,
+    a1: np.ndarray,
+    sections: np.ndarray,
+    new_sections: np.ndarray,
+    operator: int,
+    u: float,
+) -> float:
+    """One sample u through operator `operator`'s cascade (rows of gain (k,), b0, b1, a1
+    (k, 2N+1)): reads `sections` (2N+1,), writes `new_sections` (2N+1,), returns the output.
+    The core of `step`, callable from other numba kernels."""
     # transposed direct form II, one state per first-order section: section j's output
     # y_j = b0_j u_j + s_j and its next state b1_j u_j - a1_j y_j, with u_0 = x, u_j = y_{j-1}
-    if state.sections.size > _MATRIX_FORM_LIMIT:
-        # many runs at once: section by section keeps the temporaries 2N+1 times smaller,
-        # which beats the matrix form once memory traffic, not call overhead, is the cost
-        sections = np.empty_like(state.sections)
-        for j in range(sections.shape[-1]):
-            out = operator.b0[..., j] * signal + state.sections[..., j]
-            sections[..., j] = operator.b1[..., j] * signal - operator.a1[..., j] * out
-            signal = out
-        return FractionalState(sections=sections, origin=state.origin), operator.gain * signal
-    outputs = _apply_output_map(operator, state.sections)
-    outputs += operator.input_map * signal[..., None]
-    section_inputs = np.empty_like(outputs)
-    section_inputs[..., 0] = signal
-    section_inputs[..., 1:] = outputs[..., :-1]
-    sections = operator.b1 * section_inputs
-    sections -= operator.a1 * outputs
-    return FractionalState(sections=sections, origin=state.origin), operator.gain * outputs[..., -1]
+    for j in range(sections.shape[0]):
+        out = b0[operator, j] * u + sections[j]
+        new_sections[j] = b1[operator, j] * u - a1[operator, j] * out
+        u = out
+    return gain[operator] * u
 
 
-# Section states above which `step` runs section by section (measured crossover: ~100 runs
-# of FOBC's 12 operators x 7 sections).
-_MATRIX_FORM_LIMIT = 10_000
-# Section states up to which each operator's row vector is multiplied on its own (a
-# broadcast matmul of 1 x (2N+1) rows, 2 us for one vehicle) instead of regrouped by order
-# (9 us of moveaxis and reshape, but fewer, larger products: faster from ~10 runs up).
-_ROW_FORM_LIMIT = 1_000
-
-
-def _apply_output_map(operator: FractionalOperator, sections: np.ndarray) -> np.ndarray:
-    """M s for sections (..., *alpha.shape, 2N+1): for a few runs one small product per
-    operator; for a batch one (rows x 2N+1) @ (2N+1 x 2N+1) product per order, so that a
-    batch of runs is a few large matrix products, not many tiny ones."""
-    if sections.size <= _ROW_FORM_LIMIT:
-        return np.matmul(sections[..., None, :], operator.output_map_t)[..., 0, :]
-    orders = operator.alpha.ndim
-    lead = sections.ndim - orders - 1
-    order_axes, front = tuple(range(lead, lead + orders)), tuple(range(orders))
-    by_order = np.moveaxis(sections, order_axes, front)
-    rows = by_order.reshape(operator.alpha.shape + (-1, sections.shape[-1]))
-    return np.moveaxis((rows @ operator.output_map_t).reshape(by_order.shape), front, order_axes)
+@njit(cache=True)
+def _oustaloup_kernel(gain, b0, b1, a1, sections, x, origin, new_sections, y):  # type: ignore[no-untyped-def]
+    for r in range(x.shape[0]):
+        for i in range(x.shape[1]):
+            y[r, i] = oustaloup_sample(
+                gain, b0, b1, a1, sections[r, i], new_sections[r, i], i, x[r, i] - origin[r, i]
+            )
 
 
 def grunwald_letnikov_weights(alpha: np.ndarray, count: int) -> np.ndarray:
     """w_0..w_{count-1} of the GL sum, alpha.shape + (count,)."""
-    j = np.arange(1, count)
-    factors = 1.0 - (np.asarray(alpha)[..., None] + 1.0) / j
-    ones = np.ones(np.shape(alpha) + (1,))
-    return np.concatenate([ones, np.cumprod(factors, axis=-1)], axis=-1)
+    alpha = np.asarray(alpha, dtype=float)
+    weights = np.empty(alpha.shape + (count,))
+    _grunwald_letnikov_weights_kernel(np.ascontiguousarray(alpha).reshape(-1), weights.reshape(-1, count))
+    return weights
 
 
-def _step_grunwald_letnikov(
-    operator: GrunwaldLetnikov, state: GrunwaldLetnikovState, x: np.ndarray
-) -> tuple[GrunwaldLetnikovState, np.ndarray]:
-    signal = np.asarray(x, dtype=float) - state.origin
-    history = np.concatenate([signal[..., None], state.history], axis=-1)
-    if operator.memory is not None:
-        history = history[..., : operator.memory + 1]
-    weights = grunwald_letnikov_weights(operator.alpha, history.shape[-1])
-    y = operator.dt ** (-operator.alpha) * np.sum(weights * history, axis=-1)
-    return GrunwaldLetnikovState(history=history, origin=state.origin), y
+@njit(cache=True)
+def _grunwald_letnikov_weights_kernel(alpha, weights):  # type: ignore[no-untyped-def]
+    for i in range(alpha.shape[0]):
+        weight = 1.0
+        for j in range(weights.shape[1]):
+            if j > 0:
+                weight *= 1.0 - (alpha[i] + 1.0) / j  # w_j = w_{j-1} (1 - (alpha + 1)/j)
+            weights[i, j] = weight
+
+
+@njit(cache=True)
+def _grunwald_letnikov_kernel(weights, scale, history, x, origin, new_history, y):  # type: ignore[no-untyped-def]
+    # history newest first: the new sample, then the old ones shifted by one, cut at L + 1
+    for r in range(x.shape[0]):
+        for i in range(x.shape[1]):
+            signal = x[r, i] - origin[r, i]
+            new_history[r, i, 0] = signal
+            total = signal
+            for j in range(1, new_history.shape[2]):
+                new_history[r, i, j] = history[r, i, j - 1]
+                total += weights[i, j] * history[r, i, j - 1]
+            y[r, i] = scale[i] * total

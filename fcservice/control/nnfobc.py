@@ -30,22 +30,26 @@ integrators grow for ever under noise; ``inf`` switches a bound off); network in
 divided by ``input_scale`` and clamped to the centres' span (the compact set Ω_χ of IV.16);
 ``normalised_basis`` divides H by ΣH_j, so equal weights represent a constant exactly (the
 thesis preset keeps the raw Gaussians). Adaptation advances by forward Euler at dt.
+
+A step is one numba kernel after FOBC's fractional terms: per run and subsystem, scalar loops
+over the RBF nodes (basis, U and the weight updates), so no temporaries of batch size.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
+from numba import njit
 
 from fcservice.control import fobc
-from fcservice.control.bc import errors
+from fcservice.control.bc import backstepping_errors, input_rows, subsystem_rows
 from fcservice.control.laws import GainError, gain_array, select_axes
-from fcservice.control.rbf import RbfLayer, rbf_basis
-from fcservice.control.sosmc import smooth_sign
+from fcservice.control.rbf import RbfLayer, gaussians_into
 from fcservice.control.subsystems import SubsystemInputs, axis_indices, nominal_model
-from fcservice.control.types import LawDiagnostics, _readable_repr
+from fcservice.control.types import LawDiagnostics, _readable_repr, trusted_record
 from fcservice.control.vehicle import NominalVehicle
 
 __all__ = ["NETWORK", "Gains", "NetworkDiagnostics", "State", "basis", "initial_state", "step"]
@@ -156,9 +160,19 @@ class Gains:
         return self.g_min_factor * self.g0_factor
 
     @cached_property
-    def smooth_sign_everywhere(self) -> bool:
-        """Whether every φ > 0, so that sgn is tanh(e2/φ) on every subsystem."""
-        return bool(np.all(self.sign_width > 0.0))
+    def _kernel_rows(self) -> np.ndarray:
+        """The per-subsystem constants stacked in the row order of the `_K_*` indices, shaped
+        (rows, 1, n): the kernels' one gains argument ((rows, ..., n) if a gain has batch axes)."""
+        fractional = self.fractional
+        rows = [
+            fractional.c, fractional.c_check, self.alpha, self.rho, self.sign_width,
+            self.gamma_f, self.gamma_g, self.sigma_f, self.sigma_g, self.rho_f, self.rho_g,
+            self.g_floor_factor, self.weight_bound, self.robust_bound,
+            self.input_scale[..., 0], self.input_scale[..., 1],
+        ]
+        stacked = np.stack(np.broadcast_arrays(*rows))
+        stacked.setflags(write=False)  # read-only like every gain (and one array type for the kernels)
+        return stacked[:, None, :] if stacked.ndim == 2 else stacked
 
     def select(self, index: object) -> Gains:
         """The gains of a subset of AXES (names, slice or positions)."""
@@ -201,17 +215,14 @@ class NetworkDiagnostics(LawDiagnostics):
 
 def basis(gains: Gains, inputs: SubsystemInputs) -> np.ndarray:
     """H(χ) (..., n, 5) on χ = [x1, x2] / input_scale, clamped to the centres' span."""
-    # χ written into one array rather than stacked, clamped in place: each numpy call is
-    # ~1 µs of overhead on these (3, 2) arrays, more than its arithmetic
-    chi = np.empty(inputs.shape + (2,))
-    chi[..., 0] = inputs.x1
-    chi[..., 1] = inputs.x2
-    chi /= gains.input_scale
-    np.maximum(chi, -_SPAN, out=chi)
-    np.minimum(chi, _SPAN, out=chi)
-    h = rbf_basis(NETWORK, chi)
-    if gains.normalised_basis:
-        h /= h.sum(axis=-1, keepdims=True)
+    shape = inputs.shape
+    constants, gain_runs = _gain_rows(gains, shape)
+    runs, n = _runs_of(shape), shape[-1]
+    h = np.empty(shape + (NETWORK.nodes,))
+    _basis_kernel(
+        input_rows(inputs.x1, runs), input_rows(inputs.x2, runs), constants, gain_runs,
+        gains.normalised_basis, NETWORK.centres, NETWORK.width, _SPAN, h.reshape(runs, n, -1),
+    )
     return h
 
 
@@ -237,45 +248,203 @@ def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray)
     )
 
 
-def _bounded(pi: np.ndarray, bound: np.ndarray) -> np.ndarray:
-    norm = np.sqrt((pi * pi).sum(axis=-1, keepdims=True))
-    return pi * np.minimum(1.0, bound[..., None] / np.maximum(norm, 1e-300))
-
-
 def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tuple[State, np.ndarray, NetworkDiagnostics]:
     """One sample of IV.23–IV.29 (with FOBC's Q, Q̇, X)."""
-    fo_state, fo, fo_dot, x_term = fobc.fractional_terms(gains.fractional, state.fractional, inputs, dt)
-    e1, e2, q_dot = errors(gains.fractional.c, inputs, fo, fo_dot)
-    h = basis(gains, inputs)
-    g_min = gains.g_floor_factor * np.abs(inputs.g_nominal)
-    f_hat = (state.pi_f * h).sum(axis=-1)
-    g_hat = np.maximum((state.pi_g * h).sum(axis=-1), g_min)
-    k = g_hat / (g_hat**2 + gains.alpha)
-    u_nn = k * (-f_hat + e1 - gains.fractional.c_check * e2 + x_term + q_dot)
-    if gains.smooth_sign_everywhere:
-        sign = np.tanh(e2 / gains.sign_width)   # smooth_sign's value where every φ > 0
+    shape = inputs.shape
+    constants, gain_runs = _gain_rows(gains, shape)
+    runs, n, nodes = _runs_of(shape), shape[-1], NETWORK.nodes
+    weight_shape = shape + (nodes,)
+    if not (state.eps_f.shape == state.eps_g.shape == shape
+            and state.pi_f.shape == state.pi_g.shape == state.pi_f0.shape == state.pi_g0.shape == weight_shape):
+        state = _broadcast_state(state, shape, weight_shape)
+    rows = subsystem_rows(inputs, runs)
+    # fo, fo_dot, X (and FOBC's U, unused) as (4, runs, n); all 0 without fractional terms (NNBC)
+    if gains.fractional.fractional_active:
+        fo_state, fractional = fobc._advance(gains.fractional, state.fractional, inputs, dt, rows,
+                                             np.empty((4, runs, n)))
     else:
-        sign = smooth_sign(e2, gains.sign_width)
-    e2_u_nn = e2 * u_nn
-    u_rob = k * (-gains.rho * e2 - (state.eps_f + state.eps_g * np.abs(u_nn)) * sign)
-    u = u_nn + u_rob
-
-    pi_f = state.pi_f + dt * gains.gamma_f[..., None] * (
-        e2[..., None] * h - gains.sigma_f[..., None] * (state.pi_f - state.pi_f0)
+        fo_state, fractional = state.fractional, np.zeros((4, runs, n))
+    x1, x2, yd, yd_dot, yd_ddot, _, g_nominal = rows
+    per_run = np.empty((_OUTPUTS,) + shape)
+    weights = np.empty((2,) + weight_shape)
+    _step_kernel(
+        x1, x2, yd, yd_dot, yd_ddot, g_nominal, fractional,
+        input_rows(state.eps_f, runs), input_rows(state.eps_g, runs),
+        _weight_rows(state.pi_f, runs), _weight_rows(state.pi_g, runs),
+        _weight_rows(state.pi_f0, runs), _weight_rows(state.pi_g0, runs),
+        constants, gain_runs, gains.normalised_basis, NETWORK.centres, NETWORK.width, _SPAN, float(dt),
+        per_run.reshape(_OUTPUTS, runs, n), weights.reshape(2, runs, n, nodes),
     )
-    pi_g = state.pi_g + dt * gains.gamma_g[..., None] * (
-        e2_u_nn[..., None] * h - gains.sigma_g[..., None] * (state.pi_g - state.pi_g0)
-    )
-    # Projection Ĝ ≥ G_min at the current χ: the smallest weight change along H that lifts Ĝ.
-    shortfall = np.maximum(g_min - (pi_g * h).sum(axis=-1), 0.0)
-    pi_g = pi_g + (shortfall / np.maximum((h * h).sum(axis=-1), 1e-300))[..., None] * h
-    # The norm bound has the last word (where H is tiny the projection's step is large);
-    # Ĝ is floored at G_min where it is used anyway.
-    pi_f = _bounded(pi_f, gains.weight_bound)
-    pi_g = _bounded(pi_g, gains.weight_bound)
-    eps_f = np.minimum(state.eps_f + dt * gains.rho_f * np.abs(e2), gains.robust_bound)
-    eps_g = np.minimum(state.eps_g + dt * gains.rho_g * np.abs(e2_u_nn), gains.robust_bound)
+    u, f_hat, g_hat, eps_f, eps_g, norm = per_run
+    new_state = trusted_record(State, fractional=fo_state, pi_f=weights[0], pi_g=weights[1], pi_f0=state.pi_f0,
+                               pi_g0=state.pi_g0, eps_f=eps_f, eps_g=eps_g)
+    return new_state, u, trusted_record(NetworkDiagnostics, adaptive_norm=norm, f_hat=f_hat, g_hat=g_hat)
 
-    new_state = State(fo_state, pi_f, pi_g, state.pi_f0, state.pi_g0, eps_f, eps_g)
-    norm = np.sqrt((pi_f * pi_f).sum(axis=-1) + (pi_g * pi_g).sum(axis=-1) + eps_f**2 + eps_g**2)
-    return new_state, u, NetworkDiagnostics(adaptive_norm=norm, f_hat=f_hat, g_hat=g_hat)
+
+def _weight_rows(weights: np.ndarray, runs: int) -> np.ndarray:
+    """Network weights (..., n, m) as the kernel's (runs, n, m) (a view when contiguous)."""
+    if weights.ndim == 2:
+        return weights[None]
+    return np.ascontiguousarray(weights).reshape((runs,) + weights.shape[-2:])
+
+
+# Rows of Gains._kernel_rows.
+(_K_C, _K_C_CHECK, _K_ALPHA, _K_RHO, _K_SIGN_WIDTH, _K_GAMMA_F, _K_GAMMA_G, _K_SIGMA_F, _K_SIGMA_G,
+ _K_RHO_F, _K_RHO_G, _K_G_FLOOR, _K_WEIGHT_BOUND, _K_ROBUST_BOUND, _K_SCALE_X1, _K_SCALE_X2) = range(16)
+# Rows of the step kernel's per-run output: u, F̂, Ĝ, ε̂_F, ε̂_G, the adaptive norm.
+_OUTPUTS = 6
+
+
+def _runs_of(shape: tuple[int, ...]) -> int:
+    return math.prod(shape[:-1])
+
+
+def _broadcast_state(state: State, shape: tuple[int, ...], weight_shape: tuple[int, ...]) -> State:
+    """The state's arrays broadcast to the runs of `shape`, as numpy's broadcasting allowed a
+    state from runs shaped otherwise (a single run's state for many runs, say)."""
+    def spread(x: np.ndarray, to: tuple[int, ...]) -> np.ndarray:
+        return np.array(np.broadcast_to(x, to), dtype=float)
+
+    return State(
+        state.fractional, spread(state.pi_f, weight_shape), spread(state.pi_g, weight_shape),
+        spread(state.pi_f0, weight_shape), spread(state.pi_g0, weight_shape),
+        spread(state.eps_f, shape), spread(state.eps_g, shape),
+    )
+
+
+def _gain_rows(gains: Gains, shape: tuple[int, ...]) -> tuple[np.ndarray, int]:
+    """Gains._kernel_rows (rows, gain runs, n) and the gain runs: 1, or every run of `shape`
+    where a gain has batch axes."""
+    constants = gains._kernel_rows
+    if constants.ndim == 3 and constants.shape[1] == 1:
+        return constants, 1
+    rows = constants.shape[0]
+    constants = np.array(np.broadcast_to(constants, (rows,) + shape)).reshape(rows, -1, shape[-1])
+    constants.setflags(write=False)
+    return constants, constants.shape[1]
+
+
+@njit(cache=True, inline="always")
+def _maximum(a: float, b: float) -> float:
+    # np.maximum's NaN propagation
+    return a if (a >= b or a != a) else b
+
+
+@njit(cache=True, inline="always")
+def _minimum(a: float, b: float) -> float:
+    return a if (a <= b or a != a) else b
+
+
+@njit(cache=True, inline="always")
+def _subsystem_basis(
+    x1: float, x2: float, scale_x1: float, scale_x2: float, normalised: bool,
+    centres: np.ndarray, width: float, span: float, chi: np.ndarray, h: np.ndarray,
+) -> None:
+    """H(χ) into h: χ scaled and clamped to the centres' span (Ω_χ of IV.16), optionally H/ΣH."""
+    chi[0] = _minimum(_maximum(x1 / scale_x1, -span), span)
+    chi[1] = _minimum(_maximum(x2 / scale_x2, -span), span)
+    gaussians_into(chi, centres, width, h)
+    if normalised:
+        total = 0.0
+        for j in range(h.shape[0]):
+            total += h[j]
+        for j in range(h.shape[0]):
+            h[j] /= total
+
+
+@njit(cache=True)
+def _basis_kernel(
+    x1: np.ndarray, x2: np.ndarray, constants: np.ndarray, gain_runs: int, normalised: bool,
+    centres: np.ndarray, width: float, span: float, out: np.ndarray,
+) -> None:
+    chi = np.empty(2)
+    for r in range(x1.shape[0]):
+        g = r % gain_runs
+        for i in range(x1.shape[1]):
+            _subsystem_basis(x1[r, i], x2[r, i], constants[_K_SCALE_X1, g, i], constants[_K_SCALE_X2, g, i],
+                             normalised, centres, width, span, chi, out[r, i])
+
+
+@njit(cache=True)
+def _step_kernel(
+    x1: np.ndarray, x2: np.ndarray, yd: np.ndarray, yd_dot: np.ndarray, yd_ddot: np.ndarray,
+    g_nominal: np.ndarray, fractional: np.ndarray,
+    eps_f: np.ndarray, eps_g: np.ndarray,
+    pi_f: np.ndarray, pi_g: np.ndarray, pi_f0: np.ndarray, pi_g0: np.ndarray,
+    constants: np.ndarray, gain_runs: int, normalised: bool, centres: np.ndarray, width: float,
+    span: float, dt: float, per_run: np.ndarray, weights: np.ndarray,
+) -> None:
+    nodes = centres.shape[0]
+    chi = np.empty(2)
+    h = np.empty(nodes)
+    new_f = np.empty(nodes)
+    new_g = np.empty(nodes)
+    for r in range(x1.shape[0]):
+        g = r % gain_runs
+        for i in range(x1.shape[1]):
+            e1, _, e2, q_dot = backstepping_errors(
+                constants[_K_C, g, i], x1[r, i], x2[r, i], yd[r, i], yd_dot[r, i], yd_ddot[r, i], fractional[0, r, i],
+                fractional[1, r, i],
+            )
+            _subsystem_basis(x1[r, i], x2[r, i], constants[_K_SCALE_X1, g, i], constants[_K_SCALE_X2, g, i],
+                             normalised, centres, width, span, chi, h)
+            g_min = constants[_K_G_FLOOR, g, i] * abs(g_nominal[r, i])
+            f_hat = 0.0  # IV.18
+            g_sum = 0.0  # IV.19
+            for j in range(nodes):
+                f_hat += pi_f[r, i, j] * h[j]
+                g_sum += pi_g[r, i, j] * h[j]
+            g_hat = _maximum(g_sum, g_min)
+            k = g_hat / (g_hat * g_hat + constants[_K_ALPHA, g, i])
+            u_nn = k * (-f_hat + e1 - constants[_K_C_CHECK, g, i] * e2 + fractional[2, r, i] + q_dot)  # IV.24
+            # sosmc.smooth_sign: tanh(e2/φ), sgn where φ = 0
+            phi = constants[_K_SIGN_WIDTH, g, i]
+            sign = math.tanh(e2 / phi) if phi > 0.0 else np.sign(e2)
+            e2_u_nn = e2 * u_nn
+            u_rob = k * (-constants[_K_RHO, g, i] * e2 - (eps_f[r, i] + eps_g[r, i] * abs(u_nn)) * sign)  # IV.25
+            per_run[0, r, i] = u_nn + u_rob  # IV.23
+            per_run[1, r, i] = f_hat
+            per_run[2, r, i] = g_hat
+
+            rate_f = dt * constants[_K_GAMMA_F, g, i]
+            rate_g = dt * constants[_K_GAMMA_G, g, i]
+            sigma_f = constants[_K_SIGMA_F, g, i]
+            sigma_g = constants[_K_SIGMA_G, g, i]
+            lifted = 0.0
+            h2 = 0.0
+            for j in range(nodes):
+                # IV.26–IV.27 (corrected), leaking towards π̂_0
+                new_f[j] = pi_f[r, i, j] + rate_f * (e2 * h[j] - sigma_f * (pi_f[r, i, j] - pi_f0[r, i, j]))
+                new_g[j] = pi_g[r, i, j] + rate_g * (e2_u_nn * h[j] - sigma_g * (pi_g[r, i, j] - pi_g0[r, i, j]))
+                lifted += new_g[j] * h[j]
+                h2 += h[j] * h[j]
+            # Projection Ĝ ≥ G_min at the current χ: the smallest weight change along H that lifts Ĝ.
+            lift = _maximum(g_min - lifted, 0.0) / _maximum(h2, 1e-300)
+            for j in range(nodes):
+                new_g[j] = new_g[j] + lift * h[j]
+            # The norm bound has the last word (where H is tiny the projection's step is large);
+            # Ĝ is floored at G_min where it is used anyway.
+            bound = constants[_K_WEIGHT_BOUND, g, i]
+            squares_f = 0.0
+            squares_g = 0.0
+            for j in range(nodes):
+                squares_f += new_f[j] * new_f[j]
+                squares_g += new_g[j] * new_g[j]
+            shrink_f = _minimum(1.0, bound / _maximum(math.sqrt(squares_f), 1e-300))
+            shrink_g = _minimum(1.0, bound / _maximum(math.sqrt(squares_g), 1e-300))
+            squares_f = 0.0
+            squares_g = 0.0
+            for j in range(nodes):
+                bounded_f = new_f[j] * shrink_f
+                bounded_g = new_g[j] * shrink_g
+                weights[0, r, i, j] = bounded_f
+                weights[1, r, i, j] = bounded_g
+                squares_f += bounded_f * bounded_f
+                squares_g += bounded_g * bounded_g
+            norm2 = squares_f + squares_g
+            robust_bound = constants[_K_ROBUST_BOUND, g, i]
+            new_eps_f = _minimum(eps_f[r, i] + dt * constants[_K_RHO_F, g, i] * abs(e2), robust_bound)  # IV.28
+            new_eps_g = _minimum(eps_g[r, i] + dt * constants[_K_RHO_G, g, i] * abs(e2_u_nn), robust_bound)  # IV.29
+            per_run[3, r, i] = new_eps_f
+            per_run[4, r, i] = new_eps_g
+            per_run[5, r, i] = math.sqrt(norm2 + new_eps_f * new_eps_f + new_eps_g * new_eps_g)

@@ -29,10 +29,12 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+from numba import njit
 
 from fcservice.control.laws import AxisGains, gain_array
+from fcservice.control.sosmc import _flats, _gain_rows, _input_flats, _output, _stacked_gains
 from fcservice.control.subsystems import SubsystemInputs
-from fcservice.control.types import LawDiagnostics, _readable_repr
+from fcservice.control.types import LawDiagnostics, _readable_repr, trusted_record
 from fcservice.control.vehicle import NominalVehicle
 
 __all__ = ["Gains", "State", "PidDiagnostics", "initial_state", "step", "px4_rate_scale", "torque_limit"]
@@ -72,6 +74,14 @@ class Gains(AxisGains):
     def d_time_constant(self) -> np.ndarray:
         """1/(2π f_c) [s] of the D-term low-pass (derived once per gains: the fields are frozen)."""
         return 1.0 / (2.0 * np.pi * self.d_cutoff_hz)
+
+    @cached_property
+    def _kernel_gains(self) -> tuple[np.ndarray, tuple[int, ...]]:
+        """The gains of ``_step_kernel`` stacked (``sosmc._stacked_gains``), built once per gains."""
+        return _stacked_gains(
+            self.k_outer, self.inner_limit, self.k_p, self.k_i, self.k_d, self.integral_limit, self.output_limit,
+            self.d_time_constant, -self.output_limit,
+        )
 
     @classmethod
     def thesis(cls) -> Gains:
@@ -174,42 +184,80 @@ def torque_limit(gains: Gains, vehicle: NominalVehicle) -> np.ndarray | None:
     return np.minimum(limit, vehicle.torque_max) if np.any(np.isfinite(limit)) else None
 
 
-def _inner_error(gains: Gains, inputs: SubsystemInputs) -> tuple[np.ndarray, np.ndarray]:
-    raw = gains.k_outer * inputs.e1 + inputs.yd_dot
-    setpoint = np.minimum(np.maximum(raw, -gains.inner_limit), gains.inner_limit)  # np.clip, cheaper
-    return setpoint - inputs.x2, setpoint != raw
+def _inner_error(gains: Gains, inputs: SubsystemInputs) -> np.ndarray:
+    """ε = r − x2 for the start (``_step_kernel`` has it per element)."""
+    setpoint = np.clip(gains.k_outer * inputs.e1 + inputs.yd_dot, -gains.inner_limit, gains.inner_limit)
+    return setpoint - inputs.x2
 
 
 def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray) -> State:
     """Bumpless start: the integrator takes the part of a = F + G u_prev that P and the
     feed-forward do not give (within its limit); the D filter starts at rest on x2."""
     previous_u = np.broadcast_to(np.asarray(previous_u, dtype=float), inputs.shape)
-    error, _ = _inner_error(gains, inputs)
+    error = _inner_error(gains, inputs)
     held = inputs.f_nominal + inputs.g_nominal * previous_u
     integral = np.clip(held - gains.k_p * error - inputs.yd_ddot, -gains.integral_limit, gains.integral_limit)
     return State(integral=integral, previous_x2=inputs.x2.copy(), x2_rate=np.zeros(inputs.shape))
 
 
+@njit(cache=True)
+def _step_kernel(gains: np.ndarray, x1: np.ndarray, x2: np.ndarray, yd: np.ndarray, yd_dot: np.ndarray,
+                 yd_ddot: np.ndarray, f: np.ndarray, g: np.ndarray, u_lower: np.ndarray, u_upper: np.ndarray,
+                 bounds_on_u: bool, integral: np.ndarray, previous_x2: np.ndarray, x2_rate: np.ndarray, n: int,
+                 dt: float, out: np.ndarray, flags: np.ndarray) -> None:
+    """``step`` on flat (runs·n) arrays; gains (9, n or runs·n) as ``Gains._kernel_gains``. The
+    bounds (n or runs·n) are on U when `bounds_on_u` (the caller's), else on a_d (±output_limit).
+    Writes out (4, runs·n): I, x2, ẋ2_f, U; and flags (2, runs·n) bool: inner_clipped, output_clipped."""
+    size = x1.shape[0]
+    per_run_gains = gains.shape[1] > n
+    per_run_bounds = u_lower.shape[0] > n
+    for k in range(size):
+        j = k if per_run_gains else k % n
+        b = k if per_run_bounds else k % n
+        inner_limit, integral_limit = gains[1, j], gains[5, j]
+        raw_setpoint = gains[0, j] * (yd[k] - x1[k]) + yd_dot[k]
+        setpoint = min(max(raw_setpoint, -inner_limit), inner_limit)
+        error = setpoint - x2[k]
+        smoothing = dt / (dt + gains[7, j])
+        rate = x2_rate[k] + smoothing * ((x2[k] - previous_x2[k]) / dt - x2_rate[k])
+        raw = gains[2, j] * error + integral[k] - gains[4, j] * rate + yd_ddot[k]
+        if bounds_on_u:  # the caller's bounds on U (G > 0) replace ±output_limit
+            lower, upper = f[k] + g[k] * u_lower[b], f[k] + g[k] * u_upper[b]
+        else:
+            lower, upper = u_lower[b], u_upper[b]
+        accel = min(max(raw, lower), upper)
+        output_clipped = accel != raw
+        # anti-windup: do not integrate further into a saturated output
+        held = output_clipped and np.sign(error) == np.sign(raw - accel)
+        new_integral = integral[k] if held else integral[k] + gains[3, j] * error * dt
+        out[0, k] = min(max(new_integral, -integral_limit), integral_limit)
+        out[1, k] = x2[k]
+        out[2, k] = rate
+        out[3, k] = (accel - f[k]) / g[k]
+        flags[0, k] = setpoint != raw_setpoint
+        flags[1, k] = output_clipped
+
+
 def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tuple[State, np.ndarray, PidDiagnostics]:
-    """One sample of the cascade; see the module doc for the equations."""
-    g = gains
-    error, inner_clipped = _inner_error(g, inputs)
-    smoothing = dt / (dt + g.d_time_constant)
-    x2_rate = state.x2_rate + smoothing * ((inputs.x2 - state.previous_x2) / dt - state.x2_rate)
-    raw = g.k_p * error + state.integral - g.k_d * x2_rate + inputs.yd_ddot
-    if inputs.u_lower is None:
-        accel = np.minimum(np.maximum(raw, -g.output_limit), g.output_limit)  # np.clip, cheaper
-    else:  # the caller's bounds on U (G > 0) replace ±output_limit
-        accel = np.minimum(np.maximum(raw, inputs.f_nominal + inputs.g_nominal * inputs.u_lower),
-                           inputs.f_nominal + inputs.g_nominal * inputs.u_upper)
-    output_clipped = accel != raw
-    # anti-windup: do not integrate further into a saturated output
-    winding_up = output_clipped & (np.sign(error) == np.sign(raw - accel))
-    integral = np.where(winding_up, state.integral, state.integral + g.k_i * error * dt)
-    integral = np.minimum(np.maximum(integral, -g.integral_limit), g.integral_limit)
-    u = (accel - inputs.f_nominal) / inputs.g_nominal
-    new_state = State(integral=integral, previous_x2=inputs.x2.copy(), x2_rate=x2_rate)
-    diagnostics = PidDiagnostics(
-        adaptive_norm=np.zeros(u.shape), integral=integral, inner_clipped=inner_clipped, output_clipped=output_clipped
+    """One sample of the cascade; see the module doc for the equations (one kernel call)."""
+    shape = inputs.shape
+    size = inputs.x1.size
+    stacked = _gain_rows(gains._kernel_gains, shape)
+    bounds_on_u = inputs.u_lower is not None
+    if bounds_on_u:
+        lower, upper = _flats(shape, size, inputs.u_lower, inputs.u_upper)
+    else:
+        lower, upper = stacked[8], stacked[6]
+    integral, previous_x2, x2_rate = _flats(shape, size, state.integral, state.previous_x2, state.x2_rate)
+    out, out_flat = _output(4, shape)
+    flags = np.empty((2,) + shape, dtype=bool)
+    _step_kernel(stacked, *_input_flats(inputs), lower, upper, bounds_on_u, integral, previous_x2, x2_rate, shape[-1],
+                 float(dt), out_flat, flags if len(shape) == 1 else flags.reshape(2, size))
+    integral, previous_x2, x2_rate, u = out
+    inner_clipped, output_clipped = flags
+    new_state = trusted_record(State, integral=integral, previous_x2=previous_x2, x2_rate=x2_rate)
+    diagnostics = trusted_record(
+        PidDiagnostics,
+        adaptive_norm=np.zeros(shape), integral=integral, inner_clipped=inner_clipped, output_clipped=output_clipped,
     )
     return new_state, u, diagnostics

@@ -8,10 +8,12 @@ signals of any magnitude can be mapped onto the centres' span).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
+from numba import njit
 
 __all__ = ["RbfLayer", "RbfParameterError", "rbf_basis"]
 
@@ -33,7 +35,8 @@ class RbfLayer:
     input_scale: np.ndarray | float = 1.0
 
     def __post_init__(self) -> None:
-        centres = np.asarray(self.centres, dtype=float)
+        # an owned C-contiguous float copy: the one array layout the kernels are compiled for
+        centres = np.array(self.centres, dtype=float, order="C")
         scale = np.asarray(self.input_scale, dtype=float)
         if centres.ndim != 2 or centres.shape[0] == 0 or centres.shape[1] == 0:
             raise RbfParameterError(f"centres must be shaped (nodes, inputs), got {centres.shape}")
@@ -95,6 +98,31 @@ def rbf_basis(layer: RbfLayer, chi: np.ndarray) -> np.ndarray:
             f"this RBF layer takes inputs shaped (..., {layer.inputs}), got {chi.shape}"
         )
     scaled = chi if layer.unit_scale else chi / layer.input_scale
-    distance2 = ((scaled[..., None, :] - layer.centres) ** 2).sum(axis=-1)
-    distance2 /= -2.0 * layer.width**2
-    return np.exp(distance2, out=distance2)
+    rows = np.ascontiguousarray(scaled).reshape(-1, layer.inputs)
+    if not rows.flags.writeable:
+        rows = rows.copy()
+    out = np.empty(scaled.shape[:-1] + (layer.nodes,))
+    _basis_rows(rows, layer.centres, float(layer.width), out.reshape(-1, layer.nodes))
+    return out
+
+
+@njit(cache=True)
+def _basis_rows(chi: np.ndarray, centres: np.ndarray, width: float, out: np.ndarray) -> None:
+    for r in range(chi.shape[0]):
+        gaussians_into(chi[r], centres, width, out[r])
+
+
+@njit(cache=True, inline="always")
+def gaussians_into(chi: np.ndarray, centres: np.ndarray, width: float, h: np.ndarray) -> None:
+    """H_j(chi) (IV.15) written into h (m,) for one input chi (d,) already divided by its scale.
+
+    The scalar core of `rbf_basis`, for kernels of the laws that evaluate a network per run and
+    subsystem without temporaries.
+    """
+    denominator = -2.0 * width**2
+    for j in range(centres.shape[0]):
+        distance2 = 0.0
+        for i in range(centres.shape[1]):
+            offset = chi[i] - centres[j, i]
+            distance2 += offset * offset
+        h[j] = math.exp(distance2 / denominator)

@@ -43,18 +43,25 @@ which ``limited_advance`` then clips to; iii-step now holds over 60 s (rotation 
 Discretisation: e, ė and ṡ are evaluated at the sample; ∫e and s advance by forward Euler.
 AFCN-CSOSMC (``afcn_csosmc``) is this law with F replaced by a learned F̂ and an adaptive k2,
 so the surface, the control and the start on the surface below are shared with it.
+
+Computation: ``step`` is one numba kernel over the runs and subsystems, in scalar code. The
+element-wise equations are numba ufuncs, called on scalars by the kernels (this law's and
+AFCN-CSOSMC's) and on arrays by the public ``sliding_rate``, ``sliding_control``,
+``limited_advance`` and ``smooth_sign``, so each is written once.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
+from numba import njit, vectorize
 
 from fcservice.control.laws import AxisGains, gain_array
 from fcservice.control.subsystems import SubsystemInputs
-from fcservice.control.types import LawDiagnostics, _readable_repr
+from fcservice.control.types import LawDiagnostics, _readable_repr, trusted_record
 from fcservice.control.vehicle import NominalVehicle
 
 #: Share of the rotors' hover margin that roll and pitch may each command (yaw may use all of it).
@@ -120,6 +127,14 @@ class Gains(AxisGains):
             self, "boundary_layer", gain_array("boundary_layer", self.boundary_layer, positive=False)
         )
         object.__setattr__(self, "u_max", gain_array("u_max", self.u_max, finite=False))
+
+    @cached_property
+    def _kernel_gains(self) -> tuple[np.ndarray, tuple[int, ...]]:
+        """(β, k_P, k_D, k_I, k1, k2, φ, −u_max, u_max) stacked (``_stacked_gains``) for
+        ``_step_kernel`` (built once per gains: the fields are frozen)."""
+        return _stacked_gains(
+            self.beta, self.k_p, self.k_d, self.k_i, self.k1, self.k2, self.boundary_layer, -self.u_max, self.u_max
+        )
 
     @classmethod
     def thesis(cls) -> Gains:
@@ -197,19 +212,60 @@ class SlidingDiagnostics(LawDiagnostics):
     __repr__ = _readable_repr
 
 
+# The law element by element. Each is a ufunc: the public array functions below call it with
+# broadcasting, and the kernels (``_step_kernel``, ``afcn_csosmc._step_kernel``) call it on
+# scalars, so the equations are written once. Compiled lazily, cached.
+
+
+@vectorize(cache=True)
+def _smooth_sign(value: float, boundary_layer: float) -> float:
+    if boundary_layer > 0.0:
+        return np.tanh(value / boundary_layer)
+    return np.sign(value)
+
+
+@vectorize(cache=True)
+def _sliding_rate(beta: float, k_p: float, k_d: float, k_i: float, e: float, e_dot: float, integral_e: float,
+                  s: float) -> float:
+    return k_d * e_dot + k_p * e + k_i * integral_e - beta * s  # ṡ = σ − β s (III.44)
+
+
+@vectorize(cache=True)
+def _sliding_control(beta: float, k_p: float, k_d: float, k_i: float, k1: float, f: float, switching: float,
+                     s: float, s_dot: float, yd_ddot: float, e: float, e_dot: float, g: float) -> float:
+    # III.49 + III.52 with +k1 s (III.60, corrected)
+    bracket = -beta * s_dot - k_d * f + k_d * yd_ddot + k_p * e_dot + k_i * e + k1 * s + switching
+    return bracket / (k_d * g)
+
+
+@vectorize(cache=True)
+def _clip(value: float, lower: float, upper: float) -> float:
+    return min(max(value, lower), upper)
+
+
+@vectorize(cache=True)
+def _advanced_integral(beta: float, k_p: float, k_d: float, k_i: float, integral_e: float, s: float, e: float,
+                       e_dot: float, clipped: bool, dt: float) -> float:
+    if clipped:  # σ = β s, i.e. ṡ = 0 (III.44)
+        return (beta * s - k_d * e_dot - k_p * e) / k_i
+    return integral_e + e * dt
+
+
+@vectorize(cache=True)
+def _advanced_s(s: float, s_dot: float, clipped: bool, dt: float) -> float:
+    return s if clipped else s + s_dot * dt
+
+
 def smooth_sign(value: np.ndarray, boundary_layer: np.ndarray) -> np.ndarray:
     """tanh(value/φ) where φ > 0, sgn(value) where φ = 0 (element-wise)."""
-    layer = np.asarray(boundary_layer, dtype=float)
-    safe = np.where(layer > 0.0, layer, 1.0)
-    return np.where(layer > 0.0, np.tanh(value / safe), np.sign(value))
+    return _smooth_sign(np.asarray(value, dtype=float), np.asarray(boundary_layer, dtype=float))
 
 
 def sliding_rate(
     beta: np.ndarray, k_p: np.ndarray, k_d: np.ndarray, k_i: np.ndarray, state: State, inputs: SubsystemInputs
 ) -> np.ndarray:
     """ṡ = σ − β s with σ = k_D ė + k_P e + k_I ∫e (III.44)."""
-    sigma = k_d * inputs.e1_dot + k_p * inputs.e1 + k_i * state.integral_e
-    return sigma - beta * state.s
+    return _sliding_rate(beta, k_p, k_d, k_i, inputs.e1, inputs.e1_dot, state.integral_e, state.s)
 
 
 def sliding_control(
@@ -228,16 +284,8 @@ def sliding_control(
 
     ``switching`` is k2 sgn(ṡ) (or its smooth version); F is the nominal or the learned one.
     """
-    bracket = (
-        -beta * s_dot
-        - k_d * f
-        + k_d * inputs.yd_ddot
-        + k_p * inputs.e1_dot
-        + k_i * inputs.e1
-        + k1 * s
-        + switching
-    )
-    return bracket / (k_d * inputs.g_nominal)
+    return _sliding_control(beta, k_p, k_d, k_i, k1, f, switching, s, s_dot, inputs.yd_ddot, inputs.e1,
+                            inputs.e1_dot, inputs.g_nominal)
 
 
 def on_surface(beta: np.ndarray, k_p: np.ndarray, k_d: np.ndarray, k_i: np.ndarray, inputs: SubsystemInputs) -> State:
@@ -294,29 +342,105 @@ def limited_advance(
     Returns (new state, U, clipped).
     """
     if inputs.u_lower is None:
-        u = np.clip(u_wanted, -u_max, u_max)
+        u = _clip(u_wanted, -u_max, u_max)
     else:
-        u = np.clip(u_wanted, inputs.u_lower, inputs.u_upper)
+        u = _clip(u_wanted, inputs.u_lower, inputs.u_upper)
     clipped = u != u_wanted
-    anchored = (beta * state.s - k_d * inputs.e1_dot - k_p * inputs.e1) / k_i
     new_state = State(
-        integral_e=np.where(clipped, anchored, state.integral_e + inputs.e1 * dt),
-        s=np.where(clipped, state.s, state.s + s_dot * dt),
+        integral_e=_advanced_integral(beta, k_p, k_d, k_i, state.integral_e, state.s, inputs.e1, inputs.e1_dot,
+                                      clipped, float(dt)),
+        s=_advanced_s(state.s, s_dot, clipped, float(dt)),
     )
     return new_state, u, clipped
 
 
+def _stacked_gains(*gains: np.ndarray) -> tuple[np.ndarray, tuple[int, ...]]:
+    """Gain arrays (…, n) broadcast together and stacked flat, (k, size) C-contiguous, writeable
+    float64 (so the kernels see one type whatever the gains' origin: presets are read-only,
+    ``select`` makes copies), with their common shape (…, n)."""
+    together = np.broadcast_arrays(*gains)
+    return np.stack(together).astype(np.float64, copy=False).reshape(len(gains), -1), together[0].shape
+
+
+def _gain_rows(stacked: tuple[np.ndarray, tuple[int, ...]], shape: tuple[int, ...]) -> np.ndarray:
+    """Stacked gains (``_stacked_gains``) for inputs shaped `shape` (…, n): as they are when
+    per subsystem (n,) or per run (…, n) alike (the kernels tell them apart by size),
+    broadcast to `shape` (a copy) otherwise."""
+    flat, gains_shape = stacked
+    if gains_shape != shape and gains_shape != shape[-1:]:
+        rows = flat.shape[0]
+        flat = np.array(np.broadcast_to(flat.reshape(rows, *gains_shape), (rows, *shape))).reshape(rows, -1)
+    return flat
+
+
+def _flats(shape: tuple[int, ...], size: int, *arrays: np.ndarray) -> list[np.ndarray]:
+    """Each of `arrays` (shaped `shape`, or broadcast to it; `size` elements) as the flat array
+    the kernels loop over: itself for one vehicle (n,), else a view when C-contiguous."""
+    flats = []
+    for x in arrays:
+        if x.size != size:
+            x = np.array(np.broadcast_to(x, shape))
+        flats.append(x if x.ndim == 1 else x.reshape(size))
+    return flats
+
+
+def _input_flats(inputs: SubsystemInputs) -> tuple[np.ndarray, ...]:
+    """x1, x2, yd, ẏd, ÿd, F, G as the kernels' flat arrays: as they are for one vehicle (n,)
+    (``SubsystemInputs`` holds one shape), else viewed flat (``_flats``)."""
+    arrays = (inputs.x1, inputs.x2, inputs.yd, inputs.yd_dot, inputs.yd_ddot, inputs.f_nominal, inputs.g_nominal)
+    if inputs.x1.ndim == 1:
+        return arrays
+    return tuple(x.reshape(-1) for x in arrays)
+
+
+def _output(rows: int, shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """A new (rows, …) result array and its flat (rows, size) view for a kernel to fill."""
+    out = np.empty((rows,) + shape)
+    return out, (out if len(shape) == 1 else out.reshape(rows, -1))
+
+
+@njit(cache=True)
+def _step_kernel(gains: np.ndarray, x1: np.ndarray, x2: np.ndarray, yd: np.ndarray, yd_dot: np.ndarray,
+                 yd_ddot: np.ndarray, f: np.ndarray, g: np.ndarray, u_lower: np.ndarray, u_upper: np.ndarray,
+                 integral_e: np.ndarray, s: np.ndarray, n: int, dt: float, out: np.ndarray) -> None:
+    """``step`` on flat (runs·n) arrays; gains (9, n or runs·n) as ``Gains._kernel_gains``,
+    bounds (n or runs·n). Writes out (5, runs·n): ∫e, s, U, ṡ, k2."""
+    size = x1.shape[0]
+    per_run_gains = gains.shape[1] > n
+    per_run_bounds = u_lower.shape[0] > n
+    for k in range(size):
+        j = k if per_run_gains else k % n
+        b = k if per_run_bounds else k % n
+        beta, k_p, k_d, k_i = gains[0, j], gains[1, j], gains[2, j], gains[3, j]
+        k1, k2, layer = gains[4, j], gains[5, j], gains[6, j]
+        e = yd[k] - x1[k]
+        e_dot = yd_dot[k] - x2[k]
+        s_dot = _sliding_rate(beta, k_p, k_d, k_i, e, e_dot, integral_e[k], s[k])
+        switching = k2 * _smooth_sign(s_dot, layer)
+        u_wanted = _sliding_control(beta, k_p, k_d, k_i, k1, f[k], switching, s[k], s_dot, yd_ddot[k], e, e_dot, g[k])
+        u = _clip(u_wanted, u_lower[b], u_upper[b])
+        clipped = u != u_wanted  # the anti-windup of ``limited_advance``
+        out[0, k] = _advanced_integral(beta, k_p, k_d, k_i, integral_e[k], s[k], e, e_dot, clipped, dt)
+        out[1, k] = _advanced_s(s[k], s_dot, clipped, dt)
+        out[2, k] = u
+        out[3, k] = s_dot
+        out[4, k] = k2
+
+
 def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tuple[State, np.ndarray, SlidingDiagnostics]:
     """One sample of III.44, III.49 + III.52 (with +k1 s) on the nominal F, G, with the
-    anti-windup of ``limited_advance``."""
-    g = gains
-    s_dot = sliding_rate(g.beta, g.k_p, g.k_d, g.k_i, state, inputs)
-    switching = g.k2 * smooth_sign(s_dot, g.boundary_layer)
-    u_wanted = sliding_control(
-        g.beta, g.k_p, g.k_d, g.k_i, g.k1, inputs.f_nominal, switching, state.s, s_dot, inputs
-    )
-    new_state, u, _ = limited_advance(g.beta, g.k_p, g.k_d, g.k_i, g.u_max, state, s_dot, u_wanted, inputs, dt)
-    diagnostics = SlidingDiagnostics(
-        adaptive_norm=np.zeros_like(u), s_dot=s_dot, k2=np.broadcast_to(g.k2, u.shape).copy()
-    )
-    return new_state, u, diagnostics
+    anti-windup of ``limited_advance`` (one kernel call: ``sliding_rate``, ``sliding_control``
+    and ``limited_advance`` element by element)."""
+    shape = inputs.shape
+    size = inputs.x1.size
+    stacked = _gain_rows(gains._kernel_gains, shape)
+    if inputs.u_lower is None:
+        u_lower, u_upper = stacked[7], stacked[8]
+    else:
+        u_lower, u_upper = _flats(shape, size, inputs.u_lower, inputs.u_upper)
+    integral_e, s = _flats(shape, size, state.integral_e, state.s)
+    out, out_flat = _output(5, shape)
+    _step_kernel(stacked, *_input_flats(inputs), u_lower, u_upper, integral_e, s, shape[-1], float(dt), out_flat)
+    integral_e, s, u, s_dot, k2 = out
+    return (trusted_record(State, integral_e=integral_e, s=s), u,
+            trusted_record(SlidingDiagnostics, adaptive_norm=np.zeros(shape), s_dot=s_dot, k2=k2))

@@ -31,7 +31,7 @@ def _as_vectors(name: str, value: object, width: int) -> FloatArray:
         raise ControlInputError(f"{name} must be numeric, got {value!r}") from error
     if array.ndim == 0 or array.shape[-1] != width:
         raise ControlInputError(f"{name} must have shape (..., {width}), got shape {array.shape}")
-    if not np.all(np.isfinite(array)):
+    if not np.isfinite(array).all():
         raise ControlInputError(f"{name} must be finite, got {array}")
     return array
 
@@ -41,7 +41,7 @@ def _as_scalars(name: str, value: object) -> FloatArray:
         array = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as error:
         raise ControlInputError(f"{name} must be numeric, got {value!r}") from error
-    if not np.all(np.isfinite(array)):
+    if not np.isfinite(array).all():
         raise ControlInputError(f"{name} must be finite, got {array}")
     return array
 
@@ -57,7 +57,18 @@ def _readable_repr(obj: object) -> str:
     return f"{type(obj).__name__}({parts})"
 
 
+def trusted_record(cls: type, **values: object) -> object:
+    """An instance of the frozen dataclass `cls` with these field values, without running its
+    ``__init__`` (for records the controller builds every step from values it has just made;
+    the dataclass's own constructor stays the public, checked way)."""
+    record = object.__new__(cls)
+    record.__dict__.update(values)
+    return record
+
+
 def _batch_shape(name: str, shapes: list[tuple[int, ...]]) -> tuple[int, ...]:
+    if all(shape == shapes[0] for shape in shapes):  # the common case, at a fraction of the cost
+        return shapes[0]
     try:
         return np.broadcast_shapes(*shapes)
     except ValueError as error:
@@ -84,8 +95,8 @@ class VehicleState:
         object.__setattr__(self, "velocity", _as_vectors("velocity", self.velocity, 3))
         object.__setattr__(self, "body_rates", _as_vectors("body_rates", self.body_rates, 3))
         quaternion = _as_vectors("quaternion", self.quaternion, 4)
-        norm = np.linalg.norm(quaternion, axis=-1, keepdims=True)
-        if np.any(np.abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE):
+        norm = np.sqrt((quaternion * quaternion).sum(axis=-1, keepdims=True))
+        if (np.abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE).any():
             raise ControlInputError(
                 f"quaternion must be a unit quaternion (w, x, y, z), got norm {np.squeeze(norm)}"
             )

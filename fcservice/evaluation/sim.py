@@ -53,7 +53,7 @@ from plant.autopilot.setpoints import AttitudeSetpoint, TorqueSetpoint
 from plant.frames import quat_to_euler
 from plant.params import VehicleParams
 from plant.scenario import CATALOGUE, Scenario, ScenarioError, load_scenario
-from plant.simulator import Simulator
+from plant.simulator import PlantInputError, Simulator
 
 __all__ = ["RunSettings", "simulate", "simulate_settings", "save_run", "command_to_setpoint",
            "thrust_limits", "scenario_sha256", "law_sha256", "configure", "run"]
@@ -93,8 +93,10 @@ def command_to_setpoint(command: Command, vehicle: NominalVehicle,
     thrust_norm = min(max(wanted, thrust_range[0]), thrust_range[1])
     limited = abs(thrust_norm - wanted) > 1e-9
     if command.torque is not None:
-        torque_norm = np.minimum(np.maximum(np.asarray(command.torque) / vehicle.torque_max, -1.0), 1.0)
-        return TorqueSetpoint(tuple(torque_norm.tolist()), thrust_norm), limited  # type: ignore[arg-type]
+        (tx, ty, tz), (mx, my, mz) = np.asarray(command.torque).tolist(), vehicle.torque_max.tolist()
+        # per control period: Python floats (numpy's call overhead is most of the cost here)
+        return TorqueSetpoint((min(max(tx / mx, -1.0), 1.0), min(max(ty / my, -1.0), 1.0),
+                               min(max(tz / mz, -1.0), 1.0)), thrust_norm), limited
     return AttitudeSetpoint(
         tuple(float(v) for v in command.attitude),  # type: ignore[arg-type, union-attr]
         thrust_norm,
@@ -115,6 +117,39 @@ def _check(settings: RunSettings) -> None:
         raise UserError(f"rate must be between 1 Hz and the physics rate {1.0 / settings.physics_dt:g} Hz")
     if settings.duration is not None and not (settings.duration > 0 and math.isfinite(settings.duration)):
         raise UserError(f"duration must be a positive number of seconds, not {settings.duration}")
+
+
+_ENVELOPE_BLOCK = 250   # samples checked against the envelope at once (vectorised)
+
+
+class _EnvelopeWatch:
+    """The divergence rule over the samples flown so far, checked a block at a time.
+
+    A run has diverged at the first sample whose error has stayed outside the envelope of
+    `fcservice.evaluation.metrics` for `DIVERGED_HOLD_TIME`. Checking a block of samples at once
+    flies at most a block past that sample; the samples up to it are the same, and the run is
+    cut there.
+    """
+
+    def __init__(self, t: np.ndarray, y_ref: np.ndarray, y: np.ndarray) -> None:
+        self._t, self._y_ref, self._y = t, y_ref, y
+        self.checked = 0                           # samples [0, checked) passed the rule
+        self._outside_since: float | None = None   # time the error left the envelope
+
+    def stop(self, until: int) -> int | None:
+        """Check samples up to `until`: how many to keep if the run diverged among them."""
+        start = self.checked
+        outside = outside_envelope(wrapped_errors(self._y_ref[start:until], self._y[start:until]))
+        for k, (flag, t) in enumerate(zip(outside.tolist(), self._t[start:until].tolist()), start):
+            if not flag:
+                self._outside_since = None
+            elif self._outside_since is None:
+                self._outside_since = t
+            elif t - self._outside_since >= DIVERGED_HOLD_TIME:
+                self.checked = k + 1
+                return k + 1
+        self.checked = max(until, start)
+        return None
 
 
 def _load(scenario: str | Scenario) -> Scenario:
@@ -162,7 +197,7 @@ def simulate(scenario: str | Scenario, law: str, preset: str = "tuned", output: 
     clipped = np.zeros(n, dtype=bool)
     compute_time = np.zeros(n)
     diverged = False
-    outside_since: float | None = None  # scenario time the error left the envelope
+    watch = _EnvelopeWatch(t, y_ref, y)
     count = 0
     for k, reference in enumerate(reference_series(scenario, t)):
         state = simulator.state
@@ -177,7 +212,8 @@ def simulate(scenario: str | Scenario, law: str, preset: str = "tuned", output: 
             command = controller.update(float(t[k]), vehicle_state, reference)
             compute_time[k] = time.perf_counter() - started
         except ControlInputError:
-            diverged, count = True, k + 1
+            stop = watch.stop(k)   # unless the envelope rule stopped the run before
+            diverged, count = True, (k + 1 if stop is None else stop)
             break
         y_ref[k, 3:] = command.attitude_reference
         u[k] = command.u
@@ -187,20 +223,29 @@ def simulate(scenario: str | Scenario, law: str, preset: str = "tuned", output: 
             u[k, :3] = np.nan
         saturated_before = simulator.saturation.saturated_steps
         setpoint, thrust_limited = command_to_setpoint(command, vehicle, thrust_range)
-        core.step(setpoint)
+        try:
+            core.step(setpoint)
+        except PlantInputError:
+            stop = watch.stop(k + 1)
+            if stop is None:
+                raise
+            diverged, count = True, stop
+            break
         diagnostics = command.diagnostics
         clipped[k] = bool(thrust_limited or diagnostics.tilt_clipped.any()
                           or diagnostics.thrust_clipped.any()
                           or diagnostics.torque_clipped.any()
                           or simulator.saturation.saturated_steps > saturated_before)
         count = k + 1
-        if not outside_envelope(wrapped_errors(y_ref[k], y[k])):
-            outside_since = None
-        elif outside_since is None:
-            outside_since = t[k]
-        elif t[k] - outside_since >= DIVERGED_HOLD_TIME:
-            diverged = True
-            break
+        if count - watch.checked >= _ENVELOPE_BLOCK:
+            stop = watch.stop(count)
+            if stop is not None:
+                diverged, count = True, stop
+                break
+    if not diverged:
+        stop = watch.stop(count)
+        if stop is not None:
+            diverged, count = True, stop
     return FlightLog(
         t=t[:count], y=y[:count], y_ref=y_ref[:count], u=u[:count],
         law=np.full(count, law_id(law)), clipped=clipped[:count],

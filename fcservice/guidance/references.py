@@ -13,7 +13,7 @@ from collections.abc import Iterator, Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from fcservice.control.types import Reference
+from fcservice.control.types import Reference, trusted_record
 from plant.scenario import Scenario
 
 __all__ = ["reference_at", "reference_series", "hold_reference", "POSITION_AXES", "ATTITUDE_AXES"]
@@ -50,18 +50,26 @@ def reference_series(scenario: Scenario, times: ArrayLike) -> Iterator[Reference
     """The references at each of `times`, one `Reference` per time, in order.
 
     The signals are evaluated once, vectorised over all times, which is what a simulation loop
-    wants (per-step evaluation of every term costs as much as a control step).
+    wants (per-step evaluation of every term costs as much as a control step). The batch is
+    checked once by `Reference`'s constructor; each time's `Reference` holds views of one row
+    of it — what the constructor would make of that row — built without checking it again.
     """
     batch = reference_at(scenario, np.asarray(times, dtype=float).reshape(-1))
     if batch.is_attitude_only:
         for k in range(batch.batch_shape[0]):
-            yield Reference(attitude=batch.attitude[k], attitude_rate=batch.attitude_rate[k],
-                            attitude_acceleration=batch.attitude_acceleration[k])
+            yield trusted_record(  # type: ignore[misc]
+                Reference, position=None, velocity=None, acceleration=None, yaw=0.0,
+                yaw_rate=0.0, yaw_acceleration=0.0, attitude=batch.attitude[k],
+                attitude_rate=batch.attitude_rate[k],
+                attitude_acceleration=batch.attitude_acceleration[k], batch_shape=())
         return
     for k in range(batch.batch_shape[0]):
-        yield Reference(position=batch.position[k], velocity=batch.velocity[k],
-                        acceleration=batch.acceleration[k], yaw=batch.yaw[k],
-                        yaw_rate=batch.yaw_rate[k], yaw_acceleration=batch.yaw_acceleration[k])
+        yield trusted_record(  # type: ignore[misc]
+            Reference, position=batch.position[k], velocity=batch.velocity[k],
+            acceleration=batch.acceleration[k], yaw=np.asarray(batch.yaw[k]),
+            yaw_rate=np.asarray(batch.yaw_rate[k]),
+            yaw_acceleration=np.asarray(batch.yaw_acceleration[k]), attitude=None,
+            attitude_rate=None, attitude_acceleration=None, batch_shape=())
 
 
 def hold_reference(position: ArrayLike, yaw: float = 0.0) -> Reference:

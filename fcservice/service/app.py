@@ -44,7 +44,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from fcservice.control.cascade import FlightController
+from fcservice.control.cascade import FlightController, warm_up
 from fcservice.control.divergence import Bounds, GuardLimits, GuardState, Verdict, bounds_for, check
 from fcservice.control.laws import LAWS, PRESETS, UnknownLawError, law_id, law_name, preset_gains
 from fcservice.control.types import Command, ControlInputError, VehicleState
@@ -241,7 +241,7 @@ def encode_setpoint(mav: Any, command: Command, vehicle: NominalVehicle,
     thrust_wanted = float(command.thrust) / vehicle.thrust_max
     thrust = min(max(thrust_wanted, thrust_limits[0]), thrust_limits[1])
     diag = command.diagnostics
-    clipped = bool(np.any(diag.tilt_clipped) or np.any(diag.thrust_clipped)
+    clipped = bool(diag.tilt_clipped.any() or diag.thrust_clipped.any()
                    or abs(thrust - thrust_wanted) > 1e-9)
     if command.torque is not None:
         torque_norm = np.clip(flu_to_frd(command.torque) / vehicle.torque_max, -1.0, 1.0)
@@ -350,6 +350,10 @@ class FlightService:
     async def run(self) -> int:
         """Fly; returns the exit code (0: landed, or stopped on request and left safe; 1: aborted)."""
         broker = self._broker_config()
+        # Every law's kernels compiled (or loaded from numba's cache) before the link opens, so
+        # neither the first tick nor a law switch in flight waits for a compiler.
+        self.progress("preparing the control laws (compiled on the first run, then cached) ...")
+        seconds = await asyncio.to_thread(warm_up)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.tlog = TlogWriter(self.run_dir / "flight.tlog")
         try:
@@ -359,7 +363,8 @@ class FlightService:
             self.tlog.close()
             raise UserError(str(exc)) from None
         signing = "; MAVLink 2 signing on" if self.options.signing_key is not None else ""
-        self.event(f"listening on {self.options.vehicle_url}{signing}; run folder {self.run_dir}")
+        self.event(f"control laws ready in {seconds:.1f} s; listening on {self.options.vehicle_url}{signing}; "
+                   f"run folder {self.run_dir}")
         try:
             async with asyncio.TaskGroup() as group:
                 tasks = [

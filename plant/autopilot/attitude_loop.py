@@ -12,10 +12,10 @@ This is the structure of PX4's `mc_att_control` / `mc_rate_control`, re-derived 
   fold the vehicle's torque authority in; here J does that), so they do not change when the
   vehicle's inertia parameters do.
 
-Everything is in the body frame FLU; state is explicit. Both loops are written in scalar
-maths for one vehicle: they run at the physics rate (1 kHz), where numpy's per-call overhead
-(~1 µs × some 40 calls) would cost more than the physics step itself; the quaternion products
-are those of `plant.frames.quat_multiply` written out.
+Everything is in the body frame FLU; state is explicit. Both loops are scalar kernels for one
+vehicle: they run at the physics rate (1 kHz) inside `plant.autopilot.core`'s fused control
+period; the public functions here wrap them. The quaternion products are those of
+`plant.frames.quat_multiply` written out.
 """
 
 from __future__ import annotations
@@ -24,6 +24,9 @@ import math
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Sequence
+
+import numpy as np
+from numba import njit
 
 __all__ = ["AttitudeLoopGains", "RateLoopState", "attitude_rate_setpoint", "rate_loop_step"]
 
@@ -62,31 +65,91 @@ class RateLoopState:
     previous_rates: Vector3 | None = None
 
 
-def _clip(value: float, bound: float) -> float:
-    return min(max(value, -bound), bound)
+def gain_vector(gains: AttitudeLoopGains) -> np.ndarray:
+    """The gains as the kernels take them: P, rate max, rate P, I, D, integrator limit (3 each),
+    then the yaw weight."""
+    return np.array([*gains.attitude_p, *gains.rate_max, *gains.rate_p, *gains.rate_i,
+                     *gains.rate_d, *gains.integrator_limit, gains.yaw_weight], dtype=float)
 
 
-def _multiply(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float, float]:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
+# The kernels below run at the physics rate inside the autopilot core's fused period; their
+# operations keep the order of the scalar maths they replaced (no fastmath).
+
+@njit(cache=True)
+def clip_symmetric(value: float, bound: float) -> float:
+    low = -bound if -bound > value else value   # Python's max/min
+    return bound if bound < low else low
+
+
+@njit(cache=True)
+def _multiply(aw: float, ax: float, ay: float, az: float, bw: float, bx: float, by: float,
+              bz: float) -> tuple[float, float, float, float]:
     return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
             aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
 
 
-def _conjugate(q: Sequence[float]) -> tuple[float, float, float, float]:
-    return (q[0], -q[1], -q[2], -q[3])
+@njit(cache=True)
+def _unit(w: float, x: float, y: float, z: float) -> tuple[float, float, float, float]:
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    sign = 1.0 if w >= 0.0 else -1.0  # canonical: w ≥ 0, the shorter way round
+    return (sign * w / norm, sign * x / norm, sign * y / norm, sign * z / norm)
 
 
-def _unit(q: Sequence[float]) -> tuple[float, float, float, float]:
-    norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    sign = 1.0 if q[0] >= 0.0 else -1.0  # canonical: w ≥ 0, the shorter way round
-    return (sign * q[0] / norm, sign * q[1] / norm, sign * q[2] / norm, sign * q[3] / norm)
-
-
-def _thrust_axis(q: Sequence[float]) -> tuple[float, float, float]:
+@njit(cache=True)
+def _thrust_axis(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
     """Third column of R(q): the body z axis in the world (as `plant.frames.quat_to_rotation`)."""
-    w, x, y, z = q
     return (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
+
+
+@njit(cache=True)
+def rate_setpoint_kernel(q: np.ndarray, q_desired: np.ndarray, ff: np.ndarray, gains: np.ndarray,
+                         out: np.ndarray) -> None:
+    """`attitude_rate_setpoint` into `out` (3,); `gains` is a `gain_vector`."""
+    qw, qx, qy, qz = _unit(q[0], q[1], q[2], q[3])
+    dw, dx, dy, dz = _unit(q_desired[0], q_desired[1], q_desired[2], q_desired[3])
+    ex, ey, ez = _thrust_axis(qw, qx, qy, qz)
+    tx, ty, tz = _thrust_axis(dw, dx, dy, dz)
+    dot = ex * tx + ey * ty + ez * tz
+    if dot < -1.0 + 1e-6:
+        # Thrust axes opposite: "tilt only" is undefined, chase the full attitude.
+        rw, rx, ry, rz = dw, dx, dy, dz
+    else:
+        # Shortest arc from z_B to z_B,d in the world frame, applied on top of q.
+        aw, ax, ay, az = _unit(1.0 + dot, ey * tz - ez * ty, ez * tx - ex * tz, ex * ty - ey * tx)
+        rw, rx, ry, rz = _multiply(aw, ax, ay, az, qw, qx, qy, qz)
+    yw, yx, yy, yz = _multiply(rw, -rx, -ry, -rz, dw, dx, dy, dz)
+    yw, yx, yy, yz = _unit(yw, yx, yy, yz)
+    weight = gains[18]
+    w = -1.0 if -1.0 > yw else yw
+    w = 1.0 if 1.0 < w else w
+    z = -1.0 if -1.0 > yz else yz
+    z = 1.0 if 1.0 < z else z
+    gw, gx, gy, gz = _multiply(rw, rx, ry, rz, math.cos(weight * math.acos(w)), 0.0, 0.0,
+                               math.sin(weight * math.asin(z)))
+    ew, ex, ey, ez = _multiply(qw, -qx, -qy, -qz, gw, gx, gy, gz)
+    ew, ex, ey, ez = _unit(ew, ex, ey, ez)
+    out[0] = clip_symmetric(2.0 * ex * gains[0] + ff[0], gains[3])
+    out[1] = clip_symmetric(2.0 * ey * gains[1] + ff[1], gains[4])
+    out[2] = clip_symmetric(2.0 * ez * gains[2] + ff[2], gains[5])
+
+
+@njit(cache=True)
+def rate_loop_kernel(memory: np.ndarray, rates: np.ndarray, rate_setpoint: np.ndarray,
+                     inertia: np.ndarray, gains: np.ndarray, dt: float, torque: np.ndarray) -> None:
+    """`rate_loop_step` on `memory` (7,) in place — integral (3), last rates (3), whether there
+    are last rates (0/1) — with the torque into `torque` (3,)."""
+    have_previous = memory[6] != 0.0
+    for axis in range(3):
+        rate = rates[axis]
+        previous = memory[3 + axis] if have_previous else rate
+        error = rate_setpoint[axis] - rate
+        accumulated = clip_symmetric(memory[axis] + gains[9 + axis] * error * dt, gains[15 + axis])
+        derivative = (rate - previous) / dt
+        acceleration = gains[6 + axis] * error + accumulated - gains[12 + axis] * derivative
+        memory[axis] = accumulated
+        memory[3 + axis] = rate
+        torque[axis] = inertia[axis] * acceleration
+    memory[6] = 1.0
 
 
 def attitude_rate_setpoint(
@@ -102,28 +165,11 @@ def attitude_rate_setpoint(
     quaternion q⁻¹ ⊗ q_d, times the P gains, plus ``body_rates_ff``, is the setpoint, clipped
     to ``gains.rate_max``.
     """
-    q = _unit(q_nwu_flu)
-    q_d = _unit(q_desired_nwu_flu)
-    ex, ey, ez = _thrust_axis(q)
-    dx, dy, dz = _thrust_axis(q_d)
-    dot = ex * dx + ey * dy + ez * dz
-    if dot < -1.0 + 1e-6:
-        # Thrust axes opposite: "tilt only" is undefined, chase the full attitude.
-        q_reduced = q_d
-    else:
-        # Shortest arc from z_B to z_B,d in the world frame, applied on top of q.
-        tilt = _unit((1.0 + dot, ey * dz - ez * dy, ez * dx - ex * dz, ex * dy - ey * dx))
-        q_reduced = _multiply(tilt, q)
-    q_yaw = _unit(_multiply(_conjugate(q_reduced), q_d))
-    weight = gains.yaw_weight
-    w = min(max(q_yaw[0], -1.0), 1.0)
-    z = min(max(q_yaw[3], -1.0), 1.0)
-    q_target = _multiply(q_reduced, (math.cos(weight * math.acos(w)), 0.0, 0.0, math.sin(weight * math.asin(z))))
-    q_error = _unit(_multiply(_conjugate(q), q_target))
-    p, m, ff = gains.attitude_p, gains.rate_max, body_rates_ff
-    return (_clip(2.0 * q_error[1] * p[0] + ff[0], m[0]),
-            _clip(2.0 * q_error[2] * p[1] + ff[1], m[1]),
-            _clip(2.0 * q_error[3] * p[2] + ff[2], m[2]))
+    out = np.empty(3)
+    rate_setpoint_kernel(np.asarray(q_nwu_flu, dtype=float), np.asarray(q_desired_nwu_flu, dtype=float),
+                         np.asarray(body_rates_ff, dtype=float), gain_vector(gains), out)
+    a, b, c = out.tolist()
+    return (a, b, c)
 
 
 def rate_loop_step(
@@ -138,16 +184,11 @@ def rate_loop_step(
 
     ``inertia`` is the diagonal of J the autopilot assumes (the nominal vehicle's).
     """
-    rates = (float(body_rates[0]), float(body_rates[1]), float(body_rates[2]))
-    previous = rates if state.previous_rates is None else state.previous_rates
-    integral = []
-    torque = []
-    for axis in range(3):
-        error = rate_setpoint[axis] - rates[axis]
-        accumulated = _clip(state.integral[axis] + gains.rate_i[axis] * error * dt, gains.integrator_limit[axis])
-        derivative = (rates[axis] - previous[axis]) / dt
-        acceleration = gains.rate_p[axis] * error + accumulated - gains.rate_d[axis] * derivative
-        integral.append(accumulated)
-        torque.append(float(inertia[axis]) * acceleration)
-    return (RateLoopState(integral=(integral[0], integral[1], integral[2]), previous_rates=rates),
-            (torque[0], torque[1], torque[2]))
+    memory = np.array([*state.integral, *(state.previous_rates or (0.0, 0.0, 0.0)),
+                       0.0 if state.previous_rates is None else 1.0], dtype=float)
+    torque = np.empty(3)
+    rate_loop_kernel(memory, np.asarray(body_rates, dtype=float), np.asarray(rate_setpoint, dtype=float),
+                     np.asarray(inertia, dtype=float), gain_vector(gains), float(dt), torque)
+    i0, i1, i2, r0, r1, r2, _ = memory.tolist()
+    t0, t1, t2 = torque.tolist()
+    return RateLoopState(integral=(i0, i1, i2), previous_rates=(r0, r1, r2)), (t0, t1, t2)

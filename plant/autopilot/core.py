@@ -32,16 +32,23 @@ import math
 from dataclasses import dataclass
 from typing import Union
 
+import numpy as np
+from numba import njit
+
 from plant import frames
 from plant.autopilot.attitude_loop import (
     AttitudeLoopGains,
-    RateLoopState,
-    attitude_rate_setpoint,
-    rate_loop_step,
+    clip_symmetric,
+    gain_vector,
+    rate_loop_kernel,
+    rate_setpoint_kernel,
 )
+from plant.dynamics import NEWTON_EULER, step_kernel
+from plant.frames import euler_to_quat_row
+from plant.mixer import mix_into
 from plant.autopilot.position_hold import PositionHoldGains, position_hold_setpoint
 from plant.autopilot.setpoints import AttitudeSetpoint, PositionSetpoint, TorqueSetpoint
-from plant.simulator import PlantState, Simulator
+from plant.simulator import PlantInputError, PlantState, Simulator
 
 __all__ = [
     "AttitudeSetpoint",
@@ -112,12 +119,19 @@ class AutopilotCore:
         self.control_period = float(control_period)
         self.gains = gains
         self.hold_gains = hold_gains
-        self.status = InnerLoopStatus()
-        self._rate_state = RateLoopState()
+        self._status: InnerLoopStatus | None = InnerLoopStatus()
+        # q target (4), rate setpoint (3), thrust, U4 (4), saturated: the last step's status
+        self._status_values = np.array([*_LEVEL, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+        self._rate_memory = np.zeros(7)   # the rate PID's state (`rate_loop_kernel`)
+        self._command = np.zeros(11)      # the held setpoint as `_inner_loop` takes it
+        self._packed_gains: AttitudeLoopGains | None = None
+        self._gain_vector = gain_vector(gains)
         # The nominal vehicle's constants, read once: the inner loop runs at the physics rate.
-        self._inertia = tuple(simulator.params.inertia.tolist())
-        self._torque_max = tuple(simulator.params.torque_max.tolist())
-        self._thrust_max = simulator.params.thrust_max
+        params = simulator.params
+        self._torque_max = tuple(params.torque_max.tolist())
+        self._constants = np.array([simulator.dt, params.thrust_coefficient, params.torque_coefficient,
+                                    params.rotor_speed_max, params.idle_rotor_speed,
+                                    params.thrust_max, params.arm_length, *params.inertia], dtype=float)
 
     # ------------------------------------------------------------------ vehicle values
 
@@ -132,7 +146,7 @@ class AutopilotCore:
     def set_armed(self, armed: bool) -> None:
         """Arm (rotors idle at least) or disarm (rotors stopped); the rate loop starts afresh."""
         self.simulator.armed = bool(armed)
-        self._rate_state = RateLoopState()
+        self._rate_memory[:] = 0.0
 
     @property
     def hover_thrust_norm(self) -> float:
@@ -142,16 +156,53 @@ class AutopilotCore:
 
     # ------------------------------------------------------------------ stepping
 
+    @property
+    def status(self) -> InnerLoopStatus:
+        """What the inner loop did in the last physics step (built on demand)."""
+        if self._status is None:
+            v = self._status_values.tolist()
+            self._status = InnerLoopStatus((v[0], v[1], v[2], v[3]), (v[4], v[5], v[6]), v[7],
+                                           (v[8], v[9], v[10], v[11]), bool(v[12]))
+        return self._status
+
     def step(self, setpoint: Setpoint | None) -> PlantState:
         """Advance one control period under ``setpoint`` and return the new state."""
         simulator = self.simulator
         if isinstance(setpoint, PositionSetpoint):
             setpoint = self._hold(setpoint)
         if not isinstance(setpoint, AttitudeSetpoint):
-            self._rate_state = RateLoopState()  # a later attitude setpoint starts from a clean loop
-        target = round((simulator.t + self.control_period) / simulator.dt)
-        while round(simulator.t / simulator.dt) < target:
-            self._physics_step(setpoint)
+            self._rate_memory[:] = 0.0  # a later attitude setpoint starts from a clean loop
+        dt, t = simulator.dt, simulator.t
+        steps = round((t + self.control_period) / dt) - round(t / dt)
+        if steps <= 0:
+            return simulator.state
+        if self._packed_gains is not self.gains:
+            self._gain_vector, self._packed_gains = gain_vector(self.gains), self.gains
+        command = self._command
+        if isinstance(setpoint, TorqueSetpoint):
+            mode = _TORQUE
+            (n1, n2, n3), (m1, m2, m3) = setpoint.torque_norm, self._torque_max
+            command[0], command[1], command[2] = n1 * m1, n2 * m2, n3 * m3
+            command[10] = setpoint.thrust_norm
+        elif isinstance(setpoint, AttitudeSetpoint):
+            mode = _RATES if setpoint.rates_only else _ATTITUDE
+            command[3:7] = setpoint.q_nwu_flu
+            command[7:10] = setpoint.body_rates_ff
+            command[10] = setpoint.thrust_norm
+        else:
+            mode = _IDLE
+            command[0] = command[1] = command[2] = command[10] = 0.0
+        while steps > 0:
+            rows, n = simulator._physics_block(steps)
+            landed, done, saturated, last, finite = _inner_loop(
+                simulator._kind, simulator._x, simulator.landed, simulator._gimbal,
+                simulator.armed, rows, n, self._constants, mode, command, self._gain_vector,
+                self._rate_memory, self._status_values)
+            simulator._advanced(done, landed, saturated, last)
+            self._status = None
+            if not finite:
+                raise PlantInputError(f"U4 must be finite, from setpoint {setpoint!r}")
+            steps -= n
         return simulator.state
 
     def _hold(self, setpoint: PositionSetpoint) -> AttitudeSetpoint:
@@ -162,29 +213,75 @@ class AutopilotCore:
             return AttitudeSetpoint(frames.euler_to_quat([0.0, 0.0, setpoint.yaw]).tolist(), 0.0)  # type: ignore[arg-type]
         return position_hold_setpoint(state.position, state.velocity, setpoint, self.simulator.params, self.hold_gains)
 
-    def _physics_step(self, setpoint: AttitudeSetpoint | TorqueSetpoint | None) -> None:
-        simulator = self.simulator
-        params = simulator.params
-        state = simulator.state
-        quaternion = state.quaternion.tolist()  # Python floats: numpy scalars are slower here
-        rate_sp = (0.0, 0.0, 0.0)
-        if setpoint is None:
-            torque, thrust = (0.0, 0.0, 0.0), 0.0
-        elif isinstance(setpoint, TorqueSetpoint):
-            torque = tuple(n * m for n, m in zip(setpoint.torque_norm, self._torque_max))
-            thrust = setpoint.thrust_norm
+
+_IDLE, _TORQUE, _ATTITUDE, _RATES = 0, 1, 2, 3   # what `_inner_loop` does with its command
+
+
+@njit(cache=True)
+def _inner_loop(kind: int, x: np.ndarray, landed: bool, gimbal: bool, armed: bool,
+                rows: np.ndarray, steps: int, constants: np.ndarray, mode: int,
+                command: np.ndarray, gains: np.ndarray, memory: np.ndarray,
+                status: np.ndarray) -> tuple[bool, int, int, bool, bool]:
+    """`steps` physics steps of the inner loop under one setpoint, `x` stepped in place.
+
+    `constants` are the nominal vehicle's (`AutopilotCore._constants`). `command`: the torque
+    (3) in torque mode, the attitude (4) and rate feed-forward (3) at 3..9, the normalised
+    thrust at 10; `memory` is the rate PID's (`rate_loop_kernel`). Per step: the torque
+    (attitude P → rate PID in attitude mode), U4 = [U_z, τx/l, τy/l, τz] (II.17), the nominal mixer, the
+    physics. `status` gets the last step's `InnerLoopStatus` fields. Returns (landed, steps
+    taken, saturated steps, last saturated, U4 finite); a non-finite U4 stops before its step.
+    """
+    dt, kf, km, high = constants[0], constants[1], constants[2], constants[3]
+    idle, thrust_max, arm = constants[4], constants[5], constants[6]
+    inertia = constants[7:10]
+    thrust = command[10]
+    scratch = np.empty_like(x)
+    attitude = np.empty(4)
+    rates = np.empty(3)
+    rate_sp = np.zeros(3)
+    torque = np.zeros(3)
+    omega = np.empty(4)
+    saturated_steps = 0
+    saturated = False
+    rotor = x.shape[0] - 4
+    held = rows.shape[0] == 1   # one row for every step (`Simulator._physics_block`)
+    for i in range(steps):
+        c = rows[0] if held else rows[i]
+        if kind == NEWTON_EULER:
+            attitude[0], attitude[1], attitude[2], attitude[3] = x[6], x[7], x[8], x[9]
         else:
-            if setpoint.rates_only:
-                rate_sp = tuple(min(max(r, -m), m) for r, m in zip(setpoint.body_rates_ff, self.gains.rate_max))
+            attitude[0], attitude[1], attitude[2], attitude[3] = euler_to_quat_row(x[6], x[7], x[8])
+        rates[0], rates[1], rates[2] = x[rotor - 3], x[rotor - 2], x[rotor - 1]
+        if mode == _TORQUE:
+            torque[0], torque[1], torque[2] = command[0], command[1], command[2]
+        elif mode == _ATTITUDE or mode == _RATES:
+            if mode == _RATES:
+                for axis in range(3):
+                    rate_sp[axis] = clip_symmetric(command[7 + axis], gains[3 + axis])
             else:
-                rate_sp = attitude_rate_setpoint(quaternion, setpoint.q_nwu_flu, setpoint.body_rates_ff, self.gains)
-            if state.landed:
+                rate_setpoint_kernel(attitude, command[3:7], command[7:10], gains, rate_sp)
+            if landed:
                 # On the ground nothing turns: an integrator would only wind up (PX4 resets it too).
-                self._rate_state = RateLoopState()
-            self._rate_state, torque = rate_loop_step(
-                self._rate_state, state.body_rates.tolist(), rate_sp, self._inertia, self.gains, simulator.dt)
-            thrust = setpoint.thrust_norm
-        u4 = (thrust * self._thrust_max, torque[0] / params.arm_length, torque[1] / params.arm_length, torque[2])
-        simulator.step_forces(u4)
-        tracked = setpoint.q_nwu_flu if isinstance(setpoint, AttitudeSetpoint) else tuple(quaternion)
-        self.status = InnerLoopStatus(tracked, rate_sp, thrust, u4, simulator.saturation.last_saturated)  # type: ignore[arg-type]
+                memory[:] = 0.0
+            rate_loop_kernel(memory, rates, rate_sp, inertia, gains, dt, torque)
+        uz, uphi, utheta, upsi = thrust * thrust_max, torque[0] / arm, torque[1] / arm, torque[2]
+        if not (math.isfinite(uz) and math.isfinite(uphi) and math.isfinite(utheta)
+                and math.isfinite(upsi)):
+            return landed, i, saturated_steps, saturated, False
+        status[8], status[9], status[10], status[11] = uz, uphi, utheta, upsi
+        if armed:
+            saturated = mix_into(uz, uphi, utheta, upsi, kf, km, high, idle, omega)
+        else:   # disarmed, the rotors are commanded to 0
+            omega[:] = 0.0
+            saturated = False
+        landed = step_kernel(kind, x, landed, omega, c, dt, gimbal, scratch)
+        x[:] = scratch
+        saturated_steps += saturated
+        if mode == _ATTITUDE or mode == _RATES:
+            status[0:4] = command[3:7]
+        else:
+            status[0:4] = attitude
+        status[4:7] = rate_sp
+        status[7] = thrust
+        status[12] = saturated
+    return landed, steps, saturated_steps, saturated, True

@@ -19,7 +19,8 @@ FIGURES = ("control_step_us", "batch_ns_per_run_step", "fractional_us", "physics
            "sim_realtime_factor", "sim_realtime_factor_cpu", "sim_time_share",
            "lockstep_realtime_factor", "lockstep_round_trip_ms", "loop_jitter_ms", "latency_ms",
            "lockstep_period_split_ms", "cpu_percent", "cpu_us_per_period", "latency_split_ms",
-           "mavlink_scenario_attempts", "rss_growth_mb", "peers")
+           "mavlink_scenario_attempts", "rss_growth_mb", "peers", "startup_s", "mavlink_ping_pong_us",
+           "lockstep_floor_realtime_factor")
 
 
 def _leaves(value, path):
@@ -33,13 +34,13 @@ def _leaves(value, path):
 @pytest.fixture(scope="module")
 def quick_result():
     done = subprocess.run([sys.executable, "-m", "fcservice", "bench", "--quick", "--json"],
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert "bench:" in done.stderr  # progress goes to stderr, stdout is only the JSON
     return json.loads(done.stdout)
 
 
-@pytest.mark.timeout(150)
+@pytest.mark.timeout(330)
 def test_quick_json_has_every_figure_as_a_finite_number_or_a_reasoned_null(quick_result):
     assert set(FIGURES) <= set(quick_result)
     unavailable = quick_result["unavailable"]
@@ -53,7 +54,7 @@ def test_quick_json_has_every_figure_as_a_finite_number_or_a_reasoned_null(quick
     assert all(isinstance(reason, str) and reason for reason in unavailable.values())
 
 
-@pytest.mark.timeout(150)
+@pytest.mark.timeout(330)
 def test_quick_json_covers_every_law_and_size(quick_result):
     assert set(quick_result["control_step_us"]) == set(LAWS)
     assert all(set(v) == {"median", "p99", "cpu_median"} for v in quick_result["control_step_us"].values())

@@ -129,6 +129,7 @@ def test_with_the_key_from_the_environment_the_service_signs(tmp_path, key_file)
                                 "--out", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                env=env)
     try:
+        assert "preparing the control laws" in service.stdout.readline()
         assert "MAVLink 2 signing on" in service.stdout.readline()
         service.send_signal(signal.SIGTERM)
         service.communicate(timeout=60)

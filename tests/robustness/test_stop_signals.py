@@ -41,6 +41,7 @@ def test_sigterm_while_waiting_for_a_vehicle_exits_0_with_its_run_folder(tmp_pat
                                 "--hold", "--out", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                text=True)
     try:
+        assert "preparing the control laws" in service.stdout.readline()
         assert "listening on" in service.stdout.readline()
         service.send_signal(signal.SIGTERM)
         out, err = service.communicate(timeout=60)

@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from fcservice.control import bc, sosmc
-from fcservice.control.cascade import FlightController
+from fcservice.control.cascade import FlightController, warm_up
 from fcservice.control.laws import LAWS, UnknownLawError
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import Command, ControlInputError, Reference, VehicleState
@@ -84,6 +84,33 @@ def test_a_batch_of_vehicles_gives_what_each_gets_alone():
             assert cmd.thrust[i] == pytest.approx(one.thrust)
     with pytest.raises(ControlInputError, match="batch shape"):
         batch.update(1.0, hovering(), Reference(position=(0.0, 0.0, 2.0)))
+
+
+@pytest.mark.parametrize("output", ["torque", "attitude"])
+def test_batches_broadcast_over_any_leading_axes_as_each_run_alone(output):
+    # GIVEN one measured state for a (2, 3) grid of references, each with its own yaw
+    references = np.arange(18.0).reshape(2, 3, 3) / 10.0
+    yaws = np.linspace(-3.0, 3.0, 6).reshape(2, 3)
+    grid = FlightController(law="sosmc", output=output)
+    singles = [[FlightController(law="sosmc", output=output) for _ in range(3)] for _ in range(2)]
+    for k in range(4):
+        cmd = grid.update(k / 250, hovering(), Reference(position=references, yaw=yaws, yaw_rate=0.1))
+        assert cmd.u.shape == (2, 3, 6) and cmd.thrust.shape == (2, 3)
+        for i, j in np.ndindex(2, 3):
+            one = singles[i][j].update(k / 250, hovering(),
+                                       Reference(position=references[i, j], yaw=yaws[i, j], yaw_rate=0.1))
+            assert cmd.u[i, j] == pytest.approx(one.u)
+            assert cmd.attitude_reference[i, j] == pytest.approx(one.attitude_reference)
+            assert cmd.diagnostics.torque_clipped[i, j].tolist() == one.diagnostics.torque_clipped.tolist()
+            if output == "torque":
+                assert cmd.torque[i, j] == pytest.approx(one.torque)
+            else:
+                assert cmd.attitude[i, j] == pytest.approx(one.attitude)
+                assert cmd.body_rates[i, j] == pytest.approx(one.body_rates)
+
+
+def test_warm_up_runs_the_laws_and_reports_the_time_it_took():
+    assert warm_up(laws=("bc",), outputs=("torque",)) > 0.0
 
 
 def test_large_errors_clip_thrust_and_tilt_and_say_so():

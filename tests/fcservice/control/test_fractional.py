@@ -233,11 +233,9 @@ def test_bad_parameters(build):
 
 
 def test_large_batches_give_what_each_run_gives_alone():
-    # above fractional._MATRIX_FORM_LIMIT section states, step runs section by section
-    from fcservice.control import fractional
-
+    # a batch of runs is one kernel call over all of them: each run must still be independent
     rng = np.random.default_rng(11)
-    runs = fractional._MATRIX_FORM_LIMIT // (2 * 3 + 1) + 1
+    runs = 1500
     x = np.cumsum(rng.normal(size=(30, runs, 2)), axis=0) * DT
     op = oustaloup(ALPHAS, DT)
     batched = _run(op, x)

@@ -99,3 +99,14 @@ def test_inputs_shape_mismatch_is_a_clear_error():
         SubsystemInputs(*([0.0] * 7))
     inputs = SubsystemInputs(*([[1, 2, 3]] * 7))
     assert inputs.x1.dtype == float
+
+
+def test_trusted_inputs_are_the_checked_ones_without_the_checks():
+    rng = np.random.default_rng(3)
+    arrays = [rng.normal(size=(4, 3)) for _ in range(9)]
+    for bounds in ((), tuple(arrays[7:])):
+        checked = SubsystemInputs(*arrays[:7], *bounds)
+        trusted = SubsystemInputs.trusted(*arrays[:7], *bounds)
+        for name in ("x1", "x2", "yd", "yd_dot", "yd_ddot", "f_nominal", "g_nominal", "u_lower", "u_upper"):
+            assert np.array_equal(getattr(trusted, name), getattr(checked, name)) or getattr(checked, name) is None
+        assert trusted.shape == (4, 3) and np.array_equal(trusted.e1, checked.e1)

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from fcservice.control.laws import law_id
+from fcservice.evaluation.metrics import DIVERGED_HOLD_TIME, outside_envelope, tracking_errors
 from fcservice.evaluation.sim import simulate
 
 
@@ -89,3 +90,8 @@ def test_a_run_that_stays_out_of_the_envelope_stops_early_and_is_flagged(tmp_pat
     log = simulate(str(path), "bc")
     assert log.meta["diverged"] is True
     assert 1.0 <= log.t[-1] < 1.1
+    # it stops at the very sample that completes the hold time outside the envelope
+    outside = outside_envelope(tracking_errors(log))
+    first = int(np.flatnonzero(outside)[0])
+    assert outside[first:].all()
+    assert log.t[-1] - log.t[first] >= DIVERGED_HOLD_TIME > log.t[-2] - log.t[first]

@@ -10,7 +10,7 @@ import pytest
 from plant import frames
 from plant.autopilot.core import AttitudeSetpoint, AutopilotCore, PositionSetpoint, TorqueSetpoint
 from plant.params import VehicleParams
-from plant.scenario import InitialState
+from plant.scenario import InitialState, load_scenario
 from plant.simulator import Simulator
 
 LEVEL = (1.0, 0.0, 0.0, 0.0)
@@ -89,3 +89,42 @@ def test_position_hold_idles_on_the_ground_climbs_and_lands() -> None:
 def test_the_control_period_cannot_be_shorter_than_the_physics_step() -> None:
     with pytest.raises(ValueError, match="physics step"):
         AutopilotCore(Simulator(VehicleParams()), control_period=1e-4)
+
+
+def test_a_setpoint_that_gives_a_non_finite_u4_is_refused_before_it_moves_the_vehicle() -> None:
+    core = core_at(2.0)
+    run(core, TorqueSetpoint((0.0, 0.0, 0.0), core.hover_thrust_norm), 0.1)
+    before, status = core.state, core.status
+    with pytest.raises(ValueError, match="U4 must be finite"):
+        core.step(TorqueSetpoint((math.nan, 0.0, 0.0), core.hover_thrust_norm))
+    assert core.state.t == before.t and core.status == status
+    np.testing.assert_array_equal(core.state.position, before.position)
+
+
+@pytest.mark.parametrize("rate_hz", [250.0, 300.0, 333.0])
+def test_the_fused_period_is_the_simulator_stepped_through_the_mixer(rate_hz: float) -> None:
+    # torque mode: U4 = [thrust·U_z,max, τx/l, τy/l, τz] into Simulator.step_forces each step,
+    # in a disturbed world whose blocks of conditions a control period does not divide
+    def flying() -> AutopilotCore:
+        simulator = Simulator(VehicleParams(), load_scenario("iv-eight"))
+        core = AutopilotCore(simulator, control_period=1.0 / rate_hz)
+        core.set_armed(True)
+        simulator.start_scenario(0.0)
+        return core
+
+    core, reference = flying(), flying()
+    params = core.simulator.params
+    setpoint = TorqueSetpoint((0.05, -0.02, 0.01), 1.1 * core.hover_thrust_norm)
+    torque = np.array(setpoint.torque_norm) * params.torque_max
+    u4 = [setpoint.thrust_norm * params.thrust_max, torque[0] / params.arm_length,
+          torque[1] / params.arm_length, torque[2]]
+    for _ in range(round(2.5 * rate_hz)):
+        state = core.step(setpoint)
+        while reference.simulator.saturation.steps < core.simulator.saturation.steps:
+            reference.simulator.step_forces(u4)
+    expected = reference.simulator.state
+    assert state.t == expected.t > 2.0
+    for field in ("position", "velocity", "quaternion", "body_rates", "rotor_speeds"):
+        np.testing.assert_array_equal(getattr(state, field), getattr(expected, field))
+    assert core.simulator.saturation == reference.simulator.saturation
+    assert core.status.u4 == pytest.approx(u4, rel=1e-15)

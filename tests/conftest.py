@@ -1,0 +1,18 @@
+"""Session set-up shared by every test directory."""
+
+import time
+
+import pytest
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    # The laws' and the plant's numba kernels compiled (on a fresh clone) or loaded from the
+    # cache once, up front: the service and plant processes the tests start then load them
+    # in well under their start-up timeouts instead of compiling them side by side.
+    from fcservice.control.cascade import warm_up
+
+    started = time.perf_counter()
+    warm_up()
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    if reporter is not None:
+        reporter.write_line(f"numba kernels ready in {time.perf_counter() - started:.1f} s")
