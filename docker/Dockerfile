@@ -30,5 +30,5 @@ USER fc
 WORKDIR /home/fc
 # The numba kernels of the laws and the plant compiled here, once, by the user that runs them:
 # a container's service and plant load them from this cache instead of compiling at start.
-RUN python -m fcservice.warm_up
+RUN python -c "from fcservice.control.cascade import warm_up; from plant.warm_up import warm_up as plant; warm_up(); plant()"
 CMD ["fcservice", "--help"]

@@ -11,7 +11,7 @@ The library's public API::
 SI units, world frame NWU, body frame FLU, quaternions (w, x, y, z) body→world.
 """
 
-import plant  # noqa: F401  (first: it points numba's kernel cache at this version of the sources)
+import plant.kernel_cache  # noqa: F401  (first: numba's kernel cache for this version of the sources)
 from fcservice.control.cascade import FlightController
 from fcservice.control.types import Command, Reference, VehicleState
 

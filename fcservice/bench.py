@@ -17,8 +17,9 @@ result is a markdown table, or with ``--json`` one JSON object whose top-level k
     lockstep_realtime_factor scenario s / wall s of `fcservice run` against `fcplant --lockstep`
     lockstep_round_trip_ms   {median, p99}: wall time per control period in lockstep
     lockstep_period_split_ms {service, plant, transport}: medians of where a lockstep period goes
-    startup_s                {import_control, warm_up}: in a fresh process, importing the controller
-                             library and `cascade.warm_up` (every law's kernels from numba's cache)
+    startup_s                {import_control, warm_up, warm_up_plant}: in a fresh process, importing the
+                             controller library, `cascade.warm_up` (every law's kernels from numba's
+                             cache) and `plant.warm_up.warm_up` (the plant's)
     mavlink_ping_pong_us     {median, p99}: one ODOMETRY → SET_ATTITUDE_TARGET exchange between two
                              bare Python processes over UDP (pymavlink, blocking sockets, no work)
     lockstep_floor_realtime_factor  the control period / that median: the lockstep factor two Python
@@ -543,7 +544,11 @@ started = time.perf_counter()
 from fcservice.control.cascade import warm_up
 imported = time.perf_counter()
 warm_up()
-print(json.dumps({"import_control": imported - started, "warm_up": time.perf_counter() - imported}))
+warmed = time.perf_counter()
+from plant.warm_up import warm_up as warm_up_plant
+warm_up_plant()
+print(json.dumps({"import_control": imported - started, "warm_up": warmed - imported,
+                  "warm_up_plant": time.perf_counter() - warmed}))
 """
 
 
@@ -553,7 +558,8 @@ def startup() -> dict[str, float]:
     done = subprocess.run([sys.executable, "-c", _STARTUP_PROBE], capture_output=True, text=True, timeout=600,
                           check=True)
     figures = json.loads(done.stdout)
-    _progress(f"start-up: import {figures['import_control']:.2f} s, warm-up {figures['warm_up']:.2f} s")
+    _progress(f"start-up: import {figures['import_control']:.2f} s, warm-up {figures['warm_up']:.2f} s, "
+              f"plant {figures['warm_up_plant']:.2f} s")
     return figures
 
 

@@ -12,12 +12,14 @@ import asyncio
 import os
 import signal
 import sys
+import time
 from typing import NoReturn, Sequence
 
 from plant.autopilot import params as plant_params
 from plant.autopilot.server import PlantConfig, PlantServer
 from plant.link import LinkUrlError, load_signing_key, parse_url
 from plant.scenario import scenario_names
+from plant.warm_up import warm_up
 
 __all__ = ["build_parser", "config_from_args", "main"]
 
@@ -149,6 +151,10 @@ def _banner(config: PlantConfig, server: PlantServer) -> str:
 
 
 async def _run(config: PlantConfig) -> None:
+    # before the clock starts: a real-time plant must not fall behind while numba compiles
+    started = time.perf_counter()
+    warm_up()
+    print(f"fcplant: physics kernels ready in {time.perf_counter() - started:.1f} s", flush=True)
     server = PlantServer(config, print_line=lambda line: print(f"fcplant: {line}", flush=True))
     await server.open()
     print(_banner(config, server), flush=True)

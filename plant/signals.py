@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 KINDS = ("constant", "ramp", "sin", "cos", "square", "sine_product")
@@ -30,6 +31,8 @@ _FIELDS = {
 }
 _WINDOW = {"t_from", "t_to"}
 _RATE_ALIASES = {"omega", "period", "frequency"}
+_ROW_WIDTH = 10  # kind, value, slope, amplitude, omega, phase, t_from, t_to, first ω, number of ω
+_CONSTANT, _RAMP, _SIN, _COS, _SQUARE, _SINE_PRODUCT = range(len(KINDS))
 
 
 class SignalError(ValueError):
@@ -62,38 +65,6 @@ class Term:
             raise SignalError("sine_product needs a non-empty list 'omegas'")
         if not self.t_from < self.t_to:
             raise SignalError(f"empty window: t_from={self.t_from} is not before t_to={self.t_to}")
-
-    def evaluate(self, t: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
-        """(y, ẏ, ÿ) of this term at times t, zero outside its window."""
-        if self.kind == "constant":
-            y, dy, ddy = np.full_like(t, self.value), np.zeros_like(t), np.zeros_like(t)
-        elif self.kind == "ramp":
-            y, dy, ddy = self.value + self.slope * t, np.full_like(t, self.slope), np.zeros_like(t)
-        elif self.kind in ("sin", "cos"):
-            arg = self.omega * t + self.phase
-            s, c = np.sin(arg), np.cos(arg)
-            a, w = self.amplitude, self.omega
-            if self.kind == "sin":
-                y, dy, ddy = a * s, a * w * c, -a * w * w * s
-            else:
-                y, dy, ddy = a * c, -a * w * s, -a * w * w * c
-        elif self.kind == "square":
-            y = self.amplitude * np.where(np.sin(self.omega * t + self.phase) >= 0.0, 1.0, -1.0)
-            dy, ddy = np.zeros_like(t), np.zeros_like(t)
-        else:  # sine_product: a·Π sin(ω_k t), derivatives by the product rule
-            y, dy, ddy = self._sine_product(t)
-        active = (t >= self.t_from) & (t < self.t_to)
-        return tuple(np.where(active, part, 0.0) for part in (y, dy, ddy))
-
-    def _sine_product(self, t: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
-        y = np.full_like(t, self.amplitude)
-        dy = np.zeros_like(t)
-        ddy = np.zeros_like(t)
-        for w in self.omegas:
-            s, c = np.sin(w * t), np.cos(w * t)
-            # (f·s)' = f'·s + f·w·c ;  (f·s)'' = f''·s + 2 f'·w·c − f·w²·s
-            y, dy, ddy = y * s, dy * s + y * w * c, ddy * s + 2 * dy * w * c - y * w * w * s
-        return y, dy, ddy
 
     @classmethod
     def from_mapping(cls, table: Mapping[str, Any]) -> "Term":
@@ -136,17 +107,27 @@ class Signal:
     """A sum of terms; an empty signal is zero everywhere."""
 
     terms: tuple[Term, ...] = field(default_factory=tuple)
+    #: The terms as rows for `_evaluate_terms` (kind code, parameters, window) and their ω list.
+    _rows: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    _omegas: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        rows, omegas = np.zeros((len(self.terms), _ROW_WIDTH)), []
+        for row, term in zip(rows, self.terms):
+            row[:] = (KINDS.index(term.kind), term.value, term.slope, term.amplitude, term.omega, term.phase,
+                      term.t_from, term.t_to, len(omegas), len(term.omegas))
+            omegas.extend(term.omegas)
+        object.__setattr__(self, "_rows", rows)
+        object.__setattr__(self, "_omegas", np.array(omegas, dtype=float))
 
     def evaluate(self, t: ArrayLike) -> tuple[Any, Any, Any]:
         """(y, ẏ, ÿ) at time(s) t: floats for a scalar t, arrays for an array."""
         t_arr = np.asarray(t, dtype=float)
-        total = [np.zeros_like(t_arr) for _ in range(3)]
-        for term in self.terms:
-            for acc, part in zip(total, term.evaluate(t_arr)):
-                acc += part
+        out = np.empty((3, t_arr.size))
+        _evaluate_terms(self._rows, self._omegas, np.ascontiguousarray(t_arr.reshape(-1)), out)
         if t_arr.ndim == 0:
-            return float(total[0]), float(total[1]), float(total[2])
-        return total[0], total[1], total[2]
+            return float(out[0, 0]), float(out[1, 0]), float(out[2, 0])
+        return out[0].reshape(t_arr.shape), out[1].reshape(t_arr.shape), out[2].reshape(t_arr.shape)
 
     def __call__(self, t: ArrayLike) -> Any:
         return self.evaluate(t)[0]
@@ -165,3 +146,42 @@ class Signal:
         if not isinstance(spec, Sequence):
             raise SignalError(f"a signal is a number, a table or a list of tables, not {spec!r}")
         return cls(tuple(Term.from_mapping(item) for item in spec))
+
+
+@njit(cache=True)
+def _evaluate_terms(rows: NDArray[np.float64], omegas: NDArray[np.float64], t: NDArray[np.float64],
+                    out: NDArray[np.float64]) -> None:
+    """out[:, k] = (y, ẏ, ÿ) at t[k]: the sum of the terms active there (zero outside a term's
+    window [t_from, t_to))."""
+    for k in range(t.size):
+        tk = t[k]
+        total_y = total_dy = total_ddy = 0.0
+        for row in rows:
+            kind, value, slope, a, w, phase, t_from, t_to = row[0], row[1], row[2], row[3], row[4], row[5], row[6], row[7]
+            if not (tk >= t_from and tk < t_to):
+                continue
+            y = dy = ddy = 0.0
+            if kind == _CONSTANT:
+                y = value
+            elif kind == _RAMP:
+                y, dy = value + slope * tk, slope
+            elif kind == _SIN or kind == _COS:
+                s, c = math.sin(w * tk + phase), math.cos(w * tk + phase)
+                if kind == _SIN:
+                    y, dy, ddy = a * s, a * w * c, -a * w * w * s
+                else:
+                    y, dy, ddy = a * c, -a * w * s, -a * w * w * c
+            elif kind == _SQUARE:
+                y = a * (1.0 if math.sin(w * tk + phase) >= 0.0 else -1.0)
+            else:  # sine_product: a·Π sin(ω_k t), derivatives by the product rule
+                y = a
+                first = int(row[8])
+                for j in range(first, first + int(row[9])):
+                    wj = omegas[j]
+                    s, c = math.sin(wj * tk), math.cos(wj * tk)
+                    # (f·s)' = f'·s + f·w·c ;  (f·s)'' = f''·s + 2 f'·w·c − f·w²·s
+                    y, dy, ddy = y * s, dy * s + y * wj * c, ddy * s + 2 * dy * wj * c - y * wj * wj * s
+            total_y += y
+            total_dy += dy
+            total_ddy += ddy
+        out[0, k], out[1, k], out[2, k] = total_y, total_dy, total_ddy

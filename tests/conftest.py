@@ -10,9 +10,11 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     # cache once, up front: the service and plant processes the tests start then load them
     # in well under their start-up timeouts instead of compiling them side by side.
     from fcservice.control.cascade import warm_up
+    from plant.warm_up import warm_up as warm_up_plant
 
     started = time.perf_counter()
     warm_up()
+    warm_up_plant()
     reporter = session.config.pluginmanager.get_plugin("terminalreporter")
     if reporter is not None:
         reporter.write_line(f"numba kernels ready in {time.perf_counter() - started:.1f} s")

@@ -7,7 +7,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 # What fcservice may use of plant outside evaluation and the demo: pure, simulator-free pieces.
-SHARED = {"plant.frames", "plant.signals", "plant.scenario", "plant.link"}
+SHARED = {"plant.frames", "plant.signals", "plant.scenario", "plant.link", "plant.kernel_cache"}
 MAY_IMPORT_SIMULATOR = ("fcservice/evaluation/", "fcservice/demo.py", "fcservice/bench")
 
 

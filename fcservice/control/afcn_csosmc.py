@@ -164,6 +164,11 @@ class Gains(AxisGains):
         return self.membership.size**2 + 2 * (self.chebyshev_order + 1)
 
     @cached_property
+    def _kernel_network(self) -> tuple[tuple[object, ...], int, int, int]:
+        """(the fuzzy sets' ``kernel_args``, their number, L, N) for ``_step_kernel``, once."""
+        return self.membership.kernel_args, self.membership.size, int(self.chebyshev_order), self.regressor_size
+
+    @cached_property
     def _kernel_gains(self) -> tuple[np.ndarray, tuple[int, ...]]:
         """The per-subsystem gains of ``_step_kernel`` stacked (``sosmc._stacked_gains``), the
         guards that are off as +inf (built once per gains: the fields are frozen)."""
@@ -290,7 +295,7 @@ def step(
     else:
         u_lower, u_upper = sosmc._flats(shape, size, inputs.u_lower, inputs.u_upper)
     integral_e, s, k2_hat = sosmc._flats(shape, size, state.integral_e, state.s, state.k2_hat)
-    regressors = g.regressor_size
+    sets, set_count, order, regressors = g._kernel_network
     pi_shape = (*shape, regressors)
     pi_hat = state.pi_hat
     if pi_hat.size != size * regressors:
@@ -298,7 +303,7 @@ def step(
     out, out_flat = sosmc._output(6, shape)
     new_pi = np.empty(pi_shape)
     _step_kernel(
-        stacked, g.membership.kernel_args, g.membership.size, int(g.chebyshev_order), *sosmc._input_flats(inputs),
+        stacked, sets, set_count, order, *sosmc._input_flats(inputs),
         u_lower, u_upper, integral_e, s, pi_hat if pi_hat.ndim == 2 else pi_hat.reshape(size, regressors), k2_hat,
         shape[-1], float(dt), out_flat, new_pi if len(shape) == 1 else new_pi.reshape(size, regressors),
     )

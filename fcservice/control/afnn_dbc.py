@@ -38,8 +38,9 @@ from numba import njit
 from fcservice.control.fuzzy import MembershipFunctions, normalised_norm2, product_basis
 from fcservice.control.laws import AxisGains, gain_array
 from fcservice.control.rbf import RbfLayer, RbfParameterError, gaussians_into, rbf_basis
+from fcservice.control.sosmc import _input_flats
 from fcservice.control.subsystems import SubsystemInputs, nominal_model
-from fcservice.control.types import LawDiagnostics, _readable_repr
+from fcservice.control.types import LawDiagnostics, _readable_repr, trusted_record
 from fcservice.control.vehicle import NominalVehicle
 
 __all__ = ["Gains", "State", "AfnnDiagnostics", "initial_state", "step", "basis", "stable_pi_max"]
@@ -209,16 +210,17 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     # pi_hat, u, robust_gain, adaptive_norm
     results = np.empty((4,) + shape)
     pi_clipped = np.empty(shape, dtype=bool)
+    one_vehicle = len(shape) == 1
     _step_kernel(
-        parameters.reshape(-1, n, parameters.shape[-1]), *gains.membership.kernel_args,
-        gains.rbf.centres, float(gains.rbf.width), float(dt),
-        _flat(inputs.x1), _flat(inputs.x2), _flat(inputs.yd), _flat(inputs.yd_dot), _flat(inputs.yd_ddot),
-        _flat(inputs.f_nominal), _flat(inputs.g_nominal), _flat(pi_hat),
-        results.reshape(4, -1), _flat(pi_clipped),
+        parameters[None] if parameters.ndim == 2 else parameters.reshape(-1, n, parameters.shape[-1]),
+        *gains.membership.kernel_args, gains.rbf.centres, float(gains.rbf.width), float(dt),
+        *_input_flats(inputs), _flat(pi_hat),
+        results if one_vehicle else results.reshape(4, -1), pi_clipped if one_vehicle else pi_clipped.reshape(-1),
     )
     new_pi_hat, u, robust_gain, adaptive_norm = results
-    diagnostics = AfnnDiagnostics(adaptive_norm=adaptive_norm, robust_gain=robust_gain, pi_clipped=pi_clipped)
-    return State(pi_hat=new_pi_hat), u, diagnostics
+    diagnostics = trusted_record(AfnnDiagnostics, adaptive_norm=adaptive_norm, robust_gain=robust_gain,
+                                 pi_clipped=pi_clipped)
+    return trusted_record(State, pi_hat=new_pi_hat), u, diagnostics
 
 
 def _flat(x: np.ndarray) -> np.ndarray:

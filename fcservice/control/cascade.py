@@ -35,7 +35,6 @@ functions, clear ``fcservice/control/__pycache__`` (or touch this file).
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -740,11 +739,10 @@ class FlightController:
         )
 
 
-def warm_up(laws: tuple[str, ...] = LAWS, outputs: tuple[str, ...] = OUTPUTS) -> float:
+def warm_up(laws: tuple[str, ...] = LAWS, outputs: tuple[str, ...] = OUTPUTS) -> None:
     """Compile (or load from numba's cache) every kernel a flight uses, before the first real
     control tick: a few updates of every law × output on a hovering vehicle (one vehicle; the
-    attitude-only rig as well for the torque output). Returns the seconds it took."""
-    start = time.perf_counter()
+    attitude-only rig as well for the torque output)."""
     hover = VehicleState(position=np.zeros(3), velocity=np.zeros(3), quaternion=np.array([1.0, 0.0, 0.0, 0.0]),
                          body_rates=np.zeros(3))
     free_flight, rig = Reference(position=np.zeros(3)), Reference(attitude=np.zeros(3))
@@ -754,4 +752,3 @@ def warm_up(laws: tuple[str, ...] = LAWS, outputs: tuple[str, ...] = OUTPUTS) ->
                 controller = FlightController(law=law, output=output)
                 for k in range(3):  # a law's first step starts its state; the later ones run on it
                     controller.update(k * controller.config.dt, hover, reference)
-    return time.perf_counter() - start

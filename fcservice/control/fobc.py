@@ -113,6 +113,12 @@ class Gains(AxisGains):
         """C, Č, η1, η2, ε as the kernel's shared gain rows (``bc.shared_gain_rows``)."""
         return shared_gain_rows(self.c, self.c_check, self.eta1, self.eta2, self.epsilon)
 
+    @cached_property
+    def _step_constants(self) -> dict[float, tuple[object, ...]]:
+        """Per control step dt, the constants of `operator_arguments`: (regularised, and the
+        operators' gain, b0, b1, a1); filled on first use of each dt."""
+        return {}
+
     @classmethod
     def thesis(cls) -> Gains:
         """Table IV.1, verbatim (q = 0.3, r = 0.1, N = 3): x, y C = 1.5, Č = 4, η1 = 4.5,
@@ -195,57 +201,61 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     return state, outputs[3], LawDiagnostics(adaptive_norm=np.zeros(inputs.shape))
 
 
-# what the kernel gets in place of the operators when they are not run (η1 = η2 = 0)
-_NO_ROWS = (np.empty(0), np.empty((0, 0)), np.empty((0, 0, 0)), np.empty((0, 0, 0, 0)))
-_NO_OPERATOR_ROWS = (_NO_ROWS[0], _NO_ROWS[1], _NO_ROWS[1], _NO_ROWS[1], _NO_ROWS[3], _NO_ROWS[2], _NO_ROWS[3])
-
-
 def _advance(
-    gains: Gains, state: State, inputs: SubsystemInputs, dt: float,
-    rows: tuple[np.ndarray, ...] | None = None, outputs: np.ndarray | None = None,
+    gains: Gains, state: State, inputs: SubsystemInputs, dt: float
 ) -> tuple[State, np.ndarray]:
-    """One step of the operators and of the law: (state, [fo, fo_dot, X, U] (4, ..., n)).
+    """One step of the operators and of the law: (state, [fo, fo_dot, X, U] (4, ..., n))."""
+    shape = inputs.shape
+    runs = math.prod(shape[:-1])
+    outputs = np.empty((4,) + shape)
+    state, operators = operator_arguments(gains, state, inputs, dt, runs)
+    _step_kernel(
+        gains.fractional_active, *(gains._kernel_rows or _gain_rows(gains, shape)), *subsystem_rows(inputs, runs),
+        *operators, outputs.reshape(4, runs, shape[-1]),
+    )
+    return state, outputs
 
-    `rows`: the inputs' ``subsystem_rows`` when the caller has them already; `outputs`: where
-    to write, (4, runs, n) rows (then the returned array is that)."""
+
+def operator_arguments(
+    gains: Gains, state: State, inputs: SubsystemInputs, dt: float, runs: int
+) -> tuple[State, tuple[object, ...]]:
+    """The operators' new state and what a kernel calling `fractional_sample` takes for them:
+    (regularised, origin rows, w, ẇ, gain, b0, b1, a1, sections, operator origin, new sections),
+    the sections and origins as (runs, 2, 2n, …) rows. Without fractional terms the state as it
+    is and empty stand-ins (of the same types: one compiled kernel)."""
+    if not gains.fractional_active:
+        return state, _NO_OPERATOR_ARGUMENTS
+    constants = gains._step_constants.get(dt)
+    if constants is None:
+        operator = _operator(gains.operator_orders, float(dt), gains.band, gains.order)
+        constants = gains._step_constants[dt] = (gains.x_term == "regularised", *operator.kernel_rows)
+    regularised, gain, b0, b1, a1 = constants
     shape = inputs.shape
     n = shape[-1]
-    runs = math.prod(shape[:-1])
-    if outputs is None:
-        outputs = np.empty((4,) + shape)
-        output_rows = outputs.reshape(4, runs, n)
+    if state.operators is None:
+        operators = fractional.initial_state(
+            _operator(gains.operator_orders, float(dt), gains.band, gains.order), np.zeros(shape[:-1] + (2, 2, n)))
+        origin, elapsed = inputs.e1, 0.0
     else:
-        output_rows = outputs
-    if rows is None:
-        rows = subsystem_rows(inputs, runs)
-    active = gains.fractional_active
-    if active:
-        operator = _operator(gains.operator_orders, float(dt), gains.band, gains.order)
-        if state.operators is None:
-            operators = fractional.initial_state(operator, np.zeros(shape[:-1] + (2, 2, n)))
-            origin, elapsed = inputs.e1, 0.0
-        else:
-            operators, origin, elapsed = state.operators, state.origin, state.elapsed + float(dt)
-        fade, fade_rate = _origin_fade(elapsed, gains.origin_fade)
-        old_sections = operators.sections
-        sections = np.empty(old_sections.shape)
-        section_rows = (runs, 2, 2 * n, old_sections.shape[-1])
-        gain, b0, b1, a1 = operator.kernel_rows
-        _step_kernel(
-            True, gains.x_term == "regularised", *(gains._kernel_rows or _gain_rows(gains, shape)), *rows,
-            input_rows(origin, runs), fade, fade_rate, gain, b0, b1, a1,
-            np.ascontiguousarray(old_sections).reshape(section_rows),
-            np.ascontiguousarray(operators.origin).reshape(runs, 2, 2 * n),
-            sections.reshape(section_rows), output_rows,
-        )
-        state = trusted_record(
-            State, operators=trusted_record(fractional.FractionalState, sections=sections, origin=operators.origin),
-            origin=origin, elapsed=elapsed,
-        )
-    else:
-        _step_kernel(False, False, *(gains._kernel_rows or _gain_rows(gains, shape)), *rows, _NO_ROWS[1], 0.0, 0.0,
-                     *_NO_OPERATOR_ROWS, output_rows)
-    return state, outputs
+        operators, origin, elapsed = state.operators, state.origin, state.elapsed + float(dt)
+    fade, fade_rate = _origin_fade(elapsed, gains.origin_fade)
+    old_sections = operators.sections
+    sections = np.empty(old_sections.shape)
+    section_rows = (runs, 2, 2 * n, old_sections.shape[-1])
+    new_state = trusted_record(
+        State, operators=trusted_record(fractional.FractionalState, sections=sections, origin=operators.origin),
+        origin=origin, elapsed=elapsed,
+    )
+    return new_state, (
+        regularised, input_rows(origin, runs), fade, fade_rate, gain, b0, b1, a1,
+        np.ascontiguousarray(old_sections).reshape(section_rows),
+        np.ascontiguousarray(operators.origin).reshape(runs, 2, 2 * n), sections.reshape(section_rows),
+    )
+
+
+# what the kernels get in place of the operators when they are not run (η1 = η2 = 0)
+_NO_OPERATOR_ARGUMENTS = (False, np.empty((0, 0)), 0.0, 0.0, np.empty(0), np.empty((0, 0)), np.empty((0, 0)),
+                          np.empty((0, 0)), np.empty((0, 0, 0, 0)), np.empty((0, 0, 0)), np.empty((0, 0, 0, 0)))
 
 
 def _gain_rows(gains: Gains, shape: tuple[int, ...]) -> list[np.ndarray]:
@@ -253,12 +263,47 @@ def _gain_rows(gains: Gains, shape: tuple[int, ...]) -> list[np.ndarray]:
     return [gain_rows(g, shape) for g in (gains.c, gains.c_check, gains.eta1, gains.eta2, gains.epsilon)]
 
 
+@njit(cache=True, inline="always")
+def fractional_sample(  # type: ignore[no-untyped-def]
+    r, i, eta1, eta2, signal, signal_dot, gain, b0, b1, a1, sections, fractional_origin, new_sections,
+):
+    """(fo, fo_dot, D^q e1, D^−r e1) of run r, subsystem i: the four operators advanced one
+    sample on the operators' inputs `signal`, `signal_dot` (module notes), sections and origins
+    as (runs, 2, 2n, …) rows (`operator_arguments`). For the kernels of this law and NNFOBC."""
+    # operators: [signal e1 | ė1, order q (rows 0..n-1) | −r (rows n..2n−1), subsystem]
+    n = sections.shape[2] // 2
+    d_q_e1 = oustaloup_sample(
+        gain, b0, b1, a1, sections[r, 0, i], new_sections[r, 0, i], i, signal - fractional_origin[r, 0, i],
+    )
+    d_r_e1 = oustaloup_sample(
+        gain, b0, b1, a1, sections[r, 0, n + i], new_sections[r, 0, n + i], n + i,
+        signal - fractional_origin[r, 0, n + i],
+    )
+    d_q_e1_dot = oustaloup_sample(
+        gain, b0, b1, a1, sections[r, 1, i], new_sections[r, 1, i], i, signal_dot - fractional_origin[r, 1, i],
+    )
+    d_r_e1_dot = oustaloup_sample(
+        gain, b0, b1, a1, sections[r, 1, n + i], new_sections[r, 1, n + i], n + i,
+        signal_dot - fractional_origin[r, 1, n + i],
+    )
+    fo = eta1 * d_q_e1 + eta2 * d_r_e1  # IV.5
+    fo_dot = eta1 * d_q_e1_dot + eta2 * d_r_e1_dot  # IV.7
+    return fo, fo_dot, d_q_e1, d_r_e1
+
+
+@njit(cache=True, inline="always")
+def regularised_x_term(  # type: ignore[no-untyped-def]
+    e1, e2, eta1, eta2, epsilon, d_q_e1, d_r_e1,
+):
+    """X of IV.8 with e2⁻¹ → e2/(e2² + ε²)."""
+    return e2 / (e2 * e2 + epsilon * epsilon) * (eta1 * e1 * d_q_e1 + eta2 * e1 * d_r_e1)
+
+
 @njit(cache=True)
 def _step_kernel(  # type: ignore[no-untyped-def]
-    active, regularised, c, c_check, eta1, eta2, epsilon, x1, x2, yd, yd_dot, yd_ddot, f, g,
-    origin, fade, fade_rate, gain, b0, b1, a1, sections, fractional_origin, new_sections, outputs,
+    active, c, c_check, eta1, eta2, epsilon, x1, x2, yd, yd_dot, yd_ddot, f, g,
+    regularised, origin, fade, fade_rate, gain, b0, b1, a1, sections, fractional_origin, new_sections, outputs,
 ):
-    # operators: [signal e1 | ė1, order q (rows 0..n-1) | −r (rows n..2n−1), subsystem]
     n = outputs.shape[2]
     for r in range(outputs.shape[1]):
         rc, rc_check, re1, re2, reps = (
@@ -268,33 +313,16 @@ def _step_kernel(  # type: ignore[no-untyped-def]
             fo = fo_dot = d_q_e1 = d_r_e1 = 0.0
             if active:
                 # the operators' inputs with the fading Caputo origin (module notes)
-                signal = yd[r, i] - x1[r, i] - origin[r, i] * fade
-                signal_dot = yd_dot[r, i] - x2[r, i] - origin[r, i] * fade_rate
-                d_q_e1 = oustaloup_sample(
-                    gain, b0, b1, a1, sections[r, 0, i], new_sections[r, 0, i], i,
-                    signal - fractional_origin[r, 0, i],
+                fo, fo_dot, d_q_e1, d_r_e1 = fractional_sample(
+                    r, i, eta1[re1, i], eta2[re2, i],
+                    yd[r, i] - x1[r, i] - origin[r, i] * fade, yd_dot[r, i] - x2[r, i] - origin[r, i] * fade_rate,
+                    gain, b0, b1, a1, sections, fractional_origin, new_sections,
                 )
-                d_r_e1 = oustaloup_sample(
-                    gain, b0, b1, a1, sections[r, 0, n + i], new_sections[r, 0, n + i], n + i,
-                    signal - fractional_origin[r, 0, n + i],
-                )
-                d_q_e1_dot = oustaloup_sample(
-                    gain, b0, b1, a1, sections[r, 1, i], new_sections[r, 1, i], i,
-                    signal_dot - fractional_origin[r, 1, i],
-                )
-                d_r_e1_dot = oustaloup_sample(
-                    gain, b0, b1, a1, sections[r, 1, n + i], new_sections[r, 1, n + i], n + i,
-                    signal_dot - fractional_origin[r, 1, n + i],
-                )
-                fo = eta1[re1, i] * d_q_e1 + eta2[re2, i] * d_r_e1  # IV.5
-                fo_dot = eta1[re1, i] * d_q_e1_dot + eta2[re2, i] * d_r_e1_dot  # IV.7
             e1, _, e2, q_dot = backstepping_errors(
                 c[rc, i], x1[r, i], x2[r, i], yd[r, i], yd_dot[r, i], yd_ddot[r, i], fo, fo_dot
             )
             x_term = 0.0
-            if active and regularised:  # X of IV.8 with e2⁻¹ → e2/(e2² + ε²)
-                x_term = e2 / (e2 * e2 + epsilon[reps, i] * epsilon[reps, i]) * (
-                    eta1[re1, i] * e1 * d_q_e1 + eta2[re2, i] * e1 * d_r_e1
-                )
+            if active and regularised:
+                x_term = regularised_x_term(e1, e2, eta1[re1, i], eta2[re2, i], epsilon[reps, i], d_q_e1, d_r_e1)
             outputs[0, r, i], outputs[1, r, i], outputs[2, r, i] = fo, fo_dot, x_term
             outputs[3, r, i] = (-f[r, i] + e1 - c_check[rc_check, i] * e2 + x_term + q_dot) / g[r, i]  # IV.8

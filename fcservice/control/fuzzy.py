@@ -195,16 +195,25 @@ def product_basis_row(log_1: np.ndarray, log_2: np.ndarray, out: np.ndarray) -> 
     """The normalised product basis (III.23, III.56) of one input pair into out (m1*m2,), from
     the log-memberships of x1 (m1,) and of x2 (m2,) (`log_membership_row`)."""
     m1, m2 = log_1.shape[0], log_2.shape[0]
-    # the softmax of the log-rules: its largest exponent is 0, so the sum is >= 1
-    top = _max(log_1) + _max(log_2)
-    total = 0.0
-    for j in range(m1):
+    # The rules factor, mu_j(x1) mu_k(x2): each input's degrees are exponentiated once, relative
+    # to its largest (so each sum is >= 1, exact where every degree underflows), then multiplied
+    # and normalised with one division. x2's degrees wait in out's first row, which is written
+    # last (j = 0), in place.
+    top_1, top_2 = _max(log_1), _max(log_2)
+    total_2 = 0.0
+    for k in range(m2):
+        degree = math.exp(log_2[k] - top_2)
+        out[k] = degree
+        total_2 += degree
+    total_1 = 0.0
+    for j in range(m1 - 1, -1, -1):
+        degree = math.exp(log_1[j] - top_1)
+        total_1 += degree
         for k in range(m2):
-            weight = math.exp((log_1[j] + log_2[k]) - top)
-            out[j * m2 + k] = weight
-            total += weight
+            out[j * m2 + k] = degree * out[k]
+    scale = 1.0 / (total_1 * total_2)
     for rule in range(m1 * m2):
-        out[rule] /= total
+        out[rule] *= scale
 
 
 @njit(cache=True)

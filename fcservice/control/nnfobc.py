@@ -31,8 +31,8 @@ divided by ``input_scale`` and clamped to the centres' span (the compact set Ω_
 ``normalised_basis`` divides H by ΣH_j, so equal weights represent a constant exactly (the
 thesis preset keeps the raw Gaussians). Adaptation advances by forward Euler at dt.
 
-A step is one numba kernel after FOBC's fractional terms: per run and subsystem, scalar loops
-over the RBF nodes (basis, U and the weight updates), so no temporaries of batch size.
+A step is one numba kernel: per run and subsystem, FOBC's fractional terms (``fobc.fractional_sample``)
+and scalar loops over the RBF nodes (basis, U and the weight updates), so no temporaries of batch size.
 """
 
 from __future__ import annotations
@@ -45,6 +45,7 @@ import numpy as np
 from numba import njit
 
 from fcservice.control import fobc
+from fcservice.control.fobc import fractional_sample, regularised_x_term
 from fcservice.control.bc import backstepping_errors, input_rows, subsystem_rows
 from fcservice.control.laws import GainError, gain_array, select_axes
 from fcservice.control.rbf import RbfLayer, gaussians_into
@@ -169,6 +170,7 @@ class Gains:
             self.gamma_f, self.gamma_g, self.sigma_f, self.sigma_g, self.rho_f, self.rho_g,
             self.g_floor_factor, self.weight_bound, self.robust_bound,
             self.input_scale[..., 0], self.input_scale[..., 1],
+            fractional.eta1, fractional.eta2, fractional.epsilon,
         ]
         stacked = np.stack(np.broadcast_arrays(*rows))
         stacked.setflags(write=False)  # read-only like every gain (and one array type for the kernels)
@@ -257,18 +259,12 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     if not (state.eps_f.shape == state.eps_g.shape == shape
             and state.pi_f.shape == state.pi_g.shape == state.pi_f0.shape == state.pi_g0.shape == weight_shape):
         state = _broadcast_state(state, shape, weight_shape)
-    rows = subsystem_rows(inputs, runs)
-    # fo, fo_dot, X (and FOBC's U, unused) as (4, runs, n); all 0 without fractional terms (NNBC)
-    if gains.fractional.fractional_active:
-        fo_state, fractional = fobc._advance(gains.fractional, state.fractional, inputs, dt, rows,
-                                             np.empty((4, runs, n)))
-    else:
-        fo_state, fractional = state.fractional, np.zeros((4, runs, n))
-    x1, x2, yd, yd_dot, yd_ddot, _, g_nominal = rows
+    fo_state, operator_arguments = fobc.operator_arguments(gains.fractional, state.fractional, inputs, dt, runs)
+    x1, x2, yd, yd_dot, yd_ddot, _, g_nominal = subsystem_rows(inputs, runs)
     per_run = np.empty((_OUTPUTS,) + shape)
     weights = np.empty((2,) + weight_shape)
     _step_kernel(
-        x1, x2, yd, yd_dot, yd_ddot, g_nominal, fractional,
+        x1, x2, yd, yd_dot, yd_ddot, g_nominal, gains.fractional.fractional_active, *operator_arguments,
         input_rows(state.eps_f, runs), input_rows(state.eps_g, runs),
         _weight_rows(state.pi_f, runs), _weight_rows(state.pi_g, runs),
         _weight_rows(state.pi_f0, runs), _weight_rows(state.pi_g0, runs),
@@ -290,7 +286,8 @@ def _weight_rows(weights: np.ndarray, runs: int) -> np.ndarray:
 
 # Rows of Gains._kernel_rows.
 (_K_C, _K_C_CHECK, _K_ALPHA, _K_RHO, _K_SIGN_WIDTH, _K_GAMMA_F, _K_GAMMA_G, _K_SIGMA_F, _K_SIGMA_G,
- _K_RHO_F, _K_RHO_G, _K_G_FLOOR, _K_WEIGHT_BOUND, _K_ROBUST_BOUND, _K_SCALE_X1, _K_SCALE_X2) = range(16)
+ _K_RHO_F, _K_RHO_G, _K_G_FLOOR, _K_WEIGHT_BOUND, _K_ROBUST_BOUND, _K_SCALE_X1, _K_SCALE_X2,
+ _K_ETA1, _K_ETA2, _K_EPSILON) = range(19)
 # Rows of the step kernel's per-run output: u, F̂, Ĝ, ε̂_F, ε̂_G, the adaptive norm.
 _OUTPUTS = 6
 
@@ -368,7 +365,9 @@ def _basis_kernel(
 @njit(cache=True)
 def _step_kernel(
     x1: np.ndarray, x2: np.ndarray, yd: np.ndarray, yd_dot: np.ndarray, yd_ddot: np.ndarray,
-    g_nominal: np.ndarray, fractional: np.ndarray,
+    g_nominal: np.ndarray, active: bool, regularised: bool, origin: np.ndarray, fade: float, fade_rate: float,
+    gain: np.ndarray, b0: np.ndarray, b1: np.ndarray, a1: np.ndarray, sections: np.ndarray,
+    fractional_origin: np.ndarray, new_sections: np.ndarray,
     eps_f: np.ndarray, eps_g: np.ndarray,
     pi_f: np.ndarray, pi_g: np.ndarray, pi_f0: np.ndarray, pi_g0: np.ndarray,
     constants: np.ndarray, gain_runs: int, normalised: bool, centres: np.ndarray, width: float,
@@ -382,10 +381,20 @@ def _step_kernel(
     for r in range(x1.shape[0]):
         g = r % gain_runs
         for i in range(x1.shape[1]):
+            # FOBC's fractional terms (as in ``fobc._step_kernel``), 0 without them (NNBC)
+            fo = fo_dot = d_q_e1 = d_r_e1 = x_term = 0.0
+            if active:
+                fo, fo_dot, d_q_e1, d_r_e1 = fractional_sample(
+                    r, i, constants[_K_ETA1, g, i], constants[_K_ETA2, g, i],
+                    yd[r, i] - x1[r, i] - origin[r, i] * fade, yd_dot[r, i] - x2[r, i] - origin[r, i] * fade_rate,
+                    gain, b0, b1, a1, sections, fractional_origin, new_sections,
+                )
             e1, _, e2, q_dot = backstepping_errors(
-                constants[_K_C, g, i], x1[r, i], x2[r, i], yd[r, i], yd_dot[r, i], yd_ddot[r, i], fractional[0, r, i],
-                fractional[1, r, i],
+                constants[_K_C, g, i], x1[r, i], x2[r, i], yd[r, i], yd_dot[r, i], yd_ddot[r, i], fo, fo_dot
             )
+            if active and regularised:
+                x_term = regularised_x_term(e1, e2, constants[_K_ETA1, g, i], constants[_K_ETA2, g, i],
+                                            constants[_K_EPSILON, g, i], d_q_e1, d_r_e1)
             _subsystem_basis(x1[r, i], x2[r, i], constants[_K_SCALE_X1, g, i], constants[_K_SCALE_X2, g, i],
                              normalised, centres, width, span, chi, h)
             g_min = constants[_K_G_FLOOR, g, i] * abs(g_nominal[r, i])
@@ -396,7 +405,7 @@ def _step_kernel(
                 g_sum += pi_g[r, i, j] * h[j]
             g_hat = _maximum(g_sum, g_min)
             k = g_hat / (g_hat * g_hat + constants[_K_ALPHA, g, i])
-            u_nn = k * (-f_hat + e1 - constants[_K_C_CHECK, g, i] * e2 + fractional[2, r, i] + q_dot)  # IV.24
+            u_nn = k * (-f_hat + e1 - constants[_K_C_CHECK, g, i] * e2 + x_term + q_dot)  # IV.24
             # sosmc.smooth_sign: tanh(e2/φ), sgn where φ = 0
             phi = constants[_K_SIGN_WIDTH, g, i]
             sign = math.tanh(e2 / phi) if phi > 0.0 else np.sign(e2)

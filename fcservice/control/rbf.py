@@ -17,6 +17,9 @@ from numba import njit
 
 __all__ = ["RbfLayer", "RbfParameterError", "rbf_basis"]
 
+# exp(x) == 0.0 exactly for every double x below this
+_EXP_UNDERFLOW = -746.0
+
 
 class RbfParameterError(ValueError):
     """RBF centres, width or input scale that do not define a network."""
@@ -125,4 +128,6 @@ def gaussians_into(chi: np.ndarray, centres: np.ndarray, width: float, h: np.nda
         for i in range(centres.shape[1]):
             offset = chi[i] - centres[j, i]
             distance2 += offset * offset
-        h[j] = math.exp(distance2 / denominator)
+        exponent = distance2 / denominator
+        # exp underflows to exactly 0 below −745.13: skip it there (narrow widths, far inputs)
+        h[j] = 0.0 if exponent < _EXP_UNDERFLOW else math.exp(exponent)

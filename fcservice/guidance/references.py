@@ -25,6 +25,8 @@ ATTITUDE_AXES = ("roll", "pitch", "yaw")
 def _stack(scenario: Scenario, axes: Sequence[str], t: np.ndarray) -> tuple[np.ndarray, ...]:
     """(value, rate, acceleration), each (..., len(axes)), of the named reference axes."""
     parts = [scenario.reference(axis, t) for axis in axes]
+    if t.ndim == 0:  # one time, the service's tick: np.stack's generality costs more than the signals
+        return tuple(np.array([p[k] for p in parts]) for k in range(3))
     return tuple(np.stack([np.asarray(p[k], dtype=float) for p in parts], axis=-1)
                  for k in range(3))
 

@@ -353,7 +353,9 @@ class FlightService:
         # Every law's kernels compiled (or loaded from numba's cache) before the link opens, so
         # neither the first tick nor a law switch in flight waits for a compiler.
         self.progress("preparing the control laws (compiled on the first run, then cached) ...")
-        seconds = await asyncio.to_thread(warm_up)
+        started = time.perf_counter()
+        await asyncio.to_thread(warm_up)
+        seconds = time.perf_counter() - started
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.tlog = TlogWriter(self.run_dir / "flight.tlog")
         try:

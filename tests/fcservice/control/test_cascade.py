@@ -109,8 +109,13 @@ def test_batches_broadcast_over_any_leading_axes_as_each_run_alone(output):
                 assert cmd.body_rates[i, j] == pytest.approx(one.body_rates)
 
 
-def test_warm_up_runs_the_laws_and_reports_the_time_it_took():
-    assert warm_up(laws=("bc",), outputs=("torque",)) > 0.0
+def test_warm_up_compiles_what_a_flight_of_that_law_runs():
+    from fcservice.control import bc, cascade
+
+    warm_up(laws=("bc",), outputs=("torque",))
+    for kernel in (cascade._measured_kernel, cascade._attitude_command_kernel, cascade._torque_kernel,
+                   bc._step_kernel):
+        assert kernel.signatures, kernel
 
 
 def test_large_errors_clip_thrust_and_tilt_and_say_so():
