@@ -59,6 +59,8 @@ __all__ = ["NETWORK", "Gains", "NetworkDiagnostics", "State", "basis", "initial_
 NETWORK = RbfLayer.on_diagonal(inputs=2, nodes=5, span=3.0, width=1.0)
 #: Network inputs are clamped to the centres' span: the compact set Ω_χ of IV.16.
 _SPAN = float(np.max(np.abs(NETWORK.centres)))
+# what every step passes to the kernel of NETWORK
+_NODES, _CENTRES, _WIDTH = NETWORK.nodes, NETWORK.centres, float(NETWORK.width)
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -254,21 +256,24 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     """One sample of IV.23–IV.29 (with FOBC's Q, Q̇, X)."""
     shape = inputs.shape
     constants, gain_runs = _gain_rows(gains, shape)
-    runs, n, nodes = _runs_of(shape), shape[-1], NETWORK.nodes
+    runs, n, nodes = math.prod(shape[:-1]), shape[-1], _NODES
     weight_shape = shape + (nodes,)
     if not (state.eps_f.shape == state.eps_g.shape == shape
             and state.pi_f.shape == state.pi_g.shape == state.pi_f0.shape == state.pi_g0.shape == weight_shape):
         state = _broadcast_state(state, shape, weight_shape)
     fo_state, operator_arguments = fobc.operator_arguments(gains.fractional, state.fractional, inputs, dt, runs)
     x1, x2, yd, yd_dot, yd_ddot, _, g_nominal = subsystem_rows(inputs, runs)
+    if len(shape) == 1:  # one vehicle: the cheapest views as (1, n) and (1, n, m) rows
+        memory = (state.eps_f[None], state.eps_g[None], state.pi_f[None], state.pi_g[None], state.pi_f0[None],
+                  state.pi_g0[None])
+    else:
+        memory = (input_rows(state.eps_f, runs), input_rows(state.eps_g, runs), _weight_rows(state.pi_f, runs),
+                  _weight_rows(state.pi_g, runs), _weight_rows(state.pi_f0, runs), _weight_rows(state.pi_g0, runs))
     per_run = np.empty((_OUTPUTS,) + shape)
     weights = np.empty((2,) + weight_shape)
     _step_kernel(
-        x1, x2, yd, yd_dot, yd_ddot, g_nominal, gains.fractional.fractional_active, *operator_arguments,
-        input_rows(state.eps_f, runs), input_rows(state.eps_g, runs),
-        _weight_rows(state.pi_f, runs), _weight_rows(state.pi_g, runs),
-        _weight_rows(state.pi_f0, runs), _weight_rows(state.pi_g0, runs),
-        constants, gain_runs, gains.normalised_basis, NETWORK.centres, NETWORK.width, _SPAN, float(dt),
+        x1, x2, yd, yd_dot, yd_ddot, g_nominal, gains.fractional.fractional_active, *operator_arguments, *memory,
+        constants, gain_runs, gains.normalised_basis, _CENTRES, _WIDTH, _SPAN, float(dt),
         per_run.reshape(_OUTPUTS, runs, n), weights.reshape(2, runs, n, nodes),
     )
     u, f_hat, g_hat, eps_f, eps_g, norm = per_run
