@@ -83,6 +83,9 @@ BATCH_SIZES = (1, 100, 10_000)
 MEMORIES = (100, 1_000, 10_000)
 RATE_HZ = 250.0
 REALTIME_RATES = (250, 500)
+# steps run before timing: the first calls load the kernels and build the laws' states, and
+# the first few updates of a new controller are its start transient, not its steady cost
+_SETTLING_STEPS = 10
 
 #: The targets of issue 7: (figure path, "<=" or ">=", value).
 TARGETS: dict[str, tuple[str, float]] = {
@@ -100,7 +103,7 @@ class BenchSettings:
     def __init__(self, quick: bool, memory_minutes: float = 10.0) -> None:
         self.quick = quick
         self.control_samples = 100 if quick else 2000
-        self.batch_repeats = 2 if quick else 7
+        self.batch_repeats = 2 if quick else 15
         self.fractional_samples = 100 if quick else 2000
         self.physics_steps = 1000 if quick else 20_000
         self.sim_duration_headline: float | None = 1.0 if quick else None  # None: the scenario's 60 s
@@ -157,9 +160,9 @@ def control_step(settings: BenchSettings) -> dict[str, dict[str, float]]:
             controller.update(t, state, reference)
             cpu_times.append(time.process_time() - cpu_started)
             times.append(time.perf_counter() - started)
-        result[law] = _median_p99(times[10:], 1e6)  # the first steps build the law state
+        result[law] = _median_p99(times[_SETTLING_STEPS:], 1e6)
         # CPU time leaves out the time this process waited for a core (the machine is shared)
-        result[law]["cpu_median"] = float(np.median(cpu_times[10:])) * 1e6
+        result[law]["cpu_median"] = float(np.median(cpu_times[_SETTLING_STEPS:])) * 1e6
         _progress(f"control step {law}: median {result[law]['median']:.0f} µs")
     return result
 
@@ -168,13 +171,13 @@ def batch_step(settings: BenchSettings) -> dict[str, dict[str, float]]:
     """The same update over N independent runs: wall time per run and step [ns]."""
     result: dict[str, dict[str, float]] = {law: {} for law in LAWS}
     for n in BATCH_SIZES:
-        inputs = _flight_inputs(settings.batch_repeats + 3, batch=n)
+        inputs = _flight_inputs(settings.batch_repeats + _SETTLING_STEPS, batch=n)
         for law in LAWS:
             controller = FlightController(law=law, output="torque", rate_hz=RATE_HZ)
-            for t, state, reference in inputs[:3]:
+            for t, state, reference in inputs[:_SETTLING_STEPS]:
                 controller.update(t, state, reference)
             times = []
-            for t, state, reference in inputs[3:]:
+            for t, state, reference in inputs[_SETTLING_STEPS:]:
                 started = time.perf_counter()
                 controller.update(t, state, reference)
                 times.append(time.perf_counter() - started)
@@ -237,6 +240,8 @@ def physics_step(settings: BenchSettings) -> dict[str, float]:
         simulator.armed = True
         simulator.start_scenario(0.0)
         hover = [simulator.params.hover_rotor_speed] * 4
+        for _ in range(_SETTLING_STEPS):  # the first call loads the kernels
+            simulator.step(hover)
         started, cpu_started = time.perf_counter(), time.process_time()
         for _ in range(settings.physics_steps):
             simulator.step(hover)
@@ -248,6 +253,8 @@ def physics_step(settings: BenchSettings) -> dict[str, float]:
     core.set_armed(True)
     setpoint = TorqueSetpoint((0.0, 0.0, 0.0), core.hover_thrust_norm)
     periods = max(settings.physics_steps // 4, 1)
+    for _ in range(_SETTLING_STEPS):
+        core.step(setpoint)
     started, cpu_started = time.perf_counter(), time.process_time()
     for _ in range(periods):
         core.step(setpoint)
