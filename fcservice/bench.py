@@ -285,6 +285,7 @@ def in_process(settings: BenchSettings) -> tuple[dict[str, Any], list[str]]:
     for law in LAWS:
         duration = settings.sim_duration_headline if law == HEADLINE_LAW else settings.sim_duration_others
         simulated = duration if duration is not None else scenario.duration
+        simulate(SCENARIO, law, duration=_SETTLING_STEPS / RATE_HZ)  # loads the loop's and the law's kernels
         rss_before = _rss_mb()
         started, cpu_started = time.perf_counter(), time.process_time()
         log = simulate(SCENARIO, law, duration=duration)

@@ -67,25 +67,10 @@ _AZ = CONDITION_FIELDS.index("az")
 _INV_TAU = CONDITION_FIELDS.index("inv_tau")
 
 
-def condition_rows(
-    params: VehicleParams,
-    *,
-    mass_factor: ArrayLike = 1.0,
-    inertia_factor: ArrayLike = (1.0, 1.0, 1.0),
-    efficiency_factor: ArrayLike = (1.0, 1.0, 1.0, 1.0),
-    linear_accel: ArrayLike = (0.0, 0.0, 0.0),
-    angular_accel: ArrayLike = (0.0, 0.0, 0.0),
-    force_world: ArrayLike = (0.0, 0.0, 0.0),
-    torque_body: ArrayLike = (0.0, 0.0, 0.0),
-) -> list[list[float]]:
-    """Conditions rows (layout `CONDITION_FIELDS`), one per entry of the broadcast leading axis.
-
-    The keywords are those of `condition_table`, which gives the same rows as an array.
-    """
-    return condition_table(params, mass_factor=mass_factor, inertia_factor=inertia_factor,
-                           efficiency_factor=efficiency_factor, linear_accel=linear_accel,
-                           angular_accel=angular_accel, force_world=force_world,
-                           torque_body=torque_body).tolist()
+def condition_rows(params: VehicleParams, **kwargs: ArrayLike) -> list[list[float]]:
+    """Conditions rows (layout `CONDITION_FIELDS`) as lists, one per entry of the broadcast
+    leading axis; the keywords are those of `condition_table`, which gives them as an array."""
+    return condition_table(params, **kwargs).tolist()
 
 
 def condition_table(
@@ -312,10 +297,7 @@ def newton_euler_rk4(x: Sequence[float],
 
     `tests/plant/test_dynamics.py` holds the two forms equal.
     """
-    out = np.empty(13)
-    start, middle, end = (_floats(u) for u in inputs)
-    _rk4(NEWTON_EULER, _floats(x), start, middle, end, _floats(c), float(dt), out)
-    return out.tolist()
+    return _kernel_rk4(NEWTON_EULER, 13, x, inputs, c, dt)
 
 
 def thesis_derivative(x: Sequence[float], rotors: Sequence[float], c: Sequence[float]) -> Vector:
@@ -332,9 +314,16 @@ def thesis_derivative(x: Sequence[float], rotors: Sequence[float], c: Sequence[f
 def _thesis_rk4(x: Sequence[float],
                 inputs: tuple[Sequence[float], Sequence[float], Sequence[float]],
                 c: Sequence[float], dt: float) -> Vector:
-    out = np.empty(12)
+    return _kernel_rk4(THESIS, 12, x, inputs, c, dt)
+
+
+def _kernel_rk4(kind: int, size: int, x: Sequence[float],
+                inputs: tuple[Sequence[float], Sequence[float], Sequence[float]],
+                c: Sequence[float], dt: float) -> Vector:
+    """One RK4 step of model `kind` (`size` state floats) through the kernel, as a list."""
+    out = np.empty(size)
     start, middle, end = (_floats(u) for u in inputs)
-    _rk4(THESIS, _floats(x), start, middle, end, _floats(c), float(dt), out)
+    _rk4(kind, _floats(x), start, middle, end, _floats(c), float(dt), out)
     return out.tolist()
 
 

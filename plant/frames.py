@@ -194,33 +194,29 @@ def body_rates_to_euler_rates_row(roll: float, pitch: float, p: float, q: float,
 
 
 @njit(cache=True)
-def _euler_rates_to_body_rates_kernel(euler: FloatArray, rates: FloatArray) -> FloatArray:
+def _rate_map_kernel(euler: FloatArray, rates: FloatArray, to_body: bool) -> FloatArray:
     out = np.empty((euler.shape[0], 3))
     for r in range(euler.shape[0]):
-        out[r, 0], out[r, 1], out[r, 2] = euler_rates_to_body_rates_row(
-            euler[r, 0], euler[r, 1], rates[r, 0], rates[r, 1], rates[r, 2])
-    return out
-
-
-@njit(cache=True)
-def _body_rates_to_euler_rates_kernel(euler: FloatArray, rates: FloatArray) -> FloatArray:
-    out = np.empty((euler.shape[0], 3))
-    for r in range(euler.shape[0]):
-        out[r, 0], out[r, 1], out[r, 2] = body_rates_to_euler_rates_row(
-            euler[r, 0], euler[r, 1], rates[r, 0], rates[r, 1], rates[r, 2])
+        roll, pitch = euler[r, 0], euler[r, 1]
+        if to_body:
+            out[r, 0], out[r, 1], out[r, 2] = euler_rates_to_body_rates_row(roll, pitch, rates[r, 0], rates[r, 1],
+                                                                            rates[r, 2])
+        else:
+            out[r, 0], out[r, 1], out[r, 2] = body_rates_to_euler_rates_row(roll, pitch, rates[r, 0], rates[r, 1],
+                                                                            rates[r, 2])
     return out
 
 
 def euler_rates_to_body_rates(euler: ArrayLike, euler_rates: ArrayLike) -> FloatArray:
     """Body rates (p, q, r) of ZYX Euler angle rates (φ̇, θ̇, ψ̇)."""
     lead, euler, rates = _pair(euler, euler_rates)
-    return _euler_rates_to_body_rates_kernel(euler, rates).reshape(lead + (3,))
+    return _rate_map_kernel(euler, rates, True).reshape(lead + (3,))
 
 
 def body_rates_to_euler_rates(euler: ArrayLike, body_rates: ArrayLike) -> FloatArray:
     """ZYX Euler angle rates of body rates; singular at θ = ±π/2 (gimbal lock)."""
     lead, euler, rates = _pair(euler, body_rates)
-    return _body_rates_to_euler_rates_kernel(euler, rates).reshape(lead + (3,))
+    return _rate_map_kernel(euler, rates, False).reshape(lead + (3,))
 
 
 @njit(cache=True)

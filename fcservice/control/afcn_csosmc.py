@@ -38,6 +38,7 @@ from numba import njit
 from fcservice.control import sosmc
 from fcservice.control.chebyshev import chebyshev_row, chebyshev_terms
 from fcservice.control.fuzzy import MembershipFunctions, log_membership_row, product_basis, product_basis_row
+from fcservice.control.kernel_arrays import flats, gain_rows, input_flats, output, stacked_gains
 from fcservice.control.laws import AxisGains, GainError, gain_array
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import _readable_repr, trusted_record
@@ -170,10 +171,10 @@ class Gains(AxisGains):
 
     @cached_property
     def _kernel_gains(self) -> tuple[np.ndarray, tuple[int, ...]]:
-        """The per-subsystem gains of ``_step_kernel`` stacked (``sosmc._stacked_gains``), the
+        """The per-subsystem gains of ``_step_kernel`` stacked (``kernel_arrays.stacked_gains``), the
         guards that are off as +inf (built once per gains: the fields are frozen)."""
         off = np.inf
-        return sosmc._stacked_gains(
+        return stacked_gains(
             self.beta, self.k_p, self.k_d, self.k_i, self.k1, self.boundary_layer, self.alpha, self.delta,
             self.nominal_prior, self.x1_scale, self.x2_scale, self.leakage,
             off if self.pi_max is None else self.pi_max, off if self.k2_max is None else self.k2_max,
@@ -289,21 +290,21 @@ def step(
     g = gains
     shape = inputs.shape
     size = inputs.x1.size
-    stacked = sosmc._gain_rows(g._kernel_gains, shape)
+    stacked = gain_rows(g._kernel_gains, shape)
     if inputs.u_lower is None:
         u_lower, u_upper = stacked[14], stacked[15]
     else:
-        u_lower, u_upper = sosmc._flats(shape, size, inputs.u_lower, inputs.u_upper)
-    integral_e, s, k2_hat = sosmc._flats(shape, size, state.integral_e, state.s, state.k2_hat)
+        u_lower, u_upper = flats(shape, inputs.u_lower, inputs.u_upper)
+    integral_e, s, k2_hat = flats(shape, state.integral_e, state.s, state.k2_hat)
     sets, set_count, order, regressors = g._kernel_network
     pi_shape = (*shape, regressors)
     pi_hat = state.pi_hat
     if pi_hat.size != size * regressors:
         pi_hat = np.array(np.broadcast_to(pi_hat, pi_shape))
-    out, out_flat = sosmc._output(6, shape)
+    out, out_flat = output(6, shape)
     new_pi = np.empty(pi_shape)
     _step_kernel(
-        stacked, sets, set_count, order, *sosmc._input_flats(inputs),
+        stacked, sets, set_count, order, *input_flats(inputs),
         u_lower, u_upper, integral_e, s, pi_hat if pi_hat.ndim == 2 else pi_hat.reshape(size, regressors), k2_hat,
         shape[-1], float(dt), out_flat, new_pi if len(shape) == 1 else new_pi.reshape(size, regressors),
     )

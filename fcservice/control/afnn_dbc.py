@@ -36,9 +36,9 @@ import numpy as np
 from numba import njit
 
 from fcservice.control.fuzzy import MembershipFunctions, normalised_norm2, product_basis
+from fcservice.control.kernel_arrays import flat, input_flats
 from fcservice.control.laws import AxisGains, gain_array
 from fcservice.control.rbf import RbfLayer, RbfParameterError, gaussians_into, rbf_basis
-from fcservice.control.sosmc import _input_flats
 from fcservice.control.subsystems import SubsystemInputs, nominal_model
 from fcservice.control.types import LawDiagnostics, _readable_repr, trusted_record
 from fcservice.control.vehicle import NominalVehicle
@@ -214,18 +214,13 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     _step_kernel(
         parameters[None] if parameters.ndim == 2 else parameters.reshape(-1, n, parameters.shape[-1]),
         *gains.membership.kernel_args, gains.rbf.centres, float(gains.rbf.width), float(dt),
-        *_input_flats(inputs), _flat(pi_hat),
+        *input_flats(inputs), flat(pi_hat, pi_hat.shape),
         results if one_vehicle else results.reshape(4, -1), pi_clipped if one_vehicle else pi_clipped.reshape(-1),
     )
     new_pi_hat, u, robust_gain, adaptive_norm = results
     diagnostics = trusted_record(AfnnDiagnostics, adaptive_norm=adaptive_norm, robust_gain=robust_gain,
                                  pi_clipped=pi_clipped)
     return trusted_record(State, pi_hat=new_pi_hat), u, diagnostics
-
-
-def _flat(x: np.ndarray) -> np.ndarray:
-    """x (…, n) as the flat (runs·n,) array the kernel takes: a view when x is contiguous."""
-    return x if x.ndim == 1 else x.reshape(-1)
 
 
 @njit(cache=True)

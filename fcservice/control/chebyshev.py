@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from fcservice.control.kernel_arrays import flat
+
 __all__ = ["ChebyshevParameterError", "chebyshev_terms", "chebyshev_row"]
 
 
@@ -32,16 +34,8 @@ def chebyshev_terms(chi: np.ndarray, order: int, scale: float | np.ndarray = 1.0
     chi = np.asarray(chi, dtype=float)
     shape = np.broadcast_shapes(chi.shape, scale.shape)
     out = np.empty(shape + (order + 1,))
-    _terms_kernel(_flat(chi, shape), _flat(scale, shape), out.reshape(-1, order + 1))
+    _terms_kernel(flat(chi, shape), flat(scale, shape), out.reshape(-1, order + 1))
     return out
-
-
-def _flat(x: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
-    """x broadcast to shape, as the flat C-contiguous writeable float array the kernel takes."""
-    if x.shape != shape:
-        return np.array(np.broadcast_to(x, shape)).reshape(-1)
-    flat = np.ascontiguousarray(x).reshape(-1)
-    return flat if flat.flags.writeable else flat.copy()
 
 
 @njit(cache=True)

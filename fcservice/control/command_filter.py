@@ -20,6 +20,8 @@ import numpy as np
 from numba import njit
 from scipy.linalg import expm
 
+from fcservice.control.kernel_arrays import flat
+
 __all__ = [
     "CommandFilter",
     "CommandFilterParameterError",
@@ -124,7 +126,7 @@ def step(
     shape = np.broadcast_shapes(value.shape, rate.shape, command.shape,
                                 command_filter.kernel_coefficients.shape[:-1])
     value, rate, acceleration, rate_limited = _step_kernel(
-        element_coefficients(command_filter, shape), *(_flat(a, shape) for a in (value, rate, command)),
+        element_coefficients(command_filter, shape), *(flat(a, shape) for a in (value, rate, command)),
         command_filter.dt)
     value, rate, acceleration, rate_limited = (a.reshape(shape) for a in (value, rate, acceleration, rate_limited))
     return (
@@ -142,10 +144,6 @@ def element_coefficients(command_filter: CommandFilter, shape: tuple[int, ...]) 
         # parameters with leading axes of their own: one row per element
         coefficients = np.broadcast_to(coefficients, shape + (7,)).copy()
     return coefficients.reshape(-1, 7)
-
-
-def _flat(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
-    return np.ascontiguousarray(a if a.shape == shape else np.broadcast_to(a, shape).copy()).reshape(-1)
 
 
 @njit(cache=True)

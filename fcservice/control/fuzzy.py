@@ -23,6 +23,8 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
+from fcservice.control.kernel_arrays import flat
+
 __all__ = [
     "FuzzyParameterError",
     "MembershipFunctions",
@@ -123,7 +125,7 @@ def log_membership(sets: MembershipFunctions, chi: np.ndarray) -> np.ndarray:
     """
     chi = np.asarray(chi, dtype=float)
     out = np.empty(chi.shape + (sets.size,))
-    _log_membership_kernel(*sets.kernel_args, _flat(chi, chi.shape), out.reshape(-1, sets.size))
+    _log_membership_kernel(*sets.kernel_args, flat(chi, chi.shape), out.reshape(-1, sets.size))
     return out
 
 
@@ -144,17 +146,9 @@ def product_basis(
     shape = np.broadcast_shapes(x1.shape, x2.shape)
     rules = sets_1.size * sets_2.size
     out = np.empty(shape + (rules,))
-    _product_basis_kernel(*sets_1.kernel_args, *sets_2.kernel_args, _flat(x1, shape), _flat(x2, shape),
+    _product_basis_kernel(*sets_1.kernel_args, *sets_2.kernel_args, flat(x1, shape), flat(x2, shape),
                           out.reshape(-1, rules))
     return out
-
-
-def _flat(x: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
-    """x broadcast to shape, as the flat C-contiguous writeable float array the kernels take."""
-    if x.shape != shape:
-        return np.array(np.broadcast_to(x, shape)).reshape(-1)
-    flat = np.ascontiguousarray(x).reshape(-1)
-    return flat if flat.flags.writeable else flat.copy()
 
 
 @njit(cache=True)

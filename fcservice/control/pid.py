@@ -31,8 +31,8 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
+from fcservice.control.kernel_arrays import flats, gain_rows, input_flats, output, stacked_gains
 from fcservice.control.laws import AxisGains, gain_array
-from fcservice.control.sosmc import _flats, _gain_rows, _input_flats, _output, _stacked_gains
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import LawDiagnostics, _readable_repr, trusted_record
 from fcservice.control.vehicle import NominalVehicle
@@ -77,8 +77,8 @@ class Gains(AxisGains):
 
     @cached_property
     def _kernel_gains(self) -> tuple[np.ndarray, tuple[int, ...]]:
-        """The gains of ``_step_kernel`` stacked (``sosmc._stacked_gains``), built once per gains."""
-        return _stacked_gains(
+        """The gains of ``_step_kernel`` stacked (``kernel_arrays.stacked_gains``), built once per gains."""
+        return stacked_gains(
             self.k_outer, self.inner_limit, self.k_p, self.k_i, self.k_d, self.integral_limit, self.output_limit,
             self.d_time_constant, -self.output_limit,
         )
@@ -242,16 +242,16 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     """One sample of the cascade; see the module doc for the equations (one kernel call)."""
     shape = inputs.shape
     size = inputs.x1.size
-    stacked = _gain_rows(gains._kernel_gains, shape)
+    stacked = gain_rows(gains._kernel_gains, shape)
     bounds_on_u = inputs.u_lower is not None
     if bounds_on_u:
-        lower, upper = _flats(shape, size, inputs.u_lower, inputs.u_upper)
+        lower, upper = flats(shape, inputs.u_lower, inputs.u_upper)
     else:
         lower, upper = stacked[8], stacked[6]
-    integral, previous_x2, x2_rate = _flats(shape, size, state.integral, state.previous_x2, state.x2_rate)
-    out, out_flat = _output(4, shape)
+    integral, previous_x2, x2_rate = flats(shape, state.integral, state.previous_x2, state.x2_rate)
+    out, out_flat = output(4, shape)
     flags = np.empty((2,) + shape, dtype=bool)
-    _step_kernel(stacked, *_input_flats(inputs), lower, upper, bounds_on_u, integral, previous_x2, x2_rate, shape[-1],
+    _step_kernel(stacked, *input_flats(inputs), lower, upper, bounds_on_u, integral, previous_x2, x2_rate, shape[-1],
                  float(dt), out_flat, flags if len(shape) == 1 else flags.reshape(2, size))
     integral, previous_x2, x2_rate, u = out
     inner_clipped, output_clipped = flags

@@ -59,6 +59,7 @@ from typing import Any
 import numpy as np
 from numba import njit, vectorize
 
+from fcservice.control.kernel_arrays import flats, gain_rows, input_flats, output, stacked_gains
 from fcservice.control.laws import AxisGains, gain_array
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import LawDiagnostics, _readable_repr, trusted_record
@@ -130,9 +131,9 @@ class Gains(AxisGains):
 
     @cached_property
     def _kernel_gains(self) -> tuple[np.ndarray, tuple[int, ...]]:
-        """(β, k_P, k_D, k_I, k1, k2, φ, −u_max, u_max) stacked (``_stacked_gains``) for
+        """(β, k_P, k_D, k_I, k1, k2, φ, −u_max, u_max) stacked (``kernel_arrays.stacked_gains``) for
         ``_step_kernel`` (built once per gains: the fields are frozen)."""
-        return _stacked_gains(
+        return stacked_gains(
             self.beta, self.k_p, self.k_d, self.k_i, self.k1, self.k2, self.boundary_layer, -self.u_max, self.u_max
         )
 
@@ -354,51 +355,6 @@ def limited_advance(
     return new_state, u, clipped
 
 
-def _stacked_gains(*gains: np.ndarray) -> tuple[np.ndarray, tuple[int, ...]]:
-    """Gain arrays (…, n) broadcast together and stacked flat, (k, size) C-contiguous, writeable
-    float64 (so the kernels see one type whatever the gains' origin: presets are read-only,
-    ``select`` makes copies), with their common shape (…, n)."""
-    together = np.broadcast_arrays(*gains)
-    return np.stack(together).astype(np.float64, copy=False).reshape(len(gains), -1), together[0].shape
-
-
-def _gain_rows(stacked: tuple[np.ndarray, tuple[int, ...]], shape: tuple[int, ...]) -> np.ndarray:
-    """Stacked gains (``_stacked_gains``) for inputs shaped `shape` (…, n): as they are when
-    per subsystem (n,) or per run (…, n) alike (the kernels tell them apart by size),
-    broadcast to `shape` (a copy) otherwise."""
-    flat, gains_shape = stacked
-    if gains_shape != shape and gains_shape != shape[-1:]:
-        rows = flat.shape[0]
-        flat = np.array(np.broadcast_to(flat.reshape(rows, *gains_shape), (rows, *shape))).reshape(rows, -1)
-    return flat
-
-
-def _flats(shape: tuple[int, ...], size: int, *arrays: np.ndarray) -> list[np.ndarray]:
-    """Each of `arrays` (shaped `shape`, or broadcast to it; `size` elements) as the flat array
-    the kernels loop over: itself for one vehicle (n,), else a view when C-contiguous."""
-    flats = []
-    for x in arrays:
-        if x.size != size:
-            x = np.array(np.broadcast_to(x, shape))
-        flats.append(x if x.ndim == 1 else x.reshape(size))
-    return flats
-
-
-def _input_flats(inputs: SubsystemInputs) -> tuple[np.ndarray, ...]:
-    """x1, x2, yd, ẏd, ÿd, F, G as the kernels' flat arrays: as they are for one vehicle (n,)
-    (``SubsystemInputs`` holds one shape), else viewed flat (``_flats``)."""
-    arrays = (inputs.x1, inputs.x2, inputs.yd, inputs.yd_dot, inputs.yd_ddot, inputs.f_nominal, inputs.g_nominal)
-    if inputs.x1.ndim == 1:
-        return arrays
-    return tuple(x.reshape(-1) for x in arrays)
-
-
-def _output(rows: int, shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
-    """A new (rows, …) result array and its flat (rows, size) view for a kernel to fill."""
-    out = np.empty((rows,) + shape)
-    return out, (out if len(shape) == 1 else out.reshape(rows, -1))
-
-
 @njit(cache=True)
 def _step_kernel(gains: np.ndarray, x1: np.ndarray, x2: np.ndarray, yd: np.ndarray, yd_dot: np.ndarray,
                  yd_ddot: np.ndarray, f: np.ndarray, g: np.ndarray, u_lower: np.ndarray, u_upper: np.ndarray,
@@ -432,15 +388,14 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     anti-windup of ``limited_advance`` (one kernel call: ``sliding_rate``, ``sliding_control``
     and ``limited_advance`` element by element)."""
     shape = inputs.shape
-    size = inputs.x1.size
-    stacked = _gain_rows(gains._kernel_gains, shape)
+    stacked = gain_rows(gains._kernel_gains, shape)
     if inputs.u_lower is None:
         u_lower, u_upper = stacked[7], stacked[8]
     else:
-        u_lower, u_upper = _flats(shape, size, inputs.u_lower, inputs.u_upper)
-    integral_e, s = _flats(shape, size, state.integral_e, state.s)
-    out, out_flat = _output(5, shape)
-    _step_kernel(stacked, *_input_flats(inputs), u_lower, u_upper, integral_e, s, shape[-1], float(dt), out_flat)
+        u_lower, u_upper = flats(shape, inputs.u_lower, inputs.u_upper)
+    integral_e, s = flats(shape, state.integral_e, state.s)
+    out, out_flat = output(5, shape)
+    _step_kernel(stacked, *input_flats(inputs), u_lower, u_upper, integral_e, s, shape[-1], float(dt), out_flat)
     integral_e, s, u, s_dot, k2 = out
     return (trusted_record(State, integral_e=integral_e, s=s), u,
             trusted_record(SlidingDiagnostics, adaptive_norm=np.zeros(shape), s_dot=s_dot, k2=k2))
