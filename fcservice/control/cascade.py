@@ -122,6 +122,9 @@ class CascadeConfig:
     limits: np.ndarray = field(init=False, repr=False)  # [thrust_min, thrust_max, sin(tilt_max)]
     # the command filter's kernel rows for (φ_d, θ_d) of any batch (None: they depend on it)
     filter_rows: np.ndarray | None = field(init=False, repr=False)
+    # (−∞, +∞) bounds per batch shape: a torque-limited law's first step each tick (`_run_law`)
+    _no_bounds: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = field(
+        init=False, repr=False, default_factory=dict)
 
     def __post_init__(self) -> None:
         # The law module and the gains of each subsystem group, resolved once, not per step.
@@ -145,6 +148,13 @@ class CascadeConfig:
                                                      math.sin(vehicle.tilt_max)]))
         trailing = self.attitude_filter.kernel_coefficients.shape[:-1] in ((), (1,), (2,))
         object.__setattr__(self, "filter_rows", element_coefficients(self.attitude_filter, (2,)) if trailing else None)
+
+    def no_bounds(self, shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """U bounds (−∞, +∞) shaped `shape`, made once per shape (the laws only read them)."""
+        bounds = self._no_bounds.get(shape)
+        if bounds is None:
+            bounds = self._no_bounds[shape] = (np.full(shape, -np.inf), np.full(shape, np.inf))
+        return bounds
 
 
 @dataclass(frozen=True, eq=False)
@@ -421,8 +431,7 @@ def _run_law(
         law_state = config.module.initial_state(gains, inputs, previous_u[..., axes])
     limited_by_torque = torque_map is not None and config.limits_torque
     if limited_by_torque:  # the limit is on the torque, not a box in U
-        unbounded = np.full(inputs.shape, np.inf)
-        inputs = _with_bounds(inputs, -unbounded, unbounded)
+        inputs = _with_bounds(inputs, *config.no_bounds(inputs.shape))
     new_state, u, diagnostics = config.module.step(gains, law_state, inputs, config.dt)
     bound = None
     if limited_by_torque:
