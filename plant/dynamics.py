@@ -347,18 +347,6 @@ def rk4(derivative: Derivative, x: Sequence[float],
 
 # --- per-model attitude handling -------------------------------------------------------------
 
-def _ne_finish(x: Vector) -> None:
-    n = 1.0 / math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
-    x[6] *= n
-    x[7] *= n
-    x[8] *= n
-    x[9] *= n
-
-
-def _ne_tilt_cosine(x: Sequence[float]) -> float:
-    return 1.0 - 2.0 * (x[7] * x[7] + x[8] * x[8])
-
-
 def _ne_level(x: Vector) -> None:
     qw, qx, qy, qz = x[6:10]
     yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
@@ -390,14 +378,6 @@ def _ne_unpack(x: Sequence[float]) -> tuple[np.ndarray, ...]:
     return a[0:3], a[3:6], a[6:10], a[10:13], a[13:17]
 
 
-def _thesis_finish(x: Vector) -> None:
-    return None
-
-
-def _thesis_tilt_cosine(x: Sequence[float]) -> float:
-    return math.cos(x[6]) * math.cos(x[7])
-
-
 def _thesis_level(x: Vector) -> None:
     x[6] = x[7] = 0.0
     x[9] = x[10] = x[11] = 0.0
@@ -426,9 +406,6 @@ class Model:
     name: str
     rotor_index: int                          # the rotor speeds are the last four entries
     derivative: Derivative
-    instantaneous_rotors: bool
-    finish: Callable[[Vector], None]          # after each step (renormalise q)
-    tilt_cosine: Callable[[Sequence[float]], float]   # R33: z_B·z_W
     level: Callable[[Vector], None]           # level attitude, same yaw, no rotation
     pack: Callable[..., Vector]
     unpack: Callable[[Sequence[float]], tuple[np.ndarray, ...]]
@@ -436,12 +413,9 @@ class Model:
 
 
 MODELS = {
-    "newton-euler": Model("newton-euler", 13, newton_euler_derivative, False,
-                          _ne_finish, _ne_tilt_cosine, _ne_level, _ne_pack, _ne_unpack,
+    "newton-euler": Model("newton-euler", 13, newton_euler_derivative, _ne_level, _ne_pack, _ne_unpack,
                           newton_euler_rk4),
-    "thesis": Model("thesis", 12, thesis_derivative, True,
-                    _thesis_finish, _thesis_tilt_cosine, _thesis_level, _thesis_pack,
-                    _thesis_unpack, _thesis_rk4),
+    "thesis": Model("thesis", 12, thesis_derivative, _thesis_level, _thesis_pack, _thesis_unpack, _thesis_rk4),
 }
 
 _MODEL_KINDS = {"newton-euler": NEWTON_EULER, "thesis": THESIS}
