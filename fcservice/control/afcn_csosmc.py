@@ -21,10 +21,9 @@ neutral direction (s̈ = −k1 s − k2 sgn(ṡ) + k_D(F̂ − F) with F̂̇ ∝
 equilibria k1 s = k_D(F̂ − F)); a small σ_π makes it decay. The thesis's pure integrators grow without bound under measurement noise
 (k̂̇2 ≥ 0 always); the tests show it. Discretisation: forward Euler, as in ``sosmc``.
 
-Anti-windup: SOSMC's (``sosmc.limited_advance``, the same ``u_max``), and while U is clipped
-π̂ and k̂2 hold too. ṡ then measures the torque the rotors cannot give, not a model error:
-learning from it drove k̂2 to its bound and π̂ to wrong values in the saturated 1 rad steps of
-iii-step (the tuned preset diverged after 3.5 s, rotors clipped 98 % of the time).
+Anti-windup: SOSMC's (``sosmc.advanced_surface``, the same ``u_max``), and while U is clipped
+π̂ and k̂2 hold too: ṡ then measures the torque the rotors cannot give, not a model error
+(``docs/tuning.md``, AFCN-CSOSMC).
 """
 
 from __future__ import annotations
@@ -38,8 +37,17 @@ from numba import njit
 from fcservice.control import sosmc
 from fcservice.control.chebyshev import chebyshev_row, chebyshev_terms
 from fcservice.control.fuzzy import MembershipFunctions, log_membership_row, product_basis, product_basis_row
-from fcservice.control.kernel_arrays import flats, gain_rows, input_flats, output, stacked_gains
+from fcservice.control.kernel_arrays import flat_rows, flats, gain_records, input_flats, output, records_for
+from fcservice.control.sosmc import (
+    advanced_surface,
+    clipped_command,
+    command_bounds,
+    sliding_control,
+    sliding_rate,
+    smooth_sign,
+)
 from fcservice.control.laws import AxisGains, GainError, gain_array
+from fcservice.control.rbf import network_output
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import _readable_repr, trusted_record
 
@@ -123,22 +131,8 @@ class Gains(AxisGains):
     @classmethod
     def tuned(cls) -> Gains:
         """Ours, for this plant at 250 Hz: SOSMC's tuned preset plus the adaptation, so that
-        SOSMC tuned is exactly this law with α = δ = 0 (boundary layer and u_max included). The
-        nominal F is the prior on every axis (the network learns only the residual: inertia and mass errors, disturbances);
-        k̂2 starts at SOSMC's k2 and may adapt up to 1.25 k2 (δ = 0.5; more raises the rate
-        gain k̂2/φ towards what the motor lag allows). α = 1 on φ, θ, ψ: on the plant
-        (iii-sine-dist, torque output) α = 5 and 20 diverge once 3 sin(6t) starts, because the
-        learning acts as fast state-dependent feedback beside the 20 ms motor lag (on the
-        lag-free double integrator α = 20 would cut the iii-step RMSE by 60 % instead of 32 %).
-        α = 0.1 on x, y, z: a 1 m reference step drives a large ṡ through the
-        reaching phase, and the network then learns the step itself (α = 0.5: 14 cm overshoot
-        in the cascade test; α = 2: a 4 rad/s x-y/tilt mode of the sampled cascade at hover is
-        unstable, spectral radius 1.0003); α = 1 on z, where the residual is mostly a constant
-        (a mass error) that T_0 and the fuzzy basis learn. ‖π̂‖ ≤ 100 only stops drift (the 1 rad step peaks
-        near 7); the leakage σ_π = 0.01 (forgetting at α σ_π = 0.01 /s on the attitude) removes
-        the neutral mode. Chosen on the chapter III cases of
-        ``tests/fcservice/control/test_afcn_csosmc.py`` and the cascade's step-and-circle test.
-        """
+        SOSMC tuned is exactly this law with α = δ = 0; the nominal F is the prior on every axis;
+        α, δ, the guards and the leakage as chosen in ``docs/tuning.md``, AFCN-CSOSMC."""
         surface = sosmc.Gains.tuned()
         return cls(
             beta=surface.beta,
@@ -170,15 +164,15 @@ class Gains(AxisGains):
         return self.membership.kernel_args, self.membership.size, int(self.chebyshev_order), self.regressor_size
 
     @cached_property
-    def _kernel_gains(self) -> tuple[np.ndarray, tuple[int, ...]]:
-        """The per-subsystem gains of ``_step_kernel`` stacked (``kernel_arrays.stacked_gains``), the
-        guards that are off as +inf (built once per gains: the fields are frozen)."""
+    def kernel_gains(self) -> np.ndarray:
+        """The kernel's record array (``kernel_arrays.gain_records``), the guards that are off as
+        +inf, the limit as ±u_max."""
         off = np.inf
-        return stacked_gains(
-            self.beta, self.k_p, self.k_d, self.k_i, self.k1, self.boundary_layer, self.alpha, self.delta,
-            self.nominal_prior, self.x1_scale, self.x2_scale, self.leakage,
-            off if self.pi_max is None else self.pi_max, off if self.k2_max is None else self.k2_max,
-            -self.u_max, self.u_max,
+        return gain_records(
+            beta=self.beta, k_p=self.k_p, k_d=self.k_d, k_i=self.k_i, k1=self.k1, boundary_layer=self.boundary_layer,
+            alpha=self.alpha, delta=self.delta, nominal_prior=self.nominal_prior, x1_scale=self.x1_scale,
+            x2_scale=self.x2_scale, leakage=self.leakage, pi_max=off if self.pi_max is None else self.pi_max,
+            k2_max=off if self.k2_max is None else self.k2_max, u_lower=-self.u_max, u_upper=self.u_max,
         )
 
 
@@ -211,102 +205,104 @@ def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray)
     """Start on the sliding surface as SOSMC does (``sosmc.initial_state``), with π̂ = 0 (F̂ =
     the prior) and k̂2 = k2_initial."""
     g = gains
-    surface = sosmc.on_surface(g.beta, g.k_p, g.k_d, g.k_i, inputs)
+    surface = sosmc.initial_state(g, inputs, previous_u)
     pi_hat = np.zeros((*inputs.shape, g.regressor_size))
     k2_hat = np.broadcast_to(g.k2_initial, inputs.shape).copy()
     return State(integral_e=surface.integral_e, s=surface.s, pi_hat=pi_hat, k2_hat=k2_hat)
 
 
+@njit(cache=True, inline="always")
+def regressor_at(sets: tuple, rules: int, order: int, x1: float, x2: float, x1_scale: float, x2_scale: float,
+                 log_1: np.ndarray, log_2: np.ndarray, xi: np.ndarray) -> None:
+    """ξ(x) into xi: the fuzzy product basis of (x1, x2), then T_0..T_L(x1), T_0..T_L(x2)
+    (III.55–III.58); `sets` as ``MembershipFunctions.kernel_args``."""
+    log_membership_row(*sets, x1, log_1)
+    log_membership_row(*sets, x2, log_2)
+    product_basis_row(log_1, log_2, xi[:rules])
+    chebyshev_row(x1, x1_scale, xi[rules:rules + order + 1])
+    chebyshev_row(x2, x2_scale, xi[rules + order + 1:])
+
+
+@njit(cache=True, inline="always")
+def adapted_weights(pi_hat: np.ndarray, xi: np.ndarray, rate: float, k_d: float, s_dot: float, leakage: float,
+                    learning: bool, dt: float, new: np.ndarray) -> float:
+    """π̂ + dt π̂̇, π̂̇ = −α (k_D ṡ ξ + σ_π π̂) (III.61, sign corrected, σ-modification; 0 while U
+    is clipped) into `new`; returns ‖new‖²."""
+    norm2 = 0.0
+    for m in range(xi.shape[0]):
+        pi_dot = -rate * ((k_d * s_dot) * xi[m] + leakage * pi_hat[m]) if learning else 0.0
+        new[m] = pi_hat[m] + pi_dot * dt
+        norm2 += new[m] * new[m]
+    return norm2
+
+
+@njit(cache=True, inline="always")
+def bounded_weights(weights: np.ndarray, norm2: float, bound: float) -> float:
+    """‖π̂‖ ≤ bound by radial projection, in place; returns ‖π̂‖."""
+    norm = np.sqrt(norm2)
+    if norm > bound:
+        factor = bound / norm
+        norm2 = 0.0
+        for m in range(weights.shape[0]):
+            weights[m] *= factor
+            norm2 += weights[m] * weights[m]
+        norm = np.sqrt(norm2)
+    return norm
+
+
 @njit(cache=True)
 def _step_kernel(gains: np.ndarray, sets: tuple, set_count: int, order: int, x1: np.ndarray, x2: np.ndarray,
                  yd: np.ndarray, yd_dot: np.ndarray, yd_ddot: np.ndarray, f: np.ndarray, g: np.ndarray,
-                 u_lower: np.ndarray, u_upper: np.ndarray, integral_e: np.ndarray, s: np.ndarray, pi_hat: np.ndarray,
-                 k2_hat: np.ndarray, n: int, dt: float, out: np.ndarray, new_pi: np.ndarray) -> None:
-    """``step`` on flat (runs·n) arrays, π̂ (runs·n, N); gains (16, n or runs·n) as
-    ``Gains._kernel_gains``, bounds (n or runs·n), the fuzzy sets (`set_count` of them) as
-    ``MembershipFunctions.kernel_args``. Writes out (6, runs·n): ∫e, s, U, ṡ, k̂2, ‖π̂‖; and new_pi
-    (runs·n, N): π̂."""
-    size, regressors = pi_hat.shape
+                 bounded: bool, u_lower: np.ndarray, u_upper: np.ndarray, integral_e: np.ndarray, s: np.ndarray,
+                 pi_hat: np.ndarray, k2_hat: np.ndarray, dt: float, out: np.ndarray, new_pi: np.ndarray) -> None:
+    """Writes out (6, size): ∫e, s, U, ṡ, k̂2, ‖π̂‖; and new_pi (size, N): π̂."""
+    regressors = pi_hat.shape[1]
     rules = regressors - 2 * (order + 1)
     log_1 = np.empty(set_count)
     log_2 = np.empty_like(log_1)
     xi = np.empty(regressors)
-    per_run_gains = gains.shape[1] > n
-    per_run_bounds = u_lower.shape[0] > n
-    for k in range(size):
-        j = k if per_run_gains else k % n
-        b = k if per_run_bounds else k % n
-        beta, k_p, k_d, k_i, k1, layer = gains[0, j], gains[1, j], gains[2, j], gains[3, j], gains[4, j], gains[5, j]
-        alpha, delta, prior, leakage = gains[6, j], gains[7, j], gains[8, j], gains[11, j]
-        pi_max, k2_max = gains[12, j], gains[13, j]
+    for k in range(x1.shape[0]):
+        p = gains[k % gains.shape[0]]
         e = yd[k] - x1[k]
         e_dot = yd_dot[k] - x2[k]
-        s_dot = sosmc._sliding_rate(beta, k_p, k_d, k_i, e, e_dot, integral_e[k], s[k])
-        # ξ(x): the fuzzy product basis of (x1, x2), then T_0..T_L(x1), T_0..T_L(x2) (III.55–III.58)
-        log_membership_row(*sets, x1[k], log_1)
-        log_membership_row(*sets, x2[k], log_2)
-        product_basis_row(log_1, log_2, xi[:rules])
-        chebyshev_row(x1[k], gains[9, j], xi[rules:rules + order + 1])
-        chebyshev_row(x2[k], gains[10, j], xi[rules + order + 1:])
-        f_hat = 0.0
-        for m in range(regressors):
-            f_hat += pi_hat[k, m] * xi[m]
-        f_hat = prior * f[k] + f_hat  # F̂ = prior·F_nominal + π̂ᵀξ (III.54)
-        switching = k2_hat[k] * sosmc._smooth_sign(s_dot, layer)
-        u_wanted = sosmc._sliding_control(beta, k_p, k_d, k_i, k1, f_hat, switching, s[k], s_dot, yd_ddot[k], e, e_dot,
-                                          g[k])
-        u = sosmc._clip(u_wanted, u_lower[b], u_upper[b])
-        clipped = u != u_wanted  # SOSMC's anti-windup (``sosmc.limited_advance``)
-        out[0, k] = sosmc._advanced_integral(beta, k_p, k_d, k_i, integral_e[k], s[k], e, e_dot, clipped, dt)
-        out[1, k] = sosmc._advanced_s(s[k], s_dot, clipped, dt)
+        s_dot = sliding_rate(p.beta, p.k_p, p.k_d, p.k_i, e, e_dot, integral_e[k], s[k])  # III.44
+        regressor_at(sets, rules, order, x1[k], x2[k], p.x1_scale, p.x2_scale, log_1, log_2, xi)
+        f_hat = p.nominal_prior * f[k] + network_output(pi_hat[k], xi)  # F̂ = prior·F_nominal + π̂ᵀξ (III.54)
+        switching = k2_hat[k] * smooth_sign(s_dot, p.boundary_layer)
+        u_wanted = sliding_control(p.beta, p.k_p, p.k_d, p.k_i, p.k1, f_hat, switching, s[k], s_dot, yd_ddot[k], e,
+                                   e_dot, g[k])  # III.60
+        u = clipped_command(u_wanted, u_lower[k] if bounded else p.u_lower, u_upper[k] if bounded else p.u_upper)
+        clipped = u != u_wanted
+        out[0, k], out[1, k] = advanced_surface(p.beta, p.k_p, p.k_d, p.k_i, integral_e[k], s[k], s_dot, e, e_dot,
+                                                clipped, dt)
         out[2, k] = u
         out[3, k] = s_dot
         # While U is clipped, ṡ measures the missing authority, not a model error: learning from
         # it would wind π̂ and k̂2 up, so the adaptation holds (the same rule as ∫e and s).
-        norm2 = 0.0
-        for m in range(regressors):
-            pi_dot = 0.0 if clipped else -alpha * ((k_d * s_dot) * xi[m] + leakage * pi_hat[k, m])  # III.61, σ-mod
-            weight = pi_hat[k, m] + pi_dot * dt
-            new_pi[k, m] = weight
-            norm2 += weight * weight
-        norm = np.sqrt(norm2)
-        if norm > pi_max:  # ‖π̂‖ ≤ pi_max by radial projection
-            factor = pi_max / norm
-            norm2 = 0.0
-            for m in range(regressors):
-                new_pi[k, m] *= factor
-                norm2 += new_pi[k, m] * new_pi[k, m]
-            norm = np.sqrt(norm2)
-        out[5, k] = norm
-        k2_dot = 0.0 if clipped else delta * abs(s_dot)  # III.62
-        out[4, k] = min(k2_hat[k] + k2_dot * dt, k2_max)
+        norm2 = adapted_weights(pi_hat[k], xi, p.alpha, p.k_d, s_dot, p.leakage, not clipped, dt, new_pi[k])
+        out[5, k] = bounded_weights(new_pi[k], norm2, p.pi_max)
+        k2_dot = 0.0 if clipped else p.delta * abs(s_dot)  # III.62
+        out[4, k] = min(k2_hat[k] + k2_dot * dt, p.k2_max)
 
 
 def step(
     gains: Gains, state: State, inputs: SubsystemInputs, dt: float
 ) -> tuple[State, np.ndarray, sosmc.SlidingDiagnostics]:
     """One sample of III.60 with F̂ (III.54) and k̂2, then the adaptation III.61–III.62, with
-    SOSMC's anti-windup (``sosmc.limited_advance``): one kernel call."""
-    g = gains
+    SOSMC's anti-windup: one kernel call."""
     shape = inputs.shape
-    size = inputs.x1.size
-    stacked = gain_rows(g._kernel_gains, shape)
-    if inputs.u_lower is None:
-        u_lower, u_upper = stacked[14], stacked[15]
-    else:
-        u_lower, u_upper = flats(shape, inputs.u_lower, inputs.u_upper)
+    sets, set_count, order, regressors = gains._kernel_network
     integral_e, s, k2_hat = flats(shape, state.integral_e, state.s, state.k2_hat)
-    sets, set_count, order, regressors = g._kernel_network
     pi_shape = (*shape, regressors)
     pi_hat = state.pi_hat
-    if pi_hat.size != size * regressors:
+    if pi_hat.shape != pi_shape:
         pi_hat = np.array(np.broadcast_to(pi_hat, pi_shape))
     out, out_flat = output(6, shape)
     new_pi = np.empty(pi_shape)
     _step_kernel(
-        stacked, sets, set_count, order, *input_flats(inputs),
-        u_lower, u_upper, integral_e, s, pi_hat if pi_hat.ndim == 2 else pi_hat.reshape(size, regressors), k2_hat,
-        shape[-1], float(dt), out_flat, new_pi if len(shape) == 1 else new_pi.reshape(size, regressors),
+        records_for(gains.kernel_gains, shape), sets, set_count, order, *input_flats(inputs),
+        *command_bounds(gains, inputs), integral_e, s, flat_rows(pi_hat), k2_hat, float(dt), out_flat,
+        flat_rows(new_pi),
     )
     integral_e, s, u, s_dot, k2_hat, norm = out
     new_state = trusted_record(State, integral_e=integral_e, s=s, pi_hat=new_pi, k2_hat=k2_hat)

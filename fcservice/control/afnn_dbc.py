@@ -36,7 +36,7 @@ import numpy as np
 from numba import njit
 
 from fcservice.control.fuzzy import MembershipFunctions, normalised_norm2, product_basis
-from fcservice.control.kernel_arrays import flat, input_flats
+from fcservice.control.kernel_arrays import flat, gain_records, input_flats, records_for
 from fcservice.control.laws import AxisGains, gain_array
 from fcservice.control.rbf import RbfLayer, RbfParameterError, gaussians_into, rbf_basis
 from fcservice.control.subsystems import SubsystemInputs, nominal_model
@@ -80,21 +80,21 @@ class Gains(AxisGains):
         return 1.0 / (2.0 * self.tau**2)
 
     @cached_property
-    def _kernel_parameters(self) -> np.ndarray:
-        """(…, n, 12) for `_step_kernel`: per subsystem λ1, λ2, γ, 1/(2τ²), σ, ν, pi_max (+inf
-        when off), then the RBF input scale of each of the 5 signals of X."""
+    def kernel_gains(self) -> np.ndarray:
+        """The kernel's record array (``kernel_arrays.gain_records``): per subsystem λ1, λ2, γ,
+        1/(2τ²), σ, ν, pi_max (+inf when off), and the RBF input scale of each signal of X."""
         if self.rbf.inputs != _NETWORK_INPUTS:
             raise RbfParameterError(
                 f"the AFNN-DBC network takes X = [x1, x2, yd, yd_dot, yd_ddot]: it needs {_NETWORK_INPUTS} "
                 f"inputs, this RBF layer has {self.rbf.inputs}"
             )
-        pi_max = np.inf if self.pi_max is None else self.pi_max
-        per_axis = np.stack(np.broadcast_arrays(self.lambda1, self.lambda2, self.gamma, self.inv_2tau2, self.sigma,
-                                                self.nominal_feedforward, pi_max), axis=-1)
-        scale = self.rbf.input_scale  # broadcasts against X (…, n, 5)
-        lead = np.broadcast_shapes(per_axis.shape[:-1], scale.shape[:-1])
-        return np.concatenate([np.broadcast_to(per_axis, lead + per_axis.shape[-1:]),
-                               np.broadcast_to(scale, lead + (_NETWORK_INPUTS,))], axis=-1)
+        scale = np.broadcast_to(self.rbf.input_scale, np.shape(self.rbf.input_scale)[:-1] + (_NETWORK_INPUTS,))
+        return gain_records(
+            lambda1=self.lambda1, lambda2=self.lambda2, gamma=self.gamma, inv_2tau2=self.inv_2tau2, sigma=self.sigma,
+            nominal_feedforward=self.nominal_feedforward, pi_max=np.inf if self.pi_max is None else self.pi_max,
+            scale_x1=scale[..., 0], scale_x2=scale[..., 1], scale_yd=scale[..., 2], scale_yd_dot=scale[..., 3],
+            scale_yd_ddot=scale[..., 4],
+        )
 
     @classmethod
     def thesis(cls) -> Gains:
@@ -119,18 +119,9 @@ class Gains(AxisGains):
 
     @classmethod
     def tuned(cls) -> Gains:
-        """Ours, for this plant at 250 Hz.
-
-        With ν = 1 the loop without π̂ is BC with Č = λ2 G: ė1 = −λ1 e1 − e2,
-        ė2 = e1 − λ2 G e2; λ1 and λ2 G are BC's tuned C, Č (attitude ω ≈ 12 rad/s, yaw 5,
-        position 2). τ = 0.1 (1/(2τ²) = 50), γ = 5 and σ = 0.2 let π̂ rise within a second
-        of a disturbance and decay after it. The adaptive part is a high gain on e2, and the
-        guard is what keeps it from destabilising the cascade: pi_max lets it add at most
-        f λ2 ΦᵀΦ with f = 1.9 on φ, θ, ψ (the rate loop G(λ2 + extra) stays near 40 /s at
-        ΦᵀΦ = 1, below the 20 ms motor lag's corner) and f = 0.5 on x, y, z (the velocity
-        loop must stay slower than the attitude loop; unbounded, π̂ reached the sampling
-        limit ``stable_pi_max`` and the circle of the cascade test lost 1.9 m at 73° tilt).
-        """
+        """Ours, for this plant at 250 Hz: with ν = 1 the loop without π̂ is BC with Č = λ2 G, so
+        λ1 and λ2 G are BC's tuned C, Č; τ, γ, σ and the guard pi_max as chosen in
+        ``docs/tuning.md``, AFNN-DBC."""
         _, hover_g = nominal_model(NominalVehicle(), np.zeros(6), np.zeros(6))
         c_check = np.array([2.0, 2.0, 3.0, 14.0, 14.0, 6.0])
         lambda2 = c_check / hover_g
@@ -198,23 +189,19 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     """One sample of III.29 (with the optional nominal part) and III.30."""
     shape = inputs.shape
     pi_hat = state.pi_hat
-    parameters = gains._kernel_parameters
-    if pi_hat.shape != shape or parameters.shape[:-1] not in (shape[-1:], shape):
+    records = gains.kernel_gains
+    if pi_hat.shape != shape or records.shape not in (shape[-1:], shape):
         # π̂ or gains with batch axes of their own: everything broadcast to one shape (…, n)
-        shape = np.broadcast_shapes(shape, pi_hat.shape, parameters.shape[:-1])
-        parameters = np.array(np.broadcast_to(parameters, shape + parameters.shape[-1:]))
+        shape = np.broadcast_shapes(shape, pi_hat.shape, records.shape)
         inputs = SubsystemInputs(*(np.array(np.broadcast_to(x, shape), dtype=float) for x in (
             inputs.x1, inputs.x2, inputs.yd, inputs.yd_dot, inputs.yd_ddot, inputs.f_nominal, inputs.g_nominal)))
         pi_hat = np.array(np.broadcast_to(pi_hat, shape), dtype=float)
-    n = shape[-1]
-    # pi_hat, u, robust_gain, adaptive_norm
-    results = np.empty((4,) + shape)
+    results = np.empty((4,) + shape)  # π̂, U, robust gain, adaptive norm
     pi_clipped = np.empty(shape, dtype=bool)
     one_vehicle = len(shape) == 1
     _step_kernel(
-        parameters[None] if parameters.ndim == 2 else parameters.reshape(-1, n, parameters.shape[-1]),
-        *gains.membership.kernel_args, gains.rbf.centres, float(gains.rbf.width), float(dt),
-        *input_flats(inputs), flat(pi_hat, pi_hat.shape),
+        records_for(records, shape), *gains.membership.kernel_args, gains.rbf.centres, float(gains.rbf.width),
+        float(dt), *input_flats(inputs), flat(pi_hat, pi_hat.shape),
         results if one_vehicle else results.reshape(4, -1), pi_clipped if one_vehicle else pi_clipped.reshape(-1),
     )
     new_pi_hat, u, robust_gain, adaptive_norm = results
@@ -223,51 +210,52 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     return trusted_record(State, pi_hat=new_pi_hat), u, diagnostics
 
 
+@njit(cache=True, inline="always")
+def basis_norm2(centres: np.ndarray, std: float, shoulders: bool, left: float, right: float, slope: float,
+                low: float, high: float, rbf_centres: np.ndarray, rbf_width: float, x: np.ndarray,
+                nodes: np.ndarray) -> float:
+    """ΦᵀΦ of Φ = [fuzzy basis on (x1, x2) ; RBF basis on X] (III.22–III.24), X = x already
+    divided by its input scale. Φ itself is never formed: the fuzzy part's ΦᵀΦ is that of the
+    rules on x1 times that of the rules on x2 (III.23 factors)."""
+    fuzzy = (normalised_norm2(centres, std, shoulders, left, right, slope, low, high, x[5])
+             * normalised_norm2(centres, std, shoulders, left, right, slope, low, high, x[6]))
+    gaussians_into(x[:5], rbf_centres, rbf_width, nodes)
+    network = 0.0
+    for j in range(nodes.shape[0]):
+        network += nodes[j] * nodes[j]
+    return fuzzy + network
+
+
 @njit(cache=True)
-def _step_kernel(parameters: np.ndarray, centres: np.ndarray, std: float, shoulders: bool, left: float,
+def _step_kernel(gains: np.ndarray, centres: np.ndarray, std: float, shoulders: bool, left: float,
                  right: float, slope: float, low: float, high: float, rbf_centres: np.ndarray, rbf_width: float,
                  dt: float,
                  x1: np.ndarray, x2: np.ndarray, yd: np.ndarray, yd_dot: np.ndarray, yd_ddot: np.ndarray,
                  f_nominal: np.ndarray, g_nominal: np.ndarray, pi_hat: np.ndarray,
                  results: np.ndarray, pi_clipped: np.ndarray) -> None:
-    n = parameters.shape[1]
-    runs = x1.shape[0] // n
-    shared = parameters.shape[0] == 1
-    network_input = np.empty(rbf_centres.shape[1])
+    """Writes results (4, size): π̂, U, the robust gain π̂ΦᵀΦ/(2τ²), |π̂|; pi_clipped (size,)."""
+    # X scaled for the RBF layer (5), then the fuzzy inputs x1, x2 as they are
+    x = np.empty(rbf_centres.shape[1] + 2)
     nodes = np.empty(rbf_centres.shape[0])
-    for r in range(runs):
-        p = parameters[0] if shared else parameters[r]
-        for i in range(n):
-            k = r * n + i
-            lambda1, lambda2, gamma, inv_2tau2, sigma, nominal_feedforward, pi_max = (
-                p[i, 0], p[i, 1], p[i, 2], p[i, 3], p[i, 4], p[i, 5], p[i, 6])
-            e1 = yd[k] - x1[k]
-            e1_dot = yd_dot[k] - x2[k]
-            e2 = x2[k] - (yd_dot[k] + lambda1 * e1)  # III.11, III.13
-            # only ΦᵀΦ enters the law: the sum of the two parts' squares, Φ itself is never formed;
-            # the fuzzy part's is that of the rules on x1 times that of the rules on x2 (III.23)
-            phi_norm2 = (normalised_norm2(centres, std, shoulders, left, right, slope, low, high, x1[k])
-                         * normalised_norm2(centres, std, shoulders, left, right, slope, low, high, x2[k]))
-            # X = [x1, x2, y_d, ẏ_d, ÿ_d] (III.22) through the RBF layer (III.24)
-            network_input[0] = x1[k] / p[i, 7]
-            network_input[1] = x2[k] / p[i, 8]
-            network_input[2] = yd[k] / p[i, 9]
-            network_input[3] = yd_dot[k] / p[i, 10]
-            network_input[4] = yd_ddot[k] / p[i, 11]
-            gaussians_into(network_input, rbf_centres, rbf_width, nodes)
-            network_norm2 = 0.0
-            for j in range(nodes.shape[0]):
-                network_norm2 += nodes[j] * nodes[j]
-            phi_norm2 += network_norm2
-            robust_gain = inv_2tau2 * pi_hat[k] * phi_norm2
-            model = (-f_nominal[k] + e1 + yd_ddot[k] + lambda1 * e1_dot) / g_nominal[k]
-            u = -lambda2 * e2 - robust_gain * e2 + nominal_feedforward * model  # III.29
-            pi_next = pi_hat[k] + dt * gamma * (inv_2tau2 * (e2 * e2) * phi_norm2 - sigma * pi_hat[k])  # III.30
-            clipped = pi_next > pi_max
-            if clipped:
-                pi_next = pi_max
-            results[0, k] = pi_next
-            results[1, k] = u
-            results[2, k] = robust_gain
-            results[3, k] = abs(pi_next)
-            pi_clipped[k] = clipped
+    for k in range(x1.shape[0]):
+        p = gains[k % gains.shape[0]]
+        e1 = yd[k] - x1[k]
+        e1_dot = yd_dot[k] - x2[k]
+        e2 = x2[k] - (yd_dot[k] + p.lambda1 * e1)  # III.11, III.13
+        x[0], x[1], x[2] = x1[k] / p.scale_x1, x2[k] / p.scale_x2, yd[k] / p.scale_yd  # X (III.22)
+        x[3], x[4] = yd_dot[k] / p.scale_yd_dot, yd_ddot[k] / p.scale_yd_ddot
+        x[5], x[6] = x1[k], x2[k]
+        phi_norm2 = basis_norm2(centres, std, shoulders, left, right, slope, low, high, rbf_centres, rbf_width, x,
+                                nodes)
+        robust_gain = p.inv_2tau2 * pi_hat[k] * phi_norm2
+        model = (-f_nominal[k] + e1 + yd_ddot[k] + p.lambda1 * e1_dot) / g_nominal[k]
+        u = -p.lambda2 * e2 - robust_gain * e2 + p.nominal_feedforward * model  # III.29
+        pi_next = pi_hat[k] + dt * p.gamma * (p.inv_2tau2 * (e2 * e2) * phi_norm2 - p.sigma * pi_hat[k])  # III.30
+        clipped = pi_next > p.pi_max
+        if clipped:
+            pi_next = p.pi_max
+        results[0, k] = pi_next
+        results[1, k] = u
+        results[2, k] = robust_gain
+        results[3, k] = abs(pi_next)
+        pi_clipped[k] = clipped

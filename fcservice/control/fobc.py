@@ -12,12 +12,9 @@ IV.8 writes X with e2⁻¹, unbounded as e2 → 0; ε > 0 bounds it (|X| ≤ |�
 gives IV.8 back. ``x_term="off"`` sets X = 0 and leaves the fractional terms to the
 positive-realness of D^q, D^−r instead of cancelling them in V̇.
 
-Default ``x_term="off"``, by measurement (``tests/fcservice/control/test_fobc.py``): on the
-closed-loop mission (hover, 1 m step, slow circle; torque output on the plant) X = 0 tracks at
-least as well as the regularised X — position RMSE 0.389 m against 0.415 m (ε = 0.1) and
-0.418 m (ε = 0.01) with the tuned gains, 0.334 m against 0.335 m with the thesis gains — with
-an equally smooth U, also under measurement noise. The cancellation buys nothing here, and with
-a small ε it is a gain of up to 1/(2ε) on a product of errors.
+Default ``x_term="off"``: measured on the closed-loop mission, X = 0 tracks at least as well as
+the regularised X, and with a small ε X is a gain of up to 1/(2ε) on a product of errors
+(``docs/tuning.md``, FOBC).
 
 The operators are built for the step dt on first use (the contract's ``initial_state`` does
 not know dt) and start with an empty memory on the signals
@@ -34,9 +31,7 @@ fixed fraction of the initial error stayed for ever: 0.69 m of a 2 m altitude st
 tuned NNFOBC), and D^q of that step has a t^−q tail (still ≈ 0.34 e1(t0) after 15 s). On e1
 itself the operators' finite DC gains (ω_b^α, ``fractional``) act as proportional terms at
 steady state and leave no offset (``tests/fcservice/control/test_fractional_steady_state.py``).
-τ_w = 0.3 s by measurement (tuned FOBC, 2 m altitude and 0.5 rad yaw error at t0): altitude
-error after 15 s 0.3 mm (τ_w = 1 s: 1.7 mm, 3 s: 34 mm), largest U_z change per 250 Hz step
-0.11 N; τ_w = 0.1 s and 0.03 s make that 0.87 N and 8.9 N (the fade's ẇ reaches D^q ė1).
+τ_w = 0.3 s by measurement (``docs/tuning.md``, FOBC).
 """
 
 from __future__ import annotations
@@ -49,8 +44,9 @@ import numpy as np
 from numba import njit
 
 from fcservice.control import fractional
-from fcservice.control.bc import backstepping_errors, gain_row, gain_rows, input_rows, shared_gain_rows, subsystem_rows
+from fcservice.control.bc import backstepping_bracket, backstepping_errors
 from fcservice.control.fractional import oustaloup_sample
+from fcservice.control.kernel_arrays import gain_records, input_flats, output, records_for
 from fcservice.control.laws import AxisGains, GainError, gain_array
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import LawDiagnostics, _readable_repr, trusted_record
@@ -109,9 +105,9 @@ class Gains(AxisGains):
         return tuple(self.q.tolist()), tuple((-self.r).tolist())
 
     @cached_property
-    def _kernel_rows(self) -> tuple[np.ndarray, ...] | None:
-        """C, Č, η1, η2, ε as the kernel's shared gain rows (``bc.shared_gain_rows``)."""
-        return shared_gain_rows(self.c, self.c_check, self.eta1, self.eta2, self.epsilon)
+    def kernel_gains(self) -> np.ndarray:
+        """C, Č, η1, η2, ε as the kernels' record array (``kernel_arrays.gain_records``)."""
+        return gain_records(c=self.c, c_check=self.c_check, eta1=self.eta1, eta2=self.eta2, epsilon=self.epsilon)
 
     @cached_property
     def _step_constants(self) -> dict[float, tuple[object, ...]]:
@@ -132,14 +128,8 @@ class Gains(AxisGains):
 
     @classmethod
     def tuned(cls) -> Gains:
-        """Ours, for this plant at 250 Hz: BC's tuned pole placement (``bc.Gains.tuned``) with
-        C lowered so that C + η1 + η2 (the first step's gain near 1 rad/s) stays near BC's C,
-        and small η: the D^−r term acts as a weak integral (the Oustaloup filter's DC gain is
-        ω_b^−r ≈ 2, so it reduces a constant disturbance's steady error — 0.37 m against BC's
-        0.42 m with 30 % extra mass — rather than removing it) and D^q adds damping. Larger η
-        (the thesis's) excite the attitude loop through the cascade. Checked in closed loop
-        (hover, 1 m step, circle) and linearised at 250 Hz (spectral radius < 1).
-        """
+        """Ours, for this plant at 250 Hz: BC's tuned pole placement (``bc.Gains.tuned``) with C
+        lowered so that C + η1 + η2 stays near BC's C, and small η (``docs/tuning.md``, FOBC)."""
         return cls(
             c=[1.0, 1.0, 1.5, 8.0, 8.0, 2.5],
             c_check=[2.0, 2.0, 3.0, 14.0, 14.0, 4.0],
@@ -206,23 +196,21 @@ def _advance(
 ) -> tuple[State, np.ndarray]:
     """One step of the operators and of the law: (state, [fo, fo_dot, X, U] (4, ..., n))."""
     shape = inputs.shape
-    runs = math.prod(shape[:-1])
-    outputs = np.empty((4,) + shape)
-    state, operators = operator_arguments(gains, state, inputs, dt, runs)
-    _step_kernel(
-        gains.fractional_active, *(gains._kernel_rows or _gain_rows(gains, shape)), *subsystem_rows(inputs, runs),
-        *operators, outputs.reshape(4, runs, shape[-1]),
-    )
-    return state, outputs
+    out, out_flat = output(4, shape)
+    state, operators = operator_arguments(gains, state, inputs, dt)
+    _step_kernel(gains.fractional_active, records_for(gains.kernel_gains, shape), *input_flats(inputs), *operators,
+                 out_flat)
+    return state, out
 
 
 def operator_arguments(
-    gains: Gains, state: State, inputs: SubsystemInputs, dt: float, runs: int
+    gains: Gains, state: State, inputs: SubsystemInputs, dt: float
 ) -> tuple[State, tuple[object, ...]]:
-    """The operators' new state and what a kernel calling `fractional_sample` takes for them:
-    (regularised, origin rows, w, ẇ, gain, b0, b1, a1, sections, operator origin, new sections),
-    the sections and origins as (runs, 2, 2n, …) rows. Without fractional terms the state as it
-    is and empty stand-ins (of the same types: one compiled kernel)."""
+    """The operators' new state and what a kernel calling `fractional_terms_at` takes for them:
+    (regularised, Caputo origin (size,), w, ẇ, gain, b0, b1, a1, sections, operator origin, new
+    sections), the sections and operator origins as (runs, 2 signals, 2n operators, …). Without
+    fractional terms the state as it is and empty stand-ins (of the same types: one compiled
+    kernel)."""
     if not gains.fractional_active:
         return state, _NO_OPERATOR_ARGUMENTS
     constants = gains._step_constants.get(dt)
@@ -232,6 +220,7 @@ def operator_arguments(
     regularised, gain, b0, b1, a1 = constants
     shape = inputs.shape
     n = shape[-1]
+    runs = math.prod(shape[:-1])
     if state.operators is None:
         operators = fractional.initial_state(
             _operator(gains.operator_orders, float(dt), gains.band, gains.order), np.zeros(shape[:-1] + (2, 2, n)))
@@ -247,45 +236,37 @@ def operator_arguments(
         origin=origin, elapsed=elapsed,
     )
     return new_state, (
-        regularised, input_rows(origin, runs), fade, fade_rate, gain, b0, b1, a1,
+        regularised, origin.reshape(-1) if origin.ndim > 1 else origin, fade, fade_rate, gain, b0, b1, a1,
         np.ascontiguousarray(old_sections).reshape(section_rows),
         np.ascontiguousarray(operators.origin).reshape(runs, 2, 2 * n), sections.reshape(section_rows),
     )
 
 
 # what the kernels get in place of the operators when they are not run (η1 = η2 = 0)
-_NO_OPERATOR_ARGUMENTS = (False, np.empty((0, 0)), 0.0, 0.0, np.empty(0), np.empty((0, 0)), np.empty((0, 0)),
+_NO_OPERATOR_ARGUMENTS = (False, np.empty(0), 0.0, 0.0, np.empty(0), np.empty((0, 0)), np.empty((0, 0)),
                           np.empty((0, 0)), np.empty((0, 0, 0, 0)), np.empty((0, 0, 0)), np.empty((0, 0, 0, 0)))
 
 
-def _gain_rows(gains: Gains, shape: tuple[int, ...]) -> list[np.ndarray]:
-    """C, Č, η1, η2, ε as ``bc.gain_rows`` for gains with batch axes of their own."""
-    return [gain_rows(g, shape) for g in (gains.c, gains.c_check, gains.eta1, gains.eta2, gains.epsilon)]
-
-
 @njit(cache=True, inline="always")
-def fractional_sample(  # type: ignore[no-untyped-def]
-    r, i, eta1, eta2, signal, signal_dot, gain, b0, b1, a1, sections, fractional_origin, new_sections,
+def fractional_terms_at(  # type: ignore[no-untyped-def]
+    k, n, eta1, eta2, e1, e1_dot, origin, fade, fade_rate, gain, b0, b1, a1, sections, operator_origin, new_sections,
 ):
-    """(fo, fo_dot, D^q e1, D^−r e1) of run r, subsystem i: the four operators advanced one
-    sample on the operators' inputs `signal`, `signal_dot` (module notes), sections and origins
-    as (runs, 2, 2n, …) rows (`operator_arguments`). For the kernels of this law and NNFOBC."""
-    # operators: [signal e1 | ė1, order q (rows 0..n-1) | −r (rows n..2n−1), subsystem]
-    n = sections.shape[2] // 2
-    d_q_e1 = oustaloup_sample(
-        gain, b0, b1, a1, sections[r, 0, i], new_sections[r, 0, i], i, signal - fractional_origin[r, 0, i],
-    )
-    d_r_e1 = oustaloup_sample(
-        gain, b0, b1, a1, sections[r, 0, n + i], new_sections[r, 0, n + i], n + i,
-        signal - fractional_origin[r, 0, n + i],
-    )
-    d_q_e1_dot = oustaloup_sample(
-        gain, b0, b1, a1, sections[r, 1, i], new_sections[r, 1, i], i, signal_dot - fractional_origin[r, 1, i],
-    )
-    d_r_e1_dot = oustaloup_sample(
-        gain, b0, b1, a1, sections[r, 1, n + i], new_sections[r, 1, n + i], n + i,
-        signal_dot - fractional_origin[r, 1, n + i],
-    )
+    """(fo, fo_dot, D^q e1, D^−r e1) of element k (run k // n, subsystem k % n): the four
+    operators advanced one sample on e1 − e1(t0) w and ė1 − e1(t0) ẇ (the fading Caputo origin,
+    module notes); sections and operator origins as `operator_arguments` gives them. For the
+    kernels of this law and NNFOBC."""
+    r, i = k // n, k % n
+    signal = e1 - origin[k] * fade
+    signal_dot = e1_dot - origin[k] * fade_rate
+    # operators: [signal e1 | ė1, operator: order q of subsystem i (row i) | −r (row n + i)]
+    d_q_e1 = oustaloup_sample(gain, b0, b1, a1, sections[r, 0, i], new_sections[r, 0, i], i,
+                              signal - operator_origin[r, 0, i])
+    d_r_e1 = oustaloup_sample(gain, b0, b1, a1, sections[r, 0, n + i], new_sections[r, 0, n + i], n + i,
+                              signal - operator_origin[r, 0, n + i])
+    d_q_e1_dot = oustaloup_sample(gain, b0, b1, a1, sections[r, 1, i], new_sections[r, 1, i], i,
+                                  signal_dot - operator_origin[r, 1, i])
+    d_r_e1_dot = oustaloup_sample(gain, b0, b1, a1, sections[r, 1, n + i], new_sections[r, 1, n + i], n + i,
+                                  signal_dot - operator_origin[r, 1, n + i])
     fo = eta1 * d_q_e1 + eta2 * d_r_e1  # IV.5
     fo_dot = eta1 * d_q_e1_dot + eta2 * d_r_e1_dot  # IV.7
     return fo, fo_dot, d_q_e1, d_r_e1
@@ -301,28 +282,20 @@ def regularised_x_term(  # type: ignore[no-untyped-def]
 
 @njit(cache=True)
 def _step_kernel(  # type: ignore[no-untyped-def]
-    active, c, c_check, eta1, eta2, epsilon, x1, x2, yd, yd_dot, yd_ddot, f, g,
-    regularised, origin, fade, fade_rate, gain, b0, b1, a1, sections, fractional_origin, new_sections, outputs,
+    active, gains, x1, x2, yd, yd_dot, yd_ddot, f, g,
+    regularised, origin, fade, fade_rate, gain, b0, b1, a1, sections, operator_origin, new_sections, out,
 ):
-    n = outputs.shape[2]
-    for r in range(outputs.shape[1]):
-        rc, rc_check, re1, re2, reps = (
-            gain_row(c, r), gain_row(c_check, r), gain_row(eta1, r), gain_row(eta2, r), gain_row(epsilon, r)
-        )
-        for i in range(n):
-            fo = fo_dot = d_q_e1 = d_r_e1 = 0.0
-            if active:
-                # the operators' inputs with the fading Caputo origin (module notes)
-                fo, fo_dot, d_q_e1, d_r_e1 = fractional_sample(
-                    r, i, eta1[re1, i], eta2[re2, i],
-                    yd[r, i] - x1[r, i] - origin[r, i] * fade, yd_dot[r, i] - x2[r, i] - origin[r, i] * fade_rate,
-                    gain, b0, b1, a1, sections, fractional_origin, new_sections,
-                )
-            e1, _, e2, q_dot = backstepping_errors(
-                c[rc, i], x1[r, i], x2[r, i], yd[r, i], yd_dot[r, i], yd_ddot[r, i], fo, fo_dot
-            )
-            x_term = 0.0
-            if active and regularised:
-                x_term = regularised_x_term(e1, e2, eta1[re1, i], eta2[re2, i], epsilon[reps, i], d_q_e1, d_r_e1)
-            outputs[0, r, i], outputs[1, r, i], outputs[2, r, i] = fo, fo_dot, x_term
-            outputs[3, r, i] = (-f[r, i] + e1 - c_check[rc_check, i] * e2 + x_term + q_dot) / g[r, i]  # IV.8
+    """Writes out (4, size): fo, fo_dot, X, U."""
+    n = sections.shape[2] // 2 if active else 1
+    for k in range(x1.shape[0]):
+        p = gains[k % gains.shape[0]]
+        fo = fo_dot = d_q_e1 = d_r_e1 = x_term = 0.0
+        if active:
+            fo, fo_dot, d_q_e1, d_r_e1 = fractional_terms_at(
+                k, n, p.eta1, p.eta2, yd[k] - x1[k], yd_dot[k] - x2[k], origin, fade, fade_rate,
+                gain, b0, b1, a1, sections, operator_origin, new_sections)
+        e1, e2, q_dot = backstepping_errors(p.c, x1[k], x2[k], yd[k], yd_dot[k], yd_ddot[k], fo, fo_dot)
+        if active and regularised:
+            x_term = regularised_x_term(e1, e2, p.eta1, p.eta2, p.epsilon, d_q_e1, d_r_e1)
+        out[0, k], out[1, k], out[2, k] = fo, fo_dot, x_term
+        out[3, k] = backstepping_bracket(f[k], e1, e2, p.c_check, x_term, q_dot) / g[k]  # IV.8

@@ -1,9 +1,16 @@
-"""The arrays the numba kernels of the laws and their building blocks take, built one way.
+"""The one convention for the arrays the numba kernels of the laws and their blocks take.
 
-A kernel loops over flat (runs·n,) arrays — or, for per-subsystem gains, (k, n) stacks it
-indexes modulo n — so a wrapper hands it views of what it was given whenever it can: one
-vehicle's (n,) arrays as they are, C-contiguous batches viewed flat, and only a broadcast (a
-gain or an input shared by every run) materialised, once.
+- Signals are flat: a (runs…, n) array is handed over as (size,) = (runs·n,), element
+  k = run·n + subsystem; one vehicle's (n,) arrays as they are, C-contiguous batches as views,
+  only a broadcast (an input shared by every run) materialised (`flat`, `input_flats`).
+- Per-element memory of width m (network weights) is (size, m).
+- Gains are one record array whose field names are the ``Gains`` attributes (`gain_records`):
+  (n,) when every run shares them, (size,) when they have batch axes of their own
+  (`records_for`). A kernel reads the gains of element k as ``p = gains[k % gains.shape[0]]``,
+  then ``p.c_check``: the layout is the list of names, written once, and the kernel reads them
+  by name.
+- Results go into one (count, size) array a wrapper allocates (`output`), unpacked right after
+  the call in the order the kernel's docstring gives.
 """
 
 from __future__ import annotations
@@ -12,7 +19,7 @@ import numpy as np
 
 from fcservice.control.subsystems import SubsystemInputs
 
-__all__ = ["flat", "flats", "gain_rows", "input_flats", "output", "stacked_gains"]
+__all__ = ["flat", "flat_rows", "flats", "gain_records", "input_flats", "output", "records_for"]
 
 
 def flat(x: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
@@ -28,6 +35,11 @@ def flats(shape: tuple[int, ...], *arrays: np.ndarray) -> list[np.ndarray]:
     return [flat(x, shape) for x in arrays]
 
 
+def flat_rows(x: np.ndarray) -> np.ndarray:
+    """Per-element memory (…, n, m) as the (size, m) a kernel reads (a view when contiguous)."""
+    return x if x.ndim == 2 else np.ascontiguousarray(x).reshape(-1, x.shape[-1])
+
+
 def input_flats(inputs: SubsystemInputs) -> tuple[np.ndarray, ...]:
     """x1, x2, yd, ẏd, ÿd, F, G as `flat` arrays (``SubsystemInputs`` holds one shape)."""
     arrays = (inputs.x1, inputs.x2, inputs.yd, inputs.yd_dot, inputs.yd_ddot, inputs.f_nominal, inputs.g_nominal)
@@ -36,23 +48,24 @@ def input_flats(inputs: SubsystemInputs) -> tuple[np.ndarray, ...]:
     return tuple(np.ascontiguousarray(x).reshape(-1) for x in arrays)
 
 
-def stacked_gains(*gains: np.ndarray) -> tuple[np.ndarray, tuple[int, ...]]:
-    """Gain arrays (…, n) broadcast together and stacked flat, (k, size) C-contiguous, writeable
-    float64 (so the kernels see one type whatever the gains' origin: presets are read-only,
-    ``select`` makes copies), with their common shape (…, n)."""
-    together = np.broadcast_arrays(*gains)
-    return np.stack(together).astype(np.float64, copy=False).reshape(len(gains), -1), together[0].shape
+def gain_records(**gains: np.ndarray | float) -> np.ndarray:
+    """Per-subsystem gains (…, n) broadcast together into one C-contiguous record array (…, n)
+    whose fields are the keyword names, float64 each: what a kernel reads by name."""
+    arrays = np.broadcast_arrays(*(np.asarray(value, dtype=float) for value in gains.values()))
+    records = np.empty(arrays[0].shape, dtype=np.dtype([(name, np.float64) for name in gains]))
+    for name, array in zip(gains, arrays):
+        records[name] = array
+    return records
 
 
-def gain_rows(stacked: tuple[np.ndarray, tuple[int, ...]], shape: tuple[int, ...]) -> np.ndarray:
-    """Stacked gains (`stacked_gains`) for inputs shaped `shape` (…, n): as they are when
-    per subsystem (n,) or per run (…, n) alike (the kernels tell them apart by size),
-    broadcast to `shape` (a copy) otherwise."""
-    rows, gains_shape = stacked
-    if gains_shape != shape and gains_shape != shape[-1:]:
-        count = rows.shape[0]
-        rows = np.array(np.broadcast_to(rows.reshape(count, *gains_shape), (count, *shape))).reshape(count, -1)
-    return rows
+def records_for(records: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """`gain_records` for inputs shaped `shape` (…, n): as they are when shared (n,) or already
+    per element, else broadcast to `shape` (a copy); always flat."""
+    if records.shape == shape[-1:]:
+        return records
+    if records.shape != shape:
+        records = np.array(np.broadcast_to(records, shape))
+    return records.reshape(-1)
 
 
 def output(rows: int, shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:

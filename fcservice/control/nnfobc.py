@@ -31,8 +31,10 @@ divided by ``input_scale`` and clamped to the centres' span (the compact set Ω_
 ``normalised_basis`` divides H by ΣH_j, so equal weights represent a constant exactly (the
 thesis preset keeps the raw Gaussians). Adaptation advances by forward Euler at dt.
 
-A step is one numba kernel: per run and subsystem, FOBC's fractional terms (``fobc.fractional_sample``)
-and scalar loops over the RBF nodes (basis, U and the weight updates), so no temporaries of batch size.
+A step is one numba kernel: per run and subsystem, FOBC's fractional terms
+(``fobc.fractional_terms_at``), then one small helper per equation below (network estimate,
+IV.24, IV.25, IV.26–IV.27 with the projection and the norm bound, IV.28–IV.29), in scalar
+code, so no temporaries of batch size.
 """
 
 from __future__ import annotations
@@ -45,10 +47,12 @@ import numpy as np
 from numba import njit
 
 from fcservice.control import fobc
-from fcservice.control.fobc import fractional_sample, regularised_x_term
-from fcservice.control.bc import backstepping_errors, input_rows, subsystem_rows
+from fcservice.control.bc import backstepping_bracket, backstepping_errors
+from fcservice.control.fobc import fractional_terms_at, regularised_x_term
+from fcservice.control.kernel_arrays import flat, flat_rows, gain_records, input_flats, output, records_for
 from fcservice.control.laws import GainError, gain_array, select_axes
-from fcservice.control.rbf import RbfLayer, gaussians_into
+from fcservice.control.rbf import RbfLayer, gaussians_into, network_output
+from fcservice.control.sosmc import smooth_sign
 from fcservice.control.subsystems import SubsystemInputs, axis_indices, nominal_model
 from fcservice.control.types import LawDiagnostics, _readable_repr, trusted_record
 from fcservice.control.vehicle import NominalVehicle
@@ -59,8 +63,7 @@ __all__ = ["NETWORK", "Gains", "NetworkDiagnostics", "State", "basis", "initial_
 NETWORK = RbfLayer.on_diagonal(inputs=2, nodes=5, span=3.0, width=1.0)
 #: Network inputs are clamped to the centres' span: the compact set Ω_χ of IV.16.
 _SPAN = float(np.max(np.abs(NETWORK.centres)))
-# what every step passes to the kernel of NETWORK
-_NODES, _CENTRES, _WIDTH = NETWORK.nodes, NETWORK.centres, float(NETWORK.width)
+_CENTRES, _WIDTH = NETWORK.centres, float(NETWORK.width)
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -109,7 +112,7 @@ class Gains:
     @classmethod
     def from_fractional(cls, fractional: fobc.Gains, **overrides: object) -> Gains:
         """The backstepping part ``fractional`` with our adaptation constants (``overrides``
-        replace any of them)."""
+        replace any of them; how they were chosen: ``docs/tuning.md``, NNFOBC)."""
         # α relative to the nominal G² of the thesis vehicle (hover): Ĝ/(Ĝ² + α) ≈ 0.99/Ĝ.
         _, g_nominal = nominal_model(NominalVehicle(), np.zeros(6), np.zeros(6))
         base = dict(
@@ -143,17 +146,8 @@ class Gains:
 
     @classmethod
     def tuned(cls) -> Gains:
-        """Ours: FOBC's tuned backstepping gains and the normalised basis. The learning rates
-        were set by trial in closed loop on the plant (hover, 1 m step, circle, +30 % mass,
-        +50 % inertia): the loop e2 ↔ F̂ behaves like s² + Č s + γ_F‖H‖², so γ_F (10 x, y;
-        20 z; 100 φ, θ; 50 ψ) keeps its damping ζ ≳ 0.3 with ‖H‖² ≤ 1 while F̂ absorbs a 30 %
-        mass error within ~1 s; γ_G is small for the translational axes, where U·e2 is large,
-        and smaller still on x, y (0.05): there Ĝ learns through the vehicle's attitude loop,
-        whose lag (and, on iv-ramp, +50 % inertia) it cannot tell from a smaller input gain — at
-        0.5, in attitude output, NNFOBC's iv-ramp grew into an x–y oscillation with 50–80° tilts
-        (position RMSE 1.73 m; 0.14 m at 0.05; torque output 0.129 → 0.140 m).
-        ϱ, α = 0.01 G_nominal², σ = 0.01, ρ_F = 0.05, ρ_G = 0 (ε̂_G off), φ = 0.05, bounds:
-        see `from_fractional`."""
+        """Ours: FOBC's tuned backstepping gains, the normalised basis and the adaptation
+        constants of `from_fractional` (``docs/tuning.md``, NNFOBC)."""
         return cls.from_fractional(fobc.Gains.tuned())
 
     # Constants of every step, derived once per gains (the fields are frozen).
@@ -163,20 +157,16 @@ class Gains:
         return self.g_min_factor * self.g0_factor
 
     @cached_property
-    def _kernel_rows(self) -> np.ndarray:
-        """The per-subsystem constants stacked in the row order of the `_K_*` indices, shaped
-        (rows, 1, n): the kernels' one gains argument ((rows, ..., n) if a gain has batch axes)."""
+    def kernel_gains(self) -> np.ndarray:
+        """The per-subsystem constants of the kernels, a record array (``kernel_arrays.gain_records``)."""
         fractional = self.fractional
-        rows = [
-            fractional.c, fractional.c_check, self.alpha, self.rho, self.sign_width,
-            self.gamma_f, self.gamma_g, self.sigma_f, self.sigma_g, self.rho_f, self.rho_g,
-            self.g_floor_factor, self.weight_bound, self.robust_bound,
-            self.input_scale[..., 0], self.input_scale[..., 1],
-            fractional.eta1, fractional.eta2, fractional.epsilon,
-        ]
-        stacked = np.stack(np.broadcast_arrays(*rows))
-        stacked.setflags(write=False)  # read-only like every gain (and one array type for the kernels)
-        return stacked[:, None, :] if stacked.ndim == 2 else stacked
+        return gain_records(
+            c=fractional.c, c_check=fractional.c_check, eta1=fractional.eta1, eta2=fractional.eta2,
+            epsilon=fractional.epsilon, alpha=self.alpha, rho=self.rho, sign_width=self.sign_width,
+            gamma_f=self.gamma_f, gamma_g=self.gamma_g, sigma_f=self.sigma_f, sigma_g=self.sigma_g,
+            rho_f=self.rho_f, rho_g=self.rho_g, g_floor_factor=self.g_floor_factor, weight_bound=self.weight_bound,
+            robust_bound=self.robust_bound, scale_x1=self.input_scale[..., 0], scale_x2=self.input_scale[..., 1],
+        )
 
     def select(self, index: object) -> Gains:
         """The gains of a subset of AXES (names, slice or positions)."""
@@ -220,13 +210,10 @@ class NetworkDiagnostics(LawDiagnostics):
 def basis(gains: Gains, inputs: SubsystemInputs) -> np.ndarray:
     """H(χ) (..., n, 5) on χ = [x1, x2] / input_scale, clamped to the centres' span."""
     shape = inputs.shape
-    constants, gain_runs = _gain_rows(gains, shape)
-    runs, n = _runs_of(shape), shape[-1]
     h = np.empty(shape + (NETWORK.nodes,))
-    _basis_kernel(
-        input_rows(inputs.x1, runs), input_rows(inputs.x2, runs), constants, gain_runs,
-        gains.normalised_basis, NETWORK.centres, NETWORK.width, _SPAN, h.reshape(runs, n, -1),
-    )
+    x1, x2 = input_flats(inputs)[:2]
+    _basis_kernel(x1, x2, records_for(gains.kernel_gains, shape), gains.normalised_basis, _CENTRES, _WIDTH, _SPAN,
+                  h.reshape(-1, NETWORK.nodes))
     return h
 
 
@@ -255,50 +242,29 @@ def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray)
 def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tuple[State, np.ndarray, NetworkDiagnostics]:
     """One sample of IV.23–IV.29 (with FOBC's Q, Q̇, X)."""
     shape = inputs.shape
-    constants, gain_runs = _gain_rows(gains, shape)
-    runs, n, nodes = math.prod(shape[:-1]), shape[-1], _NODES
+    nodes = NETWORK.nodes
     weight_shape = shape + (nodes,)
     if not (state.eps_f.shape == state.eps_g.shape == shape
             and state.pi_f.shape == state.pi_g.shape == state.pi_f0.shape == state.pi_g0.shape == weight_shape):
         state = _broadcast_state(state, shape, weight_shape)
-    fo_state, operator_arguments = fobc.operator_arguments(gains.fractional, state.fractional, inputs, dt, runs)
-    x1, x2, yd, yd_dot, yd_ddot, _, g_nominal = subsystem_rows(inputs, runs)
-    if len(shape) == 1:  # one vehicle: the cheapest views as (1, n) and (1, n, m) rows
-        memory = (state.eps_f[None], state.eps_g[None], state.pi_f[None], state.pi_g[None], state.pi_f0[None],
-                  state.pi_g0[None])
-    else:
-        memory = (input_rows(state.eps_f, runs), input_rows(state.eps_g, runs), _weight_rows(state.pi_f, runs),
-                  _weight_rows(state.pi_g, runs), _weight_rows(state.pi_f0, runs), _weight_rows(state.pi_g0, runs))
-    per_run = np.empty((_OUTPUTS,) + shape)
+    fo_state, operators = fobc.operator_arguments(gains.fractional, state.fractional, inputs, dt)
+    out, out_flat = output(_OUTPUTS, shape)
     weights = np.empty((2,) + weight_shape)
     _step_kernel(
-        x1, x2, yd, yd_dot, yd_ddot, g_nominal, gains.fractional.fractional_active, *operator_arguments, *memory,
-        constants, gain_runs, gains.normalised_basis, _CENTRES, _WIDTH, _SPAN, float(dt),
-        per_run.reshape(_OUTPUTS, runs, n), weights.reshape(2, runs, n, nodes),
+        *input_flats(inputs), gains.fractional.fractional_active, *operators,
+        flat(state.eps_f, shape), flat(state.eps_g, shape),
+        *(flat_rows(w) for w in (state.pi_f, state.pi_g, state.pi_f0, state.pi_g0)),
+        records_for(gains.kernel_gains, shape), gains.normalised_basis, _CENTRES, _WIDTH, _SPAN, float(dt),
+        out_flat, weights.reshape(2, -1, nodes),
     )
-    u, f_hat, g_hat, eps_f, eps_g, norm = per_run
+    u, f_hat, g_hat, eps_f, eps_g, norm = out
     new_state = trusted_record(State, fractional=fo_state, pi_f=weights[0], pi_g=weights[1], pi_f0=state.pi_f0,
                                pi_g0=state.pi_g0, eps_f=eps_f, eps_g=eps_g)
     return new_state, u, trusted_record(NetworkDiagnostics, adaptive_norm=norm, f_hat=f_hat, g_hat=g_hat)
 
 
-def _weight_rows(weights: np.ndarray, runs: int) -> np.ndarray:
-    """Network weights (..., n, m) as the kernel's (runs, n, m) (a view when contiguous)."""
-    if weights.ndim == 2:
-        return weights[None]
-    return np.ascontiguousarray(weights).reshape((runs,) + weights.shape[-2:])
-
-
-# Rows of Gains._kernel_rows.
-(_K_C, _K_C_CHECK, _K_ALPHA, _K_RHO, _K_SIGN_WIDTH, _K_GAMMA_F, _K_GAMMA_G, _K_SIGMA_F, _K_SIGMA_G,
- _K_RHO_F, _K_RHO_G, _K_G_FLOOR, _K_WEIGHT_BOUND, _K_ROBUST_BOUND, _K_SCALE_X1, _K_SCALE_X2,
- _K_ETA1, _K_ETA2, _K_EPSILON) = range(19)
-# Rows of the step kernel's per-run output: u, F̂, Ĝ, ε̂_F, ε̂_G, the adaptive norm.
+# Rows of the step kernel's output: u, F̂, Ĝ, ε̂_F, ε̂_G, the adaptive norm.
 _OUTPUTS = 6
-
-
-def _runs_of(shape: tuple[int, ...]) -> int:
-    return math.prod(shape[:-1])
 
 
 def _broadcast_state(state: State, shape: tuple[int, ...], weight_shape: tuple[int, ...]) -> State:
@@ -314,37 +280,20 @@ def _broadcast_state(state: State, shape: tuple[int, ...], weight_shape: tuple[i
     )
 
 
-def _gain_rows(gains: Gains, shape: tuple[int, ...]) -> tuple[np.ndarray, int]:
-    """Gains._kernel_rows (rows, gain runs, n) and the gain runs: 1, or every run of `shape`
-    where a gain has batch axes."""
-    constants = gains._kernel_rows
-    if constants.ndim == 3 and constants.shape[1] == 1:
-        return constants, 1
-    rows = constants.shape[0]
-    constants = np.array(np.broadcast_to(constants, (rows,) + shape)).reshape(rows, -1, shape[-1])
-    constants.setflags(write=False)
-    return constants, constants.shape[1]
+# The equations, one scalar helper each (``controllers.md`` IV.18–IV.29), for the kernels below.
 
 
 @njit(cache=True, inline="always")
-def _maximum(a: float, b: float) -> float:
-    # np.maximum's NaN propagation
-    return a if (a >= b or a != a) else b
+def network_inputs(x1: float, x2: float, scale_x1: float, scale_x2: float, span: float,
+                   chi: np.ndarray) -> None:
+    """χ = [x1, x2] / input_scale clamped to the centres' span (the compact set Ω_χ of IV.16)."""
+    chi[0] = min(max(x1 / scale_x1, -span), span)  # (a NaN input stays NaN: max/min keep their first)
+    chi[1] = min(max(x2 / scale_x2, -span), span)
 
 
 @njit(cache=True, inline="always")
-def _minimum(a: float, b: float) -> float:
-    return a if (a <= b or a != a) else b
-
-
-@njit(cache=True, inline="always")
-def _subsystem_basis(
-    x1: float, x2: float, scale_x1: float, scale_x2: float, normalised: bool,
-    centres: np.ndarray, width: float, span: float, chi: np.ndarray, h: np.ndarray,
-) -> None:
-    """H(χ) into h: χ scaled and clamped to the centres' span (Ω_χ of IV.16), optionally H/ΣH."""
-    chi[0] = _minimum(_maximum(x1 / scale_x1, -span), span)
-    chi[1] = _minimum(_maximum(x2 / scale_x2, -span), span)
+def network_basis(chi: np.ndarray, normalised: bool, centres: np.ndarray, width: float, h: np.ndarray) -> None:
+    """H(χ) (IV.15) into h, divided by ΣH_j when `normalised`."""
     gaussians_into(chi, centres, width, h)
     if normalised:
         total = 0.0
@@ -354,111 +303,118 @@ def _subsystem_basis(
             h[j] /= total
 
 
+@njit(cache=True, inline="always")
+def regularised_inverse(g_hat: float, alpha: float) -> float:
+    """Ĝ/(Ĝ² + α): 1/Ĝ without its pole at Ĝ = 0 (IV.24–IV.25)."""
+    return g_hat / (g_hat * g_hat + alpha)
+
+
+@njit(cache=True, inline="always")
+def robust_term(inverse: float, rho: float, e2: float, eps_f: float, eps_g: float, u_nn: float,
+                sign_width: float) -> float:
+    """u_rob = Ĝ/(Ĝ² + α) (−ϱ e2 − (ε̂_F + ε̂_G |u_NN|) sgn(e2)) (IV.25, corrected; sgn smoothed)."""
+    return inverse * (-rho * e2 - (eps_f + eps_g * abs(u_nn)) * smooth_sign(e2, sign_width))
+
+
+@njit(cache=True, inline="always")
+def adapted_weights(weights: np.ndarray, initial: np.ndarray, rate: float, drive: float, sigma: float,
+                    h: np.ndarray, new: np.ndarray) -> None:
+    """One forward-Euler step of π̂̇ = γ (drive·H − σ (π̂ − π̂_0)) into `new`: IV.26 with
+    drive = e2, IV.27 with drive = e2 u_NN (corrected, leaking towards π̂_0); rate = γ dt."""
+    for j in range(h.shape[0]):
+        new[j] = weights[j] + rate * (drive * h[j] - sigma * (weights[j] - initial[j]))
+
+
+@njit(cache=True, inline="always")
+def project_above(weights: np.ndarray, h: np.ndarray, floor: float) -> None:
+    """The smallest weight change along H that lifts π̂ᵀH to `floor` (Ĝ ≥ G_min), in place."""
+    h2 = 0.0
+    for j in range(h.shape[0]):
+        h2 += h[j] * h[j]
+    lift = max(floor - network_output(weights, h), 0.0) / max(h2, 1e-300)
+    for j in range(h.shape[0]):
+        weights[j] += lift * h[j]
+
+
+@njit(cache=True, inline="always")
+def bounded_norm(weights: np.ndarray, bound: float, out: np.ndarray) -> float:
+    """weights radially projected onto ‖π̂‖ ≤ bound, into `out`; returns ‖out‖²."""
+    squares = 0.0
+    for j in range(weights.shape[0]):
+        squares += weights[j] * weights[j]
+    shrink = min(bound / max(math.sqrt(squares), 1e-300), 1.0)  # NaN first: a NaN stays visible
+    squares = 0.0
+    for j in range(weights.shape[0]):
+        out[j] = weights[j] * shrink
+        squares += out[j] * out[j]
+    return squares
+
+
+@njit(cache=True, inline="always")
+def adapted_robust_gain(eps: float, rate: float, drive: float, bound: float) -> float:
+    """ε̂ + dt ρ |drive|, at most `bound`: IV.28 (drive = e2), IV.29 (drive = e2 u_NN); rate = ρ dt."""
+    return min(eps + rate * abs(drive), bound)
+
+
 @njit(cache=True)
-def _basis_kernel(
-    x1: np.ndarray, x2: np.ndarray, constants: np.ndarray, gain_runs: int, normalised: bool,
-    centres: np.ndarray, width: float, span: float, out: np.ndarray,
-) -> None:
+def _basis_kernel(x1: np.ndarray, x2: np.ndarray, gains: np.ndarray, normalised: bool, centres: np.ndarray,
+                  width: float, span: float, out: np.ndarray) -> None:
     chi = np.empty(2)
-    for r in range(x1.shape[0]):
-        g = r % gain_runs
-        for i in range(x1.shape[1]):
-            _subsystem_basis(x1[r, i], x2[r, i], constants[_K_SCALE_X1, g, i], constants[_K_SCALE_X2, g, i],
-                             normalised, centres, width, span, chi, out[r, i])
+    for k in range(x1.shape[0]):
+        p = gains[k % gains.shape[0]]
+        network_inputs(x1[k], x2[k], p.scale_x1, p.scale_x2, span, chi)
+        network_basis(chi, normalised, centres, width, out[k])
 
 
 @njit(cache=True)
 def _step_kernel(
     x1: np.ndarray, x2: np.ndarray, yd: np.ndarray, yd_dot: np.ndarray, yd_ddot: np.ndarray,
-    g_nominal: np.ndarray, active: bool, regularised: bool, origin: np.ndarray, fade: float, fade_rate: float,
+    f_nominal: np.ndarray, g_nominal: np.ndarray,
+    fractional: bool, regularised: bool, origin: np.ndarray, fade: float, fade_rate: float,
     gain: np.ndarray, b0: np.ndarray, b1: np.ndarray, a1: np.ndarray, sections: np.ndarray,
-    fractional_origin: np.ndarray, new_sections: np.ndarray,
-    eps_f: np.ndarray, eps_g: np.ndarray,
-    pi_f: np.ndarray, pi_g: np.ndarray, pi_f0: np.ndarray, pi_g0: np.ndarray,
-    constants: np.ndarray, gain_runs: int, normalised: bool, centres: np.ndarray, width: float,
-    span: float, dt: float, per_run: np.ndarray, weights: np.ndarray,
+    operator_origin: np.ndarray, new_sections: np.ndarray,
+    eps_f: np.ndarray, eps_g: np.ndarray, pi_f: np.ndarray, pi_g: np.ndarray, pi_f0: np.ndarray, pi_g0: np.ndarray,
+    gains: np.ndarray, normalised: bool, centres: np.ndarray, width: float, span: float, dt: float,
+    out: np.ndarray, weights: np.ndarray,
 ) -> None:
-    nodes = centres.shape[0]
+    """One sample of IV.23–IV.29 per element; writes out (6, size): U, F̂, Ĝ, ε̂_F, ε̂_G, the
+    adaptive norm; and weights (2, size, m): the new π̂_F, π̂_G."""
+    n = sections.shape[2] // 2 if fractional else 1
     chi = np.empty(2)
-    h = np.empty(nodes)
-    new_f = np.empty(nodes)
-    new_g = np.empty(nodes)
-    for r in range(x1.shape[0]):
-        g = r % gain_runs
-        for i in range(x1.shape[1]):
-            # FOBC's fractional terms (as in ``fobc._step_kernel``), 0 without them (NNBC)
-            fo = fo_dot = d_q_e1 = d_r_e1 = x_term = 0.0
-            if active:
-                fo, fo_dot, d_q_e1, d_r_e1 = fractional_sample(
-                    r, i, constants[_K_ETA1, g, i], constants[_K_ETA2, g, i],
-                    yd[r, i] - x1[r, i] - origin[r, i] * fade, yd_dot[r, i] - x2[r, i] - origin[r, i] * fade_rate,
-                    gain, b0, b1, a1, sections, fractional_origin, new_sections,
-                )
-            e1, _, e2, q_dot = backstepping_errors(
-                constants[_K_C, g, i], x1[r, i], x2[r, i], yd[r, i], yd_dot[r, i], yd_ddot[r, i], fo, fo_dot
-            )
-            if active and regularised:
-                x_term = regularised_x_term(e1, e2, constants[_K_ETA1, g, i], constants[_K_ETA2, g, i],
-                                            constants[_K_EPSILON, g, i], d_q_e1, d_r_e1)
-            _subsystem_basis(x1[r, i], x2[r, i], constants[_K_SCALE_X1, g, i], constants[_K_SCALE_X2, g, i],
-                             normalised, centres, width, span, chi, h)
-            g_min = constants[_K_G_FLOOR, g, i] * abs(g_nominal[r, i])
-            f_hat = 0.0  # IV.18
-            g_sum = 0.0  # IV.19
-            for j in range(nodes):
-                f_hat += pi_f[r, i, j] * h[j]
-                g_sum += pi_g[r, i, j] * h[j]
-            g_hat = _maximum(g_sum, g_min)
-            k = g_hat / (g_hat * g_hat + constants[_K_ALPHA, g, i])
-            u_nn = k * (-f_hat + e1 - constants[_K_C_CHECK, g, i] * e2 + x_term + q_dot)  # IV.24
-            # sosmc.smooth_sign: tanh(e2/φ), sgn where φ = 0
-            phi = constants[_K_SIGN_WIDTH, g, i]
-            sign = math.tanh(e2 / phi) if phi > 0.0 else np.sign(e2)
-            e2_u_nn = e2 * u_nn
-            u_rob = k * (-constants[_K_RHO, g, i] * e2 - (eps_f[r, i] + eps_g[r, i] * abs(u_nn)) * sign)  # IV.25
-            per_run[0, r, i] = u_nn + u_rob  # IV.23
-            per_run[1, r, i] = f_hat
-            per_run[2, r, i] = g_hat
+    h = np.empty(centres.shape[0])
+    new_f = np.empty(centres.shape[0])
+    new_g = np.empty(centres.shape[0])
+    for k in range(x1.shape[0]):
+        p = gains[k % gains.shape[0]]
+        # FOBC's Q, Q̇ and X (IV.5–IV.8); without fractional terms (NNBC) Q = ẏ_d + C e1, X = 0
+        fo = fo_dot = d_q_e1 = d_r_e1 = x_term = 0.0
+        if fractional:
+            fo, fo_dot, d_q_e1, d_r_e1 = fractional_terms_at(
+                k, n, p.eta1, p.eta2, yd[k] - x1[k], yd_dot[k] - x2[k], origin, fade, fade_rate,
+                gain, b0, b1, a1, sections, operator_origin, new_sections)
+        e1, e2, q_dot = backstepping_errors(p.c, x1[k], x2[k], yd[k], yd_dot[k], yd_ddot[k], fo, fo_dot)
+        if fractional and regularised:
+            x_term = regularised_x_term(e1, e2, p.eta1, p.eta2, p.epsilon, d_q_e1, d_r_e1)
 
-            rate_f = dt * constants[_K_GAMMA_F, g, i]
-            rate_g = dt * constants[_K_GAMMA_G, g, i]
-            sigma_f = constants[_K_SIGMA_F, g, i]
-            sigma_g = constants[_K_SIGMA_G, g, i]
-            lifted = 0.0
-            h2 = 0.0
-            for j in range(nodes):
-                # IV.26–IV.27 (corrected), leaking towards π̂_0
-                new_f[j] = pi_f[r, i, j] + rate_f * (e2 * h[j] - sigma_f * (pi_f[r, i, j] - pi_f0[r, i, j]))
-                new_g[j] = pi_g[r, i, j] + rate_g * (e2_u_nn * h[j] - sigma_g * (pi_g[r, i, j] - pi_g0[r, i, j]))
-                lifted += new_g[j] * h[j]
-                h2 += h[j] * h[j]
-            # Projection Ĝ ≥ G_min at the current χ: the smallest weight change along H that lifts Ĝ.
-            lift = _maximum(g_min - lifted, 0.0) / _maximum(h2, 1e-300)
-            for j in range(nodes):
-                new_g[j] = new_g[j] + lift * h[j]
-            # The norm bound has the last word (where H is tiny the projection's step is large);
-            # Ĝ is floored at G_min where it is used anyway.
-            bound = constants[_K_WEIGHT_BOUND, g, i]
-            squares_f = 0.0
-            squares_g = 0.0
-            for j in range(nodes):
-                squares_f += new_f[j] * new_f[j]
-                squares_g += new_g[j] * new_g[j]
-            shrink_f = _minimum(1.0, bound / _maximum(math.sqrt(squares_f), 1e-300))
-            shrink_g = _minimum(1.0, bound / _maximum(math.sqrt(squares_g), 1e-300))
-            squares_f = 0.0
-            squares_g = 0.0
-            for j in range(nodes):
-                bounded_f = new_f[j] * shrink_f
-                bounded_g = new_g[j] * shrink_g
-                weights[0, r, i, j] = bounded_f
-                weights[1, r, i, j] = bounded_g
-                squares_f += bounded_f * bounded_f
-                squares_g += bounded_g * bounded_g
-            norm2 = squares_f + squares_g
-            robust_bound = constants[_K_ROBUST_BOUND, g, i]
-            new_eps_f = _minimum(eps_f[r, i] + dt * constants[_K_RHO_F, g, i] * abs(e2), robust_bound)  # IV.28
-            new_eps_g = _minimum(eps_g[r, i] + dt * constants[_K_RHO_G, g, i] * abs(e2_u_nn), robust_bound)  # IV.29
-            per_run[3, r, i] = new_eps_f
-            per_run[4, r, i] = new_eps_g
-            per_run[5, r, i] = math.sqrt(norm2 + new_eps_f * new_eps_f + new_eps_g * new_eps_g)
+        network_inputs(x1[k], x2[k], p.scale_x1, p.scale_x2, span, chi)
+        network_basis(chi, normalised, centres, width, h)
+        g_min = p.g_floor_factor * abs(g_nominal[k])
+        f_hat = network_output(pi_f[k], h)  # IV.18
+        g_hat = max(network_output(pi_g[k], h), g_min)  # IV.19, floored at G_min
+        inverse = regularised_inverse(g_hat, p.alpha)
+        u_nn = inverse * backstepping_bracket(f_hat, e1, e2, p.c_check, x_term, q_dot)  # IV.24
+        u_rob = robust_term(inverse, p.rho, e2, eps_f[k], eps_g[k], u_nn, p.sign_width)  # IV.25
+
+        adapted_weights(pi_f[k], pi_f0[k], dt * p.gamma_f, e2, p.sigma_f, h, new_f)  # IV.26
+        adapted_weights(pi_g[k], pi_g0[k], dt * p.gamma_g, e2 * u_nn, p.sigma_g, h, new_g)  # IV.27
+        project_above(new_g, h, g_min)
+        # the norm bound has the last word (where H is tiny the projection's step is large);
+        # Ĝ is floored at G_min where it is used anyway
+        norm2 = bounded_norm(new_f, p.weight_bound, weights[0, k]) + bounded_norm(new_g, p.weight_bound, weights[1, k])
+        new_eps_f = adapted_robust_gain(eps_f[k], dt * p.rho_f, e2, p.robust_bound)  # IV.28
+        new_eps_g = adapted_robust_gain(eps_g[k], dt * p.rho_g, e2 * u_nn, p.robust_bound)  # IV.29
+
+        out[0, k] = u_nn + u_rob  # IV.23
+        out[1, k], out[2, k] = f_hat, g_hat
+        out[3, k], out[4, k] = new_eps_f, new_eps_g
+        out[5, k] = math.sqrt(norm2 + new_eps_f * new_eps_f + new_eps_g * new_eps_g)

@@ -31,7 +31,7 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
-from fcservice.control.kernel_arrays import flats, gain_rows, input_flats, output, stacked_gains
+from fcservice.control.kernel_arrays import flats, gain_records, input_flats, output, records_for
 from fcservice.control.laws import AxisGains, gain_array
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import LawDiagnostics, _readable_repr, trusted_record
@@ -76,11 +76,11 @@ class Gains(AxisGains):
         return 1.0 / (2.0 * np.pi * self.d_cutoff_hz)
 
     @cached_property
-    def _kernel_gains(self) -> tuple[np.ndarray, tuple[int, ...]]:
-        """The gains of ``_step_kernel`` stacked (``kernel_arrays.stacked_gains``), built once per gains."""
-        return stacked_gains(
-            self.k_outer, self.inner_limit, self.k_p, self.k_i, self.k_d, self.integral_limit, self.output_limit,
-            self.d_time_constant, -self.output_limit,
+    def kernel_gains(self) -> np.ndarray:
+        """The kernel's record array (``kernel_arrays.gain_records``), built once per gains."""
+        return gain_records(
+            k_outer=self.k_outer, inner_limit=self.inner_limit, k_p=self.k_p, k_i=self.k_i, k_d=self.k_d,
+            integral_limit=self.integral_limit, output_limit=self.output_limit, d_time_constant=self.d_time_constant,
         )
 
     @classmethod
@@ -108,14 +108,7 @@ class Gains(AxisGains):
     @classmethod
     def tuned(cls) -> Gains:
         """Ours, for this plant at 250 Hz: PX4's structure with the rate loop raised to the
-        bandwidth this small airframe affords (τ_max/I ≈ 152 rad/s² on roll, pitch).
-
-        Rate P 0.2 (30 rad/s² per rad/s: ~5 Hz rate-loop crossover, below the 20 ms motor
-        lag's 8 Hz corner), I 0.3, D 0.003; attitude P 8; yaw rate P 0.35, I 0.2, P 3.5;
-        position P 1.2, velocity P 2.5, I 0.6, D 0.1 (x, y), P 1.5, 5, 2, 0 (z). Checked on a
-        double integrator with the chapter III references and in the cascade
-        (``tests/fcservice/control/test_pid.py``).
-        """
+        bandwidth this small airframe affords (the numbers: ``docs/tuning.md``, PID)."""
         return cls._scaled(
             k_outer=[1.2, 1.2, 1.5, 8.0, 8.0, 3.5],
             inner_limit=[12.0, 12.0, 3.0, np.radians(220.0), np.radians(220.0), np.radians(200.0)],
@@ -200,37 +193,45 @@ def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray)
     return State(integral=integral, previous_x2=inputs.x2.copy(), x2_rate=np.zeros(inputs.shape))
 
 
+@njit(cache=True, inline="always")
+def filtered_rate(rate: float, x2: float, previous_x2: float, time_constant: float, dt: float) -> float:
+    """ẋ2_f: the backward difference of x2 through a first-order low-pass of time constant T
+    (the D term's input, on the measurement as PX4's)."""
+    return rate + dt / (dt + time_constant) * ((x2 - previous_x2) / dt - rate)
+
+
+@njit(cache=True, inline="always")
+def integrated(integral: float, k_i: float, error: float, saturated: bool, limit: float, dt: float) -> float:
+    """I + k_i ε dt, held while the output is saturated in the direction of ε (anti-windup),
+    within ±limit."""
+    if not saturated:
+        integral = integral + k_i * error * dt
+    return min(max(integral, -limit), limit)
+
+
 @njit(cache=True)
 def _step_kernel(gains: np.ndarray, x1: np.ndarray, x2: np.ndarray, yd: np.ndarray, yd_dot: np.ndarray,
-                 yd_ddot: np.ndarray, f: np.ndarray, g: np.ndarray, u_lower: np.ndarray, u_upper: np.ndarray,
-                 bounds_on_u: bool, integral: np.ndarray, previous_x2: np.ndarray, x2_rate: np.ndarray, n: int,
+                 yd_ddot: np.ndarray, f: np.ndarray, g: np.ndarray, bounds_on_u: bool, u_lower: np.ndarray,
+                 u_upper: np.ndarray, integral: np.ndarray, previous_x2: np.ndarray, x2_rate: np.ndarray,
                  dt: float, out: np.ndarray, flags: np.ndarray) -> None:
-    """``step`` on flat (runs·n) arrays; gains (9, n or runs·n) as ``Gains._kernel_gains``. The
-    bounds (n or runs·n) are on U when `bounds_on_u` (the caller's), else on a_d (±output_limit).
-    Writes out (4, runs·n): I, x2, ẋ2_f, U; and flags (2, runs·n) bool: inner_clipped, output_clipped."""
-    size = x1.shape[0]
-    per_run_gains = gains.shape[1] > n
-    per_run_bounds = u_lower.shape[0] > n
-    for k in range(size):
-        j = k if per_run_gains else k % n
-        b = k if per_run_bounds else k % n
-        inner_limit, integral_limit = gains[1, j], gains[5, j]
-        raw_setpoint = gains[0, j] * (yd[k] - x1[k]) + yd_dot[k]
-        setpoint = min(max(raw_setpoint, -inner_limit), inner_limit)
-        error = setpoint - x2[k]
-        smoothing = dt / (dt + gains[7, j])
-        rate = x2_rate[k] + smoothing * ((x2[k] - previous_x2[k]) / dt - x2_rate[k])
-        raw = gains[2, j] * error + integral[k] - gains[4, j] * rate + yd_ddot[k]
+    """The bounds (size,) are on U when `bounds_on_u` (the caller's), else a_d is within
+    ±output_limit. Writes out (4, size): I, x2, ẋ2_f, U; and flags (2, size) bool:
+    inner_clipped, output_clipped."""
+    for k in range(x1.shape[0]):
+        p = gains[k % gains.shape[0]]
+        raw_setpoint = p.k_outer * (yd[k] - x1[k]) + yd_dot[k]
+        setpoint = min(max(raw_setpoint, -p.inner_limit), p.inner_limit)  # r
+        error = setpoint - x2[k]  # ε
+        rate = filtered_rate(x2_rate[k], x2[k], previous_x2[k], p.d_time_constant, dt)
+        raw = p.k_p * error + integral[k] - p.k_d * rate + yd_ddot[k]
         if bounds_on_u:  # the caller's bounds on U (G > 0) replace ±output_limit
-            lower, upper = f[k] + g[k] * u_lower[b], f[k] + g[k] * u_upper[b]
+            lower, upper = f[k] + g[k] * u_lower[k], f[k] + g[k] * u_upper[k]
         else:
-            lower, upper = u_lower[b], u_upper[b]
-        accel = min(max(raw, lower), upper)
+            lower, upper = -p.output_limit, p.output_limit
+        accel = min(max(raw, lower), upper)  # a_d
         output_clipped = accel != raw
-        # anti-windup: do not integrate further into a saturated output
-        held = output_clipped and np.sign(error) == np.sign(raw - accel)
-        new_integral = integral[k] if held else integral[k] + gains[3, j] * error * dt
-        out[0, k] = min(max(new_integral, -integral_limit), integral_limit)
+        saturated = output_clipped and np.sign(error) == np.sign(raw - accel)
+        out[0, k] = integrated(integral[k], p.k_i, error, saturated, p.integral_limit, dt)
         out[1, k] = x2[k]
         out[2, k] = rate
         out[3, k] = (accel - f[k]) / g[k]
@@ -238,21 +239,19 @@ def _step_kernel(gains: np.ndarray, x1: np.ndarray, x2: np.ndarray, yd: np.ndarr
         flags[1, k] = output_clipped
 
 
+_NO_BOUNDS = np.empty(0)
+
+
 def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tuple[State, np.ndarray, PidDiagnostics]:
     """One sample of the cascade; see the module doc for the equations (one kernel call)."""
     shape = inputs.shape
-    size = inputs.x1.size
-    stacked = gain_rows(gains._kernel_gains, shape)
     bounds_on_u = inputs.u_lower is not None
-    if bounds_on_u:
-        lower, upper = flats(shape, inputs.u_lower, inputs.u_upper)
-    else:
-        lower, upper = stacked[8], stacked[6]
+    lower, upper = flats(shape, inputs.u_lower, inputs.u_upper) if bounds_on_u else (_NO_BOUNDS, _NO_BOUNDS)
     integral, previous_x2, x2_rate = flats(shape, state.integral, state.previous_x2, state.x2_rate)
     out, out_flat = output(4, shape)
     flags = np.empty((2,) + shape, dtype=bool)
-    _step_kernel(stacked, *input_flats(inputs), lower, upper, bounds_on_u, integral, previous_x2, x2_rate, shape[-1],
-                 float(dt), out_flat, flags if len(shape) == 1 else flags.reshape(2, size))
+    _step_kernel(records_for(gains.kernel_gains, shape), *input_flats(inputs), bounds_on_u, lower, upper, integral,
+                 previous_x2, x2_rate, float(dt), out_flat, flags if len(shape) == 1 else flags.reshape(2, -1))
     integral, previous_x2, x2_rate, u = out
     inner_clipped, output_clipped = flags
     new_state = trusted_record(State, integral=integral, previous_x2=previous_x2, x2_rate=x2_rate)

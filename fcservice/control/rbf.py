@@ -131,3 +131,12 @@ def gaussians_into(chi: np.ndarray, centres: np.ndarray, width: float, h: np.nda
         exponent = distance2 / denominator
         # exp underflows to exactly 0 below −745.13: skip it there (narrow widths, far inputs)
         h[j] = 0.0 if exponent < _EXP_UNDERFLOW else math.exp(exponent)
+
+
+@njit(cache=True, inline="always")
+def network_output(weights: np.ndarray, h: np.ndarray) -> float:
+    """π̂ᵀH, the linear output layer of a network on its basis H (IV.18–IV.19, III.54)."""
+    total = 0.0
+    for j in range(h.shape[0]):
+        total += weights[j] * h[j]
+    return total

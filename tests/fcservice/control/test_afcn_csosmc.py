@@ -113,7 +113,7 @@ def test_adaptation_and_surface_hold_while_the_command_is_clipped():
     assert u[0] == 1e-3 < u_free[0] and u[1] == u_free[1]
     np.testing.assert_array_equal(new_state.pi_hat[0], state.pi_hat[0])
     assert new_state.k2_hat[0] == state.k2_hat[0] and new_state.s[0] == state.s[0]
-    s_dot_after = sosmc.sliding_rate(gains.beta, gains.k_p, gains.k_d, gains.k_i, new_state, inputs)
+    s_dot_after = afcn_csosmc.step(gains, new_state, inputs, 0.004)[2].s_dot  # ṡ of the new state
     assert s_dot_after[0] == pytest.approx(0.0, abs=1e-12)
     np.testing.assert_array_equal(new_state.pi_hat[1], free_state.pi_hat[1])
     assert new_state.k2_hat[1] == free_state.k2_hat[1]

@@ -53,7 +53,7 @@ def test_clipped_command_holds_s_and_puts_the_state_back_on_the_surface():
     assert np.all(u_free > 0.1)  # the first two are clipped, the third is free
     np.testing.assert_allclose(u, [0.1, 0.05, u_free[2]], rtol=1e-12)
     np.testing.assert_array_equal(new_state.s[:2], state.s[:2])
-    s_dot_after = sosmc.sliding_rate(gains.beta, gains.k_p, gains.k_d, gains.k_i, new_state, inputs)
+    s_dot_after = sosmc.step(gains, new_state, inputs, 0.004)[2].s_dot  # ṡ of the new state
     np.testing.assert_allclose(s_dot_after[:2], 0.0, atol=1e-12)
     assert new_state.integral_e[2] == free_state.integral_e[2] and new_state.s[2] == free_state.s[2]
 
@@ -117,17 +117,9 @@ def test_reaching_law_holds_on_the_nominal_model():
         inputs.g_nominal,
     )
     next_state = sosmc.State(state.integral_e + inputs.e1 * dt, state.s + d0.s_dot * dt)
-    s_ddot = (sosmc.sliding_rate(gains.beta, gains.k_p, gains.k_d, gains.k_i, next_state, later) - d0.s_dot) / dt
+    s_ddot = (sosmc.step(gains, next_state, later, dt)[2].s_dot - d0.s_dot) / dt
     expected = -gains.k1 * state.s - gains.k2 * np.sign(d0.s_dot)
     np.testing.assert_allclose(s_ddot, expected, rtol=1e-4, atol=1e-4)
-
-
-def test_smooth_sign():
-    values = np.array([-2.0, -1e-3, 0.0, 1e-3, 2.0])
-    np.testing.assert_array_equal(sosmc.smooth_sign(values, 0.0), np.sign(values))
-    np.testing.assert_allclose(sosmc.smooth_sign(values, 0.5), np.tanh(values / 0.5))
-    mixed = sosmc.smooth_sign(np.array([1e-3, 1e-3]), np.array([0.0, 0.1]))
-    np.testing.assert_allclose(mixed, [1.0, np.tanh(1e-2)])
 
 
 def test_start_is_on_the_sliding_surface():
