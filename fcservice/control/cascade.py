@@ -28,8 +28,14 @@ run: `_measured_kernel` (Euler angles and rates, nominal F and G) before the pos
 attitude target) between the groups, `_torque_kernel` and `_commands_kernel` after them.
 They write into arrays allocated here (returning arrays from a kernel costs more than making
 them). Call `warm_up` at start so the first real tick does not compile or load them.
-numba's cache tracks only the file of the kernel itself: after editing one of those row
-functions, clear ``fcservice/control/__pycache__`` (or touch this file).
+
+Sample time: every step integrates over the actual interval since the previous state, from the
+timestamps ``t`` it is given (`step_interval`), not over the nominal 1/rate_hz: the laws'
+integrators and adaptation, FOBC's and NNFOBC's Oustaloup sections (re-discretised at that
+interval, ``fractional.FractionalOperator.at``) and the command filter (its exact
+discretisation at that interval, `CascadeConfig.attitude_filter_at`). So a state stream slower
+than the nominal rate, or jittery, is still controlled as designed; the controller reports the
+achieved rate (`FlightController.achieved_rate_hz`, `FlightController.rate_below_nominal`).
 """
 
 from __future__ import annotations
@@ -73,13 +79,34 @@ __all__ = [
     "Transfer",
     "cascade_step",
     "initial_cascade_state",
+    "step_interval",
     "switched",
     "transfer_weight",
     "warm_up",
+    "INTERVAL_BOUNDS",
 ]
 
 #: Output modes in ``FC_OUTPUT`` order.
 OUTPUTS: tuple[str, ...] = ("attitude", "torque")
+
+#: The interval a step integrates over, as multiples of the nominal period: the time since the
+#: previous state within these bounds. Below 0.2: two states in a burst (a receive queue drained at
+#: once) would make a backward difference (PID's D term) 5 times noisier than designed and carry
+#: no new information. Above 5: samples were lost; one forward-Euler step over the whole gap
+#: would apply the present error for that long, and the laws' discrete margins (AFNN-DBC's
+#: G dt k < 2, the adaptation rates) were sized for the nominal step (5 times it keeps them for
+#: the tuned presets). The first step, without a previous state, takes the nominal period.
+INTERVAL_BOUNDS: tuple[float, float] = (0.2, 5.0)
+#: Intervals are rounded to this fraction of the nominal period, so a constant rate is exactly
+#: the nominal (timestamps differ from k/rate by rounding) and a stream's few repeating intervals
+#: (µs clocks, 125 Hz against 250) reuse the coefficients computed for them; 1 % of a period is
+#: below any effect on the integrators.
+INTERVAL_RESOLUTION = 0.01
+#: The achieved rate is the inverse of an exponential mean of the intervals over about this many.
+RATE_AVERAGING = 50
+#: `FlightController.rate_below_nominal` once the achieved rate is below this share of the
+#: nominal (after `RATE_AVERAGING` intervals): jitter alone does not raise it.
+RATE_MARGIN = 0.9
 
 
 class ControllerConfigError(ValueError):
@@ -92,7 +119,8 @@ class CascadeConfig:
 
     law, preset: names (``laws.LAWS``, ``laws.PRESETS``; preset is ``"custom"`` when gains were
     given). gains: the law's ``Gains`` over the six AXES. output: ``"attitude"`` or
-    ``"torque"``. dt [s]: the control period. vehicle: what the laws may assume.
+    ``"torque"``. dt [s]: the nominal control period (each step integrates over the actual
+    interval, `step_interval`). vehicle: what the laws may assume.
     attitude_filter: the command filter giving φ_d, θ_d their derivatives.
     transfer_time [s]: how long the command takes to cross-fade from the old law to the new one
     after a switch.
@@ -125,6 +153,9 @@ class CascadeConfig:
     # (−∞, +∞) bounds per batch shape: a torque-limited law's first step each tick (`_run_law`)
     _no_bounds: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = field(
         init=False, repr=False, default_factory=dict)
+    # the command filter at the intervals other than dt that occurred (`attitude_filter_at`)
+    _filters: dict[float, tuple[command_filter.CommandFilter, np.ndarray | None]] = field(
+        init=False, repr=False, default_factory=dict)
 
     def __post_init__(self) -> None:
         # The law module and the gains of each subsystem group, resolved once, not per step.
@@ -148,6 +179,21 @@ class CascadeConfig:
                                                      math.sin(vehicle.tilt_max)]))
         trailing = self.attitude_filter.kernel_coefficients.shape[:-1] in ((), (1,), (2,))
         object.__setattr__(self, "filter_rows", element_coefficients(self.attitude_filter, (2,)) if trailing else None)
+
+    def attitude_filter_at(self, dt: float) -> tuple[command_filter.CommandFilter, np.ndarray | None]:
+        """The command filter discretised (exactly) at the interval dt, and its kernel rows for
+        (φ_d, θ_d) of any batch (None: they depend on it): itself at the nominal period; the
+        others made on first use (a stream has few distinct intervals, `INTERVAL_RESOLUTION`)."""
+        if dt == self.dt:
+            return self.attitude_filter, self.filter_rows
+        found = self._filters.get(dt)
+        if found is None:
+            if len(self._filters) >= 64:
+                self._filters.clear()
+            discretised = replace(self.attitude_filter, dt=dt)
+            rows = element_coefficients(discretised, (2,)) if self.filter_rows is not None else None
+            found = self._filters[dt] = (discretised, rows)
+        return found
 
     def no_bounds(self, shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
         """U bounds (−∞, +∞) shaped `shape`, made once per shape (the laws only read them)."""
@@ -182,7 +228,10 @@ class CascadeState:
     first runs (or right after a switch: the new law's state is then built at the next step
     from the signals and the previous command). attitude_filter: the command filter's state
     for (φ_d, θ_d). u: the last six U commanded (before limits), AXES order. transfer: the
-    cross-fade after a switch, None when none is in progress.
+    cross-fade after a switch, None when none is in progress. t_before: the time of the step
+    before the last (an immediate switch retakes the last step from there). mean_interval [s]:
+    the exponential mean of the intervals between states (None before the second state), over
+    `intervals` of them.
     """
 
     t: float | None = None
@@ -192,6 +241,9 @@ class CascadeState:
     attitude_filter: Any = None
     u: np.ndarray | None = None
     transfer: Transfer | None = None
+    t_before: float | None = None
+    mean_interval: float | None = None
+    intervals: int = 0
 
 
 def initial_cascade_state() -> CascadeState:
@@ -206,10 +258,12 @@ def switched(config: CascadeConfig, state: CascadeState, immediate: bool = False
 
     ``immediate``: a take-over from a law that is not to be trusted any more — no transfer,
     the new law starts from ``previous_u`` (six U, AXES order; None: the hover command) and the
-    command filter starts again on the measured attitude."""
+    command filter starts again on the measured attitude; the last step may be taken again at
+    its own time (its t is forgotten: the step before it is the previous one)."""
     if immediate:
         u = None if previous_u is None else np.array(previous_u, dtype=float)
-        return replace(state, position_law=None, attitude_law=None, attitude_filter=None, u=u, transfer=None)
+        return replace(state, position_law=None, attitude_law=None, attitude_filter=None, u=u, transfer=None,
+                       t=state.t_before, t_before=None)
     if state.u is None:
         return replace(state, position_law=None, attitude_law=None, transfer=None)
     old = Transfer(config, state.position_law, state.attitude_law)
@@ -221,6 +275,20 @@ def transfer_weight(elapsed: float, transfer_time: float) -> float:
     3x² − 2x³ of x = elapsed/transfer_time, so the command and its rate are continuous."""
     x = min(max(elapsed / transfer_time, 0.0), 1.0)
     return x * x * (3.0 - 2.0 * x)
+
+
+def step_interval(nominal: float, t_previous: float | None, t: float) -> float:
+    """The interval [s] a step at t integrates over: t − t_previous rounded to
+    `INTERVAL_RESOLUTION` of the nominal period and bounded to `INTERVAL_BOUNDS` of it; the
+    nominal for the first step. t must be later than t_previous (`ControlInputError`)."""
+    if t_previous is None:
+        return nominal
+    if not t > t_previous:
+        raise ControlInputError(
+            f"state time must increase: t = {t!r} s after {t_previous!r} s (each update needs a new state)")
+    low, high = INTERVAL_BOUNDS
+    periods = min(max(round((t - t_previous) / nominal / INTERVAL_RESOLUTION) * INTERVAL_RESOLUTION, low), high)
+    return nominal if periods == 1.0 else nominal * periods
 
 
 def _batch(vectors: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
@@ -417,9 +485,10 @@ def _with_bounds(inputs: SubsystemInputs, lower: np.ndarray, upper: np.ndarray) 
 
 def _run_law(
     config: CascadeConfig, law_state: Any, inputs: SubsystemInputs, axes: slice, previous_u: np.ndarray,
-    torque_map: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+    dt: float, torque_map: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
 ) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray | None]:
-    """One law step on a group of subsystems; builds the law state first when there is none.
+    """One law step over the interval dt on a group of subsystems; builds the law state first
+    when there is none.
     Returns (law state, U, adaptive norm, where the torque limit bound U (None: nowhere)).
 
     With the attitude group's `torque_map` (A, c, thrust as rows) and a law that limits its
@@ -432,7 +501,7 @@ def _run_law(
     limited_by_torque = torque_map is not None and config.limits_torque
     if limited_by_torque:  # the limit is on the torque, not a box in U
         inputs = _with_bounds(inputs, *config.no_bounds(inputs.shape))
-    new_state, u, diagnostics = config.module.step(gains, law_state, inputs, config.dt)
+    new_state, u, diagnostics = config.module.step(gains, law_state, inputs, dt)
     bound = None
     if limited_by_torque:
         a, c, thrust = torque_map
@@ -440,7 +509,7 @@ def _run_law(
         if _torque_bounds_kernel(a, c, np.ascontiguousarray(u, dtype=float), thrust, config.rotors,
                                  config.torque_limit, bound, lower, upper):
             bounded = _with_bounds(inputs, lower, upper)
-            new_state, u, diagnostics = config.module.step(gains, law_state, bounded, config.dt)
+            new_state, u, diagnostics = config.module.step(gains, law_state, bounded, dt)
     return new_state, u, np.asarray(diagnostics.adaptive_norm), bound
 
 
@@ -452,6 +521,7 @@ def _run_group(
     inputs: SubsystemInputs,
     axes: slice,
     previous_u: np.ndarray,
+    dt: float,
     torque_map: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> tuple[Any, Transfer | None, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """The active law on one group, cross-faded with the old one during a transfer.
@@ -459,11 +529,11 @@ def _run_group(
     Returns (law state, transfer, U commanded, U of the active law, adaptive norm, where the
     active law's U was bound by the torque limit (None: nowhere))."""
     name = "position_law" if axes == POSITION else "attitude_law"
-    law_state, u_new, norm, bound = _run_law(config, getattr(state, name), inputs, axes, previous_u, torque_map)
+    law_state, u_new, norm, bound = _run_law(config, getattr(state, name), inputs, axes, previous_u, dt, torque_map)
     old_state = getattr(transfer, name) if transfer is not None else None
     if old_state is None:
         return law_state, transfer, u_new, u_new, norm, bound
-    old_state, u_old, _, _ = _run_law(transfer.config, old_state, inputs, axes, previous_u, torque_map)
+    old_state, u_old, _, _ = _run_law(transfer.config, old_state, inputs, axes, previous_u, dt, torque_map)
     transfer = replace(transfer, **{name: old_state})
     return law_state, transfer, weight * u_new + (1.0 - weight) * u_old, u_new, norm, bound
 
@@ -483,8 +553,7 @@ def cascade_step(
         raise ControlInputError(
             f"batch shape changed from {state.batch_shape} to {batch_shape}; call reset() first"
         )
-    if state.t is not None and t < state.t:
-        raise ControlInputError(f"time went backwards: {t} after {state.t}")
+    dt = step_interval(config.dt, state.t, t)
     vehicle = config.vehicle
     vectors = (*batch_shape, 3)
     signals = np.empty((8, *vectors))
@@ -512,7 +581,7 @@ def cascade_step(
             _batch(reference.acceleration, vectors), f_position, g_position,
         )
         position_law, transfer, u_position, active_position, norm_position, _ = (
-            _run_group(config, state, transfer, weight, inputs, POSITION, previous_u, None)
+            _run_group(config, state, transfer, weight, inputs, POSITION, previous_u, dt, None)
         )
         if filter_state is None:
             filter_state = command_filter.initial_state(config.attitude_filter, np.ascontiguousarray(euler[..., :2]))
@@ -541,11 +610,11 @@ def cascade_step(
         a, c, attitude, body_rates = np.empty((*vectors, 3)), np.empty(vectors), vector, vector
     else:
         a, c, attitude, body_rates = matrix, vector, np.empty((*batch_shape, 4)), np.empty(vectors)
+    attitude_filter, filter_rows = config.attitude_filter_at(dt)
     _attitude_command_kernel(
         u_position, signals, free_flight, torque_output, *yaw, rig_references,
         *filter_in,
-        element_coefficients(config.attitude_filter, (*batch_shape, 2)) if config.filter_rows is None
-        else config.filter_rows, config.attitude_filter.dt,
+        element_coefficients(attitude_filter, (*batch_shape, 2)) if filter_rows is None else filter_rows, dt,
         config.limits, config.inertia, thrust, clips, filter_out, references, a, c, attitude, body_rates,
     )
     if free_flight:
@@ -555,7 +624,7 @@ def cascade_step(
     if torque_output:
         inputs = SubsystemInputs.trusted(euler, euler_rates, yd, yd_dot, yd_ddot, f_attitude, g_attitude)
         attitude_law, transfer, u_attitude, active_attitude, norm_attitude, bound = (
-            _run_group(config, state, transfer, weight, inputs, ATTITUDE, previous_u, (a, c, thrust))
+            _run_group(config, state, transfer, weight, inputs, ATTITUDE, previous_u, dt, (a, c, thrust))
         )
         u_attitude = np.ascontiguousarray(u_attitude, dtype=float)
         torque, torque_clipped = np.empty(vectors), np.zeros(vectors, dtype=bool) if bound is None else bound
@@ -572,6 +641,12 @@ def cascade_step(
                      np.ascontiguousarray(norm_attitude, dtype=float), commands)
     u_cmd, adaptive_norm, switch_offset = commands
 
+    mean_interval, intervals = state.mean_interval, state.intervals
+    if state.t is not None:  # the measured interval, before rounding and bounds
+        interval = t - state.t
+        mean_interval = interval if mean_interval is None else mean_interval + (interval - mean_interval) / min(
+            intervals + 1, RATE_AVERAGING)
+        intervals += 1
     new_state = trusted_record(
         CascadeState,
         t=float(t),
@@ -581,6 +656,9 @@ def cascade_step(
         attitude_filter=filter_state,
         u=u_cmd,
         transfer=transfer if weight < 1.0 else None,
+        t_before=state.t,
+        mean_interval=mean_interval,
+        intervals=intervals,
     )
     diagnostics = trusted_record(
         Diagnostics,
@@ -591,6 +669,7 @@ def cascade_step(
         torque_clipped=torque_clipped,
         adaptive_norm=adaptive_norm,
         switch_offset=switch_offset,
+        dt=dt,
     )
     command = trusted_record(
         Command,
@@ -619,7 +698,11 @@ class FlightController:
         ``"torque"`` (the attitude laws run here too; body torques + thrust).
     preset : ``"tuned"`` (ours, for this vehicle at 250 Hz) or ``"thesis"`` (Table IV.1 and the
         chapter III values verbatim).
-    rate_hz : the rate `update` is called at; the laws are discretised at 1/rate_hz.
+    rate_hz : the nominal rate of the states `update` is given [Hz]. Each step integrates over
+        the actual interval since the previous state (from the timestamps ``t``, bounded to
+        `INTERVAL_BOUNDS` of 1/rate_hz; the first step takes 1/rate_hz), so a slower or jittery
+        stream is still controlled as designed; `achieved_rate_hz` and `rate_below_nominal`
+        say what the stream delivers. The tuned presets were tuned at 250 Hz.
     vehicle : the nominal parameters the laws may assume (the thesis values by default).
     gains : the law's ``Gains`` (over the six AXES) instead of a preset.
     transfer_time : [s] how long the command cross-fades from the old law to the new after
@@ -707,8 +790,26 @@ class FlightController:
         """The cascade's current memory (for inspection and replay)."""
         return self._state
 
+    @property
+    def achieved_rate_hz(self) -> float | None:
+        """The rate the states arrive at [Hz]: 1 / the exponential mean of the intervals between
+        their timestamps over the last ~`RATE_AVERAGING` (None before the second update)."""
+        mean = self._state.mean_interval
+        return None if mean is None else 1.0 / mean
+
+    @property
+    def rate_below_nominal(self) -> bool:
+        """Whether the states arrive slower than `RATE_MARGIN` of rate_hz (judged once
+        `RATE_AVERAGING` intervals have been seen): the laws then run on the longer interval,
+        correctly, but with less bandwidth than tuned for; a service should say so."""
+        state = self._state
+        return (state.intervals >= RATE_AVERAGING and state.mean_interval is not None
+                and state.mean_interval * RATE_MARGIN > self._config.dt)
+
     def update(self, t: float, state: VehicleState, reference: Reference) -> Command:
-        """One control step at time t [s]: the command for the vehicle state and reference."""
+        """One control step for the vehicle state measured at time t [s] and the reference: the
+        command. t must increase from one update to the next (`ControlInputError`, a
+        ValueError, otherwise); the step integrates over the interval since the previous t."""
         if not isinstance(state, VehicleState):
             raise ControlInputError(f"state must be a VehicleState, got {type(state).__name__}")
         if not isinstance(reference, Reference):

@@ -110,10 +110,9 @@ class Gains(AxisGains):
         return gain_records(c=self.c, c_check=self.c_check, eta1=self.eta1, eta2=self.eta2, epsilon=self.epsilon)
 
     @cached_property
-    def _step_constants(self) -> dict[float, tuple[object, ...]]:
-        """Per control step dt, the constants of `operator_arguments`: (regularised, and the
-        operators' gain, b0, b1, a1); filled on first use of each dt."""
-        return {}
+    def regularised(self) -> bool:
+        """Whether X of IV.8 is formed (``x_term="regularised"``)."""
+        return self.x_term == "regularised"
 
     @classmethod
     def thesis(cls) -> Gains:
@@ -141,18 +140,21 @@ class Gains(AxisGains):
 @dataclass(frozen=True, eq=False, repr=False)
 class State:
     """The Oustaloup state of D^q and D^−r applied to e1 and to ė1 (``fractional.FractionalState``
-    over (..., 2 signals, 2 orders, n)), the Caputo origin e1(t0) (..., n) and the time since t0
-    [s]; None until the first step."""
+    over (..., 2 signals, 2 orders, n)), the Caputo origin e1(t0) (..., n), the time since t0
+    [s], and the operators' filter as built at the first step (later steps take it at their own
+    interval, ``FractionalOperator.at``); None until the first step."""
 
     operators: fractional.FractionalState | None = None
     origin: np.ndarray | None = None
     elapsed: float = 0.0
+    operator: fractional.FractionalOperator | None = None
 
     __repr__ = _readable_repr
 
 
 @lru_cache(maxsize=64)
-def _operator(orders: tuple[tuple[float, ...], tuple[float, ...]], dt: float, band: tuple[float, float] | None, order: int) -> fractional.FractionalOperator:
+def _operator(  # the operators' filter for a first step dt (its band checked against dt)
+orders: tuple[tuple[float, ...], tuple[float, ...]], dt: float, band: tuple[float, float] | None, order: int) -> fractional.FractionalOperator:
     return fractional.oustaloup(np.array(orders), dt, band, order)
 
 
@@ -213,30 +215,28 @@ def operator_arguments(
     kernel)."""
     if not gains.fractional_active:
         return state, _NO_OPERATOR_ARGUMENTS
-    constants = gains._step_constants.get(dt)
-    if constants is None:
-        operator = _operator(gains.operator_orders, float(dt), gains.band, gains.order)
-        constants = gains._step_constants[dt] = (gains.x_term == "regularised", *operator.kernel_rows)
-    regularised, gain, b0, b1, a1 = constants
     shape = inputs.shape
     n = shape[-1]
     runs = math.prod(shape[:-1])
     if state.operators is None:
-        operators = fractional.initial_state(
-            _operator(gains.operator_orders, float(dt), gains.band, gains.order), np.zeros(shape[:-1] + (2, 2, n)))
-        origin, elapsed = inputs.e1, 0.0
+        first = _operator(gains.operator_orders, float(dt), gains.band, gains.order)
+        operators = fractional.initial_state(first, np.zeros(shape[:-1] + (2, 2, n)))
+        origin, elapsed, operator = inputs.e1, 0.0, first
     else:
+        first = state.operator
         operators, origin, elapsed = state.operators, state.origin, state.elapsed + float(dt)
+        operator = first.at(float(dt))
+    gain, b0, b1, a1 = operator.kernel_rows
     fade, fade_rate = _origin_fade(elapsed, gains.origin_fade)
     old_sections = operators.sections
     sections = np.empty(old_sections.shape)
     section_rows = (runs, 2, 2 * n, old_sections.shape[-1])
     new_state = trusted_record(
         State, operators=trusted_record(fractional.FractionalState, sections=sections, origin=operators.origin),
-        origin=origin, elapsed=elapsed,
+        origin=origin, elapsed=elapsed, operator=first,
     )
     return new_state, (
-        regularised, origin.reshape(-1) if origin.ndim > 1 else origin, fade, fade_rate, gain, b0, b1, a1,
+        gains.regularised, origin.reshape(-1) if origin.ndim > 1 else origin, fade, fade_rate, gain, b0, b1, a1,
         np.ascontiguousarray(old_sections).reshape(section_rows),
         np.ascontiguousarray(operators.origin).reshape(runs, 2, 2 * n), sections.reshape(section_rows),
     )

@@ -10,6 +10,15 @@ Default: Oustaloup's recursive approximation of s^alpha on [w_b, w_h] in FOMCON'
 h (so every corner must stay below 2/h), run in cascade: O(N) work per sample, independent
 of how long the signal has been running. alpha may differ per subsystem (last axis).
 
+Varying step: a section's bilinear map is the trapezoidal rule on its state, and
+y_n = b0(h_n) u_n + b1(h_n) u_{n-1} - a1(h_n) y_{n-1} is that rule exactly for a step h_n of its
+own. So the memory is the last sample itself (each section's input, and the last one's output:
+2N + 2 values, the same whatever h is), and `FractionalOperator.at` gives the coefficients of
+the same continuous filter at another step: a controller whose states come late or jittery
+advances its operators by the actual interval. The band is checked against the nominal step
+only; for a step longer than 2/w_h a section's discrete pole is negative real (still stable:
+the bilinear map is A-stable) and its phase warps near w_h, far above the signals' band.
+
 Caputo (IV.3): the operator acts on x - x(t0), where t0 is when `initial_state` was called.
 That is also what makes switching bumpless: the output starts at 0 and the filter never
 sees a step from 0 to x(t0).
@@ -61,6 +70,9 @@ DEFAULT_BAND = (1e-3, 300.0)
 DEFAULT_ORDER = 3  # N: 2N + 1 = 7 zero/pole pairs, "the three-order approximation" of IV.6
 
 
+_KEPT_STEPS = 64
+
+
 class FractionalParameterError(ValueError):
     """A fractional order, band, step or memory that cannot be used."""
 
@@ -92,12 +104,28 @@ class FractionalOperator:
     a1: np.ndarray = field(repr=False)
     # gain (k,), b0, b1, a1 (k, 2N+1) over the k = alpha.size operators: what the kernel reads
     kernel_rows: tuple[np.ndarray, ...] = field(init=False, repr=False)
+    # `at`'s operators of other steps, by dt (a stream's few repeating intervals)
+    _steps: dict[float, FractionalOperator] = field(init=False, repr=False, default_factory=dict)
 
     def __post_init__(self) -> None:
         pairs = self.b0.shape[-1]
         rows = [np.array(np.reshape(self.gain, -1), dtype=float)]
         rows += [np.array(c.reshape(-1, pairs), dtype=float) for c in (self.b0, self.b1, self.a1)]
         object.__setattr__(self, "kernel_rows", tuple(rows))
+
+    def at(self, dt: float) -> FractionalOperator:
+        """The same continuous filter (alpha, band, order) discretised at the step dt [s] (module
+        notes: the band was checked against this operator's own step, not against dt). Itself
+        at its own step; the others are kept, a few dozen at most."""
+        if dt == self.dt:
+            return self
+        operator = self._steps.get(dt)
+        if operator is None:
+            _check_dt(dt)
+            if len(self._steps) >= _KEPT_STEPS:
+                self._steps.clear()
+            operator = self._steps[dt] = _bilinear(self.alpha, float(dt), self.band, self.order)
+        return operator
 
 
 def oustaloup(
@@ -126,6 +154,12 @@ def oustaloup(
             f"w_h = {high:g} rad/s must be below 2/dt = {2.0 / dt:g} rad/s for the bilinear map; "
             "lower the band or raise the control rate"
         )
+    return _bilinear(alpha, float(dt), (low, high), int(order))
+
+
+def _bilinear(alpha: np.ndarray, dt: float, band: tuple[float, float], order: int) -> FractionalOperator:
+    """`oustaloup`'s filter on `band` at the step dt, unchecked."""
+    low, high = band
     k = np.arange(-order, order + 1)
     pairs = 2 * order + 1
     a = alpha[..., None]
@@ -134,9 +168,9 @@ def oustaloup(
     c = 2.0 / dt  # s -> c (1 - q^-1)/(1 + q^-1)
     return FractionalOperator(
         alpha=alpha,
-        dt=float(dt),
+        dt=dt,
         band=(low, high),
-        order=int(order),
+        order=order,
         gain=high**alpha,
         b0=(c + zeros) / (c + poles),
         b1=(zeros - c) / (c + poles),
@@ -173,7 +207,8 @@ class GrunwaldLetnikov:
 
 @dataclass(frozen=True, eq=False)
 class FractionalState:
-    """Oustaloup state: one value per section (..., n, 2N+1) and the Caputo origin x(t0)."""
+    """Oustaloup state: the last sample, (..., n, 2N+2) — each section's input, then the last
+    section's output — and the Caputo origin x(t0)."""
 
     sections: np.ndarray
     origin: np.ndarray
@@ -195,7 +230,7 @@ def initial_state(
     x0 = np.broadcast_to(x0, np.broadcast_shapes(x0.shape, operator.alpha.shape)).copy()
     if isinstance(operator, GrunwaldLetnikov):
         return GrunwaldLetnikovState(history=np.zeros(x0.shape + (1,)), origin=x0)
-    return FractionalState(sections=np.zeros(x0.shape + (2 * operator.order + 1,)), origin=x0)
+    return FractionalState(sections=np.zeros(x0.shape + (2 * operator.order + 2,)), origin=x0)
 
 
 def step(
@@ -267,14 +302,16 @@ def oustaloup_sample(
     u: float,
 ) -> float:
     """One sample u through operator `operator`'s cascade (rows of gain (k,), b0, b1, a1
-    (k, 2N+1)): reads `sections` (2N+1,), writes `new_sections` (2N+1,), returns the output.
-    The core of `step`, callable from other numba kernels."""
-    # transposed direct form II, one state per first-order section: section j's output
-    # y_j = b0_j u_j + s_j and its next state b1_j u_j - a1_j y_j, with u_0 = x, u_j = y_{j-1}
-    for j in range(sections.shape[0]):
-        out = b0[operator, j] * u + sections[j]
-        new_sections[j] = b1[operator, j] * u - a1[operator, j] * out
+    (k, 2N+1)): reads the last sample `sections` (2N+2,), writes this one into `new_sections`
+    (2N+2,), returns the output. The core of `step`, callable from other numba kernels."""
+    # section j: y_j = b0_j u_j + b1_j u_j[-1] - a1_j y_j[-1], with u_0 = x, u_j = y_{j-1}; the
+    # memory holds u_0[-1] .. u_2N[-1] and y_2N[-1] (= the next section's input, so one array)
+    last = sections.shape[0] - 1
+    for j in range(last):
+        out = b0[operator, j] * u + (b1[operator, j] * sections[j] - a1[operator, j] * sections[j + 1])
+        new_sections[j] = u
         u = out
+    new_sections[last] = u
     return gain[operator] * u
 
 

@@ -181,7 +181,9 @@ class Diagnostics:
     torque_clipped (..., 3): a torque hit the vehicle's limit (torque output). adaptive_norm
     (..., 6): per subsystem (AXES order) the norm of the law's adaptive parameters (0 when the law
     has none or the subsystem did not run). switch_offset (..., 6): the command minus the active
-    law's own U while a switch's cross-fade is in progress (0 otherwise).
+    law's own U while a switch's cross-fade is in progress (0 otherwise). dt [s]: the interval
+    this step integrated over (the time since the previous state, rounded and bounded:
+    ``cascade.step_interval``).
     """
 
     law: str
@@ -191,6 +193,7 @@ class Diagnostics:
     torque_clipped: FloatArray
     adaptive_norm: FloatArray
     switch_offset: FloatArray
+    dt: float = 0.0
 
     __repr__ = _readable_repr
 

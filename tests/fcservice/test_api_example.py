@@ -7,8 +7,10 @@ import numpy as np
 import fcservice
 
 SNIPPET = '''\
-from fcservice import FlightController, VehicleState, Reference
-fc = FlightController(law="nnfobc", output="torque", preset="tuned", rate_hz=250)
+from fcservice import FlightController, NominalVehicle, Reference, VehicleState, warm_up
+warm_up()  # compile (or load) every kernel now, not at the first update (~15 s on a first run)
+fc = FlightController(law="nnfobc", output="torque", preset="tuned", rate_hz=250,
+                      vehicle=NominalVehicle())  # the thesis vehicle; give yours
 cmd = fc.update(t, VehicleState(position=p, velocity=v, quaternion=q, body_rates=w),
                 Reference(position=pd, velocity=vd, acceleration=ad, yaw=psi_d))
 '''
@@ -34,5 +36,6 @@ def test_the_readme_snippet_runs_and_commands_hover_thrust_and_torques():
 
 
 def test_the_package_exports_the_public_api():
-    assert fcservice.__all__ == ["Command", "FlightController", "Reference", "VehicleState"]
+    assert fcservice.__all__ == ["Command", "FlightController", "NominalVehicle", "Reference", "VehicleState",
+                                 "warm_up"]
     assert fcservice.FlightController.__module__ == "fcservice.control.cascade"

@@ -104,17 +104,24 @@ def fly(
     rng: np.random.Generator | None = None,
     on_tick: Callable[[int, float, FlightController], None] | None = None,
     rig: str = "free",
+    period: Callable[[int], float] | None = None,
 ) -> FlightLog:
     """Fly ``duration`` seconds; stops early (and returns what it has) once the state is not
-    finite or the vehicle is 50 m off. ``noise_std`` adds white noise to the measured state."""
+    finite or the vehicle is 50 m off. ``noise_std`` adds white noise to the measured state.
+    The controller gets a state every 1/rate_hz, or every ``period(k)`` seconds (k-th tick; a
+    multiple of the 1 ms physics step), stamped with the vehicle's time."""
     sim = Simulator(params, rig=rig)
     sim.reset(initial)
     core = AutopilotCore(sim, control_period=1.0 / rate_hz)
     core.set_armed(True)
     control_steps = int(round(duration * rate_hz))
     rows: dict[str, list] = {k: [] for k in FlightLog.__dataclass_fields__}
-    for k in range(control_steps):
-        t = k / rate_hz
+    t = 0.0
+    for k in range(control_steps if period is None else 10**9):
+        if period is None:
+            t = k / rate_hz
+        elif t >= duration:
+            break
         s = sim.state
         measured = [s.position, s.velocity, s.quaternion, s.body_rates]
         if noise_std > 0.0:
@@ -126,6 +133,8 @@ def fly(
         ref = reference(t)
         cmd: Command = fc.update(t, VehicleState(*measured), ref)
         saturated_before = sim.saturation.saturated_steps
+        if period is not None:
+            core.control_period = period(k)
         core.step(setpoint(cmd, params))
         saturated = sim.saturation.saturated_steps > saturated_before
         rows["t"].append(t)
@@ -142,6 +151,8 @@ def fly(
         rows["measured"].append(np.concatenate(measured))
         if not np.all(np.isfinite(sim.state.position)) or np.linalg.norm(sim.state.position) > 50.0:
             break
+        if period is not None:
+            t += core.control_period
     return FlightLog(**{k: np.asarray(v) for k, v in rows.items()})
 
 

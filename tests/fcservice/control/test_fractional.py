@@ -168,7 +168,7 @@ def test_oustaloup_state_is_fixed_size():
     state = initial_state(op, np.zeros((3, 2)))
     for _ in range(100):
         state, _ = step(op, state, np.ones((3, 2)))
-    assert state.sections.shape == (3, 2, 2 * 3 + 1)  # O(1) per sample: 2N + 1 sections
+    assert state.sections.shape == (3, 2, 2 * 3 + 2)  # O(1) per sample: the last sample of 2N + 1 sections
 
 
 def test_vectorised_with_per_subsystem_orders():

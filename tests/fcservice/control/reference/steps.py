@@ -51,15 +51,16 @@ def oustaloup_coefficients(alpha: np.ndarray, dt: float, band, order: int):
     return high ** np.asarray(alpha, dtype=float), (c + zeros) / (c + poles), (zeros - c) / (c + poles), (poles - c) / (c + poles)
 
 
-def oustaloup_advance(coefficients, sections: np.ndarray, u: np.ndarray):
-    """The cascade of sections (transposed direct form II) on the input u (..., k); sections
-    (..., k, 2N+1). Returns (output (..., k), new sections)."""
+def oustaloup_advance(coefficients, last: np.ndarray, u: np.ndarray):
+    """The cascade of sections y_j = b0 u_j + b1 u_j[−1] − a1 y_j[−1], u_0 = u, u_j = y_{j−1},
+    on the input u (..., k); `last` (..., k, 2N+2) is the last sample: the sections' inputs and
+    the last one's output. Returns (output (..., k), this sample)."""
     gain, b0, b1, a1 = coefficients
-    new = np.empty_like(sections)
-    for j in range(sections.shape[-1]):
-        y = b0[:, j] * u + sections[..., j]
-        new[..., j] = b1[:, j] * u - a1[:, j] * y
-        u = y
+    new = np.empty_like(last)
+    for j in range(last.shape[-1] - 1):
+        new[..., j] = u
+        u = b0[:, j] * u + (b1[:, j] * last[..., j] - a1[:, j] * last[..., j + 1])
+    new[..., -1] = u
     return gain * u, new
 
 
@@ -77,9 +78,12 @@ def fractional_terms(gains, state, inputs, dt):
     n = inputs.shape[-1]
     e1, e1_dot = inputs.yd - inputs.x1, inputs.yd_dot - inputs.x2
     alpha = np.concatenate([gains.q, -gains.r])  # operator k: q of subsystem k (k < n), −r of k − n
-    coefficients = oustaloup_coefficients(alpha, dt, gains.band, gains.order)
+    # the band is fixed at the first step (from its dt when the gains give none); every step
+    # discretises that filter at its own dt
+    band = gains.band if state.operator is None else state.operator.band
+    coefficients = oustaloup_coefficients(alpha, dt, band, gains.order)
     if state.operators is None:
-        sections = np.zeros(inputs.shape[:-1] + (2, 2 * n, 2 * gains.order + 1))
+        sections = np.zeros(inputs.shape[:-1] + (2, 2 * n, 2 * gains.order + 2))
         operator_origin = np.zeros(inputs.shape[:-1] + (2, 2 * n))
         origin, elapsed = e1, 0.0
     else:

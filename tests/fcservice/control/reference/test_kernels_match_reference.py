@@ -71,11 +71,12 @@ def _worst_relative_difference(kernel: object, reference: object) -> float:
     return float(np.max(np.max(difference, axis=others) / scale))
 
 
-def _compare(law: str, gains: object, state: object, inputs: SubsystemInputs) -> tuple[object, np.ndarray]:
+def _compare(law: str, gains: object, state: object, inputs: SubsystemInputs,
+             dt: float = DT) -> tuple[object, np.ndarray]:
     """One kernel step checked against the reference from the same state; returns the kernel's."""
     module = laws.law_module(law)
-    expected = STEPS[law](gains, state, inputs, DT)
-    new_state, u, diagnostics = module.step(gains, state, inputs, DT)
+    expected = STEPS[law](gains, state, inputs, dt)
+    new_state, u, diagnostics = module.step(gains, state, inputs, dt)
     actual = _kernel_values(law, new_state, u, diagnostics)
     assert set(expected) <= set(actual), f"{law}: the kernel's step lacks {set(expected) - set(actual)}"
     worst = {name: _worst_relative_difference(actual[name], expected[name]) for name in expected}
@@ -94,6 +95,19 @@ def test_kernel_step_equals_the_numpy_reference_on_randomised_inputs(law, preset
     state = laws.law_module(law).initial_state(gains, inputs, previous_u)
     for _ in range(25):
         state, _ = _compare(law, gains, state, inputs)
+        inputs = _random_inputs(rng, law in BOUNDED)
+
+
+@pytest.mark.parametrize("law", laws.LAWS)
+def test_kernel_step_equals_the_numpy_reference_at_varying_intervals(law):
+    """Each step over its own interval (0.2 to 5 nominal periods, as the cascade may give): the
+    Euler steps, and the Oustaloup sections re-discretised at that interval."""
+    rng = np.random.default_rng(200 + laws.law_id(law))
+    gains = laws.preset_gains(law, "tuned")
+    inputs = _random_inputs(rng, law in BOUNDED)
+    state = laws.law_module(law).initial_state(gains, inputs, np.zeros((RUNS, 6)))
+    for _ in range(25):
+        state, _ = _compare(law, gains, state, inputs, DT * rng.uniform(0.2, 5.0))
         inputs = _random_inputs(rng, law in BOUNDED)
 
 
