@@ -28,7 +28,10 @@ RUN python -m pip install --no-deps --no-build-isolation /src \
 # Flights write their run folders (tlog, metrics, report) under /home/fc/runs.
 USER fc
 WORKDIR /home/fc
-# The numba kernels of the laws and the plant compiled here, once, by the user that runs them:
-# a container's service and plant load them from this cache instead of compiling at start.
-RUN python -c "from fcservice.control.cascade import warm_up; from plant.warm_up import warm_up as plant; warm_up(); plant()"
+# The numba kernels of the laws and the plant compiled here, once, by the user that runs them,
+# into the cache folder each command keys for itself (plant/kernel_cache.py): a container's
+# service and plant load them from there instead of compiling at start.
+RUN python -m plant.warm_up \
+ && python -c "from fcservice.cli import KERNEL_PACKAGES; from plant.kernel_cache import use_kernel_cache; \
+use_kernel_cache(*KERNEL_PACKAGES); from fcservice.control.cascade import warm_up; warm_up()"
 CMD ["fcservice", "--help"]

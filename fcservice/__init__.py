@@ -9,10 +9,27 @@ The library's public API::
                     Reference(position=pd, velocity=vd, acceleration=ad, yaw=psi_d))
 
 SI units, world frame NWU, body frame FLU, quaternions (w, x, y, z) body→world.
+
+The names are imported on first use, so that importing a part of the package (the command
+line, ``fcservice --help``) does not import the controller library and its numba kernels.
 """
 
-import plant.kernel_cache  # noqa: F401  (first: numba's kernel cache for this version of the sources)
-from fcservice.control.cascade import FlightController
-from fcservice.control.types import Command, Reference, VehicleState
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from fcservice.control.cascade import FlightController
+    from fcservice.control.types import Command, Reference, VehicleState
 
 __all__ = ["Command", "FlightController", "Reference", "VehicleState"]
+
+_HOMES = {"Command": "fcservice.control.types", "FlightController": "fcservice.control.cascade",
+          "Reference": "fcservice.control.types", "VehicleState": "fcservice.control.types"}
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _HOMES:
+        raise AttributeError(f"module 'fcservice' has no attribute {name!r}")
+    return getattr(importlib.import_module(_HOMES[name]), name)

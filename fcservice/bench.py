@@ -19,7 +19,9 @@ result is a markdown table, or with ``--json`` one JSON object whose top-level k
     lockstep_period_split_ms {service, plant, transport}: medians of where a lockstep period goes
     startup_s                {import_control, warm_up, warm_up_plant}: in a fresh process, importing the
                              controller library, `cascade.warm_up` (every law's kernels from numba's
-                             cache) and `plant.warm_up.warm_up` (the plant's)
+                             cache) and `plant.warm_up.warm_up` (the plant's); {python, fcservice_help,
+                             fcplant_help} (+ _cpu): medians of a fresh `python -c pass`,
+                             `fcservice --help` and `fcplant --help` run to their end
     mavlink_ping_pong_us     {median, p99}: one ODOMETRY → SET_ATTITUDE_TARGET exchange between two
                              bare Python processes over UDP (pymavlink, blocking sockets, no work)
     lockstep_floor_realtime_factor  the control period / that median: the lockstep factor two Python
@@ -54,6 +56,7 @@ import os
 import platform
 import pstats
 import re
+import resource
 import socket
 import subprocess
 import sys
@@ -94,6 +97,8 @@ TARGETS: dict[str, tuple[str, float]] = {
     f"sim_realtime_factor.{HEADLINE_LAW}": (">=", 100.0),
     "lockstep_realtime_factor": (">=", 20.0),
     "latency_ms.*.p99": ("<=", 2.0),
+    "startup_s.fcservice_help": ("<=", 0.5),
+    "startup_s.fcplant_help": ("<=", 0.5),
 }
 
 
@@ -560,14 +565,37 @@ print(json.dumps({"import_control": imported - started, "warm_up": warmed - impo
 """
 
 
+# fresh processes timed per command line; their median is the figure
+_COMMAND_RUNS = 5
+_COMMANDS = {"python": ("-c", "pass"), "fcservice_help": ("-m", "fcservice", "--help"),
+             "fcplant_help": ("-m", "plant", "--help")}
+
+
+def _command_seconds(arguments: tuple[str, ...]) -> tuple[float, float]:
+    """Median wall and CPU seconds of a fresh interpreter running `arguments` to its end."""
+    walls, cpus = [], []
+    for _ in range(_COMMAND_RUNS):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        started = time.perf_counter()
+        subprocess.run([sys.executable, *arguments], capture_output=True, timeout=120, check=True)
+        walls.append(time.perf_counter() - started)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpus.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
+    return float(np.median(walls)), float(np.median(cpus))
+
+
 def startup() -> dict[str, float]:
     """What a new process pays before its first control tick: the import and the kernels (from
-    numba's cache: this process has compiled them already)."""
+    numba's cache: this process has compiled them already); and what a user waits for the
+    commands' help (the bare interpreter beside them: what no import can save)."""
     done = subprocess.run([sys.executable, "-c", _STARTUP_PROBE], capture_output=True, text=True, timeout=600,
                           check=True)
     figures = json.loads(done.stdout)
+    for name, arguments in _COMMANDS.items():
+        figures[name], figures[f"{name}_cpu"] = _command_seconds(arguments)
     _progress(f"start-up: import {figures['import_control']:.2f} s, warm-up {figures['warm_up']:.2f} s, "
-              f"plant {figures['warm_up_plant']:.2f} s")
+              f"plant {figures['warm_up_plant']:.2f} s; fcservice --help {figures['fcservice_help']:.2f} s, "
+              f"fcplant --help {figures['fcplant_help']:.2f} s (python alone {figures['python']:.2f} s)")
     return figures
 
 

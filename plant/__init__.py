@@ -1,5 +1,4 @@
-"""The simulated quadrotor and its emulated PX4-like autopilot."""
+"""The simulated quadrotor and its emulated PX4-like autopilot.
 
-from plant.kernel_cache import use_source_keyed_cache
-
-use_source_keyed_cache()
+Importing it does no work: the command line (`plant.cli`) points numba's kernel cache at its
+folder (`plant.kernel_cache`) before the first kernel is imported."""

@@ -8,18 +8,20 @@ advance one control period per setpoint, for deterministic runs as fast as both 
 from __future__ import annotations
 
 import argparse
-import asyncio
 import os
 import signal
 import sys
 import time
-from typing import NoReturn, Sequence
+from typing import TYPE_CHECKING, NoReturn, Sequence
 
-from plant.autopilot import params as plant_params
-from plant.autopilot.server import PlantConfig, PlantServer
-from plant.link import LinkUrlError, load_signing_key, parse_url
-from plant.scenario import scenario_names
-from plant.warm_up import warm_up
+from plant import catalogue
+from plant.kernel_cache import use_kernel_cache
+
+if TYPE_CHECKING:
+    from plant.autopilot.server import PlantConfig, PlantServer
+
+# The parser reads only `plant.catalogue`: `fcplant --help` imports no physics, numba or
+# pymavlink, asyncio. What runs the plant is imported once `main` has set numba's cache up.
 
 __all__ = ["build_parser", "config_from_args", "main"]
 
@@ -42,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="fcplant",
         description="Simulated quadrotor (thesis model) behind a PX4-like autopilot, over MAVLink 2.",
-        epilog=_EPILOG.format(names=", ".join(scenario_names())),
+        epilog=_EPILOG.format(names=", ".join(catalogue.scenario_names())),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     links = parser.add_argument_group("links")
@@ -76,9 +78,9 @@ def build_parser() -> argparse.ArgumentParser:
     physics = parser.add_argument_group("vehicle")
     physics.add_argument("--scenario", metavar="NAME|FILE",
                          help="the world to simulate (disturbances, changes) from MAV_CMD_USER_1 on")
-    physics.add_argument("--model", choices=plant_params.MODELS, default="newton-euler",
+    physics.add_argument("--model", choices=catalogue.MODELS, default="newton-euler",
                          help="dynamics model (default %(default)s)")
-    physics.add_argument("--rig", choices=plant_params.RIGS,
+    physics.add_argument("--rig", choices=catalogue.RIGS,
                          help="free flight or the attitude gimbal (default: the scenario's, else free)")
     physics.add_argument("--dt", metavar="S", type=float, default=1e-3,
                          help="physics step, RK4 (default %(default)g)")
@@ -89,6 +91,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _link_url(value: str, bind: str, option: str) -> str:
     """A HOST:PORT option (with its bind option) as a link URL; a full URL passes unchanged."""
+    from plant.link import LinkUrlError, parse_url
+
     if value.split(":", 1)[0] in ("udpin", "udpout", "udp", "tcp"):
         parse_url(value)
         return value
@@ -103,6 +107,9 @@ def _link_url(value: str, bind: str, option: str) -> str:
 
 def config_from_args(args: argparse.Namespace) -> PlantConfig:
     """The plant's configuration from parsed options; ValueError for values that cannot work."""
+    from plant.autopilot.server import PlantConfig
+    from plant.link import load_signing_key
+
     if args.dt <= 0.0 or args.dt > 0.01:
         raise ValueError(f"--dt {args.dt:g}: the physics step must be in (0, 0.01] s")
     if args.lockstep_wait <= 0.0:
@@ -129,6 +136,8 @@ def config_from_args(args: argparse.Namespace) -> PlantConfig:
 
 
 def _banner(config: PlantConfig, server: PlantServer) -> str:
+    from plant.link import parse_url
+
     clock = "lockstep (one control period per setpoint)" if config.lockstep else "real time"
     simulator = server.core.simulator
     scenario = simulator.scenario.name if simulator.scenario is not None else "none"
@@ -151,6 +160,11 @@ def _banner(config: PlantConfig, server: PlantServer) -> str:
 
 
 async def _run(config: PlantConfig) -> None:
+    import asyncio
+
+    from plant.autopilot.server import PlantServer
+    from plant.warm_up import warm_up
+
     # before the clock starts: a real-time plant must not fall behind while numba compiles
     started = time.perf_counter()
     warm_up()
@@ -171,6 +185,9 @@ async def _run(config: PlantConfig) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    use_kernel_cache("plant")
+    import asyncio  # not before: `--help` and a bad option exit without it
+
     try:
         config = config_from_args(args)
         asyncio.run(_run(config))

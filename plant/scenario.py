@@ -19,11 +19,10 @@ from typing import Any, Mapping
 import numpy as np
 from numpy.typing import ArrayLike
 
+from plant.catalogue import CATALOGUE, RIGS, scenario_names
 from plant.signals import Signal, SignalError
 
-CATALOGUE = Path(__file__).with_name("scenarios")
 AXES = ("x", "y", "z", "roll", "pitch", "yaw")
-RIGS = ("free", "gimbal")
 PARAMETERS = ("mass", "ixx", "iyy", "izz", "rotor_efficiency")
 REFERENCE_AXES = {"free": ("x", "y", "z", "yaw"), "gimbal": ("roll", "pitch", "yaw")}
 _TOP_KEYS = {"name", "title", "chapter", "rig", "duration", "source", "initial", "reference",
@@ -144,11 +143,6 @@ class Scenario:
 
 
 _ZERO = Signal()
-
-
-def scenario_names() -> list[str]:
-    """The catalogue, sorted; a name's index here is its FC_SCENARIO / SIM_SCENARIO value."""
-    return sorted(path.stem for path in CATALOGUE.glob("*.toml"))
 
 
 def scenario_index(name: str) -> int:

@@ -4,6 +4,13 @@ import time
 
 import pytest
 
+from fcservice.cli import KERNEL_PACKAGES
+from plant.kernel_cache import use_kernel_cache
+
+# Before any test module imports a kernel, and as `fcservice` keys it: the service and plant
+# processes the tests start inherit this folder.
+use_kernel_cache(*KERNEL_PACKAGES)
+
 
 def pytest_sessionstart(session: pytest.Session) -> None:
     # The laws' and the plant's numba kernels compiled (on a fresh clone) or loaded from the

@@ -1,6 +1,8 @@
 """The import rules of docs/architecture.md, checked on the source itself."""
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -49,3 +51,25 @@ def test_controller_library_is_pure(path):
     assert not used & forbidden
     plant_modules = {m for m in imports(path) if m.startswith("plant")}
     assert all(m == "plant.frames" or m.startswith("plant.frames.") for m in plant_modules)
+
+
+# What the command lines may not import before a command runs: the numerics and the link.
+HEAVY = ("numpy", "numba", "scipy", "matplotlib", "pymavlink", "asyncio")
+
+
+def imported_by(arguments: list[str]) -> set[str]:
+    """The top-level packages a fresh interpreter imports running `arguments` (-X importtime)."""
+    done = subprocess.run([sys.executable, "-X", "importtime", *arguments], capture_output=True, text=True,
+                          check=True)
+    lines = [line.split("|")[-1] for line in done.stderr.splitlines() if line.startswith("import time:")]
+    return {line.strip().split(".")[0] for line in lines[1:]}  # the first line is the header
+
+
+@pytest.mark.parametrize("package", ["fcservice", "plant"])
+def test_the_commands_help_imports_none_of_the_numerics(package):
+    assert not imported_by(["-m", package, "--help"]) & set(HEAVY)
+
+
+def test_importing_the_packages_imports_none_of_the_numerics():
+    assert not imported_by(["-c", "import fcservice, plant"]) & set(HEAVY)
+

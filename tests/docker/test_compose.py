@@ -350,7 +350,7 @@ def test_the_commands_are_console_scripts_that_accept_their_options(compose: dic
     assert not config.lockstep, "the demo's plant runs on the real-time clock"
     service = service_command(compose, "fcservice")
     assert service[:2] == ["fcservice", "run"]
-    parser, _ = fcservice_cli.build_parser()
+    parser = fcservice_cli.build_parser("run")
     secret = str(secret_file(compose, "mqtt_password"))  # where the container has /run/secrets/…
     options = app.options_from_args(parser.parse_args(
         [part.replace("/run/secrets/mqtt_password", secret) for part in service[1:]]))
