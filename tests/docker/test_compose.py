@@ -664,6 +664,7 @@ def loopback_run(compose: dict[str, Any], tmp_path_factory: pytest.TempPathFacto
     return asyncio.run(run_on_loopback(compose, tmp_path_factory.mktemp("loopback")))
 
 
+@pytest.mark.realtime
 @pytest.mark.e2e
 @pytest.mark.timeout(120)
 def test_on_loopback_the_containers_commands_run_publish_and_stop(loopback_run: LoopbackRun) -> None:
@@ -676,6 +677,7 @@ def test_on_loopback_the_containers_commands_run_publish_and_stop(loopback_run: 
     assert "offline" in loopback_run.telemetry.messages["fcs/1/status"], "no 'offline' status on the way out"
 
 
+@pytest.mark.realtime
 @pytest.mark.e2e
 def test_on_loopback_the_broker_refuses_clients_without_the_password(loopback_run: LoopbackRun) -> None:
     assert loopback_run.telemetry.messages.get("fcs/1/state"), "the credentialed subscriber heard nothing"
@@ -683,6 +685,7 @@ def test_on_loopback_the_broker_refuses_clients_without_the_password(loopback_ru
         assert why is not None and "Not authori" in why, f"{who}: {why}"
 
 
+@pytest.mark.realtime
 @pytest.mark.e2e
 def test_on_loopback_a_ground_station_on_the_gcs_port_switches_the_law(loopback_run: LoopbackRun) -> None:
     assert loopback_run.law_answered == LAWS.index(SWITCHED_LAW)
@@ -690,6 +693,7 @@ def test_on_loopback_a_ground_station_on_the_gcs_port_switches_the_law(loopback_
     assert laws[0] == "nnfobc" and laws[-1] == SWITCHED_LAW
 
 
+@pytest.mark.realtime
 @pytest.mark.e2e
 def test_on_loopback_the_service_flies_the_scenario_in_real_time(loopback_run: LoopbackRun) -> None:
     assert_flown(loopback_run.telemetry, loopback_run.failure)
@@ -783,6 +787,7 @@ def engine_run(docker_env: dict[str, str], tmp_path_factory: pytest.TempPathFact
     return asyncio.run(run_on_engine(docker_env, tmp_path_factory.mktemp("engine")))
 
 
+@pytest.mark.realtime
 @pytest.mark.e2e
 @pytest.mark.timeout(900)
 def test_on_a_docker_engine_the_stack_comes_up_healthy_and_publishes(engine_run: EngineRun) -> None:
@@ -797,6 +802,7 @@ def test_on_a_docker_engine_the_stack_comes_up_healthy_and_publishes(engine_run:
     assert engine_run.down.returncode == 0, engine_run.down.stderr
 
 
+@pytest.mark.realtime
 @pytest.mark.e2e
 def test_on_a_docker_engine_the_service_flies_the_scenario(engine_run: EngineRun) -> None:
     assert_flown(engine_run.telemetry, engine_run.failure)

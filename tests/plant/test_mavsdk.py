@@ -32,6 +32,7 @@ async def first(stream, predicate, timeout: float = 10.0):
     raise AssertionError("stream ended")
 
 
+@pytest.mark.realtime
 async def test_mavsdk_arms_starts_offboard_and_climbs() -> None:
     port = free_local_port()
     config = PlantConfig(api=f"udpout:127.0.0.1:{port}?bind=127.0.0.1:0", gcs=None)  # real time

@@ -18,12 +18,13 @@ import time
 from collections import defaultdict
 
 import aiomqtt
+import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from broker import USER, Broker, make_tls
+from support.broker import USER, Broker, make_tls
 from fcservice.service.mqtt import BrokerSecurity, broker_config
 from plant.link import MavlinkLink, free_local_port, read_tlog
-from processes import flying, start_fcplant, start_service, steady
+from support.processes import flying, start_fcplant, start_service, steady
 
 OUTAGE_S = 5.0  # the broker stays dead this long: longer than the 5 s keepalive would need
 WINDOW_S = 3.0  # of holding with the broker up, before it is killed
@@ -63,6 +64,7 @@ async def _until(condition, timeout: float) -> None:
             await asyncio.sleep(0.05)
 
 
+@pytest.mark.realtime
 async def test_a_killed_broker_is_reported_the_flight_goes_on_and_telemetry_resumes(tmp_path) -> None:
     broker = Broker(free_local_port("tcp"), tmp_path / "broker", password="hold fast", tls=make_tls(tmp_path))
     broker.start()

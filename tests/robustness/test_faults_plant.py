@@ -11,16 +11,18 @@ import textwrap
 import time
 
 import numpy as np
+import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot_client import Client, attitude_hover, is_offboard, start_plant, take_off
+from support.autopilot_client import Client, attitude_hover, is_offboard, start_plant, take_off
 from plant.link import MavlinkLink, read_tlog
 from plant.link import free_local_port
-from processes import start_fcplant
+from support.processes import start_fcplant
 
 KEY = bytes(range(32))
 
 
+@pytest.mark.realtime
 async def test_a_silent_service_triggers_the_offboard_loss_failsafe_and_the_vehicle_holds() -> None:
     client = await Client.open()
     plant = await start_plant(client)  # lockstep: when the setpoints stop, real time takes over
@@ -57,6 +59,7 @@ async def heartbeats_from(link: MavlinkLink, count: int, timeout: float) -> list
     raise AssertionError("link closed")
 
 
+@pytest.mark.realtime
 async def test_a_killed_plant_restarts_on_its_ports_and_signed_links_resume(tmp_path) -> None:
     key_file = tmp_path / "key"
     key_file.write_text(KEY.hex())
@@ -133,6 +136,7 @@ def test_a_tlog_cut_by_sigkill_mid_write_reads_back_up_to_the_kill(tmp_path) -> 
         mavlink.MAVLink(None)))) < 64  # at most the tail of one frame is lost
 
 
+@pytest.mark.realtime
 def test_the_tlog_of_a_killed_plant_is_readable_up_to_the_kill(tmp_path) -> None:
     key_file = tmp_path / "key"
     key_file.write_text(KEY.hex())

@@ -11,11 +11,14 @@ import json
 import signal
 import time
 
+import pytest
+
 from plant.link import MavlinkLink
 from plant.link import free_local_port
-from processes import flying, start_fcplant, start_service
+from support.processes import flying, start_fcplant, start_service
 
 
+@pytest.mark.realtime
 async def test_a_killed_plant_is_detected_and_the_service_flies_the_restarted_one(tmp_path) -> None:
     service_port, bind_port = free_local_port(), free_local_port()
     async with await MavlinkLink.open("udpin:127.0.0.1:0", system=255, component=190) as gcs:

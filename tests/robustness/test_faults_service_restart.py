@@ -9,11 +9,14 @@ import asyncio
 import signal
 import subprocess
 
+import pytest
+
 from plant.link import MavlinkLink
 from plant.link import free_local_port
-from processes import flying, start_fcplant, start_service, steady
+from support.processes import flying, start_fcplant, start_service, steady
 
 
+@pytest.mark.realtime
 async def test_a_killed_service_leaves_the_vehicle_holding_and_a_restarted_one_takes_over(tmp_path) -> None:
     service_port, bind_port = free_local_port(), free_local_port()
     async with await MavlinkLink.open("udpin:127.0.0.1:0", system=255, component=190) as gcs:

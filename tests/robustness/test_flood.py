@@ -15,9 +15,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot_client import Client, attitude_hover, is_offboard, take_off
+from support.autopilot_client import Client, attitude_hover, is_offboard, take_off
 from plant.autopilot.server import PlantConfig, PlantServer
 from plant.cli import build_parser, config_from_args, main
 from plant.link import MavlinkLink
@@ -27,6 +28,7 @@ FLOOD_SECONDS = float(os.environ.get("FLOOD_SECONDS", "3"))
 TARGET = np.array([0.0, 0.0, 1.0])
 
 
+@pytest.mark.realtime
 async def test_a_gcs_flood_while_flying_is_limited_counted_and_harmless() -> None:
     client = await Client.open()
     config = PlantConfig(api=client.url_for_plant, gcs="udpin:127.0.0.1:0", lockstep=False)

@@ -1,7 +1,7 @@
 """Fuzzing the plant's MAVLink intake: no crash, no escaped exception, no NaN in the physics, bounded memory.
 
 The CI run is 100 000 inputs in process (60 000 at an open plant, 40 000 at a signing one) plus
-a real-UDP burst; ``python tests/robustness/plant_fuzz.py --inputs 10000000`` is the long run.
+a real-UDP burst; ``python tests/support/plant_fuzz.py --inputs 10000000`` is the long run.
 """
 
 from __future__ import annotations
@@ -10,11 +10,12 @@ import asyncio
 import socket
 
 import numpy as np
+import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from plant.autopilot.server import PlantConfig, PlantServer
 from plant.link import MavlinkLink
-from plant_fuzz import fuzz_inputs, fuzz_plant
+from support.plant_fuzz import fuzz_inputs, fuzz_plant
 
 KEY = bytes(range(32))
 
@@ -35,6 +36,7 @@ async def test_fuzz_a_signing_plant_obeys_nothing_unsigned() -> None:
     assert report.rss_growth_mb < 32.0
 
 
+@pytest.mark.realtime
 async def test_a_real_udp_burst_of_fuzz_leaves_the_plant_answering() -> None:
     plant = PlantServer(PlantConfig(api="udpin:127.0.0.1:0", gcs="udpin:127.0.0.1:0", api_rx_limit_hz=None,
                                     gcs_rx_limit_hz=None))

@@ -18,13 +18,14 @@ import socket
 import time
 
 import numpy as np
+import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from plant.autopilot.modes import Mode
 from plant.autopilot.server import PlantConfig, PlantServer
-from plant_fuzz import SERVICE_MESSAGES, fuzz_inputs
+from support.plant_fuzz import SERVICE_MESSAGES, fuzz_inputs
 from plant.link import free_local_port
-from processes import start_service
+from support.processes import start_service
 
 INPUTS = int(os.environ.get("SERVICE_FUZZ_INPUTS", "100000"))
 RSS_GROWTH_MAX_MB = 32.0
@@ -121,6 +122,7 @@ async def fuzz_a_flying_service(tmp_path, seed: int, spoof_vehicle: bool):
             service.communicate()
 
 
+@pytest.mark.realtime
 async def test_fuzz_from_strangers_the_service_flies_on(tmp_path) -> None:
     before, plant, alive, code, err, run = await fuzz_a_flying_service(tmp_path, seed=11, spoof_vehicle=False)
     try:
@@ -132,6 +134,7 @@ async def test_fuzz_from_strangers_the_service_flies_on(tmp_path) -> None:
         await plant.close()
 
 
+@pytest.mark.realtime
 async def test_fuzz_spoofing_the_vehicle_is_ignored_and_the_service_flies_on(tmp_path) -> None:
     """Unsigned, anyone can claim to be system 1/1, but not send from the vehicle's address:
     what only the vehicle may say (HEARTBEAT, ODOMETRY, COMMAND_ACK, …) from elsewhere is

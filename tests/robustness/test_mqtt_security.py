@@ -15,10 +15,10 @@ import signal
 import aiomqtt
 import pytest
 
-from broker import USER, Broker, make_tls
+from support.broker import USER, Broker, make_tls
 from fcservice.service.mqtt import BrokerSecurity, Telemetry, broker_config
 from plant.link import MavlinkLink, free_local_port
-from processes import flying, start_fcplant, start_service, steady
+from support.processes import flying, start_fcplant, start_service, steady
 
 NO_ENV: dict[str, str] = {}  # the tests' own environment must not lend a password
 
@@ -138,6 +138,7 @@ async def test_a_broker_asking_for_client_certificates_lets_in_only_their_holder
     print("no client certificate:", events[0])
 
 
+@pytest.mark.realtime
 async def test_a_refused_broker_leaves_the_flight_alone(broker: Broker, tmp_path) -> None:
     wrong = tmp_path / "wrong"
     wrong.write_text("not the password")

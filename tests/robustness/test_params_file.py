@@ -20,7 +20,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from fcservice.service.params import ParamStore, load_params, save_params
 from plant.link import MavlinkLink, free_local_port
-from processes import start_service
+from support.processes import start_service
 
 REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 # Two parameters set in pairs: step k sets FIRST to 10 + k/100 and then SECOND to 1 + k/100.

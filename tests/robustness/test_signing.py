@@ -3,32 +3,16 @@
 from __future__ import annotations
 
 import asyncio
-import socket
-import time
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot_client import Client, attitude_hover
+from support.autopilot_client import Client, attitude_hover
 from plant.autopilot import params as plant_params
 from plant.autopilot.server import PlantConfig, PlantServer
 from plant.cli import build_parser, config_from_args, main
 from plant.link import MavlinkLink, SigningKeyError, load_signing_key
-
-KEY = bytes(range(32))
-OTHER_KEY = bytes(range(1, 33))
-SIGNING_EPOCH = 1420070400.0
-
-
-def signer(key: bytes | None, system: int = 255, component: int = 190, link_id: int = 0) -> mavlink.MAVLink:
-    """A bare pymavlink codec that signs what it packs, as a ground station with ``key`` would."""
-    codec = mavlink.MAVLink(None, srcSystem=system, srcComponent=component)
-    if key is not None:
-        codec.signing.secret_key = key
-        codec.signing.sign_outgoing = True
-        codec.signing.link_id = link_id
-        codec.signing.timestamp = int((time.time() - SIGNING_EPOCH) * 100_000)
-    return codec
+from support.ground_station import KEY, OTHER_KEY, Sender, signer
 
 
 def arm_command(codec: mavlink.MAVLink) -> bytes:
@@ -37,22 +21,6 @@ def arm_command(codec: mavlink.MAVLink) -> bytes:
 
 def heartbeat(codec: mavlink.MAVLink) -> bytes:
     return codec.heartbeat_encode(6, 8, 0, 0, 4).pack(codec)
-
-
-class Sender:
-    """A plain UDP socket on its own port, writing frames at a link."""
-
-    def __init__(self, target: tuple[str, int]) -> None:
-        self.socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.socket.bind(("127.0.0.1", 0))
-        self.target = target
-
-    def send(self, *frames: bytes) -> None:
-        for frame in frames:
-            self.socket.sendto(frame, self.target)
-
-    def close(self) -> None:
-        self.socket.close()
 
 
 async def received(link: MavlinkLink, sender: Sender, *frames: bytes) -> list[str]:

@@ -22,9 +22,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from fcservice.service.app import SIGNING_KEY_ENV
 from fcservice.service.param_server import encode_int32
 from plant.link import MavlinkLink, free_local_port
-from processes import start_fcplant, start_service
-from test_signing import KEY, OTHER_KEY, Sender, signer
-from test_spoofing_service import reassemble
+from support.processes import start_fcplant, start_service
+from support.ground_station import KEY, OTHER_KEY, Sender, reassemble, signer
 
 HOLDING = "holding; a ground station may send SET_POSITION_TARGET_LOCAL_NED"  # 64 characters: 2 chunks
 
@@ -58,6 +57,7 @@ def fc_ctrl_set(codec: mavlink.MAVLink, force_mavlink1: bool = False) -> bytes:
                                   mavlink.MAV_PARAM_TYPE_INT32).pack(codec, force_mavlink1=force_mavlink1)
 
 
+@pytest.mark.realtime
 async def test_signed_service_and_plant_fly_and_the_service_refuses_what_is_not_signed(tmp_path, key_file) -> None:
     service_port, bind_port = free_local_port(), free_local_port()
     async with await MavlinkLink.open("udpin:127.0.0.1:0", system=255, component=190, signing_key=KEY) as gcs:

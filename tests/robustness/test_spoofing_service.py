@@ -22,8 +22,8 @@ from fcservice.service.app import FlightService, ServiceOptions, printable, stat
 from plant.autopilot.modes import Mode
 from plant.autopilot.server import PlantConfig, PlantServer
 from plant.link import MavlinkLink, Received, free_local_port
-from processes import start_service
-from test_signing import KEY, signer
+from support.processes import start_service
+from support.ground_station import KEY, reassemble, signer
 
 VEHICLE = ("127.0.0.1", 40001)
 SPOOFER = ("127.0.0.1", 40002)
@@ -47,20 +47,6 @@ def odometry(time_s: float, north: float) -> mavlink.MAVLink_message:
     return mavlink.MAVLink_odometry_message(
         int(time_s * 1e6), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, north, 0.0, -1.0,
         [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, [float("nan")] * 21, [float("nan")] * 21)
-
-
-def reassemble(messages) -> list[str]:
-    """What a ground station shows: chunked STATUSTEXTs (id ≠ 0) joined until a short chunk."""
-    texts, pending = [], {}
-    for msg in messages:
-        if msg.id == 0:
-            texts.append(msg.text)
-            continue
-        pending.setdefault(msg.id, {})[msg.chunk_seq] = msg.text
-        if len(msg.text) < 50:
-            chunks = pending.pop(msg.id)
-            texts.append("".join(chunks[k] for k in range(len(chunks))))
-    return texts
 
 
 @pytest.fixture
@@ -177,6 +163,7 @@ def test_a_long_statustext_is_sent_in_chunks_a_ground_station_reassembles(length
     assert codec.decode(bytearray(wide.pack(codec))).text == "wind ? 3 m/s"
 
 
+@pytest.mark.realtime
 async def test_a_spoofer_on_another_port_does_not_disturb_the_take_off(tmp_path) -> None:
     port = free_local_port()
     plant = PlantServer(PlantConfig(api=f"udpout:127.0.0.1:{port}?bind=127.0.0.1:0", gcs=None))

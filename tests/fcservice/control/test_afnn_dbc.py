@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from siso_loop import DT, SINE, SINE_INERTIA, STEP, STEP_INERTIA, Case, no_disturbance, random_inputs, simulate, sine_reference, stack_gains
+from support.siso_loop import DT, SINE, SINE_INERTIA, STEP, STEP_INERTIA, Case, no_disturbance, random_inputs, simulate, sine_reference, stack_gains
 
 from fcservice.control import afnn_dbc
 from fcservice.control.fuzzy import MembershipFunctions, product_basis

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from flight_harness import fly_subsystems, sinusoid_reference
+from support.flight_harness import fly_subsystems, sinusoid_reference
 
 from fcservice.control import bc
 from fcservice.control.laws import GainError

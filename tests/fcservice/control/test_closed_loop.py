@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from flight_harness import fly, mission, step_reference
+from support.flight_harness import fly, mission, step_reference
 
 from fcservice.control.cascade import FlightController
 from fcservice.control.laws import LAWS

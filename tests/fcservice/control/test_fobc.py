@@ -6,7 +6,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from flight_harness import fly, mission
+from support.flight_harness import fly, mission
 
 from fcservice.control import bc, fobc
 from fcservice.control.cascade import FlightController

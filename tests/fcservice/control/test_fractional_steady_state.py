@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from flight_harness import HOVER, fly, hold
+from support.flight_harness import HOVER, fly, hold
 
 from fcservice.control import fobc
 from fcservice.control.cascade import FlightController

@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from flight_harness import closed_loop_jacobian, spectral_radius
+from support.flight_harness import closed_loop_jacobian, spectral_radius
 
 from fcservice.control import laws
 from fcservice.control.subsystems import ATTITUDE, SubsystemInputs, nominal_model

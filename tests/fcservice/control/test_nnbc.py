@@ -6,7 +6,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from flight_harness import heavy_mission_rmse
+from support.flight_harness import heavy_mission_rmse
 
 from fcservice.control import bc, fobc, nnbc, nnfobc
 from fcservice.control.laws import GainError

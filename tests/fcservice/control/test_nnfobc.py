@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from flight_harness import fly_subsystems, heavy_mission_rmse, sinusoid_reference
+from support.flight_harness import fly_subsystems, heavy_mission_rmse, sinusoid_reference
 
 from fcservice.control import nnfobc
 from fcservice.control.subsystems import SubsystemInputs, nominal_model

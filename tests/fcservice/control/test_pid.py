@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from siso_loop import DT, SINE, SINE_INERTIA, STEP, STEP_INERTIA, random_inputs, simulate, stack_gains
+from support.siso_loop import DT, SINE, SINE_INERTIA, STEP, STEP_INERTIA, random_inputs, simulate, stack_gains
 
 from fcservice.control import pid
 from fcservice.control.subsystems import SubsystemInputs, nominal_model

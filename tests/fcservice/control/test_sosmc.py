@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from siso_loop import SINE, SINE_INERTIA, STEP, STEP_INERTIA, random_inputs, simulate, stack_gains, zero_start
+from support.siso_loop import SINE, SINE_INERTIA, STEP, STEP_INERTIA, random_inputs, simulate, stack_gains, zero_start
 
 from fcservice.control import sosmc
 from fcservice.control.subsystems import SubsystemInputs

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from flight_harness import circle, fly
+from support.flight_harness import circle, fly
 
 from fcservice.control.cascade import FlightController
 from fcservice.control.laws import LAWS

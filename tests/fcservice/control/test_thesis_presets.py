@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from flight_harness import closed_loop_jacobian, fly, spectral_radius, step_reference
+from support.flight_harness import closed_loop_jacobian, fly, spectral_radius, step_reference
 
 from fcservice.control import bc, fobc, nnbc, nnfobc
 from fcservice.control.cascade import FlightController

@@ -19,6 +19,7 @@ from .test_e2e_params import Gcs
 pytestmark = pytest.mark.e2e
 TARGET_NED = (1.0, -0.5, -2.5)  # 1 m north, 0.5 m east, 2.5 m up
 POSITION_ONLY = 0b0000110111111000  # ignore velocity, acceleration, yaw rate
+SETTLED_SPEED = 0.05  # m/s: the transit to the target has ended (it ends at rest)
 
 
 async def test_gcs_position_target_is_followed_and_sigint_leaves_the_vehicle_landing(plant_factory, tmp_path):
@@ -36,9 +37,13 @@ async def test_gcs_position_target_is_followed_and_sigint_leaves_the_vehicle_lan
                     0, 1, 191, mavlink.MAV_FRAME_LOCAL_NED, POSITION_ONLY, *TARGET_NED, 0, 0, 0, 0, 0, 0, 0.0, 0.0))
                 await asyncio.sleep(0.5)
         streaming = asyncio.create_task(stream_target())
-        # THEN the vehicle (as the autopilot reports it) gets there
+        # THEN the vehicle (as the autopilot reports it) gets there and comes to rest. Near alone
+        # is not arrival: on a loaded machine the plant flies on in real time while the service
+        # waits for a core, and the vehicle can pass within 0.1 m of the target ahead of the
+        # reference, whose transit has not ended yet (seen: vehicle 0.096 m, reference 0.114 m).
         await gcs.expect(lambda m: m.get_type() == "ODOMETRY"
-                         and np.linalg.norm(np.subtract((m.x, m.y, m.z), TARGET_NED)) < 0.1, 180.0)
+                         and np.linalg.norm(np.subtract((m.x, m.y, m.z), TARGET_NED)) < 0.1
+                         and np.linalg.norm((m.vx, m.vy, m.vz)) < SETTLED_SPEED, 180.0)
         streaming.cancel()
         # WHEN the service is interrupted
         service.send_signal(signal.SIGINT)

@@ -30,14 +30,15 @@ def test_every_name_is_mavlink_sized_upper_case_and_unique():
     assert BY_NAME["FC_CTRL"].enum == tuple(n.upper() for n in LAWS)
 
 
-def test_gain_parameters_cover_every_numeric_gains_field_of_each_built_law():
-    for law in {p.law for p in PARAMETERS if p.law}:
-        gains = law_module(law).Gains.tuned()
-        fields = {p.field for p in PARAMETERS if p.law == law}
-        numeric = {f.name for f in dataclasses.fields(gains)
-                   if isinstance(getattr(gains, f.name), np.ndarray)
-                   and getattr(gains, f.name).dtype.kind == "f" and getattr(gains, f.name).shape == (6,)}
-        assert numeric <= fields, law
+@pytest.mark.parametrize("law", LAWS)
+def test_gain_parameters_cover_every_numeric_gains_field_of_every_law(law):
+    # over LAWS, not over the laws that have parameters: a law left out of the table fails here
+    gains = law_module(law).Gains.tuned()
+    fields = {p.field for p in PARAMETERS if p.law == law}
+    numeric = {f.name for f in dataclasses.fields(gains)
+               if isinstance(getattr(gains, f.name), np.ndarray)
+               and getattr(gains, f.name).dtype.kind == "f" and getattr(gains, f.name).shape == (6,)}
+    assert numeric and numeric <= fields
 
 
 def test_refused_writes_leave_the_store_unchanged():

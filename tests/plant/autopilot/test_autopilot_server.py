@@ -9,7 +9,7 @@ import struct
 
 import numpy as np
 import pytest
-from autopilot_client import Client, attitude_hover, is_offboard, start_plant, take_off
+from support.autopilot_client import Client, attitude_hover, is_offboard, start_plant, take_off
 from pymavlink.dialects.v20 import common as mavlink
 
 from plant.autopilot.server import PlantConfig, PlantServer, _epoll_sleep
@@ -41,6 +41,7 @@ async def test_offboard_is_refused_without_a_setpoint_stream(client: Client) -> 
         await plant.close()
 
 
+@pytest.mark.realtime
 async def test_stopping_the_stream_triggers_the_failsafe_in_time(client: Client) -> None:
     plant = await start_plant(client)
     try:
@@ -256,6 +257,7 @@ async def test_set_mode_command_int_timesync_and_parameter_reads(client: Client)
         await plant.close()
 
 
+@pytest.mark.realtime
 async def test_stale_answers_alone_let_the_lockstep_clock_fall_back_to_real_time(client: Client) -> None:
     plant = await start_plant(client)
     try:
@@ -281,6 +283,7 @@ async def test_stale_answers_alone_let_the_lockstep_clock_fall_back_to_real_time
         await plant.close()
 
 
+@pytest.mark.realtime
 def test_the_real_time_clock_sleeps_to_the_nearest_whole_millisecond_epoll_can_give() -> None:
     # epoll rounds a timeout up to whole ms: asking for the nearest ms (minus a margin that
     # cannot round up again) wakes within ±0.5 ms of the tick instead of 0–1 ms late.

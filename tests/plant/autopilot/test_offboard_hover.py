@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from autopilot_client import Client, attitude_hover, is_offboard, start_plant, take_off, torque_hover
+from support.autopilot_client import Client, attitude_hover, is_offboard, start_plant, take_off, torque_hover
 from pymavlink.dialects.v20 import common as mavlink
 
 HOVER = np.array([0.5, -0.3, 1.0])  # off the take-off point: getting there needs tilt

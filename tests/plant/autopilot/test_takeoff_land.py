@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from autopilot_client import Client, attitude_hover, start_plant, take_off
+from support.autopilot_client import Client, attitude_hover, start_plant, take_off
 from pymavlink.dialects.v20 import common as mavlink
 
 LEVEL = (1.0, 0.0, 0.0, 0.0)

@@ -2,7 +2,7 @@
 
 Not a test module (the tests import it); also a script for the long run::
 
-    python tests/robustness/plant_fuzz.py --inputs 10000000 --seed 1 [--signing]
+    python tests/support/plant_fuzz.py --inputs 10000000 --seed 1 [--signing]
 
 Each input is one datagram, handed to ``MavlinkLink._on_bytes`` exactly as the socket would, while
 the plant's own tasks (the receivers and the clock of :meth:`PlantServer.serve`) run: an
