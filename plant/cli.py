@@ -15,7 +15,9 @@ import sys
 import time
 from typing import NoReturn, Sequence
 
+from plant import estimator as estimation
 from plant.autopilot import params as plant_params
+from plant.autopilot.fidelity import DEFAULT_FIDELITY, EXTENSIONS, FIDELITIES
 from plant.autopilot.server import PlantConfig, PlantServer
 from plant.link import LinkUrlError, load_signing_key, parse_url
 from plant.scenario import scenario_names
@@ -25,9 +27,18 @@ __all__ = ["build_parser", "config_from_args", "main"]
 
 _EPILOG = """\
 ports (PX4 SITL): the API link sends to 127.0.0.1:14540 from local port 14580, the GCS link
-sends to 127.0.0.1:14550 from local port 18570; each also answers whoever writes to it.
---api/--gcs also take a full link URL (udpin:HOST:PORT, udpout:HOST:PORT[?bind=HOST:PORT],
-tcp:HOST:PORT). Scenarios: {names}, or a path to a .toml file.
+sends to 127.0.0.1:14550 from local port 18570; each also answers whoever writes to it. The
+local ports follow --api/--gcs as PX4 SITL's instances do (--api :14541 → bind 14581, GCS
+bind 18571), so a second vehicle or a PX4 SITL instance never clashes; --api-bind/--gcs-bind
+override them. --api/--gcs also take a full link URL (udpin:HOST:PORT,
+udpout:HOST:PORT[?bind=HOST:PORT], tcp:HOST:PORT). Scenarios: {names}, or a path to a .toml file.
+
+fidelity: px4 is the autopilot as measured on PX4 SITL (docs/px4.md): boots in AUTO.LOITER,
+ODOMETRY from an estimator model once per estimator cycle (~125 Hz), velocity in LOCAL_NED,
+PX4's land detector (disarm refused until landed), body rates as a second rate setpoint, two
+acks per mode command, no torque setpoints, MAV_CMD_USER_1 unsupported. --extension torque
+adds what PX4 has not (torque setpoints, MAV_CMD_USER_1 scenario start), advertised in
+AUTOPILOT_VERSION (capability 1024). ideal is the plant before those measurements.
 """
 
 
@@ -48,12 +59,13 @@ def build_parser() -> argparse.ArgumentParser:
     links = parser.add_argument_group("links")
     links.add_argument("--api", metavar="HOST:PORT", default="127.0.0.1:14540",
                        help="where the offboard API link sends (default %(default)s)")
-    links.add_argument("--api-bind", metavar="HOST:PORT", default="0.0.0.0:14580",
-                       help="local address of the API link (default %(default)s; port 0: any)")
+    links.add_argument("--api-bind", metavar="HOST:PORT",
+                       help="local address of the API link (default 0.0.0.0 and --api's port + 40: 14580; port 0: any)")
     links.add_argument("--gcs", metavar="HOST:PORT", default="127.0.0.1:14550",
                        help="where the ground-station link sends (default %(default)s)")
-    links.add_argument("--gcs-bind", metavar="HOST:PORT", default="0.0.0.0:18570",
-                       help="local address of the GCS link (default %(default)s; port 0: any)")
+    links.add_argument("--gcs-bind", metavar="HOST:PORT",
+                       help="local address of the GCS link (default 0.0.0.0:18570, shifted by --api's and "
+                            "--gcs's offsets from 14540 and 14550; port 0: any)")
     links.add_argument("--no-gcs", action="store_true", help="run without the GCS link")
     links.add_argument("--tlog", metavar="FILE", help="record every frame sent and received to a .tlog")
     links.add_argument("--signing-key", metavar="FILE", default=os.environ.get("FC_SIGNING_KEY_FILE") or None,
@@ -84,7 +96,41 @@ def build_parser() -> argparse.ArgumentParser:
                          help="physics step, RK4 (default %(default)g)")
     physics.add_argument("--no-disturbances", action="store_true",
                          help="fly the scenario's world without its disturbances and changes")
+    autopilot = parser.add_argument_group("autopilot")
+    autopilot.add_argument("--fidelity", choices=tuple(FIDELITIES), default=DEFAULT_FIDELITY,
+                           help="px4: behave as PX4 SITL does, as measured; ideal: exact state, no land "
+                                "detector, torque setpoints built in (default %(default)s)")
+    autopilot.add_argument("--extension", choices=EXTENSIONS, action="append", default=[],
+                           help="a non-PX4 extension at px4 fidelity: torque = SET_ACTUATOR_CONTROL_TARGET "
+                                "and MAV_CMD_USER_1 (scenario time 0), advertised in AUTOPILOT_VERSION")
+    autopilot.add_argument("--estimator", choices=estimation.ESTIMATORS,
+                           help="what ODOMETRY reports: model = PX4-like estimate (bias, drift, noise, delay), "
+                                "truth = the exact state (default: model at px4 fidelity, truth at ideal)")
+    autopilot.add_argument("--estimator-seed", metavar="N", type=int, default=0,
+                           help="seed of the estimator model's errors (default %(default)s)")
     return parser
+
+
+_API_PORT, _GCS_PORT = 14540, 14550                # where PX4 SITL instance 0 sends
+_API_BIND_PORT, _GCS_BIND_PORT = 14580, 18570      # and from where
+
+
+def _port(text: str) -> int | None:
+    port = text.rpartition(":")[2]
+    return int(port) if port.isdigit() else None
+
+
+def default_binds(api: str, gcs: str) -> tuple[str, str]:
+    """The local addresses PX4 SITL would use with these destinations: each port shifted by the
+    destinations' offsets from instance 0's (14540, 14550); port 0 (any) where that leaves 1..65535."""
+    api_port, gcs_port = _port(api), _port(gcs)
+    offset = api_port - _API_PORT if api_port is not None else 0
+    gcs_offset = gcs_port - _GCS_PORT if gcs_port is not None else 0
+
+    def bind(port: int) -> str:
+        return f"0.0.0.0:{port if 1 <= port <= 65535 else 0}"
+
+    return bind(_API_BIND_PORT + offset), bind(_GCS_BIND_PORT + offset + gcs_offset)
 
 
 def _link_url(value: str, bind: str, option: str) -> str:
@@ -110,9 +156,10 @@ def config_from_args(args: argparse.Namespace) -> PlantConfig:
     for option, limit in (("--api-rate-limit", args.api_rate_limit), ("--gcs-rate-limit", args.gcs_rate_limit)):
         if not (limit == 0.0 or limit >= 1.0):
             raise ValueError(f"{option} {limit:g}: give at least 1 frame/s, or 0 for no limit")
+    api_bind, gcs_bind = default_binds(args.api, args.gcs)
     return PlantConfig(
-        api=_link_url(args.api, args.api_bind, "--api"),
-        gcs=None if args.no_gcs else _link_url(args.gcs, args.gcs_bind, "--gcs"),
+        api=_link_url(args.api, args.api_bind or api_bind, "--api"),
+        gcs=None if args.no_gcs else _link_url(args.gcs, args.gcs_bind or gcs_bind, "--gcs"),
         lockstep=args.lockstep,
         rate_hz=args.rate,
         lockstep_wait_s=args.lockstep_wait,
@@ -125,6 +172,10 @@ def config_from_args(args: argparse.Namespace) -> PlantConfig:
         signing_key=load_signing_key(args.signing_key) if args.signing_key is not None else None,
         api_rx_limit_hz=args.api_rate_limit or None,
         gcs_rx_limit_hz=args.gcs_rate_limit or None,
+        fidelity=args.fidelity,
+        extensions=tuple(dict.fromkeys(args.extension)),
+        estimator=args.estimator,
+        estimator_seed=args.estimator_seed,
     )
 
 
@@ -135,6 +186,8 @@ def _banner(config: PlantConfig, server: PlantServer) -> str:
     lines = [
         f"fcplant: quadrotor 1/1 (PX4-like), {simulator.model} model, {simulator.rig} rig, "
         f"scenario {scenario}, {config.rate_hz:g} Hz control, dt {simulator.dt:g} s, clock {clock}",
+        f"  fidelity {config.fidelity}, estimator {config.estimator_kind}, extensions: "
+        f"{', '.join(sorted(server.extensions)) or 'none'}",
         f"  API link: {config.api}",
         f"  GCS link: {config.gcs or 'off'}",
         f"  MAVLink 2 signing: {'on (unsigned frames but HEARTBEAT refused)' if config.signing_key else 'off'}",

@@ -9,7 +9,8 @@ The rules are PX4's offboard rules, decided by pure functions over an explicit
 
 - OFFBOARD can be entered only while setpoints arrive at ≥ 2 Hz (:data:`STREAM_MAX_GAP_S`);
 - after ``offboard_loss_timeout`` without one the vehicle leaves OFFBOARD and runs the loss
-  action (COM_OBL_RC_ACT): position hold (POSCTL), hold (AUTO_LOITER) or land (AUTO_LAND);
+  action (COM_OBL_RC_ACT): position hold (POSCTL), return (AUTO_RTL: to the arming point at
+  the current height, then down), hold (AUTO_LOITER) or land (AUTO_LAND);
 - disarming in the air needs the force code (21196), as in PX4;
 - a takeoff that has reached its height holds there;
 - a landing that has touched down disarms.
@@ -21,6 +22,8 @@ import enum
 from dataclasses import dataclass, replace
 
 __all__ = [
+    "ARM_DENIED_NO_STREAM",
+    "ARM_DENIED_PX4",
     "FORCE_DISARM_MAGIC",
     "LossAction",
     "Mode",
@@ -49,25 +52,38 @@ class Mode(enum.Enum):
     POSCTL = (3, 0)
     AUTO_TAKEOFF = (4, 2)
     AUTO_LOITER = (4, 3)
+    AUTO_RTL = (4, 5)
     AUTO_LAND = (4, 6)
     OFFBOARD = (6, 0)
 
     @property
     def label(self) -> str:
         return {"POSCTL": "Position", "AUTO_TAKEOFF": "Takeoff", "AUTO_LOITER": "Hold",
-                "AUTO_LAND": "Land", "OFFBOARD": "Offboard"}[self.name]
+                "AUTO_RTL": "Return", "AUTO_LAND": "Land", "OFFBOARD": "Offboard"}[self.name]
+
+    @property
+    def base_mode_flags(self) -> int:
+        """PX4's HEARTBEAT.base_mode flags of the mode, besides CUSTOM_MODE_ENABLED and SAFETY_ARMED
+        (measured: AUTO.LOITER 28, OFFBOARD 16; POSCTL as PX4's commander sets it)."""
+        stabilize, guided, auto, manual = 16, 8, 4, 64   # MAV_MODE_FLAG_*_ENABLED
+        if self is Mode.OFFBOARD:
+            return stabilize
+        if self is Mode.POSCTL:
+            return manual | stabilize | guided
+        return auto | guided | stabilize
 
 
 class LossAction(enum.IntEnum):
     """COM_OBL_RC_ACT values the plant implements (PX4's numbering)."""
 
     POSITION = 0
+    RTL = 3
     LAND = 4
     HOLD = 5
 
     @property
     def mode(self) -> Mode:
-        return {LossAction.POSITION: Mode.POSCTL, LossAction.LAND: Mode.AUTO_LAND,
+        return {LossAction.POSITION: Mode.POSCTL, LossAction.RTL: Mode.AUTO_RTL, LossAction.LAND: Mode.AUTO_LAND,
                 LossAction.HOLD: Mode.AUTO_LOITER}[self]
 
 
@@ -137,22 +153,32 @@ def on_setpoint(state: ModeState, now: float) -> ModeState:
     return replace(state, last_setpoint=now, stream_count=state.stream_count + 1)
 
 
-def request_mode(state: ModeState, mode: Mode, now: float) -> tuple[ModeState, Outcome]:
-    """A mode change asked for (DO_SET_MODE, SET_MODE, NAV_LAND, NAV_TAKEOFF)."""
-    if mode is Mode.OFFBOARD and not stream_alive(state, now):
+def request_mode(state: ModeState, mode: Mode, now: float,
+                 stream_needed_disarmed: bool = True) -> tuple[ModeState, Outcome]:
+    """A mode change asked for (DO_SET_MODE, SET_MODE, NAV_LAND, NAV_TAKEOFF).
+
+    OFFBOARD needs a setpoint stream; PX4 (``stream_needed_disarmed`` False) asks for it only
+    armed: disarmed it takes the mode and refuses the arming instead.
+    """
+    if mode is Mode.OFFBOARD and not stream_alive(state, now) and (state.armed or stream_needed_disarmed):
         return state, Outcome(False, "Switching to Offboard rejected: no setpoint stream (need >= 2 Hz)")
     if mode is Mode.AUTO_TAKEOFF and not state.armed:
         return state, Outcome(False, "Takeoff rejected: not armed")
     return replace(state, mode=mode, failsafe=False), Outcome(True)
 
 
-def request_arm(state: ModeState, arm: bool, force: bool, landed: bool, now: float) -> tuple[ModeState, Outcome]:
+ARM_DENIED_NO_STREAM = "Arming denied: Offboard without a setpoint stream"
+ARM_DENIED_PX4 = "Arming denied: Resolve system health failures first"  # PX4's words for it
+
+
+def request_arm(state: ModeState, arm: bool, force: bool, landed: bool, now: float,
+                denied_text: str = ARM_DENIED_NO_STREAM) -> tuple[ModeState, Outcome]:
     """COMPONENT_ARM_DISARM. Disarming in the air needs ``force``; arming in OFFBOARD a stream."""
     if arm:
         if state.armed:
             return state, Outcome(True)
         if state.mode is Mode.OFFBOARD and not stream_alive(state, now):
-            return state, Outcome(False, "Arming denied: Offboard without a setpoint stream")
+            return state, Outcome(False, denied_text)
         return replace(state, armed=True, failsafe=False), Outcome(True, "Armed")
     if not state.armed:
         return state, Outcome(True)
@@ -161,9 +187,13 @@ def request_arm(state: ModeState, arm: bool, force: bool, landed: bool, now: flo
     return replace(state, armed=False, failsafe=False), Outcome(True, "Disarmed")
 
 
-def on_tick(state: ModeState, now: float, offboard_loss_timeout: float, loss_action: LossAction) -> tuple[ModeState, str]:
-    """Run the offboard-loss failsafe; returns the new state and a STATUSTEXT ('' if none)."""
-    if state.mode is not Mode.OFFBOARD:
+def on_tick(state: ModeState, now: float, offboard_loss_timeout: float, loss_action: LossAction,
+            disarmed_too: bool = True) -> tuple[ModeState, str]:
+    """Run the offboard-loss failsafe; returns the new state and a STATUSTEXT ('' if none).
+
+    PX4 (``disarmed_too`` False) stays in OFFBOARD while disarmed, stream or not.
+    """
+    if state.mode is not Mode.OFFBOARD or not (state.armed or disarmed_too):
         return state, ""
     last = state.last_setpoint
     if last is not None and now - last <= offboard_loss_timeout:
@@ -181,7 +211,7 @@ def on_takeoff_height(state: ModeState) -> tuple[ModeState, str]:
 
 
 def on_landed(state: ModeState) -> tuple[ModeState, str]:
-    """The vehicle is on the ground: a landing is complete, so disarm (PX4's land detector)."""
-    if state.armed and state.mode is Mode.AUTO_LAND:
+    """The vehicle is on the ground: a landing (or a return's) is complete, so disarm (PX4's land detector)."""
+    if state.armed and state.mode in (Mode.AUTO_LAND, Mode.AUTO_RTL):
         return replace(state, armed=False, failsafe=False, mode=Mode.AUTO_LOITER), "Landing complete, disarmed"
     return state, ""

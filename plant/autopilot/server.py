@@ -33,15 +33,27 @@ from __future__ import annotations
 import asyncio
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
+import numpy as np
+
+from plant import estimator as estimation
+from plant import frames
 from plant.autopilot import modes as mode_rules
 from plant.autopilot import params as plant_params
+from plant.autopilot import fidelity as fidelity_module
 from plant.autopilot import telemetry
 from plant.autopilot.core import AutopilotCore, Setpoint
+from plant.autopilot.fidelity import DEFAULT_FIDELITY, EXTENSIONS, FIDELITIES, TORQUE_EXTENSION, Fidelity
+from plant.autopilot.land_detector import (
+    LandDetectorInputs,
+    LandDetectorParams,
+    LandDetectorState,
+    land_detector_step,
+)
 from plant.autopilot.modes import LossAction, Mode, ModeState
 from plant.autopilot.setpoints import (
     AttitudeSetpoint,
@@ -53,7 +65,7 @@ from plant.autopilot.setpoints import (
 )
 from plant.link import MavlinkLink, Received, TlogWriter
 from plant.scenario import Scenario, load_scenario, scenario_names
-from plant.simulator import Simulator
+from plant.simulator import PlantState, Simulator
 
 __all__ = ["API_DEFAULT", "GCS_DEFAULT", "PlantConfig", "PlantServer", "PlantStats"]
 
@@ -64,6 +76,7 @@ GCS_DEFAULT = "udpout:127.0.0.1:14550?bind=0.0.0.0:18570"
 _HEARTBEAT_PERIOD_S = 1.0
 _REJECT_TEXT_PERIOD_S = 1.0  # wall clock: rejection STATUSTEXTs are for people
 _TAKEOFF_REACHED_M = 0.1
+_RTL_ARRIVED_M = 0.3   # a return this close over its point descends
 _EPOLL_MARGIN_S = 5e-5  # see _epoll_sleep
 
 # Default streams [Hz] per link, PX4-like: the API link ("onboard") fast, the GCS link slower.
@@ -107,6 +120,23 @@ class PlantConfig:
     signing_key: bytes | None = None  # MAVLink 2 signing on both links (plant.link.load_signing_key)
     api_rx_limit_hz: float | None = 20_000.0  # frames/s per peer; above a lockstep service's pace
     gcs_rx_limit_hz: float | None = 1_000.0   # frames/s per peer; a ground station sends far less
+    fidelity: str = DEFAULT_FIDELITY          # "px4": as measured on PX4 SITL; "ideal" (plant.autopilot.fidelity)
+    extensions: tuple[str, ...] = ()          # non-PX4 extensions at px4 fidelity ("torque")
+    estimator: str | None = None              # "model" or "truth"; None: model at px4 fidelity, else truth
+    estimator_seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.fidelity not in FIDELITIES:
+            raise ValueError(f"fidelity {self.fidelity!r} is not one of {', '.join(FIDELITIES)}")
+        unknown = [name for name in self.extensions if name not in EXTENSIONS]
+        if unknown:
+            raise ValueError(f"extension {unknown[0]!r} is not one of {', '.join(EXTENSIONS)}")
+        if self.estimator is not None and self.estimator not in estimation.ESTIMATORS:
+            raise ValueError(f"estimator {self.estimator!r} is not one of {', '.join(estimation.ESTIMATORS)}")
+
+    @property
+    def estimator_kind(self) -> str:
+        return self.estimator or ("model" if FIDELITIES[self.fidelity].estimator_timing else "truth")
 
 
 @dataclass(frozen=True)
@@ -119,6 +149,7 @@ class PlantStats:
     forwarded: int
     last_rejection: str
     internal_errors: int = 0  # frames whose handling raised (a bug): reported, never fatal
+    ignored_setpoints: int = 0  # torque setpoints without the torque extension: dropped, as PX4 does
 
 
 @dataclass
@@ -177,8 +208,17 @@ class PlantServer:
         self.values = _initial_values(config)
         if config.rig is None and self._configured_scenario is not None:
             self.values["SIM_RIG"] = plant_params.RIGS.index(self._configured_scenario.rig)
-        self.modes = ModeState()
+        self.fidelity: Fidelity = FIDELITIES[config.fidelity]
+        self.extensions = self.fidelity.extensions(config.extensions)
+        self.modes = ModeState(mode=self.fidelity.boot_mode)
         self.core = self._build_core()
+        self._estimator_rng = np.random.default_rng(config.estimator_seed)
+        self._estimator: estimation.EstimatorState | None = None
+        self._estimate: PlantState | None = None   # the latest estimate (None: the truth is reported)
+        self._next_estimate = 0.0
+        self._new_estimate = True
+        self._land = LandDetectorState()
+        self._home: tuple[float, ...] = (0.0, 0.0, 0.0)   # where the vehicle armed: AUTO_RTL returns there
         self.channels: list[_Channel] = []
         self._offboard_setpoint: AttitudeSetpoint | TorqueSetpoint | None = None
         self._hold_target: PositionSetpoint | None = None
@@ -190,6 +230,7 @@ class PlantServer:
         self._stale = 0
         self._forwarded = 0
         self._internal_errors = 0
+        self._ignored = 0
         self._last_rejection = ""
         self._last_reject_text_wall = -math.inf
         self._tlog: TlogWriter | None = None
@@ -219,7 +260,16 @@ class PlantServer:
     @property
     def stats(self) -> PlantStats:
         return PlantStats(self._rejected, self._accepted, self._stale, self._forwarded, self._last_rejection,
-                          self._internal_errors)
+                          self._internal_errors, self._ignored)
+
+    @property
+    def landed(self) -> bool:
+        """On the ground as the autopilot judges it: PX4's land detector, or the physics at rest."""
+        return self._land.landed if self.fidelity.land_detector else self.core.state.landed
+
+    @property
+    def estimator_params(self) -> estimation.EstimatorParams:
+        return estimation.EstimatorParams(predict_period_s=float(self.values["EKF2_PREDICT_US"]) * 1e-6)
 
     @property
     def api_link(self) -> MavlinkLink | None:
@@ -315,10 +365,42 @@ class PlantServer:
         return self._hold_target
 
     def _advance(self) -> None:
-        """One control period of physics, then modes and telemetry at the new simulation time."""
-        state = self.core.step(self._physics_setpoint())
-        self._update_modes(state.t)
-        self._send_telemetry(state.t)
+        """One control period of physics, then the estimate, modes and telemetry at the new time.
+
+        Lockstep at px4 fidelity advances to the next estimate (ODOMETRY is what answers a
+        setpoint, and PX4 gives one per estimator cycle).
+        """
+        while True:
+            state = self.core.step(self._physics_setpoint())
+            self._estimate_now(state)
+            self._update_modes(state.t)
+            self._send_telemetry(state.t)
+            if not (self.config.lockstep and self.fidelity.estimator_timing and not self._new_estimate):
+                return
+
+    def _estimate_now(self, state: PlantState) -> None:
+        """The estimator's cycle, if one is due (every period without PX4's timing), and the land detector."""
+        self._new_estimate = not self.fidelity.estimator_timing or state.t + 1e-9 >= self._next_estimate
+        if not self._new_estimate:
+            return
+        params = self.estimator_params
+        self._next_estimate = max(self._next_estimate + params.output_period_s, state.t + 0.5 * params.output_period_s)
+        if self.config.estimator_kind == "model":
+            if self._estimator is None:
+                self._estimator = estimation.estimator_start(params, 1, self._estimator_rng)
+            truth = np.concatenate([state.position, state.velocity, state.quaternion, state.body_rates])[None, :]
+            self._estimator, rows = estimation.estimator_step(params, self._estimator, truth, self._estimator_rng)
+            row = rows[0]
+            self._estimate = PlantState(state.t, row[0:3], row[3:6], row[6:10], row[10:13], state.rotor_speeds,
+                                        state.landed)
+        estimate = self._estimate or state
+        if self.fidelity.land_detector:
+            thrust = self.core.status.thrust_norm if self.modes.armed else 0.0
+            velocity_ned = tuple(frames.nwu_to_ned(estimate.velocity).tolist())
+            rates = tuple(estimate.body_rates.tolist())   # FLU: only the roll/pitch norm counts
+            self._land = land_detector_step(
+                self._land, LandDetectorInputs(state.t, self.modes.armed, thrust, velocity_ned, rates),  # type: ignore[arg-type]
+                LandDetectorParams(hover_thrust=self.core.hover_thrust_norm))
 
     # ------------------------------------------------------------------ modes
 
@@ -334,27 +416,39 @@ class PlantServer:
             self._hold_target = PositionSetpoint(position, yaw, -float(self.values["MPC_LAND_SPEED"]))  # type: ignore[arg-type]
         elif mode in (Mode.POSCTL, Mode.AUTO_LOITER):
             self._hold_target = PositionSetpoint(position, yaw)  # type: ignore[arg-type]
+        elif mode is Mode.AUTO_RTL:   # back over the arming point at the current height, then down
+            self._hold_target = PositionSetpoint((self._home[0], self._home[1], position[2]), yaw)  # type: ignore[arg-type]
 
     def _set_modes(self, new: ModeState) -> None:
         old = self.modes
         self.modes = new
         if new.armed != old.armed:
             self.core.set_armed(new.armed)
+            if new.armed:
+                self._home = tuple(float(v) for v in self.core.state.position)
         if new.mode is not old.mode or (new.armed and not old.armed):
             self._enter_mode(new.mode)
 
     def _update_modes(self, now: float) -> None:
         loss_action = LossAction(int(self.values["COM_OBL_RC_ACT"]))
-        new, text = mode_rules.on_tick(self.modes, now, float(self.values["COM_OF_LOSS_T"]), loss_action)
+        if self.fidelity.no_rc and loss_action is LossAction.POSITION:
+            loss_action = LossAction.RTL   # position mode needs sticks: PX4 returns instead
+        new, text = mode_rules.on_tick(self.modes, now, float(self.values["COM_OF_LOSS_T"]), loss_action,
+                                       disarmed_too=self.fidelity.offboard_needs_stream_disarmed)
         self._set_modes(new)
         if text:
             self._statustext(mavlink.MAV_SEVERITY_CRITICAL, text)
         state = self.core.state
-        if state.landed:
+        if self.landed:
             new, text = mode_rules.on_landed(self.modes)
             self._set_modes(new)
             if text:
                 self._statustext(mavlink.MAV_SEVERITY_INFO, text)
+        target = self._hold_target
+        if (self.modes.mode is Mode.AUTO_RTL and target is not None and target.vertical_speed is None
+                and math.hypot(state.position[0] - target.position_nwu[0], state.position[1] - target.position_nwu[1])
+                < _RTL_ARRIVED_M):
+            self._hold_target = PositionSetpoint(target.position_nwu, target.yaw, -float(self.values["MPC_LAND_SPEED"]))
         if (self.modes.mode is Mode.AUTO_TAKEOFF and self._hold_target is not None
                 and state.position[2] >= self._hold_target.position_nwu[2] - _TAKEOFF_REACHED_M):
             target = self._hold_target
@@ -368,7 +462,8 @@ class PlantServer:
     def _snapshot(self) -> telemetry.Snapshot:
         stats = [c.link.stats for c in self.channels]
         return telemetry.Snapshot(
-            state=self.core.state, inner=self.core.status, modes=self.modes,
+            state=self.core.state, inner=self.core.status, modes=self.modes, landed=self.landed,
+            estimate=self._estimate or self.core.state, odometry_velocity_ned=self.fidelity.odometry_velocity_ned,
             rejected_setpoints=self._rejected,
             saturated_steps=self.core.simulator.saturation.saturated_steps,
             rx_bad_bytes=sum(s.rx_bad_bytes for s in stats),
@@ -380,13 +475,16 @@ class PlantServer:
         if now >= self._next_heartbeat:
             self._next_heartbeat = max(self._next_heartbeat + _HEARTBEAT_PERIOD_S, now)
             for channel in self.channels:
-                channel.link.send(telemetry.heartbeat(channel.link.mav, self.modes))
+                channel.link.send(telemetry.heartbeat(channel.link.mav, self.modes, self.fidelity.no_rc))
         for channel in self.channels:
             every_step = self.config.lockstep and (
                 channel is self._setpoint_channel or (self._setpoint_channel is None and channel.name == "api"))
             for message_id, interval in channel.intervals.items():
                 due = channel.next_due.get(message_id, 0.0)
-                odometry_now = every_step and message_id == mavlink.MAVLINK_MSG_ID_ODOMETRY
+                odometry = message_id == mavlink.MAVLINK_MSG_ID_ODOMETRY
+                if odometry and not self._new_estimate:
+                    continue   # PX4 sends ODOMETRY only with a new estimate
+                odometry_now = every_step and odometry
                 if not odometry_now and (interval <= 0.0 or now + 1e-9 < due):
                     continue
                 if not odometry_now:
@@ -422,6 +520,9 @@ class PlantServer:
         if not (target_system == SYSTEM_ID and target_component in (COMPONENT_ID, None)):
             self._forward(channel, rx)
         kind = msg.get_type()
+        if kind == "SET_ACTUATOR_CONTROL_TARGET" and TORQUE_EXTENSION not in self.extensions:
+            self._ignored += 1   # PX4 >= 1.14 has no handler for it: dropped, silently, as there
+            return
         if kind in ("SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET"):
             self._on_setpoint(channel, msg)  # a wrong target is counted as a rejection there
             return
@@ -450,8 +551,11 @@ class PlantServer:
         try:
             if msg.get_type() == "SET_ATTITUDE_TARGET":
                 previous = self._offboard_setpoint if isinstance(self._offboard_setpoint, AttitudeSetpoint) else None
+                # PX4's attitude loop publishes its rate setpoint once per attitude estimate (per
+                # estimator cycle): the offboard rates rule the rate loop until then
+                window = self.estimator_params.output_period_s if self.fidelity.rates_as_setpoint else 0.0
                 setpoint: AttitudeSetpoint | TorqueSetpoint = attitude_setpoint_from_mavlink(
-                    msg, SYSTEM_ID, COMPONENT_ID, previous)
+                    msg, SYSTEM_ID, COMPONENT_ID, previous, rate_window_s=window)
             else:
                 setpoint = torque_setpoint_from_mavlink(msg, SYSTEM_ID, COMPONENT_ID)
         except InvalidSetpoint as why:
@@ -467,6 +571,10 @@ class PlantServer:
             self._stale += 1
             return
         self._last_setpoint_wall = time.monotonic()
+        if isinstance(setpoint, AttitudeSetpoint) and self._estimator is not None and not setpoint.rates_only:
+            # PX4 tracks the attitude it estimates: the vehicle turns by the heading error
+            q = estimation.true_attitude(self._estimator, np.asarray([setpoint.q_nwu_flu]))[0]
+            setpoint = replace(setpoint, q_nwu_flu=tuple(q.tolist()))
         self._offboard_setpoint = setpoint
         self._setpoint_channel = channel
         if self.config.lockstep:
@@ -496,7 +604,9 @@ class PlantServer:
 
     def _on_command(self, channel: _Channel, msg: mavlink.MAVLink_message) -> None:
         result = self._command_result(channel, msg)
-        self._ack(channel, msg, result)
+        # PX4 acks a mode command twice (its MAVLink receiver, then its commander)
+        for _ in range(self.fidelity.mode_acks if msg.command == mavlink.MAV_CMD_DO_SET_MODE else 1):
+            self._ack(channel, msg, result)
         if msg.command in (mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES) \
                 and result == mavlink.MAV_RESULT_ACCEPTED:
             self._send_requested(channel, _whole(msg.param1, -1) if msg.command == mavlink.MAV_CMD_REQUEST_MESSAGE
@@ -514,24 +624,26 @@ class PlantServer:
     def _request_mode(self, mode: Mode | None) -> int:
         if mode is None:
             return mavlink.MAV_RESULT_DENIED  # a mode the plant does not fly
-        new, outcome = mode_rules.request_mode(self.modes, mode, self.core.state.t)
+        new, outcome = mode_rules.request_mode(self.modes, mode, self.core.state.t,
+                                               self.fidelity.offboard_needs_stream_disarmed)
         return self._outcome(new, outcome, mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
 
     def _command_result(self, channel: _Channel, msg: mavlink.MAVLink_message) -> int:
         command = msg.command
         now = self.core.state.t
         if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            px4 = self.fidelity.name == "px4"
             new, outcome = mode_rules.request_arm(
                 self.modes, _whole(msg.param1) == 1, _whole(msg.param2) == mode_rules.FORCE_DISARM_MAGIC,
-                self.core.state.landed, now)
-            return self._outcome(new, outcome, mavlink.MAV_RESULT_DENIED)
+                self.landed, now, mode_rules.ARM_DENIED_PX4 if px4 else mode_rules.ARM_DENIED_NO_STREAM)
+            return self._outcome(new, outcome, self.fidelity.refused_result)
         if command == mavlink.MAV_CMD_DO_SET_MODE:
             if not _whole(msg.param1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 return mavlink.MAV_RESULT_DENIED
             main, sub = _whole(msg.param2) & 0xFF, _whole(msg.param3) & 0xFF
             return self._request_mode(mode_rules.decode_custom_mode((main << 16) | (sub << 24)))
         if command == mavlink.MAV_CMD_NAV_TAKEOFF:
-            if not self.core.state.landed:
+            if not self.landed:
                 return mavlink.MAV_RESULT_DENIED
             return self._request_mode(Mode.AUTO_TAKEOFF)
         if command == mavlink.MAV_CMD_NAV_LAND:
@@ -547,7 +659,7 @@ class PlantServer:
             return mavlink.MAV_RESULT_ACCEPTED if known else mavlink.MAV_RESULT_DENIED
         if command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return mavlink.MAV_RESULT_ACCEPTED
-        if command == mavlink.MAV_CMD_USER_1:
+        if command == mavlink.MAV_CMD_USER_1 and TORQUE_EXTENSION in self.extensions:
             return self._start_scenario(msg.param1)
         return mavlink.MAV_RESULT_UNSUPPORTED
 
@@ -567,9 +679,12 @@ class PlantServer:
     def _send_requested(self, channel: _Channel, message_id: int) -> None:
         mav = channel.link.mav
         if message_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            channel.link.send(telemetry.autopilot_version(mav))
+            capabilities = self.fidelity.capabilities
+            if TORQUE_EXTENSION in self.extensions:
+                capabilities |= fidelity_module.EXTENSION_CAPABILITY
+            channel.link.send(telemetry.autopilot_version(mav, self.fidelity.version, capabilities))
         elif message_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
-            channel.link.send(telemetry.heartbeat(mav, self.modes))
+            channel.link.send(telemetry.heartbeat(mav, self.modes, self.fidelity.no_rc))
         else:
             channel.link.send(telemetry.ENCODERS[message_id](mav, self._snapshot()))
 

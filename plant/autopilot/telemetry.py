@@ -28,7 +28,6 @@ _SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSO
             | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
             | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
             | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
-_PX4_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # 1.15.0 release, PX4's packing
 _STATUSTEXT_LENGTH = 50
 
 
@@ -46,32 +45,39 @@ class Snapshot:
     saturated_steps: int
     rx_bad_bytes: int
     rx_dropped: int
+    landed: bool | None = None         # the autopilot's judgement (None: the physics' resting)
+    estimate: PlantState | None = None  # what the estimator says (None: the truth); the pose messages report it
+    odometry_velocity_ned: bool = False  # ODOMETRY velocity in LOCAL_NED (PX4) rather than BODY_FRD
+
+    @cached_property
+    def reported(self) -> PlantState:
+        return self.estimate if self.estimate is not None else self.state
 
     @cached_property
     def position_ned(self) -> list[float]:
-        return frames.nwu_to_ned(self.state.position).tolist()
+        return frames.nwu_to_ned(self.reported.position).tolist()
 
     @cached_property
     def velocity_ned(self) -> list[float]:
-        return frames.nwu_to_ned(self.state.velocity).tolist()
+        return frames.nwu_to_ned(self.reported.velocity).tolist()
 
     @cached_property
     def velocity_body_frd(self) -> list[float]:
-        """ODOMETRY's child_frame_id is BODY_FRD: its velocity is in the body frame, as PX4 sends it."""
-        body = frames.quat_to_rotation(self.state.quaternion).T @ self.state.velocity
+        """Velocity in the body frame FRD (ODOMETRY's child_frame_id BODY_FRD at ideal fidelity)."""
+        body = frames.quat_to_rotation(self.reported.quaternion).T @ self.reported.velocity
         return frames.flu_to_frd(body).tolist()
 
     @cached_property
     def quaternion_ned_frd(self) -> list[float]:
-        return frames.quat_nwu_flu_to_ned_frd(self.state.quaternion).tolist()
+        return frames.quat_nwu_flu_to_ned_frd(self.reported.quaternion).tolist()
 
     @cached_property
     def body_rates_frd(self) -> list[float]:
-        return frames.flu_to_frd(self.state.body_rates).tolist()
+        return frames.flu_to_frd(self.reported.body_rates).tolist()
 
     @cached_property
     def euler_ned(self) -> list[float]:
-        return frames.euler_nwu_to_ned(frames.quat_to_euler(self.state.quaternion)).tolist()
+        return frames.euler_nwu_to_ned(frames.quat_to_euler(self.reported.quaternion)).tolist()
 
 
 def _ms(t: float) -> int:
@@ -83,7 +89,7 @@ def _us(t: float) -> int:
 
 
 def _landed_state(snapshot: Snapshot) -> int:
-    if snapshot.state.landed:
+    if snapshot.state.landed if snapshot.landed is None else snapshot.landed:
         return mavlink.MAV_LANDED_STATE_ON_GROUND
     if snapshot.modes.mode is Mode.AUTO_TAKEOFF:
         return mavlink.MAV_LANDED_STATE_TAKEOFF
@@ -92,8 +98,11 @@ def _landed_state(snapshot: Snapshot) -> int:
     return mavlink.MAV_LANDED_STATE_IN_AIR
 
 
-def heartbeat(mav: mavlink.MAVLink, modes: ModeState) -> mavlink.MAVLink_message:
+def heartbeat(mav: mavlink.MAVLink, modes: ModeState, mode_flags: bool = False) -> mavlink.MAVLink_message:
+    """HEARTBEAT; ``mode_flags``: base_mode also carries PX4's flags of the mode (`Mode.base_mode_flags`)."""
     base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if modes.armed else 0)
+    if mode_flags:
+        base |= modes.mode.base_mode_flags
     return mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base,
                                 custom_mode(modes.mode), int(modes.system_status))
 
@@ -102,20 +111,23 @@ def statustext(mav: mavlink.MAVLink, severity: int, text: str) -> mavlink.MAVLin
     return mav.statustext_encode(severity, text.encode("utf-8")[:_STATUSTEXT_LENGTH])
 
 
-def autopilot_version(mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
-    capabilities = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-                    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-                    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
-    return mav.autopilot_version_encode(capabilities, _PX4_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+def autopilot_version(mav: mavlink.MAVLink, version: int, capabilities: int) -> mavlink.MAVLink_message:
+    """AUTOPILOT_VERSION with the fidelity's version and capabilities (`plant.autopilot.fidelity`)."""
+    return mav.autopilot_version_encode(capabilities, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
                                         0, 0, 1)
 
 
 def _odometry(mav: mavlink.MAVLink, s: Snapshot) -> mavlink.MAVLink_message:
+    if s.odometry_velocity_ned:   # PX4: child_frame_id LOCAL_NED, the velocity of LOCAL_POSITION_NED, from its estimator
+        child, velocity, kind, quality = (mavlink.MAV_FRAME_LOCAL_NED, s.velocity_ned,
+                                          mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT, 0)
+    else:
+        child, velocity, kind, quality = (mavlink.MAV_FRAME_BODY_FRD, s.velocity_body_frd,
+                                          mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100)
     return mav.odometry_encode(
-        _us(s.state.t), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
-        *s.position_ned, s.quaternion_ned_frd, *s.velocity_body_frd, *s.body_rates_frd,
-        _UNKNOWN_COVARIANCE, _UNKNOWN_COVARIANCE, 0, mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100)
+        _us(s.state.t), mavlink.MAV_FRAME_LOCAL_NED, child,
+        *s.position_ned, s.quaternion_ned_frd, *velocity, *s.body_rates_frd,
+        _UNKNOWN_COVARIANCE, _UNKNOWN_COVARIANCE, 0, kind, quality)
 
 
 def _attitude(mav: mavlink.MAVLink, s: Snapshot) -> mavlink.MAVLink_message:
