@@ -21,7 +21,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 if __package__ in (None, ""):
     sys.path.insert(0, __file__.rsplit("/", 1)[0])
-from vehicle import Vehicle, custom_main_mode  # noqa: E402  (a script and a test helper)
+from vehicle import HeightHold, Vehicle, custom_main_mode  # noqa: E402  (a script and a test helper)
 
 _LANDED = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "LANDING"}
 
@@ -41,20 +41,6 @@ def latest(vehicle: Vehicle, kind: str) -> mavlink.MAVLink_message:
     msg = vehicle.wait_for(kind, timeout=2.0, since=time.monotonic() - 0.5)
     assert msg is not None, f"no {kind}"
     return msg
-
-
-def vertical_thrust(vehicle: Vehicle, hover: float, target_up: float | None, descend: float) -> float:
-    """A PD on the estimated height (LOCAL_POSITION_NED) toward ``target_up`` [m], or a descent at ``descend`` m/s."""
-    frames = vehicle.frames("LOCAL_POSITION_NED", time.monotonic() - 0.3)
-    if not frames:
-        return hover
-    p = frames[-1].msg
-    up, v_up = -p.z, -p.vz
-    if target_up is None:
-        accel = 1.5 * (-descend - v_up)
-    else:
-        accel = 1.2 * (target_up - up) - 1.8 * v_up
-    return float(np.clip(hover * (1.0 + accel / 9.81), 0.1, 0.8))
 
 
 def main(api: str = "127.0.0.1:14580", gcs: str = "127.0.0.1:18570") -> int:
@@ -113,12 +99,10 @@ def main(api: str = "127.0.0.1:14580", gcs: str = "127.0.0.1:18570") -> int:
         report("landed_state at boot", _LANDED.get(v.landed_state(), "none"))
 
         # ---- a hop in OFFBOARD attitude mode
-        hover = 0.49
-        phase = {"target": None, "descend": 0.0, "thrust": 0.0}
+        hold = HeightHold(v)
 
         def setpoint() -> tuple[tuple[float, float, float, float], float, tuple[float, float, float], bool]:
-            thrust = phase["thrust"] if phase["thrust"] is not None else vertical_thrust(v, hover, phase["target"], phase["descend"])
-            return (1.0, 0.0, 0.0, 0.0), thrust, (0.0, 0.0, 0.0), True
+            return (1.0, 0.0, 0.0, 0.0), hold.thrust(), (0.0, 0.0, 0.0), True
 
         v.setpoint = setpoint
         v.start_stream(50.0)
@@ -134,7 +118,7 @@ def main(api: str = "127.0.0.1:14580", gcs: str = "127.0.0.1:18570") -> int:
         report("  HEARTBEAT base_mode / system_status armed", (beat.base_mode, beat.system_status))
         time.sleep(0.5)
         report("landed_state armed on the ground", _LANDED.get(v.landed_state(), "none"))
-        phase.update(thrust=None, target=2.0)
+        hold.fixed, hold.target_up = None, 2.0
         t0 = time.monotonic()
         states = []
         while time.monotonic() - t0 < 8.0:
@@ -148,8 +132,7 @@ def main(api: str = "127.0.0.1:14580", gcs: str = "127.0.0.1:18570") -> int:
         # velocity frame: fly sideways tilted, compare ODOMETRY velocity with LOCAL_POSITION_NED's
         tilt = math.radians(10.0)
         q_tilted = (math.cos(tilt / 2), 0.0, -math.sin(tilt / 2), 0.0)   # pitch forward (FRD)
-        phase.update(thrust=None)
-        v.setpoint = lambda: (q_tilted, vertical_thrust(v, hover, 2.0, 0.0) / math.cos(tilt), (0.0, 0.0, 0.0), True)
+        v.setpoint = lambda: (q_tilted, hold.thrust() / math.cos(tilt), (0.0, 0.0, 0.0), True)
         time.sleep(2.0)
         o, p = latest(v, "ODOMETRY"), latest(v, "LOCAL_POSITION_NED")
         report("tilted: ODOMETRY v vs LOCAL_POSITION_NED v", ([round(x, 2) for x in (o.vx, o.vy, o.vz)],
@@ -159,7 +142,7 @@ def main(api: str = "127.0.0.1:14580", gcs: str = "127.0.0.1:18570") -> int:
 
         # body rates in SET_ATTITUDE_TARGET, not ignored: yaw rate 1 rad/s with a fixed yaw-0 attitude
         att0 = latest(v, "ATTITUDE")
-        v.setpoint = lambda: ((1.0, 0.0, 0.0, 0.0), vertical_thrust(v, hover, 2.0, 0.0), (0.0, 0.0, 1.0), False)
+        v.setpoint = lambda: ((1.0, 0.0, 0.0, 0.0), hold.thrust(), (0.0, 0.0, 1.0), False)
         time.sleep(2.0)
         att1 = latest(v, "ATTITUDE")
         yaws = [f.msg.yawspeed for f in v.frames("ATTITUDE", time.monotonic() - 1.5)]
@@ -193,7 +176,7 @@ def main(api: str = "127.0.0.1:14580", gcs: str = "127.0.0.1:18570") -> int:
         report("  back to OFFBOARD: acks", v.set_mode(6)[0])
 
         # landing: descend at 0.5 m/s, then minimum thrust once on the ground
-        phase.update(thrust=None, target=None, descend=0.5)
+        hold.target_up = None
         t0 = time.monotonic()
         states = []
         while time.monotonic() - t0 < 12.0:
@@ -205,7 +188,7 @@ def main(api: str = "127.0.0.1:14580", gcs: str = "127.0.0.1:18570") -> int:
                    if i == 0 or s != states[i - 1][1]]
         report("landed_state descending at 0.5 m/s [s, state, h]", changes)
         for thrust in (0.2, 0.1, 0.05):
-            phase.update(thrust=thrust)
+            hold.fixed = thrust
             t_cut = time.monotonic()
             landed_at = None
             while time.monotonic() - t_cut < 6.0:

@@ -20,7 +20,7 @@ from typing import Callable
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-__all__ = ["Frame", "Vehicle", "custom_main_mode", "OFFBOARD_MAIN_MODE"]
+__all__ = ["Frame", "HeightHold", "Vehicle", "custom_main_mode", "OFFBOARD_MAIN_MODE"]
 
 OFFBOARD_MAIN_MODE = 6
 _RATE_IGNORE = 0b111       # ATTITUDE_TARGET_TYPEMASK_BODY_{ROLL,PITCH,YAW}_RATE_IGNORE
@@ -42,8 +42,8 @@ class Frame:
 class Vehicle:
     """The vehicle at ``api`` (HOST:PORT it listens on); frames recorded from construction on."""
 
-    def __init__(self, api: str, system: int = 1, component: int = 1) -> None:
-        self.system, self.component = system, component
+    def __init__(self, api: str, system: int = 1, component: int = 1, name: str = "") -> None:
+        self.system, self.component, self.name = system, component, name
         self._conn = mavutil.mavlink_connection(f"udpout:{api}", source_system=245, source_component=190,
                                                 dialect="common")
         self._frames: list[Frame] = []
@@ -195,3 +195,40 @@ class Vehicle:
     def hold_level(self, thrust: float) -> None:
         """Stream a level attitude (yaw 0, rates ignored) at ``thrust``."""
         self.setpoint = lambda: ((1.0, 0.0, 0.0, 0.0), thrust, (0.0, 0.0, 0.0), True)
+
+
+class HeightHold:
+    """Thrust that holds an estimated height (or a descent rate), for a level hop in OFFBOARD.
+
+    A PID on LOCAL_POSITION_NED's height, its integral finding the vehicle's hover thrust (PX4's
+    SIH vehicle hovers at 0.49, fcplant's at 0.32), called from the setpoint thread.
+    """
+
+    def __init__(self, vehicle: Vehicle, hover_guess: float = 0.4) -> None:
+        self.vehicle = vehicle
+        self.hover_guess = hover_guess
+        self.target_up: float | None = None   # None: descend at ``descent``
+        self.descent = 0.5
+        self.fixed: float | None = 0.0        # a fixed thrust instead (0 until told otherwise)
+        self._integral = 0.0
+        self._last = time.monotonic()
+
+    def thrust(self) -> float:
+        now = time.monotonic()
+        dt, self._last = min(now - self._last, 0.1), now
+        if self.fixed is not None:
+            return self.fixed
+        frames = self.vehicle.frames("LOCAL_POSITION_NED", now - 0.3)
+        if not frames:
+            return self.hover_guess
+        p = frames[-1].msg
+        up, v_up = -p.z, -p.vz
+        if self.target_up is None:
+            error_rate = -self.descent - v_up
+            accel = 1.5 * error_rate
+            self._integral = min(max(self._integral + 0.8 * error_rate * dt, -4.0), 4.0)
+        else:
+            error = self.target_up - up
+            accel = 1.2 * error - 1.8 * v_up
+            self._integral = min(max(self._integral + 0.8 * (error - v_up) * dt, -4.0), 4.0)
+        return float(min(max(self.hover_guess * (1.0 + (accel + self._integral) / 9.81), 0.1), 0.8))

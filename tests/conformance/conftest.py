@@ -1,0 +1,98 @@
+"""The two vehicles the conformance suite judges alike: fcplant at px4 fidelity and real PX4 SITL.
+
+Each is started once per session, a fresh vehicle, and probed through one :class:`Vehicle`
+client (PX4 answers the first peer that writes to its API port, so the client stays for the
+session). The PX4 half needs ``FCS_PX4_SITL``: the path of a ``run`` script such as
+``../shared/px4-sitl/run`` (``run WORKDIR [INSTANCE]``); without it those tests skip, saying so.
+``FCS_PX4_INSTANCE`` picks the SITL instance (default 0: API port 14580). PX4 runs in real time:
+the suite measures rates, time-outs and the land detector's timing in wall time.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Iterator
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from vehicle import Vehicle  # noqa: E402
+
+from plant.link import free_local_port  # noqa: E402
+
+_PX4_BOOT_S = 90.0  # PX4 says "Ready for takeoff!" after ~15 s; a loaded machine takes longer
+
+
+def _stop(process: subprocess.Popen[bytes]) -> None:
+    if process.poll() is None:
+        process.send_signal(signal.SIGTERM)
+        try:
+            process.wait(timeout=15.0)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+@pytest.fixture(scope="session")
+def fcplant_vehicle(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Vehicle]:
+    send_port, bind_port = free_local_port(), free_local_port()
+    log = tmp_path_factory.mktemp("fcplant") / "console.log"
+    with log.open("wb") as console:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "plant", "--fidelity", "px4", "--api", f"127.0.0.1:{send_port}",
+             "--api-bind", f"127.0.0.1:{bind_port}", "--no-gcs"],
+            stdout=console, stderr=subprocess.STDOUT)
+    try:
+        vehicle = Vehicle(f"127.0.0.1:{bind_port}")
+        try:
+            vehicle.heartbeat(timeout=60.0)
+            yield vehicle
+        finally:
+            vehicle.close()
+    finally:
+        _stop(process)
+
+
+@pytest.fixture(scope="session")
+def px4_vehicle(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Vehicle]:
+    run = os.environ.get("FCS_PX4_SITL")
+    if not run:
+        pytest.skip("FCS_PX4_SITL is not set (the path of a PX4 SITL run script, e.g. ../shared/px4-sitl/run)")
+    if not os.access(run, os.X_OK):
+        pytest.skip(f"FCS_PX4_SITL={run} is not an executable run script")
+    instance = int(os.environ.get("FCS_PX4_INSTANCE", "0"))
+    workdir = tmp_path_factory.mktemp("px4")
+    log = workdir / "console.log"
+    env = {key: value for key, value in os.environ.items() if key != "PX4_SIM_SPEED_FACTOR"}  # real time
+    with log.open("wb") as console:
+        process = subprocess.Popen([run, str(workdir / "vehicle"), str(instance)], stdout=console,
+                                   stderr=subprocess.STDOUT, env=env)
+    try:
+        deadline = time.monotonic() + _PX4_BOOT_S
+        while b"Ready for takeoff" not in log.read_bytes():
+            if process.poll() is not None or time.monotonic() > deadline:
+                tail = log.read_bytes()[-2000:].decode("utf-8", "replace")
+                pytest.fail(f"PX4 SITL did not get ready (exit {process.poll()}); console:\n{tail}")
+            time.sleep(0.5)
+        vehicle = Vehicle(f"127.0.0.1:{14580 + instance}")
+        try:
+            vehicle.heartbeat(timeout=30.0)
+            yield vehicle
+        finally:
+            vehicle.close()
+    finally:
+        _stop(process)
+
+
+@pytest.fixture(scope="session", params=["fcplant", "px4"])
+def vehicle(request: pytest.FixtureRequest) -> Vehicle:
+    """Each conformance test runs on both vehicles; ``vehicle.name`` says which."""
+    found: Vehicle = request.getfixturevalue(f"{request.param}_vehicle")
+    found.name = request.param
+    return found
