@@ -35,11 +35,14 @@ class Odometry:
 def odometry(msg) -> Odometry:
     q_ned = np.asarray(msg.q, dtype=float)
     q = frames.quat_ned_frd_to_nwu_flu(q_ned)
-    velocity_flu = frames.frd_to_flu([msg.vx, msg.vy, msg.vz])
+    if msg.child_frame_id == mavlink.MAV_FRAME_LOCAL_NED:   # PX4 (and fcplant --fidelity px4)
+        velocity = frames.ned_to_nwu([msg.vx, msg.vy, msg.vz])
+    else:                                                   # BODY_FRD
+        velocity = frames.quat_to_rotation(q) @ frames.frd_to_flu([msg.vx, msg.vy, msg.vz])
     return Odometry(
         t=msg.time_usec * 1e-6,
         position=frames.ned_to_nwu([msg.x, msg.y, msg.z]),
-        velocity=frames.quat_to_rotation(q) @ velocity_flu,
+        velocity=velocity,
         quaternion=q,
         body_rates=frames.frd_to_flu([msg.rollspeed, msg.pitchspeed, msg.yawspeed]),
     )
