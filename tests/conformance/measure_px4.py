@@ -71,7 +71,8 @@ def main(api: str = "127.0.0.1:14580", gcs: str = "127.0.0.1:18570") -> int:
 
         report("MAV_CMD_USER_1 acks", v.command(mavlink.MAV_CMD_USER_1)[0])
         report("DO_SET_MODE POSCTL acks (disarmed)", v.set_mode(3)[0])
-        report("mode after POSCTL", v.mode())
+        time.sleep(1.5)   # HEARTBEAT comes at 1 Hz
+        report("mode 1.5 s after POSCTL", v.mode())
         acks, sent = v.set_mode(6)
         time.sleep(1.5)
         report("DO_SET_MODE OFFBOARD, no setpoints: acks", acks)
