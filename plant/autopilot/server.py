@@ -36,18 +36,23 @@ import time
 from dataclasses import dataclass, field, replace
 from typing import Callable
 
-from pymavlink.dialects.v20 import common as mavlink
-
 import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
 
 from plant import estimator as estimation
 from plant import frames
 from plant.autopilot import modes as mode_rules
 from plant.autopilot import params as plant_params
-from plant.autopilot import fidelity as fidelity_module
 from plant.autopilot import telemetry
 from plant.autopilot.core import AutopilotCore, Setpoint
-from plant.autopilot.fidelity import DEFAULT_FIDELITY, EXTENSIONS, FIDELITIES, TORQUE_EXTENSION, Fidelity
+from plant.autopilot.fidelity import (
+    DEFAULT_FIDELITY,
+    EXTENSION_CAPABILITY,
+    EXTENSIONS,
+    FIDELITIES,
+    TORQUE_EXTENSION,
+    Fidelity,
+)
 from plant.autopilot.land_detector import (
     LandDetectorInputs,
     LandDetectorParams,
@@ -269,6 +274,10 @@ class PlantServer:
 
     @property
     def estimator_params(self) -> estimation.EstimatorParams:
+        """PX4's estimator cycle (EKF2_PREDICT_US on SIH's IMU), or one per control period without it."""
+        if not self.fidelity.estimator_timing:
+            period = self.core.control_period
+            return estimation.EstimatorParams(imu_period_s=period, predict_period_s=period)
         return estimation.EstimatorParams(predict_period_s=float(self.values["EKF2_PREDICT_US"]) * 1e-6)
 
     @property
@@ -681,7 +690,7 @@ class PlantServer:
         if message_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             capabilities = self.fidelity.capabilities
             if TORQUE_EXTENSION in self.extensions:
-                capabilities |= fidelity_module.EXTENSION_CAPABILITY
+                capabilities |= EXTENSION_CAPABILITY
             channel.link.send(telemetry.autopilot_version(mav, self.fidelity.version, capabilities))
         elif message_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
             channel.link.send(telemetry.heartbeat(mav, self.modes, self.fidelity.no_rc))
