@@ -1,0 +1,1 @@
+"""Monte Carlo robustness campaigns: batched runs (`flight`), campaign files, Dask engine, results."""
