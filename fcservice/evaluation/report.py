@@ -285,6 +285,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     rows: dict[str, dict[str, float]] = {}
     for path in args.runs:
+        if (path / "campaign.json").is_file():   # a campaign folder: its own summary and figures
+            from fcservice.campaign.command import report_folder
+            report_folder(path)
+            continue
         log, params, out_dir = load_run(path)
         metrics = compute_metrics(log)
         report = write_report(out_dir, log, metrics, params)
