@@ -35,6 +35,10 @@ result is a markdown table, or with ``--json`` one JSON object whose top-level k
     rss_growth_mb            {in_process_sim, service_realtime}: service_realtime from after start-up to
                              the end of the 250 Hz real-time flight (--memory-minutes, 10 by default)
     peers                    rotorpy's SE3Control.update and simulate, and our ratios to them
+    campaign                 {run_step_us {law: µs}, workers {wall_s_1, wall_s_2, speedup},
+                             projection {runs, wall_s, realtime_factor, projected_8000_runs_min}}:
+                             the batched campaign path (`fcservice.campaign.bench`); needs the
+                             [campaign] extra; ``--section campaign`` runs it alone
     targets                  {figure: target}; unavailable {figure: reason}; meta (machine, run)
 
 Benchmarks are not tests: the figures are medians from one run on a noisy shared machine, so
@@ -94,6 +98,8 @@ TARGETS: dict[str, tuple[str, float]] = {
     f"sim_realtime_factor.{HEADLINE_LAW}": (">=", 100.0),
     "lockstep_realtime_factor": (">=", 20.0),
     "latency_ms.*.p99": ("<=", 2.0),
+    "campaign.run_step_us.*": ("<=", 1.0),                       # issue 18
+    "campaign.projection.projected_8000_runs_min": ("<=", 10.0),
 }
 
 
@@ -678,6 +684,19 @@ def peers(settings: BenchSettings, ours: dict[str, Any]) -> tuple[dict[str, Any]
 # ---------------------------------------------------------------------- the whole run
 
 
+def campaign(settings: BenchSettings) -> tuple[dict[str, Any] | None, str | None]:
+    """The campaign section (`fcservice.campaign.bench`), or None and why."""
+    from fcservice.campaign.command import require_extra
+
+    try:
+        require_extra()
+    except UserError as exc:
+        return None, str(exc)
+    from fcservice.campaign.bench import campaign_section
+
+    return campaign_section(settings.quick, _progress), None
+
+
 def _meta(settings: BenchSettings) -> dict[str, Any]:
     return {"quick": settings.quick, "python": platform.python_version(), "numpy": np.__version__,
             "machine": f"{platform.machine()}, {os.cpu_count()} cores ({platform.processor() or 'unknown cpu'})",
@@ -717,6 +736,9 @@ def measure(settings: BenchSettings) -> dict[str, Any]:
             unavailable[key] = reason
         result["rss_growth_mb"]["service_realtime"] = None
         unavailable["rss_growth_mb.service_realtime"] = reason
+    result["campaign"], reason = campaign(settings)
+    if reason is not None:
+        unavailable["campaign"] = reason
     result["peers"], reason = peers(settings, result)
     if reason is not None:
         unavailable["peers"] = reason
@@ -791,12 +813,23 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--memory-minutes", type=float, default=10.0, metavar="M",
                         help="length of the 250 Hz real-time flight that also measures the service's "
                              "memory (default 10)")
+    parser.add_argument("--section", choices=("all", "campaign"), default="all",
+                        help="campaign: only the campaign section (batched runs, Dask workers)")
 
 
 def run(args: argparse.Namespace) -> int:
     if not args.memory_minutes > 0:
         raise UserError(f"--memory-minutes must be > 0, got {args.memory_minutes:g}")
-    result = measure(BenchSettings(quick=args.quick, memory_minutes=args.memory_minutes))
+    settings = BenchSettings(quick=args.quick, memory_minutes=args.memory_minutes)
+    if args.section == "campaign":
+        figures, reason = campaign(settings)
+        if reason is not None:
+            raise UserError(reason)
+        result = {"meta": _meta(settings), "targets": {k: f"{op} {v:g}" for k, (op, v) in TARGETS.items()},
+                  "campaign": figures, "unavailable": {}, "profile": []}
+        _drop_non_finite(result, result["unavailable"])
+    else:
+        result = measure(settings)
     if args.profile:
         print("\n".join(result["profile"]), file=sys.stderr)
     if args.json:

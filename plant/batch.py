@@ -41,7 +41,8 @@ __all__ = ["ATTITUDE_MODE", "BatchPlant", "RunWorld", "StuckRotor", "TORQUE_MODE
 
 TORQUE_MODE, ATTITUDE_MODE = _TORQUE, _ATTITUDE   # what a setpoint row means (`BatchPlant.step`)
 COMMAND_WIDTH = 11   # torque (3) | attitude (4) | rate feed-forward (3) | thrust_norm
-_BLOCK = 1000        # physics steps of world rows built at once
+_BLOCK = 1000        # physics steps of world rows built at once (fewer for a large batch)
+_BLOCK_ROWS = 1_000_000   # ... so that a block holds at most this many rows (≈ 180 MB)
 _KF, _KM = CONDITION_FIELDS.index("kf1"), CONDITION_FIELDS.index("km1")
 _ARM, _INV_MASS = CONDITION_FIELDS.index("arm"), CONDITION_FIELDS.index("inv_mass")
 _AX, _TX = CONDITION_FIELDS.index("ax"), CONDITION_FIELDS.index("tx")
@@ -147,11 +148,12 @@ class BatchPlant:
         return self._step_index * self.dt
 
     def _world_block(self) -> None:
-        steps = self._step_index + np.arange(_BLOCK)
+        block = max(min(_BLOCK, _BLOCK_ROWS // len(self.runs)), 1)
+        steps = self._step_index + np.arange(block)
         times = (steps + 0.5) * self.dt - 0.0   # the simulator's midpoint rule, start 0
         rows = np.stack([_world_table(world.params, world.scenario, times) for world in self.runs])
         if self._gusts.any:   # the wind's force per unit mass, as `condition_table` adds F/m
-            force = gust_force(self._gusts.block(_BLOCK), self._gusts.drag)
+            force = gust_force(self._gusts.block(block), self._gusts.drag)
             rows[:, :, _AX:_AX + 3] += force * rows[:, :, _INV_MASS:_INV_MASS + 1]
         self._rows, self._rows_from = rows, self._step_index
 

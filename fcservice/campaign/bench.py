@@ -1,0 +1,98 @@
+"""The campaign section of `fcservice bench`: what a batched run-step costs and how chunks scale.
+
+- ``run_step_us`` {law: µs}: wall time per run and control step of `fly_chunk` (controller,
+  plant, sensors, guards, metrics) at `BenchSettings.campaign_runs` runs with the shipped
+  campaign's full uncertainty; the marginal cost, from two flights of different length, so the
+  chunk's set-up is left out.
+- ``workers`` {1, 2: s, speedup}: the same campaign slice flown on a local Dask cluster of one
+  and of two worker processes (cluster start-up included: what a user waits for).
+- ``projection``: a measured slice of the issue's 8 000 sixty-second iv-circle runs (8 laws ×
+  1 000 samples of `robustness.toml`) on two workers, and the wall time of the whole campaign
+  projected from it (runs are independent; the projection is linear in runs).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+from fcservice.campaign.engine import chunks, chunk_rows, fly
+from fcservice.campaign.spec import Campaign, load_campaign
+
+__all__ = ["campaign_section"]
+
+FULL_SAMPLES = 1000   # the issue's campaign: 8 laws × 1 000 samples × 60 s
+
+
+def _campaign(**changes: Any) -> Campaign:
+    return dataclasses.replace(load_campaign("robustness"), _points={}, **changes)
+
+
+def run_step_us(runs: int, short: float, long: float, progress: Callable[[str], None]) -> dict[str, float]:
+    """Marginal wall µs per run-step of each law at `runs` runs (flights of `short`, `long` s)."""
+    out = {}
+    campaign = _campaign(samples=runs, chunk=runs)
+    for law in campaign.laws:
+        chunk = dataclasses.replace(chunks(campaign)[0], law=law)
+        chunk_rows(dataclasses.replace(campaign, duration=short), dataclasses.replace(chunk, stop=2))  # warm
+        times = []
+        for duration in (short, long):
+            started = time.perf_counter()
+            chunk_rows(dataclasses.replace(campaign, duration=duration), chunk)
+            times.append(time.perf_counter() - started)
+        out[law] = 1e6 * (times[1] - times[0]) / (runs * (long - short) * campaign.rate_hz)
+        progress(f"campaign run-step {law}: {out[law]:.2f} µs at {runs} runs")
+    return out
+
+
+def workers_scaling(samples: int, duration: float, progress: Callable[[str], None]) -> dict[str, Any]:
+    """The same slice (two laws, `samples` runs each, two chunks per law) on 1 and on 2 workers."""
+    campaign = _campaign(laws=("pid", "nnfobc"), samples=samples, chunk=max(samples // 2, 1), duration=duration)
+    out: dict[str, Any] = {}
+    for workers in (1, 2):
+        with tempfile.TemporaryDirectory() as folder:
+            started = time.perf_counter()
+            fly(campaign, Path(folder), workers=workers, stream=_Quiet())
+            out[f"wall_s_{workers}"] = time.perf_counter() - started
+        progress(f"campaign slice on {workers} worker(s): {out[f'wall_s_{workers}']:.1f} s")
+    out["speedup"] = out["wall_s_1"] / out["wall_s_2"]
+    return out
+
+
+def projection(samples: int, progress: Callable[[str], None]) -> dict[str, Any]:
+    """`samples` of each law of the issue's campaign flown on two workers, projected to 1 000."""
+    campaign = _campaign(samples=samples, chunk=samples)
+    with tempfile.TemporaryDirectory() as folder:
+        started = time.perf_counter()
+        fly(campaign, Path(folder), workers=2, stream=_Quiet())
+        wall = time.perf_counter() - started
+    runs = samples * len(campaign.laws)
+    flown = runs * (campaign.duration or 60.0)
+    out = {"runs": runs, "wall_s": wall, "realtime_factor": flown / wall,
+           "projected_8000_runs_min": wall * FULL_SAMPLES / samples / 60.0}
+    progress(f"campaign projection: {runs} runs of 60 s in {wall:.0f} s → 8 000 runs in "
+             f"{out['projected_8000_runs_min']:.0f} min")
+    return out
+
+
+class _Quiet:
+    """A stream that drops the progress line (the bench prints its own)."""
+
+    def write(self, text: str) -> int:
+        return len(text)
+
+    def flush(self) -> None:
+        pass
+
+
+def campaign_section(quick: bool, progress: Callable[[str], None]) -> dict[str, Any]:
+    """Every figure of the campaign section (see the module docstring)."""
+    if quick:
+        return {"run_step_us": run_step_us(200, 0.04, 0.2, progress),   # no projection: minutes
+                "workers": workers_scaling(8, 0.5, progress)}
+    return {"run_step_us": run_step_us(10_000, 0.04, 0.2, progress),
+            "workers": workers_scaling(100, 10.0, progress),
+            "projection": projection(25, progress)}
