@@ -19,6 +19,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("fcservice.evaluation.matrix", "the scenario x law evaluation matrix"),
     "report": ("fcservice.evaluation.report", "metrics and plots from a run folder or a .tlog"),
     "bench": ("fcservice.bench", "benchmarks of the control step, simulator and MAVLink loop"),
+    "campaign": ("fcservice.campaign.command", "a Monte Carlo robustness campaign on Dask (extra [campaign])"),
 }
 
 # The packages whose numba kernels fcservice runs (the laws' kernels call `plant.frames`'): the
