@@ -114,7 +114,7 @@ async def test_gcs_lists_reads_refuses_and_switches_law_mid_flight(plant_factory
 
         # AND out-of-range, wrong-type and unknown writes are refused
         await _refused(gcs, b"FC_CTRL", 99.0, INT32, mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE)
-        await _refused(gcs, b"FC_CTRL", 0.0, mavlink.MAV_PARAM_TYPE_REAL32,
+        await _refused(gcs, b"FC_CTRL", 2.5, mavlink.MAV_PARAM_TYPE_REAL32,
                        mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE)
         await _refused(gcs, b"FC_NO_SUCH", 1.0, mavlink.MAV_PARAM_TYPE_REAL32,
                        mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST)

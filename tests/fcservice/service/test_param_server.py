@@ -19,8 +19,8 @@ def _wire(msg, codec=GCS):
     return mavlink.MAVLink(None).decode(bytearray(msg.pack(codec)))
 
 
-def _answer(store, msg):
-    reply = handle_param_message(store, _wire(msg))
+def _answer(store, msg, codec=GCS):
+    reply = handle_param_message(store, _wire(msg, codec))
     assert reply is not None
     return reply, [_wire(m, SERVICE) for m in reply.messages]
 
@@ -66,7 +66,8 @@ def test_negative_int32_round_trips_bytewise():
     "name, value, ptype, error",
     [
         (b"FC_CTRL", 8.0, mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE),
-        (b"FC_CTRL", 3.0, mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE),
+        (b"FC_CTRL", 2.5, mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE),
+        (b"FC_TILT_MAX", 30.0, mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE),
         (b"FC_TILT_MAX", 90.0, mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE),
         (b"FC_CTRL", 2.5, mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE),
     ],
@@ -107,3 +108,47 @@ def test_rate_cannot_change_in_flight():
     reply = handle_param_message(ParamStore.defaults(), msg, flying=True)
     assert reply.store == ParamStore.defaults()
     assert reply.messages[1].error == mavlink.MAV_PARAM_ERROR_PERMISSION_DENIED
+
+
+MAVPROXY = mavlink.MAVLink(None, 255, 230)  # MAVProxy's default source component
+
+
+def test_lists_and_reads_are_bytewise_for_qgroundcontrol_and_ccast_for_mavproxy():
+    store = ParamStore.defaults()
+    for codec, decode in ((GCS, lambda v: struct.unpack("<i", struct.pack("<f", v))[0]), (MAVPROXY, float)):
+        _, listed = _answer(store, codec.param_request_list_encode(1, 191), codec)
+        _, (read,) = _answer(store, codec.param_request_read_encode(1, 191, b"FC_CTRL", -1), codec)
+        for m in (listed[INDEX["FC_CTRL"]], read):
+            assert m.param_type == mavlink.MAV_PARAM_TYPE_INT32 and decode(m.param_value) == store["FC_CTRL"]
+        tilt = listed[INDEX["FC_TILT_MAX"]]
+        assert tilt.param_type == mavlink.MAV_PARAM_TYPE_REAL32 and tilt.param_value == pytest.approx(35.0)
+
+
+def test_mavproxy_real32_write_of_an_int32_is_the_number_answered_ccast():
+    # MAVProxy writes a parameter it decoded C-cast as REAL32 holding the number.
+    set_msg = MAVPROXY.param_set_encode(1, 191, b"FC_CTRL", 2.0, mavlink.MAV_PARAM_TYPE_REAL32)
+    reply, (value,) = _answer(ParamStore.defaults(), set_msg, MAVPROXY)
+    assert reply.store["FC_CTRL"] == 2 and reply.changed == ("FC_CTRL",)
+    assert value.param_type == mavlink.MAV_PARAM_TYPE_INT32 and value.param_value == 2.0
+
+
+def _ftp(opcode: int, seq: int = 7, data: bytes = b""):
+    payload = struct.pack("<HBBBBBxI", seq, 0, opcode, len(data), 0, 0, 0) + data
+    return MAVPROXY.file_transfer_protocol_encode(0, 1, 191, payload.ljust(251, b"\x00"))
+
+
+@pytest.mark.parametrize("opcode, answer, error", [
+    (4, 129, 10),   # OpenFileRO "@PARAM/param.pck" -> NAK FileNotFound
+    (3, 129, 10),   # ListDirectory -> NAK FileNotFound
+    (15, 129, 4),   # BurstReadFile -> NAK InvalidSession
+    (1, 128, None),  # TerminateSession -> ACK
+    (99, 129, 7),   # not an opcode -> NAK UnknownCommand
+])
+def test_ftp_requests_are_answered_at_once_to_their_sender(opcode, answer, error):
+    store = ParamStore.defaults()
+    reply, (out,) = _answer(store, _ftp(opcode, data=b"@PARAM/param.pck"), MAVPROXY)
+    assert reply.store == store and out.get_type() == "FILE_TRANSFER_PROTOCOL"
+    assert (out.target_system, out.target_component) == (255, 230)
+    seq, _, code, size, req_opcode, _, _ = struct.unpack_from("<HBBBBBxI", bytes(out.payload))
+    assert (seq, code, req_opcode) == (8, answer, opcode)
+    assert list(bytes(out.payload)[12:12 + size]) == ([] if error is None else [error])
