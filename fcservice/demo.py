@@ -2,7 +2,7 @@
 
 It starts the plant (``fcplant --lockstep``) as a child process on free local ports, runs the
 service against it in this process, flies a scenario (``iv-eight`` with NNFOBC by default) and,
-half way through, switches law over MAVLink as a ground station would: a second MAVLink
+a third of the way through, switches law over MAVLink as a ground station would: a second MAVLink
 endpoint on the plant's GCS port sends PARAM_SET FC_CTRL to component 191, which the plant
 forwards. Then it writes the run folder (``flight.tlog``, ``metrics.json``, the report) and
 prints the key figures and where the files are. No broker is needed; ``--mqtt URL`` adds
@@ -40,6 +40,9 @@ from plant.scenario import ScenarioError, load_scenario
 DEFAULT_SCENARIO = "iv-eight"
 DEFAULT_LAW = "nnfobc"
 DEFAULT_SWITCH_TO = "fobc"
+#: When the ground station switches, as a share of the duration: iv-eight's t = 20 s, 10 s into
+#: the eight and 10 s before the wind starts (t = 30 s), so the switch's effect is not the wind's.
+SWITCH_AT_FRACTION = 1 / 3
 _PLANT_STOP_TIMEOUT = 5.0
 
 
@@ -100,7 +103,7 @@ async def _demo(args: argparse.Namespace, run_dir: Path, duration: float, signin
     def started(service: FlightService) -> None:
         if args.switch_to != "none":
             switch_task.append(asyncio.create_task(
-                switch_law_as_gcs(gcs_port, service, duration / 2, args.switch_to, signing_key),
+                switch_law_as_gcs(gcs_port, service, duration * SWITCH_AT_FRACTION, args.switch_to, signing_key),
                 name="gcs-switch"))
 
     try:
@@ -127,7 +130,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--law", default=DEFAULT_LAW, type=str.lower, metavar="L",
                         help=f"law to start with ({', '.join(LAWS)})")
     parser.add_argument("--switch-to", default=DEFAULT_SWITCH_TO, type=str.lower, metavar="L",
-                        help="law the ground station switches to half way through ('none': no switch)")
+                        help="law the ground station switches to a third of the way through ('none': no switch)")
     parser.add_argument("--output", choices=("attitude", "torque"), default="attitude")
     parser.add_argument("--rate", type=int, default=250, metavar="HZ", help="control and lockstep rate")
     parser.add_argument("--duration", type=float, metavar="S", help="scenario seconds to fly (default: all)")
@@ -162,9 +165,9 @@ def _check(args: argparse.Namespace) -> float:
 def _figures(metrics: dict[str, Any]) -> str:
     def show(key: str, unit: str) -> str:
         value = metrics.get(key)
-        return f"{key:22s} {value:.4f} {unit}" if isinstance(value, (int, float)) else f"{key:22s} -"
+        return f"{key:24s} {value:.4f} {unit}" if isinstance(value, (int, float)) else f"{key:24s} -"
 
-    return "\n".join([show("rmse_position", "m"), show("rmse_position_euclid", "m"),
+    return "\n".join([show("rmse_position", "m"), show("rmse_position_euclidean", "m"),
                       show("maxae_position", "m"), show("rmse_rotation", "rad"),
                       show("maxae_rotation", "rad")])
 

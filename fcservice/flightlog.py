@@ -93,6 +93,13 @@ class FlightLog:
     def __len__(self) -> int:
         return int(self.t.shape[0])
 
+    def between(self, t_from: float, t_to: float) -> FlightLog:
+        """The samples with t_from ≤ t < t_to (same meta), e.g. scenario time [0, T)."""
+        keep = (self.t >= t_from) & (self.t < t_to)
+        return FlightLog(t=self.t[keep], y=self.y[keep], y_ref=self.y_ref[keep], u=self.u[keep],
+                         law=self.law[keep], clipped=self.clipped[keep],
+                         compute_time=self.compute_time[keep], meta=self.meta)
+
 
 def laws_flown(law_ids: np.ndarray) -> list[str]:
     """Names of the laws in the order they were first flown (a switch back repeats a name)."""

@@ -1,8 +1,13 @@
 """Tracking metrics of a flight (scenarios.md, "Metrics"; thesis IV.6).
 
 One function, `compute_metrics`, turns a `FlightLog` — from an in-process run or read back from
-a MAVLink ``.tlog`` — into a flat dict of floats, so the same numbers go to ``metrics.json``,
-the evaluation CSV and the report tables. Keys:
+a MAVLink ``.tlog`` — into a flat dict of numbers, so the same numbers go to ``metrics.json``,
+the evaluation CSV and the report tables. Every metric is over scenario time [0, T), T the
+scenario's duration (`within_scenario`): an in-process run samples t = k/rate < T, and a
+MAVLink flight's tick at t = T, where a reference may end and jump (iv-eight's x at
+t_to = 60 s), is not part of the scenario, so both give the same samples. `segments` splits a
+flight where the law changed (a ground station's switch, the guard's take-over) and
+`segment_metrics` gives each piece its own metrics. Keys:
 
 ``rmse_<axis>``, ``maxae_<axis>``
     J_i = sqrt(mean((y_d,i − y_i)²)) and max |y_d,i − y_i| for each axis of `AXES` (IV.6).
@@ -10,7 +15,7 @@ the evaluation CSV and the report tables. Keys:
 ``maxae_position``, ``maxae_rotation``: the same sums of the per-axis MaxAE (ours: the thesis
     does not define how its MaxAE is summed).
 ``rmse_position_euclidean``
-    sqrt(mean(‖p_d − p‖²)), the distance users compare on.
+    sqrt(mean(‖p_d − p‖²)), the distance users compare on (the one name of it).
 ``effort_rms_<axis>``
     RMS of U_i (N, or N m for ψ).
 ``chattering_<axis>``
@@ -19,11 +24,11 @@ the evaluation CSV and the report tables. Keys:
 ``saturation_pct``
     share of samples (%) in which the tilt, the thrust or a rotor was clipped.
 ``diverged``
-    1.0 if the flight stayed outside the envelope (`DIVERGED_POSITION_ERROR`,
+    a bool: true if the flight stayed outside the envelope (`DIVERGED_POSITION_ERROR`,
     `DIVERGED_ATTITUDE_ERROR`) for `DIVERGED_HOLD_TIME` or more, produced a non-finite state,
-    or was cut short for either reason (``meta["diverged"]``), else 0.0. The hold time keeps a
+    or was cut short for either reason (``meta["diverged"]``). The hold time keeps a
     large but recovering overshoot (a 1 rad square-wave edge on the rig) from counting.
-``flight_time`` [s], ``samples``, ``compute_time_mean_ms``, ``compute_time_max_ms``.
+``flight_time`` [s], ``samples`` (an int), ``compute_time_mean_ms``, ``compute_time_max_ms``.
 
 Angle errors are wrapped to (−π, π] so a yaw of π − ε against −π + ε counts as 2ε. An axis
 whose reference is not finite (the position of the attitude rig) has NaN metrics and is left
@@ -33,12 +38,15 @@ out of the sums.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from fcservice.control.laws import law_name
 from fcservice.flightlog import FlightLog
 from plant.frames import wrap_angle
+from plant.scenario import ScenarioError, load_scenario
 
 __all__ = [
     "AXES",
@@ -48,6 +56,11 @@ __all__ = [
     "outside_envelope",
     "HEADLINE_KEYS",
     "compute_metrics",
+    "scenario_end",
+    "within_scenario",
+    "Segment",
+    "segments",
+    "segment_metrics",
     "tracking_errors",
     "wrapped_errors",
     "jsonable",
@@ -126,8 +139,56 @@ def _diverged(log: FlightLog, errors: np.ndarray) -> bool:
     return bool(flags.any()) and _longest_true_span(np.asarray(log.t), flags) >= DIVERGED_HOLD_TIME
 
 
-def compute_metrics(log: FlightLog) -> dict[str, float]:
-    """The metrics of scenarios.md over the whole log (module docstring lists the keys)."""
+def scenario_end(log: FlightLog) -> float:
+    """T of the flight's scenario time [0, T): the scenario's duration; +inf for a hold or a
+    scenario not in the catalogue (a flight cut short by ``--duration`` ends before it)."""
+    name = log.meta.get("scenario")
+    if not name:
+        return math.inf
+    try:
+        return load_scenario(name).duration
+    except ScenarioError:
+        return math.inf
+
+
+def within_scenario(log: FlightLog) -> FlightLog:
+    """The samples of scenario time [0, T) (`scenario_end`)."""
+    return log.between(0.0, scenario_end(log))
+
+
+@dataclass(frozen=True)
+class Segment:
+    """A stretch of the flight flown by one law: samples [start, stop), times [t_from, t_to)."""
+
+    law: str
+    start: int
+    stop: int
+    t_from: float
+    t_to: float
+
+
+def segments(log: FlightLog) -> list[Segment]:
+    """The flight cut where the law changed, in order (one segment when it never did)."""
+    ids = np.asarray(log.law, dtype=int)
+    if ids.size == 0:
+        return []
+    cuts = [0, *(np.flatnonzero(np.diff(ids)) + 1).tolist(), ids.size]
+    t = np.asarray(log.t, dtype=float)
+    period = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    return [Segment(law_name(int(ids[a])), a, b, float(t[a]), float(t[b]) if b < t.size else float(t[-1]) + period)
+            for a, b in zip(cuts[:-1], cuts[1:])]
+
+
+def segment_metrics(log: FlightLog) -> list[tuple[Segment, dict[str, Any]]]:
+    """Each law's segment of scenario time [0, T) with its own metrics."""
+    log = within_scenario(log)
+    return [(segment, compute_metrics(log.between(segment.t_from, segment.t_to)))
+            for segment in segments(log)]
+
+
+def compute_metrics(log: FlightLog) -> dict[str, Any]:
+    """The metrics of scenarios.md over scenario time [0, T) (the module docstring lists them)."""
+    log = within_scenario(log)
     if len(log) == 0:
         raise ValueError("cannot compute metrics of an empty flight log")
     errors = tracking_errors(log)
@@ -147,16 +208,16 @@ def compute_metrics(log: FlightLog) -> dict[str, float]:
                  if finite_rows.any() else math.nan)
 
     compute_ms = np.asarray(log.compute_time, dtype=float) * 1e3
-    metrics: dict[str, float] = {
+    metrics: dict[str, Any] = {
         "rmse_position": _sum_finite(rmse[_POSITION]),
         "rmse_rotation": _sum_finite(rmse[_ATTITUDE]),
         "maxae_position": _sum_finite(maxae[_POSITION]),
         "maxae_rotation": _sum_finite(maxae[_ATTITUDE]),
         "rmse_position_euclidean": euclidean,
         "saturation_pct": 100.0 * float(np.mean(np.asarray(log.clipped, dtype=bool))),
-        "diverged": 1.0 if _diverged(log, errors) else 0.0,
+        "diverged": _diverged(log, errors),
         "flight_time": duration,
-        "samples": float(len(log)),
+        "samples": len(log),
         "compute_time_mean_ms": float(np.nanmean(compute_ms)) if np.isfinite(compute_ms).any() else math.nan,
         "compute_time_max_ms": float(np.nanmax(compute_ms)) if np.isfinite(compute_ms).any() else math.nan,
     }

@@ -706,7 +706,7 @@ class FlightService:
         self.timing = record_tick(self.timing, t, time.monotonic(), compute_time)
         if command is not None and self.scenario_time is not None \
                 and isinstance(self.phase, (phases.Flying, phases.Hold, phases.Transit)) \
-                and t - self._t0 <= self._log_until + 1e-9:
+                and t - self._t0 < self._log_until - 1e-9:
             self._log_tick(t, state, reference, command, clipped, compute_time)
         if self.telemetry is not None:
             self.telemetry.tick(self, state, reference, command)
@@ -1007,7 +1007,7 @@ def evaluate_run(run_dir: Path, report: bool = True) -> tuple[dict[str, Any], Pa
     """metrics.json (and, when asked, the report with its plots) of a run folder, from its
     tlog (fcservice.evaluation)."""
     from fcservice.evaluation.metrics import compute_metrics
-    from fcservice.evaluation.report import RUN_FILE, write_report
+    from fcservice.evaluation.report import RUN_FILE, metrics_document, write_report
     from fcservice.flightlog import read_flight_log
 
     log = read_flight_log(run_dir / "flight.tlog")
@@ -1015,11 +1015,7 @@ def evaluate_run(run_dir: Path, report: bool = True) -> tuple[dict[str, Any], Pa
     run_file = run_dir / RUN_FILE
     settings = json.loads(run_file.read_text()) if run_file.is_file() else {}
     report_path = write_report(run_dir, log, metrics, params=settings) if report else None
-    values = jsonable(metrics)
-    payload = {**values, "rmse_position_euclid": values.get("rmse_position_euclidean"),
-               "scenario": log.meta.get("scenario"), "laws": log.meta.get("laws"),
-               "output": log.meta.get("output"), "preset": log.meta.get("preset"),
-               "rate_hz": log.meta.get("rate_hz")}
+    payload = metrics_document(log, metrics)
     (run_dir / "metrics.json").write_text(json.dumps(payload, indent=1))
     return payload, report_path
 

@@ -19,7 +19,7 @@ def test_demo_flies_switches_law_and_writes_the_run_folder(tmp_path):
     for name in ("flight.tlog", "metrics.json", "report.md", "run.json", "responses.png", "controls.png"):
         assert (folder / name).is_file(), name
     metrics = json.loads((folder / "metrics.json").read_text())
-    for key in ("rmse_position", "rmse_rotation", "maxae_position", "maxae_rotation", "rmse_position_euclid",
+    for key in ("rmse_position", "rmse_rotation", "maxae_position", "maxae_rotation", "rmse_position_euclidean",
                 "rmse_x", "rmse_yaw", "maxae_z"):
         assert isinstance(metrics[key], float), key
     assert metrics["scenario"] == "iv-eight"

@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from fcservice.evaluation.metrics import AXES, compute_metrics, jsonable
+from fcservice.control.laws import law_id
+from fcservice.evaluation.metrics import AXES, compute_metrics, jsonable, segment_metrics
 from fcservice.flightlog import FlightLog
 
 
@@ -117,3 +118,43 @@ def test_rig_position_axes_are_nan_and_left_out_of_sums():
     assert m["diverged"] == 0.0
     assert jsonable(m)["rmse_x"] is None
     assert set(f"rmse_{a}" for a in AXES) <= set(m)
+
+
+def test_metrics_are_over_scenario_time_zero_to_T_so_a_tick_at_T_changes_nothing():
+    # GIVEN iv-eight flown perfectly but for a last tick at t = T = 60 s, where x_d has ended
+    # (its window is [10, 60)) and jumped: the MAVLink flight's extra tick
+    rate, duration = 250, 60.0
+    t_in = np.arange(int(duration * rate)) / rate
+    t_mav = np.append(t_in, duration)
+    y_ref = np.zeros((t_mav.size, 6))
+    y = np.zeros_like(y_ref)
+    y_ref[-1, 0], y[-1, 0] = 0.0, 1.0  # the jump at t = 60 s
+    in_process = compute_metrics(_log(t_in, y[:-1], y_ref[:-1], scenario="iv-eight"))
+    over_mavlink = compute_metrics(_log(t_mav, y, y_ref, scenario="iv-eight"))
+    # THEN both are over the same samples and see no jump
+    assert over_mavlink == in_process
+    assert over_mavlink["maxae_x"] == 0.0 and over_mavlink["samples"] == t_in.size
+    # AND without a scenario (a hold) every sample counts
+    assert compute_metrics(_log(t_mav, y, y_ref))["maxae_x"] == 1.0
+
+
+def test_segments_cut_the_flight_where_the_law_changed_with_their_own_metrics():
+    t = np.arange(0.0, 4.0, 0.004)
+    y_ref = np.zeros((t.size, 6))
+    y = np.zeros_like(y_ref)
+    y[t >= 1.0, 0] = 0.2  # the second law tracks worse
+    log = _log(t, y, y_ref)
+    law = np.where(t < 1.0, law_id("nnfobc"), law_id("fobc"))
+    log = FlightLog(t=t, y=y, y_ref=y_ref, u=log.u, law=law, clipped=log.clipped,
+                    compute_time=log.compute_time, meta={})
+    (first, m1), (second, m2) = segment_metrics(log)
+    assert (first.law, second.law) == ("nnfobc", "fobc")
+    assert first.t_to == second.t_from == pytest.approx(1.0)
+    assert m1["samples"] + m2["samples"] == t.size
+    assert m1["maxae_x"] == 0.0 and m2["maxae_x"] == pytest.approx(0.2)
+
+
+def test_diverged_is_a_bool_and_samples_an_int():
+    t = np.arange(0.0, 1.0, 0.01)
+    m = compute_metrics(_log(t, np.zeros((t.size, 6)), np.zeros((t.size, 6))))
+    assert m["diverged"] is False and isinstance(m["samples"], int)
