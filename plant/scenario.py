@@ -19,7 +19,7 @@ from typing import Any, Mapping
 import numpy as np
 from numpy.typing import ArrayLike
 
-from plant.signals import Signal, SignalError
+from plant.signals import KINDS, Signal, SignalError
 
 CATALOGUE = Path(__file__).with_name("scenarios")
 AXES = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -194,59 +194,72 @@ def _parse(data: Mapping[str, Any], default_name: str) -> Scenario:
     rig = data.get("rig", "free")
     if rig not in RIGS:
         raise ScenarioError(f"rig must be one of {', '.join(RIGS)}, not {rig!r}")
-    duration = float(data.get("duration", 60.0))
-    if not (duration > 0 and math.isfinite(duration)):
+    duration = _number("duration", data.get("duration", 60.0))
+    if not duration > 0:
         raise ScenarioError(f"duration must be a positive number of seconds, not {duration}")
 
     references = {}
     allowed_axes = REFERENCE_AXES[rig]
-    for axis, spec in data.get("reference", {}).items():
+    for axis, spec in _table("reference", data.get("reference", {})).items():
         if axis not in allowed_axes:
             raise ScenarioError(
                 f"reference axis {axis!r} is not one of {', '.join(allowed_axes)} on the {rig} rig")
-        references[axis] = Signal.from_toml(spec)
+        references[axis] = _signal(f"reference.{axis}", spec)
 
     disturbances = []
-    for table in data.get("disturbance", []):
+    for k, table in enumerate(_tables("disturbance", data.get("disturbance", []))):
         axes = tuple(table.get("axes", ()))
         bad = [a for a in axes if a not in AXES]
         if not axes or bad:
             raise ScenarioError(f"disturbance axes must be a non-empty subset of {', '.join(AXES)}")
-        disturbances.append(Disturbance(axes=axes, signal=Signal.from_toml(table["signal"])))
+        if "signal" not in table:
+            raise ScenarioError(f"disturbance[{k}] has no signal")
+        disturbances.append(Disturbance(axes=axes, signal=_signal(f"disturbance[{k}].signal", table["signal"])))
 
     winds = []
-    for table in data.get("wind", []):
-        force = tuple(Signal.from_toml(s) for s in table.get("force", [0.0, 0.0, 0.0]))
-        torque = tuple(Signal.from_toml(s) for s in table.get("torque", [0.0, 0.0, 0.0]))
-        if len(force) != 3 or len(torque) != 3:
-            raise ScenarioError("wind force and torque are lists of three signals (x, y, z)")
-        winds.append(Wind(force_world=force, torque_body=torque))  # type: ignore[arg-type]
+    for k, table in enumerate(_tables("wind", data.get("wind", []))):
+        signals = {}
+        for part in ("force", "torque"):
+            specs = table.get(part, [0.0, 0.0, 0.0])
+            if not isinstance(specs, list) or len(specs) != 3:
+                raise ScenarioError(f"wind[{k}].{part} is a list of three signals (x, y, z), not {specs!r}")
+            signals[part] = tuple(_signal(f"wind[{k}].{part}[{i}]", s) for i, s in enumerate(specs))
+        winds.append(Wind(force_world=signals["force"], torque_body=signals["torque"]))  # type: ignore[arg-type]
 
     changes = []
-    for table in data.get("change", []):
+    for k, table in enumerate(_tables("change", data.get("change", []))):
         what = table.get("what")
         if what not in PARAMETERS:
             raise ScenarioError(f"change 'what' must be one of {', '.join(PARAMETERS)}, not {what!r}")
         rotor = table.get("rotor")
         if (what == "rotor_efficiency") != (rotor is not None) or rotor not in (None, 1, 2, 3, 4):
             raise ScenarioError("rotor_efficiency changes name a rotor 1..4; other changes name none")
-        factor = float(table["factor"])
+        if "factor" not in table:
+            raise ScenarioError(f"change[{k}] has no factor")
+        factor = _number(f"change[{k}].factor", table["factor"])
         if not (factor > 0 or (what == "rotor_efficiency" and factor >= 0)):
             raise ScenarioError(f"change factor must be positive, not {factor}")
         changes.append(ParameterChange(what=what, factor=factor,
-                                       t_from=float(table.get("t_from", 0.0)),
-                                       t_to=float(table.get("t_to", math.inf)), rotor=rotor))
+                                       t_from=_number(f"change[{k}].t_from", table.get("t_from", 0.0)),
+                                       t_to=_number(f"change[{k}].t_to", table.get("t_to", math.inf), finite=False),
+                                       rotor=rotor))
 
-    initial = data.get("initial", {})
+    initial = _table("initial", data.get("initial", {}))
     unknown = set(initial) - {"position", "velocity", "euler", "body_rates"}
     if unknown:
         raise ScenarioError(f"unknown initial key(s) {', '.join(sorted(unknown))}")
     initial_state = InitialState(**{k: _vector3(k, v) for k, v in initial.items()})
+    if not references:
+        raise ScenarioError(f"no [reference] table: a scenario says what is tracked "
+                            f"({', '.join(allowed_axes)} on the {rig} rig)")
+    chapter = data.get("chapter", 0)
+    if isinstance(chapter, bool) or not isinstance(chapter, int):
+        raise ScenarioError(f"chapter must be a whole number, not {chapter!r}")
 
     return Scenario(
         name=str(data.get("name", default_name)),
         title=str(data.get("title", default_name)),
-        chapter=int(data.get("chapter", 0)),
+        chapter=chapter,
         rig=rig,
         duration=duration,
         initial=initial_state,
@@ -259,8 +272,49 @@ def _parse(data: Mapping[str, Any], default_name: str) -> Scenario:
     )
 
 
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _number(where: str, value: Any, finite: bool = True) -> float:
+    """A TOML number, or ScenarioError naming the field."""
+    if not _is_number(value) or (finite and not math.isfinite(value)) or math.isnan(value):
+        raise ScenarioError(f"{where} must be a {'finite ' if finite else ''}number, not {value!r}")
+    return float(value)
+
+
+def _table(where: str, value: Any) -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise ScenarioError(f"{where} must be a table ([{where}]), not {value!r}")
+    return value
+
+
+def _tables(where: str, value: Any) -> list[Mapping[str, Any]]:
+    if not isinstance(value, list) or not all(isinstance(item, Mapping) for item in value):
+        raise ScenarioError(f"{where} must be an array of tables ([[{where}]]), not {value!r}")
+    return value
+
+
+def _signal(where: str, spec: Any) -> Signal:
+    """A signal from its TOML value — a number, a table or a list of tables — or ScenarioError
+    naming the field (`reference.z`) and what is wrong with it."""
+    terms = [spec] if isinstance(spec, Mapping) else spec
+    if _is_number(spec):
+        terms = []
+    elif not isinstance(terms, list) or not all(isinstance(t, Mapping) for t in terms):
+        raise ScenarioError(f"{where} must be a number, a table or a list of tables, not {spec!r}")
+    for term in terms:
+        kind = term.get("kind")
+        if kind not in KINDS:
+            raise ScenarioError(f"{where}: unknown kind {kind!r} (kinds: {', '.join(KINDS)})"
+                                if kind is not None else f"{where}: a term needs a kind ({', '.join(KINDS)})")
+    try:
+        return Signal.from_toml(spec)
+    except (SignalError, TypeError, ValueError) as exc:
+        raise ScenarioError(f"{where}: {exc}") from None
+
+
 def _vector3(key: str, value: Any) -> tuple[float, float, float]:
-    vector = tuple(float(v) for v in value)
-    if len(vector) != 3 or not all(math.isfinite(v) for v in vector):
-        raise ScenarioError(f"initial {key} must be three finite numbers, not {value!r}")
-    return vector  # type: ignore[return-value]
+    if not isinstance(value, list) or len(value) != 3 or not all(_is_number(v) and math.isfinite(v) for v in value):
+        raise ScenarioError(f"initial.{key} must be three finite numbers, not {value!r}")
+    return tuple(float(v) for v in value)  # type: ignore[return-value]

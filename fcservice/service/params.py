@@ -402,6 +402,9 @@ def load_params(path: str | Path) -> ParamStore:
         raise ParamFileError(f"cannot read parameter file {path}: {exc}") from None
     if not isinstance(data, dict):
         raise ParamFileError(f"parameter file {path} must hold a JSON object NAME: value")
+    for name, value in data.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParamFileError(f"parameter file {path}: {name} must be a number, not {value!r}")
     try:
         preset_first = dict(sorted(data.items(), key=lambda item: item[0] != "FC_PRESET"))
         return ParamStore.defaults().with_values(preset_first)

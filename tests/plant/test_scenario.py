@@ -79,6 +79,15 @@ def test_user_scenario_from_a_toml_file(tmp_path):
         ('[initial]\nposition = [0, 0]\n', "three finite numbers"),
         ('[reference]\nx = { kind = "sin", amplitude = 1, omeg = 2 }\n', "unknown key"),
         ('this is = not toml [', "not valid TOML"),
+        ('[reference]\nz = "two"\n', r"reference\.z must be a number, a table or a list of tables, not 'two'"),
+        ('duration = "ten"\n[reference]\nz = 2.0\n', r"duration must be a finite number, not 'ten'"),
+        ('[reference]\nx = { kind = "zigzag", amplitude = 1 }\n',
+         r"reference\.x: unknown kind 'zigzag' \(kinds: constant, ramp, sin, cos, square, sine_product\)"),
+        ('[reference]\nx = { kind = "sin", amplitude = "big" }\n', r"reference\.x: sin term"),
+        ('title = "t"\nduration = 10.0\n', r"no \[reference\] table"),
+        ('[reference]\nz = 2.0\n[[change]]\nwhat = "mass"\nfactor = "half"\n', r"change\[0\]\.factor must be"),
+        ('[reference]\nz = 2.0\n[[disturbance]]\naxes = ["x"]\n', r"disturbance\[0\] has no signal"),
+        ('chapter = "four"\n[reference]\nz = 2.0\n', "chapter must be a whole number"),
     ],
 )
 def test_bad_files_say_what_is_wrong(tmp_path, body, message):
@@ -86,7 +95,7 @@ def test_bad_files_say_what_is_wrong(tmp_path, body, message):
     path.write_text(body)
     with pytest.raises(ScenarioError, match=message) as info:
         load_scenario(path)
-    assert str(path) in str(info.value)
+    assert str(path) in str(info.value) and "\n" not in str(info.value)
 
 
 def test_unknown_name_lists_the_catalogue():
