@@ -65,11 +65,6 @@ __all__ = [
 #: SOSMC), with PID as the conventional yardstick.
 CHAPTER_III_LAWS = ("pid", "bc", "sosmc", "afnn_dbc", "afcn_csosmc")
 
-#: The law whose control inputs the thesis plots for each case (Figs. III.2, III.8, IV.6 …).
-FEATURED_LAW = {"iii-step": "afnn_dbc", "iii-square": "afnn_dbc", "iii-sine-dist": "afcn_csosmc",
-                "iii-sine-inertia": "afcn_csosmc", "iv-hover": "nnfobc", "iv-eight": "nnfobc",
-                "iv-circle": "nnfobc", "iv-ramp": "nnfobc"}
-
 def default_laws(scenario: Scenario) -> tuple[str, ...]:
     """Every law in free flight; on the rig the chapter III set."""
     return CHAPTER_III_LAWS if scenario.rig == "gimbal" else LAWS
@@ -335,10 +330,8 @@ def _figures(scenario: Scenario, records: Sequence[Mapping[str, Any]], out: Path
     paths = [plot_responses(logs, figures / f"{key}_responses.png", title=scenario.title)]
     if scenario.rig == "free":
         paths.append(plot_trajectory_3d(logs, figures / f"{key}_trajectory.png", title=scenario.name))
-    featured = FEATURED_LAW.get(scenario.name)
-    featured = featured if featured in logs else next(iter(logs))
-    paths.append(plot_controls({featured: logs[featured]}, figures / f"{key}_controls.png",
-                               title=f"{scenario.name}: control inputs of {featured.upper()}"))
+    paths.append(plot_controls(logs, figures / f"{key}_controls.png",
+                               title=f"{scenario.name}: control inputs of every law"))
     return paths
 
 

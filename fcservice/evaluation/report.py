@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from fcservice.errors import UserError
-from fcservice.evaluation.metrics import AXES, HEADLINE_KEYS, compute_metrics, jsonable
+from fcservice.evaluation.metrics import AXES, HEADLINE_KEYS, compute_metrics, jsonable, segment_metrics
 from fcservice.evaluation.plots import plot_controls, plot_responses, plot_trajectory_3d
 from fcservice.flightlog import FlightLog, FlightLogError, read_flight_log
 from plant.scenario import Scenario, ScenarioError, load_scenario
@@ -167,8 +167,10 @@ def thesis_cell_problems(cells: Mapping[str, float], scenario: Scenario | None =
 
 # --- text ----------------------------------------------------------------------------------
 
-def format_value(value: float | None) -> str:
+def format_value(value: float | bool | None) -> str:
     """A metric for a table: 4 decimals, scientific when tiny or huge, a dash when missing."""
+    if isinstance(value, bool):
+        return "yes" if value else "no"
     if value is None or not math.isfinite(value):
         return "–"
     if value != 0 and (abs(value) < 1e-3 or abs(value) >= 1e4):
@@ -225,6 +227,14 @@ def _markdown(log: FlightLog, metrics: Mapping[str, float], params: Mapping[str,
     if isinstance(params.get("gains"), dict):
         lines += ["", f"The gains of the `{params.get('preset', '')}` preset are in `{RUN_FILE}`."]
     lines += ["", "## Metrics (scenario time)", "", "```", format_metrics(metrics), "```", ""]
+    pieces = segment_metrics(log) if len(log) else []
+    if len(pieces) > 1:
+        lines += ["## Per law (each segment of scenario time its law flew)", "",
+                  "| law | from [s] | to [s] | " + " | ".join(_COMPARE_KEYS) + " |",
+                  "|" + "---|" * (len(_COMPARE_KEYS) + 3)]
+        lines += [f"| {part.law} | {part.t_from:.2f} | {part.t_to:.2f} | "
+                  + " | ".join(format_value(m.get(k)) for k in _COMPARE_KEYS) + " |" for part, m in pieces]
+        lines += ["", "The figures mark each change of law with a dotted line.", ""]
     cells = thesis_cells(scenario, law)
     if cells:
         lines += ["## Beside the thesis (Table IV.2)", "", "| metric | ours | thesis |",
@@ -282,18 +292,27 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="print the metrics as JSON (one object per run, keyed by RUN)")
 
 
+def run_label(log: FlightLog, params: Mapping[str, Any], path: Path) -> str:
+    """How a run is named in a comparison: scenario / laws flown (output), then its path."""
+    scenario = params.get("scenario", log.meta.get("scenario")) or "hold"
+    laws = " → ".join(map(str, log.meta.get("laws") or [params.get("law", "?")]))
+    output = log.meta.get("output")
+    return f"{scenario} / {laws}" + (f" ({output})" if output else "") + f" — {path}"
+
+
 def run(args: argparse.Namespace) -> int:
-    rows: dict[str, dict[str, float]] = {}
+    rows: dict[str, dict[str, Any]] = {}  # by path (--json)
+    labelled: dict[str, dict[str, Any]] = {}  # by scenario / laws and path (the table)
     for path in args.runs:
         log, params, out_dir = load_run(path)
         metrics = compute_metrics(log)
         report = write_report(out_dir, log, metrics, params)
-        rows[str(path)] = metrics
+        rows[str(path)] = labelled[run_label(log, params, path)] = metrics
         if not args.json:
             print(f"{path}: report {report}")
             print(format_metrics(metrics))
     if args.json:
         print(json.dumps({k: jsonable(v) for k, v in rows.items()}, allow_nan=False))
     elif len(rows) > 1:
-        print(format_comparison(rows))
+        print(format_comparison(labelled))
     return 0

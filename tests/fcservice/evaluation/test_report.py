@@ -122,3 +122,17 @@ def test_maxae_floor_comes_from_the_initial_error_and_the_reference_jumps(tmp_pa
     assert maxae_floor(load_scenario(str(path)))["maxae_position"] == pytest.approx(0.5)
     problems = thesis_cell_problems({"maxae_position": 0.1167}, load_scenario("iv-eight"))
     assert len(problems) == 1 and "below 2" in problems[0]
+
+
+def test_a_switched_flight_gets_a_per_law_table_and_named_runs_in_a_comparison(tmp_path, capsys):
+    log = _flight(n=1000)
+    law = np.where(log.t < 2.0, 4, 2)  # NNFOBC, then FOBC from t = 2 s
+    switched = FlightLog(t=log.t, y=log.y, y_ref=log.y_ref, u=log.u, law=law, clipped=log.clipped,
+                         compute_time=log.compute_time, meta={**log.meta, "laws": ["nnfobc", "fobc"]})
+    save_flight_log(tmp_path / "a" / "flight.npz", switched)
+    text = write_report(tmp_path / "a", switched).read_text()
+    assert "## Per law" in text and "| nnfobc | 0.00 | 2.00 |" in text and "| fobc | 2.00 | 4.00 |" in text
+    save_flight_log(tmp_path / "b" / "flight.npz", _flight())
+    assert main(["report", str(tmp_path / "a"), str(tmp_path / "b")]) == 0
+    out = capsys.readouterr().out
+    assert "| iv-hover / nnfobc → fobc (attitude)" in out and "| iv-hover / nnfobc (attitude)" in out
