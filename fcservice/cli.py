@@ -12,7 +12,7 @@ from fcservice.errors import UserError
 # so `fcservice --help` stays fast and a broken optional piece cannot break the others.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("fcservice.demo", "fly a scenario against a lockstep plant and write a run folder"),
-    "run": ("fcservice.service.app", "run the flight-control service against a vehicle"),
+    "run": ("fcservice.service.cli", "run the flight-control service against a vehicle"),
     "sim": ("fcservice.evaluation.sim", "one scenario x law in-process, no MAVLink"),
     "eval": ("fcservice.evaluation.matrix", "the scenario x law evaluation matrix"),
     "report": ("fcservice.evaluation.report", "metrics and plots from a run folder or a .tlog"),

@@ -24,15 +24,10 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from fcservice.control.laws import LAWS, law_id
 from fcservice.errors import UserError
-from fcservice.service.app import (
-    FlightService,
-    ServiceOptions,
-    StopSignals,
-    evaluate_run,
-    fly,
-    run_folder,
-    signing_key_from_args,
-)
+from fcservice.service.app import FlightService
+from fcservice.service.cli import StopSignals, fly, signing_key_from_args
+from fcservice.service.options import ServiceOptions
+from fcservice.service.runfiles import evaluate_run, run_folder
 from fcservice.service.param_server import decode_int32, encode_int32
 from plant.link import MavlinkLink, free_local_port
 from plant.scenario import ScenarioError, load_scenario

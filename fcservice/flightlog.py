@@ -12,7 +12,7 @@ that computed the row, ``data`` = the row)::
     data[0:6]    y       measured x, y, z [m] (NWU), φ, θ, ψ [rad] (ZYX, FLU -> NWU)
     data[6:12]   y_ref   x_d, y_d, z_d, φ_d, θ_d (II.29), ψ_d
     data[12:18]  u       U_x, U_y, U_z [N], U_φ, U_θ [N], U_ψ [N m]; NaN where not computed
-    data[18]     clipped 1.0 when the tilt (II.29 arcsin argument) or the thrust was clipped
+    data[18]     clipped 1.0 when the setpoint is not what the law computed (`fcservice.setpoint`)
     data[19]     compute_time [s] of the control step
 
 FCMETA layout (``time_usec`` = 0, ``array_id`` = FCMETA_VERSION)::
@@ -34,7 +34,6 @@ import numpy as np
 TICK_NAME = "FCTICK"
 META_NAME = "FCMETA"
 FCMETA_VERSION = 1
-OUTPUT_NAMES = ("attitude", "torque")
 PRESET_NAMES = ("thesis", "tuned")
 
 _Y = slice(0, 6)
@@ -117,6 +116,8 @@ def _scenario_name(index: int) -> str | None:
 def build_meta(scenario_index: int, output: int, preset: int, rate_hz: float,
                law_ids: np.ndarray) -> dict[str, Any]:
     """The `FlightLog.meta` dict from the FCMETA values and the law column."""
+    from fcservice.control.cascade import OUTPUTS as OUTPUT_NAMES
+
     return {
         "scenario": _scenario_name(int(scenario_index)),
         "laws": laws_flown(law_ids),
@@ -130,20 +131,59 @@ def _padded(values: Sequence[float]) -> list[float]:
     return list(values) + [0.0] * (_MAVLINK_ARRAY_LENGTH - len(values))
 
 
-def encode_tick(mav: Any, t: float, law: int, y: np.ndarray, y_ref: np.ndarray, u: np.ndarray,
-                clipped: bool, compute_time: float) -> Any:
+@dataclass(frozen=True)
+class TickSample:
+    """One control tick as every record of it sees it (flight log, telemetry, metrics):
+    scenario time `t` [s], the FC_CTRL id of the law that computed it, and the FCTICK columns
+    y, y_ref, u (6 each, NaN where not computed), clipped (`fcservice.setpoint`), compute_time."""
+
+    t: float
+    law: int
+    y: np.ndarray
+    y_ref: np.ndarray
+    u: np.ndarray
+    clipped: bool
+    compute_time: float
+
+
+def tick_sample(t: float, law: int, position: np.ndarray, euler: np.ndarray, reference: Any,
+                command: Any, clipped: bool, compute_time: float) -> TickSample:
+    """The sample of a tick: the measured `position` (NWU) and ZYX `euler` angles, the
+    reference's position (NaN on the gimbal rig), the attitude reference after II.29 and the
+    command filter, and the six U_i — U_φ, U_θ, U_ψ NaN in attitude output (the vehicle's own
+    attitude loop computed those), U_x, U_y, U_z NaN on the rig (no position loop ran)."""
+    y = np.empty(6)
+    y[:3] = position
+    y[3:] = euler
+    y_ref = np.full(6, np.nan)
+    if not reference.is_attitude_only:
+        y_ref[:3] = reference.position
+    y_ref[3:] = command.attitude_reference
+    u = np.array(command.u, dtype=float)
+    if command.torque is None:
+        u[3:] = np.nan
+    if reference.is_attitude_only:
+        u[:3] = np.nan
+    return TickSample(float(t), int(law), y, y_ref, u, bool(clipped), float(compute_time))
+
+
+def _row(sample: TickSample, row: np.ndarray) -> np.ndarray:
+    row[_Y] = sample.y
+    row[_Y_REF] = sample.y_ref
+    row[_U] = sample.u
+    row[_CLIPPED] = 1.0 if sample.clipped else 0.0
+    row[_COMPUTE_TIME] = sample.compute_time
+    return row
+
+
+def encode_tick(mav: Any, sample: TickSample) -> Any:
     """One control tick as a ``DEBUG_FLOAT_ARRAY`` named FCTICK (layout: module docstring).
 
-    `mav` is a pymavlink ``MAVLink`` codec (``link.mav``); `t` ≥ 0 is scenario time [s].
+    `mav` is a pymavlink ``MAVLink`` codec (``link.mav``); ``sample.t`` ≥ 0 is scenario time [s].
     """
-    row = np.empty(ROW_WIDTH)
-    row[_Y] = y
-    row[_Y_REF] = y_ref
-    row[_U] = u
-    row[_CLIPPED] = 1.0 if clipped else 0.0
-    row[_COMPUTE_TIME] = compute_time
+    row = _row(sample, np.empty(ROW_WIDTH))
     return mav.debug_float_array_encode(
-        int(round(max(t, 0.0) * 1e6)), TICK_NAME.encode(), int(law), _padded(row.tolist())
+        int(round(max(sample.t, 0.0) * 1e6)), TICK_NAME.encode(), sample.law, _padded(row.tolist())
     )
 
 
@@ -187,19 +227,13 @@ class FlightLogRecorder:
         self._rows[self._n] = row
         self._n += 1
 
-    def append(self, t: float, law: int, y: np.ndarray, y_ref: np.ndarray, u: np.ndarray,
-               clipped: bool, compute_time: float) -> None:
+    def append(self, sample: TickSample) -> None:
         """Append one tick."""
         if self._n == self._rows.shape[0]:
             self._grow()
-        row = self._rows[self._n]
-        row[_Y] = y
-        row[_Y_REF] = y_ref
-        row[_U] = u
-        row[_CLIPPED] = 1.0 if clipped else 0.0
-        row[_COMPUTE_TIME] = compute_time
-        self._t[self._n] = t
-        self._law[self._n] = law
+        _row(sample, self._rows[self._n])
+        self._t[self._n] = sample.t
+        self._law[self._n] = sample.law
         self._n += 1
 
     def build(self) -> FlightLog:

@@ -49,3 +49,28 @@ def test_controller_library_is_pure(path):
     assert not used & forbidden
     plant_modules = {m for m in imports(path) if m.startswith("plant")}
     assert all(m == "plant.frames" or m.startswith("plant.frames.") for m in plant_modules)
+
+
+#: The layers of fcservice, lowest first: a module may import its own layer and those below.
+LAYERS = (
+    ("fcservice.control",),
+    ("fcservice.guidance", "fcservice.setpoint", "fcservice.flightlog"),
+    ("fcservice.evaluation",),
+    ("fcservice.service",),
+)
+
+
+def _layer(module: str) -> int | None:
+    for level, names in enumerate(LAYERS):
+        if any(module == name or module.startswith(name + ".") for name in names):
+            return level
+    return None
+
+
+@pytest.mark.parametrize("path", sources("fcservice"), ids=lambda p: str(p.relative_to(ROOT)))
+def test_no_layer_imports_one_above_it(path):
+    own = _layer(".".join(path.relative_to(ROOT).with_suffix("").parts))
+    if own is None:
+        return  # the entry points (cli, demo, bench) sit above every layer
+    above = {m for m in imports(path) if (level := _layer(m)) is not None and level > own}
+    assert not above, f"{path.relative_to(ROOT)} imports {sorted(above)} from a layer above it"

@@ -2,8 +2,8 @@
 
 The loop is the MAVLink flight without its transport: each control period the vehicle's state
 goes into `fcservice.control.cascade.FlightController` with the scenario's reference
-(`fcservice.guidance`), its `Command` becomes the setpoint the service would send (normalised
-the same way), and `plant.autopilot.core.AutopilotCore` — the plant's own inner loop, mixer and
+(`fcservice.guidance`), its `Command` becomes the setpoint the service sends (`fcservice.setpoint`, the
+one boundary both use), and `plant.autopilot.core.AutopilotCore` — the plant's own inner loop, mixer and
 simulator — flies it for one period. As in the thesis, the scenario starts in its initial state
 with the law active at t = 0 (scenarios.md, "Scenario time over MAVLink").
 
@@ -28,8 +28,7 @@ import numpy as np
 
 from fcservice.control.cascade import OUTPUTS, FlightController
 from fcservice.control.laws import LAWS, PRESETS, UnknownLawError, law_id, law_module, preset_gains
-from fcservice.control.types import Command, ControlInputError, VehicleState
-from fcservice.control.vehicle import NominalVehicle
+from fcservice.control.types import ControlInputError, VehicleState
 from fcservice.errors import UserError
 from fcservice.evaluation.metrics import (
     DIVERGED_HOLD_TIME,
@@ -45,9 +44,9 @@ from fcservice.evaluation.report import (
     save_flight_log,
     write_report,
 )
-from fcservice.flightlog import FlightLog
+from fcservice.flightlog import FlightLog, tick_sample
 from fcservice.guidance import reference_series
-from fcservice.service.params import lookup
+from fcservice.setpoint import THRUST_LIMITS, Setpoint, command_to_setpoint
 from plant.autopilot.core import AutopilotCore
 from plant.autopilot.setpoints import AttitudeSetpoint, TorqueSetpoint
 from plant.frames import quat_to_euler
@@ -55,8 +54,8 @@ from plant.params import VehicleParams
 from plant.scenario import CATALOGUE, Scenario, ScenarioError, load_scenario
 from plant.simulator import PlantInputError, Simulator
 
-__all__ = ["RunSettings", "simulate", "simulate_settings", "save_run", "command_to_setpoint",
-           "thrust_limits", "scenario_sha256", "law_sha256", "configure", "run"]
+__all__ = ["RunSettings", "simulate", "simulate_settings", "save_run", "plant_setpoint",
+           "scenario_sha256", "law_sha256", "configure", "run"]
 
 MODELS = ("newton-euler", "thesis")
 
@@ -76,32 +75,13 @@ class RunSettings:
     seed: int | None = None  # the loop is deterministic; kept so every record has the field
 
 
-def thrust_limits() -> tuple[float, float]:
-    """The service's normalised thrust limits (FC_THR_MIN, FC_THR_MAX defaults)."""
-    return float(lookup("FC_THR_MIN").default), float(lookup("FC_THR_MAX").default)
-
-
-def command_to_setpoint(command: Command, vehicle: NominalVehicle,
-                        thrust_range: tuple[float, float]) -> tuple[AttitudeSetpoint | TorqueSetpoint, bool]:
-    """The setpoint the service sends for a `Command`, and whether its thrust was limited.
-
-    As the service does (interfaces.md): thrust normalised by U_z,max and kept in
-    `thrust_range`, torques normalised by τ_max of the nominal vehicle and clipped to ±1. Only
-    the MAVLink frame conversion (an exact inverse pair) and float32 rounding are left out.
-    """
-    wanted = float(command.thrust) / vehicle.thrust_max
-    thrust_norm = min(max(wanted, thrust_range[0]), thrust_range[1])
-    limited = abs(thrust_norm - wanted) > 1e-9
-    if command.torque is not None:
-        (tx, ty, tz), (mx, my, mz) = np.asarray(command.torque).tolist(), vehicle.torque_max.tolist()
-        # per control period: Python floats (numpy's call overhead is most of the cost here)
-        return TorqueSetpoint((min(max(tx / mx, -1.0), 1.0), min(max(ty / my, -1.0), 1.0),
-                               min(max(tz / mz, -1.0), 1.0)), thrust_norm), limited
-    return AttitudeSetpoint(
-        tuple(float(v) for v in command.attitude),  # type: ignore[arg-type, union-attr]
-        thrust_norm,
-        tuple(float(v) for v in command.body_rates),  # type: ignore[arg-type, union-attr]
-    ), limited
+def plant_setpoint(setpoint: Setpoint) -> AttitudeSetpoint | TorqueSetpoint:
+    """The plant inner loop's setpoint for the service's normalised one: the MAVLink message
+    without its transport (the frame conversion there is an exact inverse pair)."""
+    if setpoint.torque is not None:
+        return TorqueSetpoint(setpoint.torque, setpoint.thrust)
+    assert setpoint.attitude is not None and setpoint.body_rates is not None
+    return AttitudeSetpoint(setpoint.attitude, setpoint.thrust, setpoint.body_rates)
 
 
 def _check(settings: RunSettings) -> None:
@@ -187,7 +167,6 @@ def simulate(scenario: str | Scenario, law: str, preset: str = "tuned", output: 
     simulator.start_scenario(0.0)
     controller = FlightController(law=law, output=output, preset=preset, rate_hz=rate_hz)
     vehicle = controller.config.vehicle
-    thrust_range = thrust_limits()
 
     n = int(round((duration if duration is not None else scenario.duration) * rate_hz))
     t = np.arange(n) / rate_hz
@@ -199,12 +178,11 @@ def simulate(scenario: str | Scenario, law: str, preset: str = "tuned", output: 
     diverged = False
     watch = _EnvelopeWatch(t, y_ref, y)
     count = 0
+    law_code = law_id(law)
     for k, reference in enumerate(reference_series(scenario, t)):
         state = simulator.state
         y[k, :3] = state.position
         y[k, 3:] = quat_to_euler(state.quaternion)
-        if not gimbal:
-            y_ref[k, :3] = reference.position
         try:
             vehicle_state = VehicleState(state.position, state.velocity, state.quaternion,
                                          state.body_rates)
@@ -212,30 +190,23 @@ def simulate(scenario: str | Scenario, law: str, preset: str = "tuned", output: 
             command = controller.update(float(t[k]), vehicle_state, reference)
             compute_time[k] = time.perf_counter() - started
         except ControlInputError:
+            if not gimbal:
+                y_ref[k, :3] = reference.position  # the reference the failed step was given
             stop = watch.stop(k)   # unless the envelope rule stopped the run before
             diverged, count = True, (k + 1 if stop is None else stop)
             break
-        y_ref[k, 3:] = command.attitude_reference
-        u[k] = command.u
-        if command.torque is None:
-            u[k, 3:] = np.nan  # the autopilot's attitude loop made the torques, not the law
-        if gimbal:
-            u[k, :3] = np.nan
-        saturated_before = simulator.saturation.saturated_steps
-        setpoint, thrust_limited = command_to_setpoint(command, vehicle, thrust_range)
+        setpoint = command_to_setpoint(command, vehicle, THRUST_LIMITS)
+        sample = tick_sample(float(t[k]), law_code, y[k, :3], y[k, 3:], reference, command,
+                             setpoint.clipped, compute_time[k])
+        y_ref[k], u[k], clipped[k] = sample.y_ref, sample.u, sample.clipped
         try:
-            core.step(setpoint)
+            core.step(plant_setpoint(setpoint))
         except PlantInputError:
             stop = watch.stop(k + 1)
             if stop is None:
                 raise
             diverged, count = True, stop
             break
-        diagnostics = command.diagnostics
-        clipped[k] = bool(thrust_limited or diagnostics.tilt_clipped.any()
-                          or diagnostics.thrust_clipped.any()
-                          or diagnostics.torque_clipped.any()
-                          or simulator.saturation.saturated_steps > saturated_before)
         count = k + 1
         if count - watch.checked >= _ENVELOPE_BLOCK:
             stop = watch.stop(count)
@@ -248,7 +219,7 @@ def simulate(scenario: str | Scenario, law: str, preset: str = "tuned", output: 
             diverged, count = True, stop
     return FlightLog(
         t=t[:count], y=y[:count], y_ref=y_ref[:count], u=u[:count],
-        law=np.full(count, law_id(law)), clipped=clipped[:count],
+        law=np.full(count, law_code), clipped=clipped[:count],
         compute_time=compute_time[:count],
         meta={"scenario": scenario.name, "laws": [law],
               "output": "torque" if gimbal else output, "preset": preset,

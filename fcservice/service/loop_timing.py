@@ -98,3 +98,10 @@ def record_tick(timing: LoopTiming, state_time: float, wall_time: float, compute
         compute_max=max(timing.compute_max, compute_time),
         jitter_max=jitter_max,
     )
+
+
+def achieved_state_rate(timing: LoopTiming, after_s: float) -> float | None:
+    """The rate [Hz] states came at, once `after_s` of vehicle time has been timed (else None)."""
+    if timing.period_count * timing.nominal_period < after_s:
+        return None
+    return 1.0 / timing.period_mean

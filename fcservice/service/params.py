@@ -14,6 +14,7 @@ or raises `ParamRejected` (a ValueError saying why, with the MAVLink PARAM_ERROR
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib
 import json
 import math
@@ -30,6 +31,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from fcservice.control.divergence import GuardLimits
 from fcservice.control.laws import LAWS, PRESETS
+from fcservice.setpoint import OUTPUTS, THRUST_LIMITS
 
 ParamType = Literal["INT32", "REAL32"]
 Value = int | float
@@ -133,7 +135,7 @@ def _core_parameters(scenario_count: int) -> tuple[Parameter, ...]:
                   enum=tuple(name.upper() for name in LAWS)),
         Parameter("FC_OUTPUT", "INT32", 0, 0, 1, "",
                   "Setpoint sent to the vehicle: SET_ATTITUDE_TARGET or SET_ACTUATOR_CONTROL_TARGET",
-                  enum=("ATTITUDE", "TORQUE")),
+                  enum=tuple(name.upper() for name in OUTPUTS)),
         Parameter("FC_PRESET", "INT32", PRESETS.index("tuned"), 0, len(PRESETS) - 1, "",
                   "Gain preset; writing it loads that preset into every gain parameter",
                   enum=tuple(name.upper() for name in PRESETS)),
@@ -143,9 +145,9 @@ def _core_parameters(scenario_count: int) -> tuple[Parameter, ...]:
                   "Control loop rate; not changed in flight"),
         Parameter("FC_TILT_MAX", "REAL32", 35.0, 5.0, 80.0, "deg",
                   "Largest tilt the cascade asks for (clip of the II.29 arcsin arguments); not in flight"),
-        Parameter("FC_THR_MIN", "REAL32", 0.1, 0.0, 0.5, "norm",
+        Parameter("FC_THR_MIN", "REAL32", THRUST_LIMITS[0], 0.0, 0.5, "norm",
                   "Smallest collective thrust, as a fraction of the vehicle's maximum"),
-        Parameter("FC_THR_MAX", "REAL32", 0.9, 0.5, 1.0, "norm",
+        Parameter("FC_THR_MAX", "REAL32", THRUST_LIMITS[1], 0.5, 1.0, "norm",
                   "Largest collective thrust, as a fraction of the vehicle's maximum"),
         Parameter("FC_HOLD_ALT", "REAL32", 2.0, 0.5, 50.0, "m",
                   "Altitude the service takes off to when holding (no scenario)"),
@@ -310,15 +312,32 @@ def declare_parameters() -> tuple[Parameter, ...]:
     return tuple(params)
 
 
-PARAMETERS: tuple[Parameter, ...] = declare_parameters()
-BY_NAME: Mapping[str, Parameter] = MappingProxyType({p.name: p for p in PARAMETERS})
-INDEX: Mapping[str, int] = MappingProxyType({p.name: i for i, p in enumerate(PARAMETERS)})
+@functools.cache
+def _declared() -> tuple[tuple[Parameter, ...], Mapping[str, Parameter], Mapping[str, int]]:
+    params = declare_parameters()
+    return (params, MappingProxyType({p.name: p for p in params}),
+            MappingProxyType({p.name: i for i, p in enumerate(params)}))
+
+
+def __getattr__(name: str) -> Any:
+    """``PARAMETERS`` (every parameter, in index order), ``BY_NAME`` and ``INDEX``, declared on
+    first use: declaring them imports every law (and compiles its kernels), which importing
+    this module must not do."""
+    tables = {"PARAMETERS": 0, "BY_NAME": 1, "INDEX": 2}
+    if name in tables:
+        return _declared()[tables[name]]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def parameters() -> tuple[Parameter, ...]:
+    """Every declared parameter, in index order."""
+    return _declared()[0]
 
 
 def lookup(name: str) -> Parameter:
     """The declared parameter of that name, or ParamRejected (DOES_NOT_EXIST)."""
     try:
-        return BY_NAME[name]
+        return _declared()[1][name]
     except KeyError:
         raise ParamRejected(f"no parameter {name!r}", mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST) from None
 
@@ -331,7 +350,7 @@ class ParamStore:
 
     @classmethod
     def defaults(cls) -> ParamStore:
-        return cls(MappingProxyType({p.name: p.default for p in PARAMETERS}))
+        return cls(MappingProxyType({p.name: p.default for p in parameters()}))
 
     def __getitem__(self, name: str) -> Value:
         return self.values[name]
@@ -359,7 +378,7 @@ class ParamStore:
     def gains(self, law: str, base: Any) -> Any:
         """``base`` (a law's Gains) with every gain parameter of that law applied."""
         updates: dict[str, Any] = {}
-        for p in PARAMETERS:
+        for p in parameters():
             if p.law != law or p.field is None:
                 continue
             value = _from_param(p, float(self.values[p.name]))
@@ -377,12 +396,17 @@ class ParamStore:
         return gains
 
 
+def gain_values(store: ParamStore, law: str) -> tuple[float, ...]:
+    """The values of `law`'s gain parameters in `store` (what its controller is built from)."""
+    return tuple(float(store[p.name]) for p in parameters() if p.law == law)
+
+
 def preset_gain_values(preset: str) -> dict[str, float]:
     """The gain parameters' values for a named preset."""
     values: dict[str, float] = {}
     for law, gains_cls in _law_gains_classes():
         gains = getattr(gains_cls, preset)()
-        for p in PARAMETERS:
+        for p in parameters():
             if p.law == law and p.field is not None:
                 value = _gain_value(_leaf(gains, tuple(p.field.split("."))))
                 if value is not None:  # a field the preset does not set numerically keeps its value

@@ -339,7 +339,7 @@ def test_every_port_named_is_one_a_container_listens_on(compose: dict[str, Any])
 
 def test_the_commands_are_console_scripts_that_accept_their_options(compose: dict[str, Any]) -> None:
     from fcservice import cli as fcservice_cli
-    from fcservice.service import app
+    from fcservice.service import cli as app
     from plant import cli as plant_cli
 
     scripts = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"]

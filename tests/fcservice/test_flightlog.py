@@ -11,6 +11,7 @@ from fcservice.flightlog import (
     FlightLog,
     FlightLogError,
     FlightLogRecorder,
+    TickSample,
     encode_meta,
     encode_tick,
     flight_log_from_messages,
@@ -40,7 +41,7 @@ def test_tlog_round_trip_keeps_every_column(tmp_path):
         tlog.write(mav.heartbeat_encode(18, 8, 0, 0, 4).pack(mav))
         tlog.write(encode_meta(mav, scenario_index("iv-eight"), 1, 0, 250.0).pack(mav))
         for row in rows:
-            tlog.write(encode_tick(mav, **row).pack(mav))
+            tlog.write(encode_tick(mav, TickSample(**row)).pack(mav))
     # WHEN it is read back
     log = read_flight_log(path)
     # THEN every column survives (to float32) and the meta data names what was flown
@@ -60,9 +61,9 @@ def test_recorder_grows_and_build_copies():
     recorder = FlightLogRecorder(capacity=2)
     rows = _rows(9, np.random.default_rng(2))
     for row in rows:
-        recorder.append(**row)
+        recorder.append(TickSample(**row))
     log = recorder.build()
-    recorder.append(**rows[0])
+    recorder.append(TickSample(**rows[0]))
     assert len(log) == 9 and len(recorder) == 10
     np.testing.assert_array_equal(log.y[3], rows[3]["y"])
 

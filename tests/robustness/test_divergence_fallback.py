@@ -1,8 +1,9 @@
 """Numeric guards in flight: a diverging law hands the vehicle to PID, and the service says so.
 
-In process, on the service's own control-tick code (`FlightService._guarded`): the fallback,
-FC_CTRL following it, the detector staying off on PID and re-arming after a PARAM_SET back;
-gains the law refuses (each in its declared range) reported, and the law flying on.
+In process, on the service's own control tick (`FlightService._tick`, the supervisor's one
+switch path): the take-over told to every peer (PARAM_VALUE, STATUSTEXT, run.json) and a
+PARAM_SET back; gains the law refuses (each in its declared range) reported, the law flying on.
+The supervisor's own unit tests are in tests/fcservice/service/test_supervisor.py.
 With real processes (a lockstep `fcplant`, `fcservice run`, mosquitto): SOSMC with its thesis
 preset, unstable in the cascade on this plant (README), is caught in flight; the STATUSTEXT
 reaches a ground station on the plant's GCS port, FC_CTRL reads PID there, the MQTT status
@@ -26,8 +27,11 @@ from fcservice.control.laws import law_id
 from fcservice.control.types import Reference, VehicleState
 from fcservice.control.vehicle import NominalVehicle
 from fcservice.flightlog import read_flight_log
-from fcservice.service import phases
-from fcservice.service.app import FlightService, ServiceOptions
+from fcservice.guidance import phases
+from fcservice.service.app import FlightService
+from fcservice.service.supervisor import Supervisor
+from fcservice.service.vehicle.px4 import PX4
+from fcservice.service.options import ServiceOptions
 from fcservice.service.param_server import decode_int32, encode_int32, handle_param_message
 from fcservice.service.params import ParamStore, guard_limits
 from plant.frames import euler_to_quat
@@ -45,76 +49,13 @@ REFERENCE = Reference(position=(0.0, 0.0, 2.0))
 
 
 def _service(tmp_path, **options) -> FlightService:
+    """A service holding at 2 m with its law running, its sends kept (no vehicle, no socket)."""
     service = FlightService(ServiceOptions(hold=True, **options), tmp_path / "run")
-    service.controller = service._controller_for_store()
+    service.link, service.profile = _Link(), PX4()
+    service.supervisor = Supervisor(service.store)
+    service.phase = phases.Hold((0.0, 0.0, 2.0), 0.0)
+    service.status.state_time = 0.0
     return service
-
-
-def _param_set(name: str, value: int):
-    return mavlink.MAVLink_param_set_message(1, 191, name.encode(), encode_int32(value, "bytewise"),
-                                             mavlink.MAV_PARAM_TYPE_INT32)
-
-
-def test_the_guard_parameters_are_the_detector_limits():
-    assert guard_limits(ParamStore.defaults()) == GuardLimits()
-    assert guard_limits(ParamStore.defaults().with_value("FC_GUARD_EN", 0)) is None
-    tighter = ParamStore.defaults().with_values({"FC_GUARD_TILT": 45.0, "FC_GUARD_WIN": 0.0})
-    assert guard_limits(tighter).tilt == pytest.approx(math.radians(45.0)) and guard_limits(tighter).window == 0.0
-
-
-def test_a_diverging_law_hands_over_to_pid_at_once_and_the_guard_rearms_when_it_comes_back(tmp_path):
-    # GIVEN the service flying SOSMC, hovering
-    service = _service(tmp_path, law="sosmc")
-    good = service.controller.update(0.0, HOVER, REFERENCE)
-    assert service._guarded(0.0, HOVER, REFERENCE, good) is good
-
-    # WHEN the law's command turns NaN
-    bad = replace(good, u=np.full(6, np.nan))
-    service.controller.update(DT, HOVER, REFERENCE)
-    flown = service._guarded(DT, HOVER, REFERENCE, bad)
-
-    # THEN PID flies this very tick, from the last good command (hover thrust, no jump)
-    assert service.controller.law == "pid" and flown.diagnostics.law == "pid"
-    assert np.all(np.isfinite(flown.u)) and flown.thrust == pytest.approx(good.thrust, rel=1e-3)
-    # AND FC_CTRL says PID, with a PARAM_VALUE queued for every peer
-    assert service.store["FC_CTRL"] == law_id("pid")
-    sent = [m for m in service._param_out if m.get_type() == "PARAM_VALUE"]
-    assert [m.param_id for m in sent] == ["FC_CTRL"] and decode_int32(sent[0].param_value)[0] == law_id("pid")
-    # AND the event says why, last, and is kept for run.json
-    assert service.events[-1]["event"] == "guard: SOSMC diverged (non-finite U); PID in command"
-    assert service.guard.fallbacks[0]["kind"] == "non-finite" and service.guard.fallbacks[0]["law"] == "sosmc"
-
-    # WHEN PID itself gives a NaN: there is nothing behind it, the detector leaves it be
-    pid_bad = replace(flown, u=np.full(6, np.nan))
-    assert service._guarded(2 * DT, HOVER, REFERENCE, pid_bad) is pid_bad
-
-    # WHEN the ground station sets FC_CTRL back to SOSMC (the user's choice)
-    service._apply_params(handle_param_message(service.store, _param_set("FC_CTRL", law_id("sosmc")), flying=True))
-    service._follow_parameters(service.controller)
-    assert service.controller.law == "sosmc"
-    # THEN the detector is armed again: a runaway command is caught after its window
-    command = service.controller.update(3 * DT, HOVER, REFERENCE)
-    runaway = replace(command, u=command.u + 1e4)
-    window_ticks = round(GuardLimits().window / DT)
-    for k in range(window_ticks):
-        assert service._guarded((3 + k) * DT, HOVER, REFERENCE, runaway) is runaway
-    service._guarded((3 + window_ticks) * DT, HOVER, REFERENCE, runaway)
-    assert service.controller.law == "pid" and len(service.guard.fallbacks) == 2
-    assert service.guard.fallbacks[1]["kind"] == "command"
-
-    service.run_dir.mkdir(parents=True)
-    service._write_run_files()
-    summary = run_summary(service.run_dir)
-    assert [f["kind"] for f in summary["guard_fallbacks"]] == ["non-finite", "command"]
-    assert sum(e["event"].startswith("guard:") for e in summary["events"]) == 2
-
-
-def test_the_guard_switched_off_lets_the_law_fly(tmp_path):
-    service = _service(tmp_path, law="sosmc")
-    service.store = service.store.with_value("FC_GUARD_EN", 0)
-    good = service.controller.update(0.0, HOVER, REFERENCE)
-    bad = replace(good, u=np.full(6, np.nan))
-    assert service._guarded(0.0, HOVER, REFERENCE, bad) is bad and service.controller.law == "sosmc"
 
 
 class _Link:
@@ -128,13 +69,53 @@ class _Link:
         self.sent.append(msg)
 
 
+def test_the_guard_parameters_are_the_detector_limits():
+    assert guard_limits(ParamStore.defaults()) == GuardLimits()
+    assert guard_limits(ParamStore.defaults().with_value("FC_GUARD_EN", 0)) is None
+    tighter = ParamStore.defaults().with_values({"FC_GUARD_TILT": 45.0, "FC_GUARD_WIN": 0.0})
+    assert guard_limits(tighter).tilt == pytest.approx(math.radians(45.0)) and guard_limits(tighter).window == 0.0
+
+
+def _param_set(name: str, value: int):
+    return mavlink.MAVLink_param_set_message(1, 191, name.encode(), encode_int32(value, "bytewise"),
+                                             mavlink.MAV_PARAM_TYPE_INT32)
+
+
+SPINNING = VehicleState(position=(0.0, 0.0, 2.0), velocity=np.zeros(3), quaternion=euler_to_quat([0.0, 0.0, 0.0]),
+                        body_rates=(2 * GuardLimits().body_rate, 0.0, 0.0))
+
+
+def test_a_guard_take_over_in_the_shell_tells_every_peer_and_run_json(tmp_path):
+    # GIVEN the service flying SOSMC, hovering
+    service = _service(tmp_path, law="sosmc")
+    service._tick(HOVER, 0.0)
+    # WHEN the vehicle spins beyond the guard's limit for its window
+    window_ticks = round(GuardLimits().window / DT)
+    for k in range(1, window_ticks + 2):
+        service._tick(SPINNING, k * DT)
+    # THEN PID is in command and FC_CTRL says so, with a PARAM_VALUE queued for every peer
+    assert service.supervisor.law == "pid" and service.store["FC_CTRL"] == law_id("pid")
+    sent = [m for m in service._param_out if m.get_type() == "PARAM_VALUE"]
+    assert [m.param_id for m in sent] == ["FC_CTRL"] and decode_int32(sent[0].param_value)[0] == law_id("pid")
+    # AND the event says why, as the last event, on STATUSTEXT too
+    assert service.events[-1]["event"] == "guard: SOSMC diverged (rate x 24 > 12 rad/s); PID in command"
+    assert any(m.get_type() == "STATUSTEXT" and m.text.startswith("guard: SOSMC") for m in service.link.sent)
+    # WHEN the ground station sets FC_CTRL back to SOSMC
+    service._apply_params(handle_param_message(service.store, _param_set("FC_CTRL", law_id("sosmc")), flying=True))
+    service._tick(HOVER, (window_ticks + 2) * DT)
+    assert service.supervisor.law == "sosmc" and service.events[-1]["event"] == "law switched to SOSMC"
+    # AND run.json keeps the take-over
+    service.link = None  # closed, as at the end of a run
+    service.files.write(service.summary(), service.store)
+    summary = run_summary(service.run_dir)
+    assert [f["kind"] for f in summary["guard_fallbacks"]] == ["rate"] and summary["guard_fallbacks"][0]["law"] == "sosmc"
+    assert sum(e["event"].startswith("guard:") for e in summary["events"]) == 1
+
+
 def test_gains_the_law_refuses_are_reported_and_the_law_flies_on(tmp_path):
     # GIVEN FOBC flying; WHEN a ground station sets its order q to 0, inside the declared range
     # but refused by the law (q must lie in (0, 1))
     service = _service(tmp_path, law="fobc")
-    service.link = _Link()
-    service.phase = phases.Hold((0.0, 0.0, 2.0), 0.0)
-    service.status.state_time = 0.0
     write = mavlink.MAVLink_param_set_message(1, 191, b"FOBC_Q_XY", 0.0, mavlink.MAV_PARAM_TYPE_REAL32)
     service._apply_params(handle_param_message(service.store, write, flying=True))
     service._tick(HOVER, 0.0)
@@ -144,7 +125,7 @@ def test_gains_the_law_refuses_are_reported_and_the_law_flies_on(tmp_path):
     assert len(setpoints) == 2 and all(math.isfinite(m.thrust) for m in setpoints)
     (warning,) = [m for m in service.link.sent if m.get_type() == "STATUSTEXT" and m.text.startswith("gains not")]
     assert warning.severity == mavlink.MAV_SEVERITY_WARNING
-    assert service.controller.law == "fobc" and service.controller.gains.q[0] == pytest.approx(0.3)
+    assert service.supervisor.law == "fobc" and service.supervisor.controller.gains.q[0] == pytest.approx(0.3)
     assert sum(e["event"].startswith("gains not applied, FOBC flies on: ") for e in service.events) == 1
 
 

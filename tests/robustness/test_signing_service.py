@@ -19,7 +19,7 @@ import pytest
 import yaml
 from pymavlink.dialects.v20 import common as mavlink
 
-from fcservice.service.app import SIGNING_KEY_ENV
+from fcservice.service.cli import SIGNING_KEY_ENV
 from fcservice.service.param_server import encode_int32
 from plant.link import MavlinkLink, free_local_port
 from processes import start_fcplant, start_service

@@ -18,7 +18,9 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from fcservice.service.app import FlightService, ServiceOptions, printable, statustext_messages
+from fcservice.service.app import FlightService
+from fcservice.service.options import ServiceOptions
+from fcservice.service.statustext import printable, statustext_messages
 from plant.autopilot.modes import Mode
 from plant.autopilot.server import PlantConfig, PlantServer
 from plant.link import MavlinkLink, Received, free_local_port
@@ -100,7 +102,7 @@ def test_after_a_link_loss_the_vehicle_may_come_back_from_a_new_address(service)
     assert service.status.address == VEHICLE and service.status.armed
     service._declare_lost()
     service._dispatch(received(heartbeat(armed=False), restarted))
-    assert service.status.address == restarted and not service.status.armed and not service._lost
+    assert service.status.address == restarted and not service.status.armed and not service.lost
     assert service.events[-1]["event"] == "vehicle heard from 127.0.0.1:40003 now"
 
 
@@ -108,9 +110,9 @@ def test_after_a_link_loss_an_address_caught_spoofing_is_still_not_the_vehicle(s
     service._dispatch(received(odometry(1.0, 1000.0), SPOOFER))
     service._declare_lost()
     service._dispatch(received(heartbeat(armed=False), SPOOFER))
-    assert service.status.address == VEHICLE and service._lost and service.status.armed
+    assert service.status.address == VEHICLE and service.lost and service.status.armed
     service._dispatch(received(heartbeat(armed=True), VEHICLE))
-    assert not service._lost
+    assert not service.lost
 
 
 class SigningLink:

@@ -18,13 +18,14 @@ import subprocess
 
 import pytest
 
-app = pytest.importorskip("fcservice.service.app", reason="the service is not built yet")
+app = pytest.importorskip("fcservice.service.cli", reason="the service is not built yet")
 pytest.importorskip("plant.cli", reason="the plant's command line is not built yet")
 demo = pytest.importorskip("fcservice.demo", reason="the demo helpers are not built yet")
 
 from fcservice.evaluation.metrics import compute_metrics  # noqa: E402
 from fcservice.evaluation.sim import simulate  # noqa: E402
 from fcservice.flightlog import read_flight_log  # noqa: E402
+from fcservice.service.options import ServiceOptions  # noqa: E402
 from plant.link import free_local_port
 
 # iv-eight's first seconds: a 2 m climb and a 0.5 rad yaw step, so both sums are non-zero
@@ -39,7 +40,7 @@ async def _mavlink_flight(tmp_path, law: str, output: str):
         plant = subprocess.Popen(demo.plant_command(api_port, gcs_port, SCENARIO, RATE_HZ),
                                  stdout=plant_log, stderr=subprocess.STDOUT)
         try:
-            options = app.ServiceOptions(vehicle_url=f"udpin:127.0.0.1:{api_port}",
+            options = ServiceOptions(vehicle_url=f"udpin:127.0.0.1:{api_port}",
                                          scenario=SCENARIO, law=law, output=output,
                                          preset="tuned", rate_hz=RATE_HZ, duration=DURATION,
                                          out_dir=tmp_path, quiet=True)

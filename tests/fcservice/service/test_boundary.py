@@ -10,7 +10,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from fcservice.control.cascade import FlightController
 from fcservice.control.types import Reference, VehicleState
 from fcservice.control.vehicle import NominalVehicle
-from fcservice.service.app import encode_setpoint, odometry_to_state
+from fcservice.service.vehicle.px4 import PX4, odometry_to_state
+from fcservice.setpoint import command_to_setpoint
 from plant.autopilot.setpoints import attitude_setpoint_from_mavlink, torque_setpoint_from_mavlink
 from plant.frames import euler_to_quat, quat_to_euler
 
@@ -32,7 +33,7 @@ def _command(output: str):
 def test_attitude_setpoint_reaches_the_plant_as_commanded():
     vehicle = NominalVehicle()
     _, command = _command("attitude")
-    msg, _ = encode_setpoint(SERVICE, command, vehicle, (0.0, 1.0), (1, 1), 3.0)
+    msg = PX4().setpoint_message(SERVICE, command_to_setpoint(command, vehicle, (0.0, 1.0)), (1, 1), 3.0)
     setpoint = attitude_setpoint_from_mavlink(_wire(msg, SERVICE), 1, 1, None)
     np.testing.assert_allclose(setpoint.q_nwu_flu, command.attitude, atol=1e-6)
     np.testing.assert_allclose(setpoint.body_rates_ff, command.body_rates, atol=1e-6)
@@ -42,7 +43,8 @@ def test_attitude_setpoint_reaches_the_plant_as_commanded():
 def test_torque_setpoint_reaches_the_plant_as_commanded_and_thrust_limits_clip():
     vehicle = NominalVehicle()
     _, command = _command("torque")
-    msg, clipped = encode_setpoint(SERVICE, command, vehicle, (0.0, 0.2), (1, 1), 3.0)
+    setpoint = command_to_setpoint(command, vehicle, (0.0, 0.2))
+    msg, clipped = PX4().setpoint_message(SERVICE, setpoint, (1, 1), 3.0), setpoint.clipped
     setpoint = torque_setpoint_from_mavlink(_wire(msg, SERVICE), 1, 1)
     np.testing.assert_allclose(setpoint.torque_norm * vehicle.torque_max, command.torque, atol=1e-6)
     assert setpoint.thrust_norm == pytest.approx(0.2) and clipped

@@ -57,7 +57,7 @@ def test_plant_killed_and_restarted_mid_flight(plant_factory, tmp_path):
     events = {e["event"]: e["wall_time"] for e in summary["events"]}
     lost = next(t for e, t in events.items() if e.startswith("vehicle link lost"))
     back = next(t for e, t in events.items() if e.startswith("vehicle link back"))
-    offboard_requests = [e for e in summary["events"] if e["event"] == "OFFBOARD"]
+    offboard_requests = [e for e in summary["events"] if e["event"] == "offboard (confirmed by the heartbeat)"]
     assert len(offboard_requests) == 2 and offboard_requests[1]["wall_time"] > back
     # AND no setpoint went out while the vehicle was gone
     sent_while_lost = [
@@ -65,7 +65,7 @@ def test_plant_killed_and_restarted_mid_flight(plant_factory, tmp_path):
         if msg.get_type() in ("SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET") and lost + 0.1 < stamp < back
     ]
     assert sent_while_lost == []
-    # AND before OFFBOARD was requested again, at least a second of fresh setpoints went out
+    # AND before offboard was entered again, at least a second of fresh setpoints went out
     fresh = [stamp for stamp, msg in read_tlog(folder / "flight.tlog")
              if msg.get_type() == "SET_ATTITUDE_TARGET" and back < stamp < offboard_requests[1]["wall_time"]]
     assert len(fresh) >= 250

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fcservice.service import phases
+from fcservice.guidance import phases
 from fcservice.service.loop_timing import LoopTiming, record_tick
 from fcservice.service.mqtt import BACKOFF_MAX_S, BrokerUrlError, backoff_delay, parse_broker_url
 

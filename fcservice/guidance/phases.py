@@ -1,6 +1,6 @@
 """What the vehicle should do in each phase of a flight, as pure data and pure functions.
 
-The mission (the imperative shell in `app`) moves the flight from phase to phase; the control
+The mission (`fcservice.service.mission`) moves the flight from phase to phase; the control
 loop asks `phase_reference(phase, t)` for the reference at simulation time t. No phase holds
 mutable state, so a phase can be replaced atomically between two control ticks.
 """

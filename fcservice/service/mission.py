@@ -1,0 +1,390 @@
+"""The mission: the flow of a flight, from the vehicle's first heartbeat to disarmed.
+
+wait for the vehicle's heartbeat (saying so, within --connect-timeout) → its profile (HEARTBEAT's
+autopilot) → AUTOPILOT_VERSION → message intervals → stream setpoints → offboard, confirmed by
+HEARTBEAT → arm → take off to the scenario's start → hold 2 s → scenario time 0 (MAV_CMD_USER_1:
+the vehicle's disturbances) → fly the scenario (or hold, following a ground station's
+SET_POSITION_TARGET_LOCAL_NED) → land → disarm.
+
+The references of each phase come from `fcservice.guidance.phases`; what to send and how to
+tell what the vehicle did from `fcservice.service.vehicle` (the profile). The flow restarts from
+the top after a link loss (`VehicleLost`); a step the vehicle refuses ends it (`FlightAborted`).
+Every wait is on vehicle time (ODOMETRY's timestamps, so a vehicle faster or slower than real
+time is flown the same), bounded by a wall-clock time-out.
+
+Landing (PX4's rules, `LandingRules`): descend below the ground; when the vehicle has stopped
+descending (or says it is landed) cut the thrust to its minimum; wait for the autopilot to
+report landed; disarm, asking again while it refuses. Should it never report landed, or keep
+refusing, the landing is handed to the autopilot (NAV_LAND), the service waits for it to
+disarm and the flight ends non-zero with the reason: the vehicle is safe, the sequence failed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from fcservice.guidance import phases
+from fcservice.service.supervisor import Supervisor
+from plant.frames import euler_ned_to_nwu, ned_to_nwu, quat_to_euler
+from plant.scenario import scenario_index, scenario_names
+
+if TYPE_CHECKING:
+    from fcservice.service.app import FlightService
+
+__all__ = ["Mission", "VehicleLost", "FlightAborted", "NoVehicle", "OutputRefused"]
+
+log = logging.getLogger(__name__)
+
+_STREAM_BEFORE_OFFBOARD = 1.0  # s of setpoints before offboard (PX4 wants a live stream)
+_SETTLE_BEFORE_SCENARIO = 2.0  # s at the start state before t = 0 (scenarios.md)
+_OFFBOARD_CONFIRM = 3.0  # s of vehicle time for HEARTBEAT to show the offboard mode
+_FIRST_WAIT_NOTE = 1.0  # s before saying what the service waits for, then every _WAIT_NOTE_EVERY
+_WAIT_NOTE_EVERY = 5.0
+_DESCENDING = 0.2  # m/s: slower than this, the vehicle has stopped descending
+NO_DISTURBANCES = "this vehicle cannot apply the scenario's disturbances"
+
+
+class VehicleLost(Exception):
+    """The vehicle's heartbeat stopped; the mission restarts when it is back."""
+
+
+class FlightAborted(Exception):
+    """The vehicle refused a step of the flow (a command NACKed or never acknowledged)."""
+
+
+class NoVehicle(FlightAborted):
+    """No heartbeat within the connect time-out."""
+
+
+class OutputRefused(FlightAborted):
+    """The vehicle cannot take the setpoint type asked for (a user's choice: exit 2)."""
+
+
+class Mission:
+    """The flow of one flight on the shell `service` (its link, status and control loop)."""
+
+    def __init__(self, service: FlightService) -> None:
+        self.service = service
+        self.flown = False  # the scenario (or hold) is complete: only landing is left
+        self.armed = False  # the vehicle was armed in offboard: something was flown
+        self.follow_target: phases.Hold | None = None
+        self._disturbances_said = False
+
+    # ------------------------------------------------------------------ helpers
+
+    @property
+    def _status(self) -> Any:
+        return self.service.status
+
+    def _position(self) -> np.ndarray:
+        assert self._status.state is not None
+        return np.asarray(self._status.state.position, dtype=float)
+
+    def _yaw(self) -> float:
+        assert self._status.state is not None
+        return float(quat_to_euler(self._status.state.quaternion)[2])
+
+    def on_ground(self) -> bool:
+        """The autopilot's landed state when it reports one; else the estimate near the ground."""
+        landed = self.service.profile.landed(self._status.landed_state) if self.service.profile else None
+        if landed is not None:
+            return landed
+        return self._status.state is None or float(self._status.state.position[2]) < 0.15
+
+    @property
+    def gimbal(self) -> bool:
+        return self.service.scenario is not None and self.service.scenario.rig == "gimbal"
+
+    # ------------------------------------------------------------------ the flow
+
+    async def wait_for_vehicle(self) -> None:
+        """Until the vehicle's heartbeat is heard, saying so after a second and every few
+        seconds; NoVehicle after --connect-timeout (0: no limit)."""
+        service, started = self.service, time.monotonic()
+        timeout = service.options.connect_timeout
+        next_note = _FIRST_WAIT_NOTE
+        while self._status.system is None:
+            waited = time.monotonic() - started
+            if timeout and waited >= timeout:
+                raise NoVehicle(f"no heartbeat from the vehicle on {service.options.vehicle_url} "
+                                f"within {timeout:g} s (--connect-timeout)")
+            if waited >= next_note:
+                service.event(f"waiting for the vehicle's heartbeat on {service.options.vehicle_url} "
+                              f"({waited:.0f} s)")
+                next_note = math.floor(waited / _WAIT_NOTE_EVERY + 1) * _WAIT_NOTE_EVERY
+            await asyncio.sleep(0.05)
+
+    async def run(self) -> None:
+        """The flow of one attempt (restarted from the top after a link loss)."""
+        service, status = self.service, self._status
+        service.begin_attempt()
+        await self.wait_for_vehicle()
+        await service.until(lambda: not service.lost, timeout=None)
+        if service.profile is None:
+            raise FlightAborted(service.notes.get("autopilot", "the vehicle's autopilot has no profile"))
+        service.event(f"vehicle {status.system}/{status.component} found ({service.profile.name})")
+        rate = int(service.store["FC_RATE_HZ"])
+        for message_id, interval in service.profile.message_intervals(rate):
+            await service.command_ok("message interval", mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, interval)
+        await service.until(lambda: status.state is not None, timeout=10.0)
+        await self._ask_capabilities()
+        service.restart_timing()
+
+        if self.flown and (self.gimbal or self.on_ground()) and not status.armed:
+            service.finish("landed")  # the loss came after the flight: nothing is left to do
+            return
+        if self.on_ground() and not self.gimbal:
+            service.phase = phases.Idle(self._yaw())
+        else:  # still flying after a link loss (or on the rig): hold where it is
+            service.supervisor = Supervisor(service.store, self.gimbal)
+            service.phase = phases.Hold(None if self.gimbal else tuple(self._position()),
+                                        0.0 if self.gimbal else self._yaw())
+        service.output_enabled = True
+        await service.sim_wait(_STREAM_BEFORE_OFFBOARD, timeout=10.0)
+        await self._enter_offboard()
+        if not status.armed:
+            await service.command_ok("arming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            service.event("armed")
+        self.armed = True
+
+        if self.flown:
+            pass  # the loss came after the scenario: land from where it holds
+        elif self.gimbal:
+            service.phase = phases.Hold(None, 0.0)
+        else:
+            await self._go_to_start()
+        if not self.flown:
+            await service.sim_wait(_SETTLE_BEFORE_SCENARIO, timeout=60.0)
+            if service.scenario is None:
+                await self._hold_until_stopped()
+            else:
+                await self._fly_scenario()
+            self.flown = True
+        if self.gimbal:
+            # On the test stand the vehicle never "lands": disarm it as an operator would, forced.
+            await service.command_ok("disarming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                                     *service.profile.disarm_params(forced=True))
+            service.output_enabled = False
+            service.event("disarmed")
+            service.finish("landed")
+            return
+        await self._land()
+
+    async def _ask_capabilities(self) -> None:
+        """AUTOPILOT_VERSION (its capabilities say which setpoints the autopilot takes); a
+        vehicle that does not answer is flown on what its heartbeat shows."""
+        service = self.service
+        if self._status.capabilities is None:
+            with contextlib.suppress(FlightAborted):
+                await service.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                                      retries=1)
+            with contextlib.suppress(TimeoutError):
+                await service.until(lambda: self._status.capabilities is not None, timeout=1.0)
+        if self.torque_output:
+            support = service.profile.torque_support(self._status.capabilities)
+            if support.able is False:
+                raise OutputRefused(f"torque output: the vehicle cannot take torque setpoints ({support.why})")
+
+    @property
+    def torque_output(self) -> bool:
+        return self.gimbal or int(self.service.store["FC_OUTPUT"]) == 1
+
+    async def _enter_offboard(self) -> None:
+        """Ask for offboard and wait for HEARTBEAT to show it: an ACCEPTED ack alone is no proof
+        (PX4 accepts the mode, then stays out of it when it cannot take the stream)."""
+        service, status, profile = self.service, self._status, self.service.profile
+        command, params = profile.offboard_command()
+        await service.command_ok("offboard", command, *params)
+        try:
+            await service.sim_wait_for(lambda: profile.in_offboard(status.custom_mode), _OFFBOARD_CONFIRM,
+                                       timeout=10.0)
+        except TimeoutError:
+            mode = f"custom mode 0x{status.custom_mode:08x}"
+            if self.torque_output:
+                support = profile.torque_support(status.capabilities)
+                raise OutputRefused(f"torque output: the vehicle accepted offboard but never entered it "
+                                    f"({mode}): it does not take SET_ACTUATOR_CONTROL_TARGET; {support.why}") from None
+            raise FlightAborted(f"offboard accepted but the heartbeat never showed it ({mode})") from None
+        service.event("offboard (confirmed by the heartbeat)")
+
+    async def _go_to_start(self) -> None:
+        service = self.service
+        if self.service.scenario is None:
+            start = self._position()
+            start[2] = float(service.store["FC_HOLD_ALT"])
+            yaw = self._yaw()
+        else:
+            start = np.asarray(service.scenario.initial.position, dtype=float)
+            yaw = float(service.scenario.initial.euler[2])
+        if service.supervisor is None:
+            service.supervisor = Supervisor(service.store, self.gimbal)
+        service.phase = phases.transit(self._position(), start, yaw, self._status.state_time)
+        service.event("taking off" if self.on_ground() else "going to the start")
+        await service.until(lambda: not isinstance(service.phase, phases.Transit)
+                            or phases.transit_done(service.phase, self._status.state_time), timeout=120.0)
+        service.phase = phases.Hold(tuple(start), yaw)
+
+    async def _fly_scenario(self) -> None:
+        service = self.service
+        scenario = service.scenario
+        assert scenario is not None and service.supervisor is not None
+        index = scenario_index(service.scenario_name) if service.scenario_name in scenario_names() else -1
+        duration = service.options.duration if service.options.duration is not None else scenario.duration
+        t0 = service.start_scenario_time(index, log_until=duration)
+        service.phase = phases.Flying(scenario, t0)
+        ack = asyncio.create_task(service.command(mavlink.MAV_CMD_USER_1, index, retries=1), name="scenario-start")
+        service.event(f"scenario {scenario.name}: t = 0", scenario=scenario.name)
+        last_report = 0.0
+        async with asyncio.timeout(max(60.0, 20 * duration)):
+            while self._status.state_time - t0 < duration and not service.stop_requested:
+                service.check_link()
+                t = self._status.state_time - t0
+                if t - last_report >= 5.0:
+                    last_report = t
+                    service.progress(f"  t = {t:5.1f} / {duration:g} s  law {service.supervisor.law.upper()}")
+                await asyncio.sleep(0.01)
+        with contextlib.suppress(FlightAborted, VehicleLost):
+            result = await ack
+            if result == mavlink.MAV_RESULT_UNSUPPORTED:
+                self._say_no_disturbances()
+            elif result != mavlink.MAV_RESULT_ACCEPTED:
+                service.event(f"the vehicle did not accept the scenario start (MAV_RESULT {result})")
+        service.event(f"scenario done at t = {self._status.state_time - t0:.2f} s")
+
+    def _say_no_disturbances(self) -> None:
+        """Once per run, plainly: the console, run.json and (through it) the report."""
+        if self._disturbances_said:
+            return
+        self._disturbances_said = True
+        self.service.notes["disturbances"] = NO_DISTURBANCES + " (MAV_CMD_USER_1 answered UNSUPPORTED)"
+        self.service.event(NO_DISTURBANCES + " (it answered the scenario start UNSUPPORTED)",
+                           mavlink.MAV_SEVERITY_WARNING)
+
+    async def _hold_until_stopped(self) -> None:
+        service = self.service
+        duration = service.options.duration if service.options.duration is not None else math.inf
+        t0 = service.start_scenario_time(-1, log_until=duration)
+        service.event("holding; a ground station may send SET_POSITION_TARGET_LOCAL_NED")
+        while self._status.state_time - t0 < duration and not service.stop_requested:
+            service.check_link()
+            if isinstance(service.phase, phases.Transit) and self.follow_target is not None \
+                    and phases.transit_done(service.phase, self._status.state_time):
+                service.phase = self.follow_target
+            await asyncio.sleep(0.01)
+
+    async def _land(self) -> None:
+        service, status, rules = self.service, self._status, self.service.profile.landing
+        service.event("landing")
+        service.phase = phases.Descend(tuple(self._position()), self._yaw(), status.state_time)
+        slow_since: list[float] = []
+
+        def touched_down() -> bool:
+            if service.profile.landed(status.landed_state):
+                return True
+            # on an estimated state (z on the ground wanders by decimetres): the descent
+            # reference is below the ground and the vehicle has stopped descending
+            reference = phases.phase_reference(service.phase, status.state_time)
+            state = status.state
+            below = reference is not None and state is not None \
+                and float(reference.position[2]) <= -phases.LAND_BELOW_GROUND + 1e-9
+            if not below or abs(float(state.velocity[2])) >= _DESCENDING:
+                slow_since.clear()
+                return False
+            slow_since.append(status.state_time)
+            return slow_since[-1] - slow_since[0] >= rules.touchdown_hold
+        await service.until(touched_down, timeout=120.0)
+        service.phase = phases.Idle(self._yaw())  # minimum thrust: the land detector's condition
+        service.supervisor = None
+        service.event("touchdown: thrust at its minimum until the vehicle reports landed")
+        landed = await self._vehicle_time_until(lambda: service.profile.landed(status.landed_state) is not False,
+                                                rules.landed_timeout)
+        if landed and await self._disarm(rules):
+            service.output_enabled = False
+            service.event("disarmed")
+            service.finish("landed")
+            return
+        why = (f"the vehicle did not report landed within {rules.landed_timeout:g} s" if not landed
+               else f"disarming refused {rules.disarm_attempts} times")
+        await self._hand_over_landing(why, rules.handover_timeout)
+
+    async def _vehicle_time_until(self, condition: Any, seconds: float) -> bool:
+        """condition() within `seconds` of vehicle time (a wall bound of 4× that and 10 s)."""
+        try:
+            await self.service.sim_wait_for(condition, seconds, timeout=max(10.0, 4 * seconds))
+        except TimeoutError:
+            return False
+        return True
+
+    async def _disarm(self, rules: Any) -> bool:
+        """Disarm, asking again every `disarm_retry` s while the vehicle refuses (bounded)."""
+        service = self.service
+        for attempt in range(1, rules.disarm_attempts + 1):
+            result = await service.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                                           *service.profile.disarm_params(forced=False))
+            if result == mavlink.MAV_RESULT_ACCEPTED:
+                return True
+            if attempt == 1 or attempt == rules.disarm_attempts:
+                service.event(f"disarming refused (MAV_RESULT {result}); asking again "
+                              f"({attempt}/{rules.disarm_attempts})")
+            with contextlib.suppress(TimeoutError):
+                await service.sim_wait(rules.disarm_retry, timeout=max(5.0, 4 * rules.disarm_retry))
+        return False
+
+    async def _hand_over_landing(self, why: str, timeout: float) -> None:
+        """NAV_LAND: the autopilot lands and disarms by itself; the flight ends non-zero."""
+        service, status = self.service, self._status
+        service.event(f"{why}: landing handed to the autopilot (NAV_LAND)", mavlink.MAV_SEVERITY_WARNING)
+        service.output_enabled = False
+        with contextlib.suppress(FlightAborted):
+            await service.command(mavlink.MAV_CMD_NAV_LAND, retries=1)
+        disarmed = await self._vehicle_time_until(lambda: not status.armed, timeout)
+        ending = "the autopilot disarmed" if disarmed else f"still armed after {timeout:g} s"
+        raise FlightAborted(f"{why}; landing handed to the autopilot, {ending}")
+
+    async def leave_safely(self) -> None:
+        """Stopped mid-flight: ask the autopilot to land; if it does not answer, stopping the
+        setpoint stream makes it run its offboard-loss failsafe (hold, or land)."""
+        service = self.service
+        if service.status.armed and not self.on_ground() and not service.lost:
+            with contextlib.suppress(FlightAborted, VehicleLost):
+                await service.command(mavlink.MAV_CMD_NAV_LAND, retries=1)
+                service.event("stop requested: the autopilot is landing")
+        service.output_enabled = False
+
+    # ------------------------------------------------------------------ a ground station's target
+
+    def follow(self, msg: Any) -> None:
+        """A ground station's position target (LOCAL_NED) becomes the hold target: the vehicle
+        moves there along a transit from the current reference (hold mode, once holding)."""
+        service = self.service
+        holding = service.scenario is None and service.scenario_time is not None \
+            and isinstance(service.phase, (phases.Hold, phases.Transit))
+        if not holding or msg.target_component not in (0, 191) or msg.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
+            return
+        now = self._status.state_time
+        current = phases.phase_reference(service.phase, now)
+        assert current is not None
+        position = np.asarray(current.position, dtype=float)
+        if not msg.type_mask & 0b111:  # position not ignored
+            position = ned_to_nwu([msg.x, msg.y, msg.z])
+        yaw = float(current.yaw)
+        if not msg.type_mask & mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE:
+            if not math.isfinite(msg.yaw):
+                return
+            yaw = float(euler_ned_to_nwu([0.0, 0.0, msg.yaw])[2])
+        if np.all(np.isfinite(position)) and math.isfinite(yaw):
+            position[2] = max(position[2], 0.3)  # never a target in the ground
+            target = phases.Hold(tuple(map(float, position)), yaw)
+            if target == self.follow_target:
+                return  # a ground station streams its target: the same one changes nothing
+            service.phase = phases.transit(current.position, position, yaw, now)
+            self.follow_target = target
+

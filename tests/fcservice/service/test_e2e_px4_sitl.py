@@ -1,0 +1,87 @@
+"""`fcservice run` against a real PX4 SITL (PX4's own firmware and SIH physics), when there is one.
+
+Set ``FCS_PX4_SITL`` to a ``run`` script like ``../shared/px4-sitl/run`` (``run WORKDIR
+[INSTANCE]``); ``FCS_PX4_INSTANCE`` picks the instance (default 0: the API link on UDP 14540+n).
+One PX4 for the session, two flights: the PX4 profile's whole sequence (offboard confirmed by
+the heartbeat, landing to PX4's land detector, disarm) on iv-hover, and torque output refused
+before arming with one line.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.e2e
+
+_READY = "Ready for takeoff"
+_BOOT_TIMEOUT = 120.0
+
+
+@pytest.fixture(scope="session")
+def px4_sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    """A booted PX4 SITL; the service's --vehicle URL for it."""
+    script = os.environ.get("FCS_PX4_SITL")
+    if not script:
+        pytest.skip("FCS_PX4_SITL is not set (a PX4 SITL run script, e.g. ../shared/px4-sitl/run)")
+    if not Path(script).is_file():
+        pytest.skip(f"FCS_PX4_SITL={script}: no such run script")
+    instance = int(os.environ.get("FCS_PX4_INSTANCE", "0"))
+    work = tmp_path_factory.mktemp("px4")
+    px4 = subprocess.Popen([script, str(work / "vehicle"), str(instance)], stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    lines: list[str] = []
+    threading.Thread(target=lambda: lines.extend(px4.stdout), daemon=True).start()  # type: ignore[arg-type]
+    deadline = time.monotonic() + _BOOT_TIMEOUT
+    while not any(_READY in line for line in lines):
+        if px4.poll() is not None or time.monotonic() > deadline:
+            px4.kill()
+            pytest.fail("PX4 SITL did not boot:\n" + "".join(lines[-30:]))
+        time.sleep(0.2)
+    yield f"udpin:127.0.0.1:{14540 + instance}"
+    px4.terminate()
+    try:
+        px4.wait(20)
+    except subprocess.TimeoutExpired:
+        px4.kill()
+
+
+def _fly(vehicle: str, out: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "fcservice", "run", "--vehicle", vehicle, "--out", str(out),
+                           "--connect-timeout", "60", *args], capture_output=True, text=True, timeout=600)
+
+
+def test_px4_flies_iv_hover_and_the_service_lands_and_disarms_it(px4_sitl: str, tmp_path: Path) -> None:
+    done = _fly(px4_sitl, tmp_path, "--scenario", "iv-hover", "--law", "nnfobc", "--duration", "10")
+    assert done.returncode == 0, done.stdout + done.stderr
+    (run_file,) = tmp_path.glob("*/run.json")
+    run = json.loads(run_file.read_text())
+    events = [e["event"] for e in run["events"]]
+    assert run["result"] == "landed" and run["autopilot"] == "px4"
+    # offboard counted only once PX4's heartbeat showed it; PX4's land detector, then our disarm
+    assert "offboard (confirmed by the heartbeat)" in events and events.index("armed") > events.index(
+        "offboard (confirmed by the heartbeat)")
+    assert events[-1] == "disarmed" and not any("NAV_LAND" in e for e in events)
+    # PX4 answers MAV_CMD_USER_1 UNSUPPORTED: said once, in run.json and the report too
+    assert sum("cannot apply the scenario's disturbances" in e for e in events) == 1
+    assert "cannot apply the scenario's disturbances" in run["disturbances"]
+    assert "cannot apply the scenario's disturbances" in (run_file.parent / "report.md").read_text()
+    assert run["state_rate_hz"] > 0
+
+
+def test_torque_output_is_refused_before_arming_with_one_line(px4_sitl: str, tmp_path: Path) -> None:
+    done = _fly(px4_sitl, tmp_path, "--scenario", "iv-hover", "--law", "pid", "--output", "torque")
+    assert done.returncode == 2, done.stdout + done.stderr
+    refused = [line for line in done.stdout.splitlines() if line.startswith("flight refused: torque output")]
+    assert len(refused) == 1 and "SET_ACTUATOR_CONTROL_TARGET" in refused[0], done.stdout
+    (run_file,) = tmp_path.glob("*/run.json")
+    events = [e["event"] for e in json.loads(run_file.read_text())["events"]]
+    assert "armed" not in events
