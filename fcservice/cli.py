@@ -14,7 +14,7 @@ from plant.kernel_cache import use_kernel_cache
 # module is imported only when that command is named (to configure its options, then run it).
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("fcservice.demo", "fly a scenario against a lockstep plant and write a run folder"),
-    "run": ("fcservice.service.app", "run the flight-control service against a vehicle"),
+    "run": ("fcservice.service.cli", "run the flight-control service against a vehicle"),
     "sim": ("fcservice.evaluation.sim", "one scenario x law in-process, no MAVLink"),
     "eval": ("fcservice.evaluation.matrix", "the scenario x law evaluation matrix"),
     "report": ("fcservice.evaluation.report", "metrics and plots from a run folder or a .tlog"),
