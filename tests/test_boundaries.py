@@ -10,7 +10,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 # What fcservice may use of plant outside evaluation and the demo: pure, simulator-free pieces.
 SHARED = {"plant.frames", "plant.signals", "plant.scenario", "plant.link", "plant.kernel_cache"}
-MAY_IMPORT_SIMULATOR = ("fcservice/evaluation/", "fcservice/demo.py", "fcservice/bench")
+MAY_IMPORT_SIMULATOR = ("fcservice/evaluation/", "fcservice/campaign/", "fcservice/demo.py", "fcservice/bench")
 
 
 def imports(path: Path) -> set[str]:
@@ -78,7 +78,7 @@ def test_importing_the_packages_imports_none_of_the_numerics():
 LAYERS = (
     ("fcservice.control",),
     ("fcservice.guidance", "fcservice.setpoint", "fcservice.flightlog"),
-    ("fcservice.evaluation",),
+    ("fcservice.evaluation", "fcservice.campaign"),
     ("fcservice.service",),
 )
 
