@@ -154,6 +154,9 @@ class Client:
 
 
 async def start_plant(client: Client, **overrides) -> PlantServer:
+    """A lockstep plant for ``client``; the ``ideal`` fidelity unless told (these tests judge the
+    plant's own loops and rules on the exact state; PX4's are in test_px4_fidelity.py)."""
+    overrides.setdefault("fidelity", "ideal")
     config = PlantConfig(api=client.url_for_plant, gcs=None, lockstep=True, **overrides)
     plant = PlantServer(config)
     await plant.__aenter__()

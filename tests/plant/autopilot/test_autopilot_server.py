@@ -109,7 +109,7 @@ async def test_gcs_talks_to_component_191_through_the_plant() -> None:
     service = await Client.open(component=191)
     gcs = await Client.open(component=190)
 
-    config = PlantConfig(api=service.url_for_plant, gcs=gcs.url_for_plant, lockstep=True)
+    config = PlantConfig(api=service.url_for_plant, gcs=gcs.url_for_plant, lockstep=True, fidelity="ideal")
     async with PlantServer(config):
         try:
             for peer in (service, gcs):  # a udpin peer learns the plant's address from its first frame
@@ -186,9 +186,9 @@ async def test_commands_are_acknowledged_with_real_results(client: Client) -> No
         await plant.close()
 
 
-async def lockstep_flight(seconds: float) -> list[tuple[int, float, float, float]]:
+async def lockstep_flight(seconds: float, fidelity: str = "ideal") -> list[tuple[int, float, float, float]]:
     client = await Client.open()
-    plant = await start_plant(client)
+    plant = await start_plant(client, fidelity=fidelity)
     try:
         setpoint_of = attitude_hover([0.3, -0.2, 0.8])
         trace: list[tuple[int, float, float, float]] = []
@@ -201,10 +201,11 @@ async def lockstep_flight(seconds: float) -> list[tuple[int, float, float, float
         await client.close()
 
 
-async def test_lockstep_runs_are_deterministic() -> None:
-    first, second = await lockstep_flight(1.5), await lockstep_flight(1.5)
-    assert len(first) > 200
-    assert first == second  # bit for bit: the setpoints are the clock
+@pytest.mark.parametrize(("fidelity", "state_period"), [("ideal", PERIOD), ("px4", 0.008)])
+async def test_lockstep_runs_are_deterministic(fidelity: str, state_period: float) -> None:
+    first, second = await lockstep_flight(1.5, fidelity), await lockstep_flight(1.5, fidelity)
+    assert len(first) >= round(1.0 / state_period) - 2   # every state after the 0.5 s take-off
+    assert first == second  # bit for bit: the setpoints are the clock (and the estimator's seed)
 
 
 async def test_message_intervals_are_per_link_and_in_simulation_time(client: Client) -> None:

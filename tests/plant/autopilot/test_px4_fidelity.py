@@ -84,7 +84,7 @@ async def test_the_torque_extension_brings_back_torque_setpoints_and_the_scenari
 
 
 async def test_ideal_keeps_todays_answers_and_advertises_its_torque_setpoints(client: Client) -> None:
-    plant = await start_plant(client)
+    plant = await start_plant(client, fidelity="ideal")
     try:
         assert (client.heartbeat.custom_mode >> 16) & 0xFF == 3            # POSCTL, as before
         assert await _acks(client, mavlink.MAV_CMD_DO_SET_MODE, 1, 3) == [mavlink.MAV_RESULT_ACCEPTED]
@@ -151,6 +151,7 @@ def test_cli_fidelity_extension_estimator_and_ports_follow_the_api_port() -> Non
     assert (config.fidelity, config.extensions, config.estimator_kind) == ("px4", ("torque",), "truth")
     assert config.api == "udpout:127.0.0.1:14541?bind=0.0.0.0:14581"
     assert config.gcs == "udpout:127.0.0.1:14550?bind=0.0.0.0:18571"   # PX4 SITL instance 1's ports
-    assert PlantConfig(fidelity="px4").estimator_kind == "model" and PlantConfig().estimator_kind == "truth"
+    assert PlantConfig(fidelity="px4").estimator_kind == "model"
+    assert PlantConfig(fidelity="ideal").estimator_kind == "truth"
     with pytest.raises(ValueError, match="fidelity"):
         PlantConfig(fidelity="betaflight")
