@@ -1,8 +1,9 @@
 """The two vehicles the conformance suite judges alike: fcplant at px4 fidelity and real PX4 SITL.
 
-Each is started once per session, a fresh vehicle, and probed through one :class:`Vehicle`
-client (PX4 answers the first peer that writes to its API port, so the client stays for the
-session). The PX4 half needs ``FCS_PX4_SITL``: the path of a ``run`` script such as
+Each is started once for the suite's module, a fresh vehicle, probed through one
+:class:`Vehicle` client (PX4 answers the first peer that writes to its API port, so the client
+stays), and stopped when the module is done — not left running through the rest of a full
+test session. The PX4 half needs ``FCS_PX4_SITL``: the path of a ``run`` script such as
 ``../shared/px4-sitl/run`` (``run WORKDIR [INSTANCE]``); without it those tests skip, saying so.
 ``FCS_PX4_INSTANCE`` picks the SITL instance (default 0: API port 14580). PX4 runs in real time:
 the suite measures rates, time-outs and the land detector's timing in wall time.
@@ -39,7 +40,7 @@ def _stop(process: subprocess.Popen[bytes]) -> None:
             process.wait()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def fcplant_vehicle(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Vehicle]:
     send_port, bind_port = free_local_port(), free_local_port()
     log = tmp_path_factory.mktemp("fcplant") / "console.log"
@@ -59,7 +60,7 @@ def fcplant_vehicle(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Vehicl
         _stop(process)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def px4_vehicle(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Vehicle]:
     run = os.environ.get("FCS_PX4_SITL")
     if not run:
@@ -90,7 +91,7 @@ def px4_vehicle(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Vehicle]:
         _stop(process)
 
 
-@pytest.fixture(scope="session", params=["fcplant", "px4"])
+@pytest.fixture(scope="module", params=["fcplant", "px4"])
 def vehicle(request: pytest.FixtureRequest) -> Vehicle:
     """Each conformance test runs on both vehicles; ``vehicle.name`` says which."""
     found: Vehicle = request.getfixturevalue(f"{request.param}_vehicle")
