@@ -21,11 +21,10 @@ from typing import Iterator
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
+from support.px4_sitl import runnable_sitl
+from support.vehicle_probe import Vehicle
 
-from vehicle import Vehicle  # noqa: E402
-
-from plant.link import free_local_port  # noqa: E402
+from plant.link import free_local_port
 
 _PX4_BOOT_S = 90.0  # PX4 says "Ready for takeoff!" after ~15 s; a loaded machine takes longer
 
@@ -72,7 +71,8 @@ def px4_vehicle(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Vehicle]:
     log = workdir / "console.log"
     env = {key: value for key, value in os.environ.items() if key != "PX4_SIM_SPEED_FACTOR"}  # real time
     with log.open("wb") as console:
-        process = subprocess.Popen([run, str(workdir / "vehicle"), str(instance)], stdout=console,
+        script = runnable_sitl(Path(run), workdir)
+        process = subprocess.Popen([str(script), str(workdir / "vehicle"), str(instance)], stdout=console,
                                    stderr=subprocess.STDOUT, env=env)
     try:
         deadline = time.monotonic() + _PX4_BOOT_S

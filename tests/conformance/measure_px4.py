@@ -19,9 +19,9 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-if __package__ in (None, ""):
-    sys.path.insert(0, __file__.rsplit("/", 1)[0])
-from vehicle import HeightHold, Vehicle, custom_main_mode  # noqa: E402  (a script and a test helper)
+if __package__ in (None, ""):  # run as a script: the tests' support package is beside this folder
+    sys.path.insert(0, __file__.rsplit("/", 2)[0])
+from support.vehicle_probe import HeightHold, Vehicle, custom_main_mode  # noqa: E402  (a script and a test helper)
 
 _LANDED = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "LANDING"}
 

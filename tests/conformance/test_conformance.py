@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from vehicle import HeightHold, Vehicle, custom_main_mode
+from support.vehicle_probe import HeightHold, Vehicle, custom_main_mode
 
 ACCEPTED, TEMPORARILY_REJECTED, UNSUPPORTED = 0, 1, 3
 AUTO_LOITER, AUTO_RTL, OFFBOARD = (4, 3), (4, 5), (6, 0)
