@@ -7,9 +7,12 @@ QoS 0. A stream whose new value arrives while the broker is away (or while the p
 publish is still pending) is counted as dropped, per topic. The connection is retried with
 jittered exponential back-off, for ever; the control loop never waits for any of it.
 
-Topics under ``fcs/<vehicle>/``: ``status`` (retained; the last will sets it to ``offline``),
-``state``, ``setpoint``, ``tracking`` (errors and running RMSE over scenario time),
-``controller`` (law, preset, adaptive-weight norms, loop timing), ``params`` (retained).
+Topics under ``fcs/<vehicle>/``: ``status`` (retained; the last will sets it to
+``{"state": "offline", ...}``), ``state``, ``setpoint``, ``tracking`` (errors and running RMSE
+over scenario time), ``controller`` (law, preset, adaptive-weight norms, loop timing),
+``params`` (retained). Each topic's payload is a JSON object described by a JSON Schema in
+``fcservice/service/schemas/<topic>.schema.json`` (`topic_schema`): every field, its unit and
+frame (world NWU, body FLU, SI), enums as names; the tests validate every message published.
 
 Security: ``mqtts://`` connects over TLS (port 8883 by default), verifying the broker's
 certificate against ``--mqtt-ca`` (or the system's trust store) and its host name; a client
@@ -31,6 +34,7 @@ import time
 from collections import Counter
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from importlib.resources import files
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
@@ -39,9 +43,13 @@ import aiomqtt
 import numpy as np
 from aiomqtt.exceptions import MqttConnectError  # a refused CONNECT (not exported at the top)
 
+from fcservice.control.laws import PRESETS
 from plant.frames import quat_to_euler, wrap_angle
 
 STREAMS = ("state", "setpoint", "tracking", "controller")
+TOPICS = ("status", *STREAMS, "params")
+#: The retained status the broker publishes for us when the connection is lost (the last will).
+LAST_WILL = {"state": "offline", "event": "connection to the service lost"}
 BACKOFF_MIN_S = 0.2
 BACKOFF_MAX_S = 5.0
 _PUBLISH_TIMEOUT_S = 1.0
@@ -189,8 +197,20 @@ def backoff_delay(attempt: int, rng: np.random.Generator) -> float:
     return float(base * rng.uniform(0.5, 1.5))
 
 
+def topic_schema(topic: str) -> dict[str, Any]:
+    """The JSON Schema of one topic's payload (`TOPICS`)."""
+    if topic not in TOPICS:
+        raise ValueError(f"no MQTT topic {topic!r}; topics: {', '.join(TOPICS)}")
+    return json.loads(files("fcservice.service").joinpath("schemas", f"{topic}.schema.json").read_text())
+
+
 def _floats(values: Any) -> list[float | None]:
     return [float(v) if math.isfinite(v) else None for v in np.asarray(values, dtype=float).ravel()]
+
+
+def _finite_or_none(values: Mapping[str, float | int]) -> dict[str, float | int | None]:
+    """A flat dict of numbers for JSON, which has no NaN or infinity (timing before two ticks)."""
+    return {k: v if isinstance(v, int) or math.isfinite(v) else None for k, v in values.items()}
 
 
 class Telemetry:
@@ -258,7 +278,7 @@ class Telemetry:
                 async with aiomqtt.Client(
                     self.address.host, self.address.port, timeout=2.0, keepalive=5,
                     username=self.broker.user, password=self.broker.password, tls_context=self.broker.tls,
-                    will=aiomqtt.Will(f"{self.prefix}/status", "offline", qos=1, retain=True),
+                    will=aiomqtt.Will(f"{self.prefix}/status", json.dumps(LAST_WILL), qos=1, retain=True),
                 ) as client:
                     self._client = client
                     self.connected = True
@@ -288,9 +308,8 @@ class Telemetry:
         client = self._client
         if client is not None and self.connected:
             try:  # bounded: a broker that stopped answering must not hold the exit
-                async with asyncio.timeout(_PUBLISH_TIMEOUT_S):
-                    await client.publish(f"{self.prefix}/status", "offline", qos=1, retain=True,
-                                         timeout=_PUBLISH_TIMEOUT_S)
+                await self._publish(client, "status", {"state": "offline", "event": "service stopped",
+                                                       "wall_time": time.time()}, retain=True, qos=1)
             except (aiomqtt.MqttError, OSError, TimeoutError):
                 pass
 
@@ -322,7 +341,7 @@ class Telemetry:
             "state": {"t": t, "position": _floats(state.position), "velocity": _floats(state.velocity),
                       "euler": _floats(euler), "body_rates": _floats(state.body_rates)},
             "controller": {"t": t, "phase": type(phase).__name__, "law": None,
-                           "preset": int(store["FC_PRESET"]), "timing": timing.summary()},
+                           "preset": PRESETS[int(store["FC_PRESET"])], "timing": _finite_or_none(timing.summary())},
         }
         if command is not None:
             diag = command.diagnostics

@@ -20,6 +20,7 @@ from fcservice.flightlog import read_flight_log
 from plant.link import free_local_port, read_tlog
 
 from .conftest import assert_steady_ticks, run_folder_of, run_summary, start_service
+from .test_mqtt_schema import validate
 
 pytestmark = pytest.mark.e2e
 MOSQUITTO = "/usr/sbin/mosquitto"
@@ -86,7 +87,8 @@ async def test_telemetry_reaches_a_subscriber_and_survives_the_broker_dying(plan
         code = await asyncio.to_thread(service.wait, 240)
         output = service.stdout.read()
         # AND says "offline" (retained) when it leaves
-        await _until(lambda: heard["fcs/1/status"] and heard["fcs/1/status"][-1] == b"offline", 10.0)
+        await _until(lambda: heard["fcs/1/status"]
+                     and json.loads(heard["fcs/1/status"][-1])["state"] == "offline", 10.0)
     finally:
         stop.set()
         subscriber.cancel()
@@ -96,6 +98,10 @@ async def test_telemetry_reaches_a_subscriber_and_survives_the_broker_dying(plan
             service.kill()
         broker.send_signal(signal.SIGKILL)
         broker.wait(10)
+    # AND every message heard obeys its topic's schema
+    for topic, payloads in heard.items():
+        for payload in payloads:
+            validate(topic.rsplit("/", 1)[-1], json.loads(payload))
     # AND the flight and its loop were unaffected
     assert code == 0, output
     summary = run_summary(run_folder_of(out))
