@@ -38,6 +38,7 @@ out of the sums.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -61,6 +62,7 @@ __all__ = [
     "Segment",
     "segments",
     "segment_metrics",
+    "switch_causes",
     "tracking_errors",
     "wrapped_errors",
     "jsonable",
@@ -177,6 +179,23 @@ def segments(log: FlightLog) -> list[Segment]:
     period = float(np.median(np.diff(t))) if t.size > 1 else 0.0
     return [Segment(law_name(int(ids[a])), a, b, float(t[a]), float(t[b]) if b < t.size else float(t[-1]) + period)
             for a, b in zip(cuts[:-1], cuts[1:])]
+
+
+def switch_causes(log: FlightLog, takeovers: Sequence[Mapping[str, Any]] = ()) -> list[str]:
+    """Why each segment after the first began: "guard: <reason>" for a take-over of the guard
+    (`takeovers`: run.json's ``guard_fallbacks``, in order, each naming the diverged ``law``
+    and its ``fallback``), "switched" for any other change (a ground station's PARAM_SET)."""
+    pending = list(takeovers)
+    causes = []
+    parts = segments(log)
+    for before, part in zip(parts, parts[1:]):
+        match = next((r for r in pending if r.get("law") == before.law and r.get("fallback") == part.law), None)
+        if match is not None:
+            pending.remove(match)
+            causes.append(f"guard: {match.get('reason', 'diverged')}")
+        else:
+            causes.append("switched")
+    return causes
 
 
 def segment_metrics(log: FlightLog) -> list[tuple[Segment, dict[str, Any]]]:

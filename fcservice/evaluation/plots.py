@@ -5,8 +5,8 @@ and writes one PNG. Only the Agg backend is used (no display needed), and each f
 closed after saving, so a long evaluation does not accumulate memory.
 
 What happened is drawn, not only what was tracked: a run whose law changed (a ground station's
-switch, the guard's take-over) is drawn one colour per law's segment, with a dotted line and
-the new law's name at each change; each run's own φ_d, θ_d (the cascade's, which differ per
+switch, the guard's take-over, given run.json's record of it) is drawn one colour per law's
+segment, with a dotted line and the new law's name at each change (red: "guard → PID"); each run's own φ_d, θ_d (the cascade's, which differ per
 law) are dashed in its colour; a control axis is scaled to the flight after its first
 second, so a take-off peak of U_z does not flatten the rest — the peak is written in the
 panel instead; the 3-D path is large, with few ticks, and a reference that stays at one point
@@ -15,7 +15,7 @@ panel instead; the 3-D path is large, with few ticks, and a reference that stays
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
-from fcservice.evaluation.metrics import segments  # noqa: E402
+from fcservice.evaluation.metrics import segments, switch_causes  # noqa: E402
 from fcservice.flightlog import FlightLog  # noqa: E402
 
 __all__ = ["plot_responses", "plot_controls", "plot_trajectory_3d", "tracked_axes", "DPI"]
@@ -62,14 +62,18 @@ def _traces(logs: Mapping[str, FlightLog]) -> list[tuple[str, FlightLog, slice]]
     return traces
 
 
-def _mark_switches(panel: Any, logs: Mapping[str, FlightLog], label_them: bool) -> None:
-    """A dotted line at each change of law, named by the law that takes over."""
+def _mark_switches(panel: Any, logs: Mapping[str, FlightLog], label_them: bool,
+                   takeovers: Sequence[Mapping[str, Any]]) -> None:
+    """A dotted line at each change of law (red for the guard's take-over), named by the law
+    that takes over."""
     for log in logs.values():
-        for part in segments(log)[1:]:
-            panel.axvline(part.t_from, color="0.35", ls=":", lw=1.0)
+        for part, cause in zip(segments(log)[1:], switch_causes(log, takeovers if len(logs) == 1 else ())):
+            guard = cause.startswith("guard")
+            panel.axvline(part.t_from, color="tab:red" if guard else "0.35", ls=":", lw=1.0)
             if label_them:
-                panel.annotate(f"→ {part.law.upper()}", (part.t_from, 1.0), xycoords=("data", "axes fraction"),
-                               xytext=(2, -10), textcoords="offset points", fontsize=7, color="0.25")
+                panel.annotate(("guard → " if guard else "→ ") + part.law.upper(), (part.t_from, 1.0),
+                               xycoords=("data", "axes fraction"), xytext=(2, -10), textcoords="offset points",
+                               fontsize=7, color="tab:red" if guard else "0.25")
 
 
 def _scale_to_flight(panel: Any, logs: Mapping[str, FlightLog], k: int, unit: str) -> None:
@@ -130,7 +134,8 @@ def _finish_axis_panels(fig: plt.Figure, panels: np.ndarray, used: int, legend: 
     return _save(fig, path)
 
 
-def plot_responses(logs: Mapping[str, FlightLog], path: Path, title: str = "") -> Path:
+def plot_responses(logs: Mapping[str, FlightLog], path: Path, title: str = "",
+                   takeovers: Sequence[Mapping[str, Any]] = ()) -> Path:
     """Reference (dashed black) against each run, one panel per tracked axis (Figs. III.1, IV.4).
 
     Position axes first when the flight is free, so a chapter IV figure shows x, y, z beside
@@ -149,13 +154,14 @@ def plot_responses(logs: Mapping[str, FlightLog], path: Path, title: str = "") -
                 panel.plot(log.t[part], log.y_ref[part, k], "--", lw=0.8, color=colours[c % len(colours)])
         else:
             panel.plot(first.t, first.y_ref[:, k], "k--", lw=0.9, label="reference")
-        _mark_switches(panel, logs, label_them=n == 0)
+        _mark_switches(panel, logs, label_them=n == 0, takeovers=takeovers)
         panel.set_ylabel(_LABELS[k])
         panel.grid(alpha=0.3)
     return _finish_axis_panels(fig, panels, len(axes_idx), True, title, path)
 
 
-def plot_controls(logs: Mapping[str, FlightLog], path: Path, title: str = "") -> Path:
+def plot_controls(logs: Mapping[str, FlightLog], path: Path, title: str = "",
+                  takeovers: Sequence[Mapping[str, Any]] = ()) -> Path:
     """The control inputs U_i of each run, one panel per axis that was computed (Figs. III.2, IV.6)."""
     axes_idx = [k for k in range(6) if any(np.isfinite(log.u[:, k]).any() for log in logs.values())]
     fig, panels, pairs = _axis_panels(axes_idx)
@@ -164,7 +170,7 @@ def plot_controls(logs: Mapping[str, FlightLog], path: Path, title: str = "") ->
     for n, (panel, k) in enumerate(pairs):
         for c, (label, log, part) in enumerate(traces):
             panel.plot(log.t[part], log.u[part, k], lw=0.8, color=colours[c % len(colours)], label=label)
-        _mark_switches(panel, logs, label_them=n == 0)
+        _mark_switches(panel, logs, label_them=n == 0, takeovers=takeovers)
         _scale_to_flight(panel, logs, k, _U_LABELS[k].split("[")[-1].rstrip("]"))
         panel.set_ylabel(_U_LABELS[k])
         panel.grid(alpha=0.3)

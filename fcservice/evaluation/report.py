@@ -19,7 +19,14 @@ from typing import Any
 import numpy as np
 
 from fcservice.errors import UserError
-from fcservice.evaluation.metrics import AXES, HEADLINE_KEYS, compute_metrics, jsonable, segment_metrics
+from fcservice.evaluation.metrics import (
+    AXES,
+    HEADLINE_KEYS,
+    compute_metrics,
+    jsonable,
+    segment_metrics,
+    switch_causes,
+)
 from fcservice.evaluation.plots import plot_controls, plot_responses, plot_trajectory_3d
 from fcservice.flightlog import FlightLog, FlightLogError, read_flight_log
 from plant.scenario import Scenario, ScenarioError, load_scenario
@@ -229,11 +236,14 @@ def _markdown(log: FlightLog, metrics: Mapping[str, float], params: Mapping[str,
     lines += ["", "## Metrics (scenario time)", "", "```", format_metrics(metrics), "```", ""]
     pieces = segment_metrics(log) if len(log) else []
     if len(pieces) > 1:
+        # a guard's reason may hold "|" (|U_z|), which would end a markdown cell
+        causes = ["start", *(c.replace("|", "\\|") for c in switch_causes(log, params.get("guard_fallbacks") or ()))]
         lines += ["## Per law (each segment of scenario time its law flew)", "",
-                  "| law | from [s] | to [s] | " + " | ".join(_COMPARE_KEYS) + " |",
-                  "|" + "---|" * (len(_COMPARE_KEYS) + 3)]
-        lines += [f"| {part.law} | {part.t_from:.2f} | {part.t_to:.2f} | "
-                  + " | ".join(format_value(m.get(k)) for k in _COMPARE_KEYS) + " |" for part, m in pieces]
+                  "| law | from [s] | to [s] | why | " + " | ".join(_COMPARE_KEYS) + " |",
+                  "|" + "---|" * (len(_COMPARE_KEYS) + 4)]
+        lines += [f"| {part.law} | {part.t_from:.2f} | {part.t_to:.2f} | {cause} | "
+                  + " | ".join(format_value(m.get(k)) for k in _COMPARE_KEYS) + " |"
+                  for (part, m), cause in zip(pieces, causes)]
         lines += ["", "The figures mark each change of law with a dotted line.", ""]
     cells = thesis_cells(scenario, law)
     if cells:
@@ -274,8 +284,9 @@ def write_report(run_dir: Path, log: FlightLog, metrics: Mapping[str, float] | N
         params = json.loads(run_file.read_text()) if run_file.is_file() else {}
     label = ", ".join(map(str, log.meta.get("laws") or [params.get("law", "flight")]))
     title = f"{params.get('scenario', log.meta.get('scenario') or '')} — {label}"
-    figures = [plot_responses({label: log}, run_dir / "responses.png", title=title),
-               plot_controls({label: log}, run_dir / "controls.png", title=title)]
+    takeovers = params.get("guard_fallbacks") or ()
+    figures = [plot_responses({label: log}, run_dir / "responses.png", title=title, takeovers=takeovers),
+               plot_controls({label: log}, run_dir / "controls.png", title=title, takeovers=takeovers)]
     if np.isfinite(log.y_ref[:, :3]).all() and len(log):
         figures.append(plot_trajectory_3d({label: log}, run_dir / "trajectory.png", title=title))
     (run_dir / METRICS_FILE).write_text(

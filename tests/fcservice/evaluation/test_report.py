@@ -131,8 +131,20 @@ def test_a_switched_flight_gets_a_per_law_table_and_named_runs_in_a_comparison(t
                          compute_time=log.compute_time, meta={**log.meta, "laws": ["nnfobc", "fobc"]})
     save_flight_log(tmp_path / "a" / "flight.npz", switched)
     text = write_report(tmp_path / "a", switched).read_text()
-    assert "## Per law" in text and "| nnfobc | 0.00 | 2.00 |" in text and "| fobc | 2.00 | 4.00 |" in text
+    assert "## Per law" in text and "| nnfobc | 0.00 | 2.00 | start |" in text
+    assert "| fobc | 2.00 | 4.00 | switched |" in text
     save_flight_log(tmp_path / "b" / "flight.npz", _flight())
     assert main(["report", str(tmp_path / "a"), str(tmp_path / "b")]) == 0
     out = capsys.readouterr().out
     assert "| iv-hover / nnfobc → fobc (attitude)" in out and "| iv-hover / nnfobc (attitude)" in out
+
+
+def test_a_guard_take_over_is_told_from_a_switch_in_the_per_law_table(tmp_path):
+    log = _flight(n=1000)
+    law = np.where(log.t < 1.0, 4, np.where(log.t < 2.0, 6, 0))  # NNFOBC, SOSMC (switched), PID (guard)
+    flight = FlightLog(t=log.t, y=log.y, y_ref=log.y_ref, u=log.u, law=law, clipped=log.clipped,
+                       compute_time=log.compute_time, meta={**log.meta, "laws": ["nnfobc", "sosmc", "pid"]})
+    record = {"kind": "command", "reason": "|U_z| 87.1 > 59.5", "law": "sosmc", "fallback": "pid", "t": 12.0}
+    text = write_report(tmp_path, flight, params={"guard_fallbacks": [record]}).read_text()
+    assert "| sosmc | 1.00 | 2.00 | switched |" in text
+    assert "| pid | 2.00 | 4.00 | guard: \\|U_z\\| 87.1 > 59.5 |" in text
