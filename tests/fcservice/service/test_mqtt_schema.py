@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from fcservice import FlightController, Reference, VehicleState
-from fcservice.service import phases
+from fcservice.guidance import phases
 from fcservice.service.loop_timing import LoopTiming, record_tick
 from fcservice.service.mqtt import LAST_WILL, TOPICS, BrokerConfig, Telemetry, parse_broker_url, topic_schema
 from fcservice.service.params import ParamStore
