@@ -90,7 +90,9 @@ class PX4:
             return mav.set_actuator_control_target_encode(int(time_s * 1e6), 0, *target, controls)
         q = quat_nwu_flu_to_ned_frd(setpoint.attitude)
         rates = flu_to_frd(setpoint.body_rates)
-        return mav.set_attitude_target_encode(int(time_s * 1e3), *target, 0, q.tolist(),
+        # the rates travel for a ground station's eyes only: PX4 would take them as a second
+        # rate setpoint beside its own attitude loop, not as a feed-forward
+        return mav.set_attitude_target_encode(int(time_s * 1e3), *target, _IGNORE_BODY_RATES, q.tolist(),
                                               *rates.tolist(), setpoint.thrust)
 
     def idle_message(self, mav: Any, torque_output: bool, yaw: float, target: tuple[int, int],

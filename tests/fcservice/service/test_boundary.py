@@ -34,9 +34,14 @@ def test_attitude_setpoint_reaches_the_plant_as_commanded():
     vehicle = NominalVehicle()
     _, command = _command("attitude")
     msg = PX4().setpoint_message(SERVICE, command_to_setpoint(command, vehicle, (0.0, 1.0)), (1, 1), 3.0)
-    setpoint = attitude_setpoint_from_mavlink(_wire(msg, SERVICE), 1, 1, None)
+    wire = _wire(msg, SERVICE)
+    setpoint = attitude_setpoint_from_mavlink(wire, 1, 1, None)
     np.testing.assert_allclose(setpoint.q_nwu_flu, command.attitude, atol=1e-6)
-    np.testing.assert_allclose(setpoint.body_rates_ff, command.body_rates, atol=1e-6)
+    # PX4 takes SET_ATTITUDE_TARGET's body rates as a second rate setpoint, not a feed-forward:
+    # the PX4 profile marks them ignored
+    rate_ignore = (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+                   | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
+    assert wire.type_mask & rate_ignore == rate_ignore
     assert setpoint.thrust_norm == pytest.approx(float(command.thrust) / vehicle.thrust_max, rel=1e-6)
 
 
