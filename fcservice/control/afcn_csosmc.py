@@ -37,11 +37,10 @@ from numba import njit
 from fcservice.control import sosmc
 from fcservice.control.chebyshev import chebyshev_row, chebyshev_terms
 from fcservice.control.fuzzy import MembershipFunctions, log_membership_row, product_basis, product_basis_row
-from fcservice.control.kernel_arrays import flat_rows, flats, gain_records, input_flats, output, records_for
+from fcservice.control.kernel_arrays import flat_rows, flats, gain_layout, gain_stack, gains_for, input_bounds, input_flats, output
 from fcservice.control.sosmc import (
     advanced_surface,
     clipped_command,
-    command_bounds,
     sliding_control,
     sliding_rate,
     smooth_sign,
@@ -59,6 +58,10 @@ torque_limit = sosmc.torque_limit
 
 def _optional_bound(name: str, value: object) -> np.ndarray | None:
     return None if value is None else gain_array(name, value)
+
+
+#: The per-subsystem gains the kernels read, by name (``kernel_arrays.gain_layout``): the one list.
+_GAINS = gain_layout("beta", "k_p", "k_d", "k_i", "k1", "boundary_layer", "alpha", "delta", "nominal_prior", "x1_scale", "x2_scale", "leakage", "pi_max", "k2_max", "u_lower", "u_upper")
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -165,10 +168,10 @@ class Gains(AxisGains):
 
     @cached_property
     def kernel_gains(self) -> np.ndarray:
-        """The kernel's record array (``kernel_arrays.gain_records``), the guards that are off as
+        """The kernel's gain stack (``kernel_arrays.gain_stack`` in ``_GAINS``'s layout), the guards that are off as
         +inf, the limit as ±u_max."""
         off = np.inf
-        return gain_records(
+        return gain_stack(_GAINS, 
             beta=self.beta, k_p=self.k_p, k_d=self.k_d, k_i=self.k_i, k1=self.k1, boundary_layer=self.boundary_layer,
             alpha=self.alpha, delta=self.delta, nominal_prior=self.nominal_prior, x1_scale=self.x1_scale,
             x2_scale=self.x2_scale, leakage=self.leakage, pi_max=off if self.pi_max is None else self.pi_max,
@@ -265,24 +268,24 @@ def _step_kernel(gains: np.ndarray, sets: tuple, set_count: int, order: int, x1:
         p = gains[k % gains.shape[0]]
         e = yd[k] - x1[k]
         e_dot = yd_dot[k] - x2[k]
-        s_dot = sliding_rate(p.beta, p.k_p, p.k_d, p.k_i, e, e_dot, integral_e[k], s[k])  # III.44
-        regressor_at(sets, rules, order, x1[k], x2[k], p.x1_scale, p.x2_scale, log_1, log_2, xi)
-        f_hat = p.nominal_prior * f[k] + network_output(pi_hat[k], xi)  # F̂ = prior·F_nominal + π̂ᵀξ (III.54)
-        switching = k2_hat[k] * smooth_sign(s_dot, p.boundary_layer)
-        u_wanted = sliding_control(p.beta, p.k_p, p.k_d, p.k_i, p.k1, f_hat, switching, s[k], s_dot, yd_ddot[k], e,
+        s_dot = sliding_rate(p[_GAINS.beta], p[_GAINS.k_p], p[_GAINS.k_d], p[_GAINS.k_i], e, e_dot, integral_e[k], s[k])  # III.44
+        regressor_at(sets, rules, order, x1[k], x2[k], p[_GAINS.x1_scale], p[_GAINS.x2_scale], log_1, log_2, xi)
+        f_hat = p[_GAINS.nominal_prior] * f[k] + network_output(pi_hat[k], xi)  # F̂ = prior·F_nominal + π̂ᵀξ (III.54)
+        switching = k2_hat[k] * smooth_sign(s_dot, p[_GAINS.boundary_layer])
+        u_wanted = sliding_control(p[_GAINS.beta], p[_GAINS.k_p], p[_GAINS.k_d], p[_GAINS.k_i], p[_GAINS.k1], f_hat, switching, s[k], s_dot, yd_ddot[k], e,
                                    e_dot, g[k])  # III.60
-        u = clipped_command(u_wanted, u_lower[k] if bounded else p.u_lower, u_upper[k] if bounded else p.u_upper)
+        u = clipped_command(u_wanted, u_lower[k] if bounded else p[_GAINS.u_lower], u_upper[k] if bounded else p[_GAINS.u_upper])
         clipped = u != u_wanted
-        out[0, k], out[1, k] = advanced_surface(p.beta, p.k_p, p.k_d, p.k_i, integral_e[k], s[k], s_dot, e, e_dot,
+        out[0, k], out[1, k] = advanced_surface(p[_GAINS.beta], p[_GAINS.k_p], p[_GAINS.k_d], p[_GAINS.k_i], integral_e[k], s[k], s_dot, e, e_dot,
                                                 clipped, dt)
         out[2, k] = u
         out[3, k] = s_dot
         # While U is clipped, ṡ measures the missing authority, not a model error: learning from
         # it would wind π̂ and k̂2 up, so the adaptation holds (the same rule as ∫e and s).
-        norm2 = adapted_weights(pi_hat[k], xi, p.alpha, p.k_d, s_dot, p.leakage, not clipped, dt, new_pi[k])
-        out[5, k] = bounded_weights(new_pi[k], norm2, p.pi_max)
-        k2_dot = 0.0 if clipped else p.delta * abs(s_dot)  # III.62
-        out[4, k] = min(k2_hat[k] + k2_dot * dt, p.k2_max)
+        norm2 = adapted_weights(pi_hat[k], xi, p[_GAINS.alpha], p[_GAINS.k_d], s_dot, p[_GAINS.leakage], not clipped, dt, new_pi[k])
+        out[5, k] = bounded_weights(new_pi[k], norm2, p[_GAINS.pi_max])
+        k2_dot = 0.0 if clipped else p[_GAINS.delta] * abs(s_dot)  # III.62
+        out[4, k] = min(k2_hat[k] + k2_dot * dt, p[_GAINS.k2_max])
 
 
 def step(
@@ -300,8 +303,8 @@ def step(
     out, out_flat = output(6, shape)
     new_pi = np.empty(pi_shape)
     _step_kernel(
-        records_for(gains.kernel_gains, shape), sets, set_count, order, *input_flats(inputs),
-        *command_bounds(gains, inputs), integral_e, s, flat_rows(pi_hat), k2_hat, float(dt), out_flat,
+        gains_for(gains.kernel_gains, shape), sets, set_count, order, *input_flats(inputs),
+        *input_bounds(inputs), integral_e, s, flat_rows(pi_hat), k2_hat, float(dt), out_flat,
         flat_rows(new_pi),
     )
     integral_e, s, u, s_dot, k2_hat, norm = out

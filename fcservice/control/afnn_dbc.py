@@ -36,7 +36,7 @@ import numpy as np
 from numba import njit
 
 from fcservice.control.fuzzy import MembershipFunctions, normalised_norm2, product_basis
-from fcservice.control.kernel_arrays import flat, gain_records, input_flats, records_for
+from fcservice.control.kernel_arrays import flat, gain_layout, gain_stack, gains_for, input_flats
 from fcservice.control.laws import AxisGains, gain_array
 from fcservice.control.rbf import RbfLayer, RbfParameterError, gaussians_into, rbf_basis
 from fcservice.control.subsystems import SubsystemInputs, nominal_model
@@ -44,6 +44,10 @@ from fcservice.control.types import LawDiagnostics, _readable_repr, trusted_reco
 from fcservice.control.vehicle import NominalVehicle
 
 __all__ = ["Gains", "State", "AfnnDiagnostics", "initial_state", "step", "basis", "stable_pi_max"]
+
+
+#: The per-subsystem gains the kernels read, by name (``kernel_arrays.gain_layout``): the one list.
+_GAINS = gain_layout("lambda1", "lambda2", "gamma", "inv_2tau2", "sigma", "nominal_feedforward", "pi_max", "scale_x1", "scale_x2", "scale_yd", "scale_yd_dot", "scale_yd_ddot")
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -81,7 +85,7 @@ class Gains(AxisGains):
 
     @cached_property
     def kernel_gains(self) -> np.ndarray:
-        """The kernel's record array (``kernel_arrays.gain_records``): per subsystem λ1, λ2, γ,
+        """The kernel's gain stack (``kernel_arrays.gain_stack`` in ``_GAINS``'s layout): per subsystem λ1, λ2, γ,
         1/(2τ²), σ, ν, pi_max (+inf when off), and the RBF input scale of each signal of X."""
         if self.rbf.inputs != _NETWORK_INPUTS:
             raise RbfParameterError(
@@ -89,7 +93,7 @@ class Gains(AxisGains):
                 f"inputs, this RBF layer has {self.rbf.inputs}"
             )
         scale = np.broadcast_to(self.rbf.input_scale, np.shape(self.rbf.input_scale)[:-1] + (_NETWORK_INPUTS,))
-        return gain_records(
+        return gain_stack(_GAINS, 
             lambda1=self.lambda1, lambda2=self.lambda2, gamma=self.gamma, inv_2tau2=self.inv_2tau2, sigma=self.sigma,
             nominal_feedforward=self.nominal_feedforward, pi_max=np.inf if self.pi_max is None else self.pi_max,
             scale_x1=scale[..., 0], scale_x2=scale[..., 1], scale_yd=scale[..., 2], scale_yd_dot=scale[..., 3],
@@ -189,10 +193,10 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     """One sample of III.29 (with the optional nominal part) and III.30."""
     shape = inputs.shape
     pi_hat = state.pi_hat
-    records = gains.kernel_gains
-    if pi_hat.shape != shape or records.shape not in (shape[-1:], shape):
+    stack = gains.kernel_gains
+    if pi_hat.shape != shape or stack.shape[:-1] not in (shape[-1:], shape):
         # π̂ or gains with batch axes of their own: everything broadcast to one shape (…, n)
-        shape = np.broadcast_shapes(shape, pi_hat.shape, records.shape)
+        shape = np.broadcast_shapes(shape, pi_hat.shape, stack.shape[:-1])
         inputs = SubsystemInputs(*(np.array(np.broadcast_to(x, shape), dtype=float) for x in (
             inputs.x1, inputs.x2, inputs.yd, inputs.yd_dot, inputs.yd_ddot, inputs.f_nominal, inputs.g_nominal)))
         pi_hat = np.array(np.broadcast_to(pi_hat, shape), dtype=float)
@@ -200,7 +204,7 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     pi_clipped = np.empty(shape, dtype=bool)
     one_vehicle = len(shape) == 1
     _step_kernel(
-        records_for(records, shape), *gains.membership.kernel_args, gains.rbf.centres, float(gains.rbf.width),
+        gains_for(stack, shape), *gains.membership.kernel_args, gains.rbf.centres, float(gains.rbf.width),
         float(dt), *input_flats(inputs), flat(pi_hat, pi_hat.shape),
         results if one_vehicle else results.reshape(4, -1), pi_clipped if one_vehicle else pi_clipped.reshape(-1),
     )
@@ -241,19 +245,19 @@ def _step_kernel(gains: np.ndarray, centres: np.ndarray, std: float, shoulders: 
         p = gains[k % gains.shape[0]]
         e1 = yd[k] - x1[k]
         e1_dot = yd_dot[k] - x2[k]
-        e2 = x2[k] - (yd_dot[k] + p.lambda1 * e1)  # III.11, III.13
-        x[0], x[1], x[2] = x1[k] / p.scale_x1, x2[k] / p.scale_x2, yd[k] / p.scale_yd  # X (III.22)
-        x[3], x[4] = yd_dot[k] / p.scale_yd_dot, yd_ddot[k] / p.scale_yd_ddot
+        e2 = x2[k] - (yd_dot[k] + p[_GAINS.lambda1] * e1)  # III.11, III.13
+        x[0], x[1], x[2] = x1[k] / p[_GAINS.scale_x1], x2[k] / p[_GAINS.scale_x2], yd[k] / p[_GAINS.scale_yd]  # X (III.22)
+        x[3], x[4] = yd_dot[k] / p[_GAINS.scale_yd_dot], yd_ddot[k] / p[_GAINS.scale_yd_ddot]
         x[5], x[6] = x1[k], x2[k]
         phi_norm2 = basis_norm2(centres, std, shoulders, left, right, slope, low, high, rbf_centres, rbf_width, x,
                                 nodes)
-        robust_gain = p.inv_2tau2 * pi_hat[k] * phi_norm2
-        model = (-f_nominal[k] + e1 + yd_ddot[k] + p.lambda1 * e1_dot) / g_nominal[k]
-        u = -p.lambda2 * e2 - robust_gain * e2 + p.nominal_feedforward * model  # III.29
-        pi_next = pi_hat[k] + dt * p.gamma * (p.inv_2tau2 * (e2 * e2) * phi_norm2 - p.sigma * pi_hat[k])  # III.30
-        clipped = pi_next > p.pi_max
+        robust_gain = p[_GAINS.inv_2tau2] * pi_hat[k] * phi_norm2
+        model = (-f_nominal[k] + e1 + yd_ddot[k] + p[_GAINS.lambda1] * e1_dot) / g_nominal[k]
+        u = -p[_GAINS.lambda2] * e2 - robust_gain * e2 + p[_GAINS.nominal_feedforward] * model  # III.29
+        pi_next = pi_hat[k] + dt * p[_GAINS.gamma] * (p[_GAINS.inv_2tau2] * (e2 * e2) * phi_norm2 - p[_GAINS.sigma] * pi_hat[k])  # III.30
+        clipped = pi_next > p[_GAINS.pi_max]
         if clipped:
-            pi_next = p.pi_max
+            pi_next = p[_GAINS.pi_max]
         results[0, k] = pi_next
         results[1, k] = u
         results[2, k] = robust_gain

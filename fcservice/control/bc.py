@@ -19,12 +19,16 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
-from fcservice.control.kernel_arrays import flat, gain_records, input_flats, output, records_for
+from fcservice.control.kernel_arrays import flat, gain_layout, gain_stack, gains_for, input_flats, output
 from fcservice.control.laws import AxisGains, gain_array
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import LawDiagnostics
 
 __all__ = ["Gains", "State", "initial_state", "step", "errors", "lyapunov"]
+
+
+#: The per-subsystem gains the kernels read, by name (``kernel_arrays.gain_layout``): the one list.
+_GAINS = gain_layout("c", "c_check")
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -40,8 +44,8 @@ class Gains(AxisGains):
 
     @cached_property
     def kernel_gains(self) -> np.ndarray:
-        """C, Č as the kernels' record array (``kernel_arrays.gain_records``), once per gains."""
-        return gain_records(c=self.c, c_check=self.c_check)
+        """C, Č as the kernels' gain stack (``kernel_arrays.gain_stack`` in ``_GAINS``'s layout), once per gains."""
+        return gain_stack(_GAINS, c=self.c, c_check=self.c_check)
 
     @classmethod
     def thesis(cls) -> Gains:
@@ -70,7 +74,7 @@ def errors(
     """
     shape = inputs.shape
     out, out_flat = output(3, shape)
-    _errors_kernel(records_for(gain_records(c=c), shape), *input_flats(inputs)[:5],
+    _errors_kernel(flat(np.asarray(c, dtype=float), shape), *input_flats(inputs)[:5],
                    *(flat(np.asarray(term, dtype=float), shape) for term in (fo, fo_dot)), out_flat)
     e1, e2, q_dot = out
     return e1, e2, q_dot
@@ -91,7 +95,7 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     """U = G⁻¹ (−F + e1 − Č e2 + Q̇) with the nominal F, G (III.19)."""
     shape = inputs.shape
     u = np.empty(shape)
-    _step_kernel(records_for(gains.kernel_gains, shape), *input_flats(inputs), u.reshape(-1))
+    _step_kernel(gains_for(gains.kernel_gains, shape), *input_flats(inputs), u.reshape(-1))
     return state, u, LawDiagnostics(adaptive_norm=np.zeros(shape))
 
 
@@ -118,10 +122,9 @@ def backstepping_bracket(f: float, e1: float, e2: float, c_check: float, x_term:
 
 
 @njit(cache=True)
-def _errors_kernel(gains, x1, x2, yd, yd_dot, yd_ddot, fo, fo_dot, out):  # type: ignore[no-untyped-def]
+def _errors_kernel(c, x1, x2, yd, yd_dot, yd_ddot, fo, fo_dot, out):  # type: ignore[no-untyped-def]
     for k in range(x1.shape[0]):
-        p = gains[k % gains.shape[0]]
-        out[0, k], out[1, k], out[2, k] = backstepping_errors(p.c, x1[k], x2[k], yd[k], yd_dot[k], yd_ddot[k],
+        out[0, k], out[1, k], out[2, k] = backstepping_errors(c[k], x1[k], x2[k], yd[k], yd_dot[k], yd_ddot[k],
                                                               fo[k], fo_dot[k])
 
 
@@ -129,5 +132,5 @@ def _errors_kernel(gains, x1, x2, yd, yd_dot, yd_ddot, fo, fo_dot, out):  # type
 def _step_kernel(gains, x1, x2, yd, yd_dot, yd_ddot, f, g, u):  # type: ignore[no-untyped-def]
     for k in range(x1.shape[0]):
         p = gains[k % gains.shape[0]]
-        e1, e2, q_dot = backstepping_errors(p.c, x1[k], x2[k], yd[k], yd_dot[k], yd_ddot[k], 0.0, 0.0)
-        u[k] = backstepping_bracket(f[k], e1, e2, p.c_check, 0.0, q_dot) / g[k]  # III.19
+        e1, e2, q_dot = backstepping_errors(p[_GAINS.c], x1[k], x2[k], yd[k], yd_dot[k], yd_ddot[k], 0.0, 0.0)
+        u[k] = backstepping_bracket(f[k], e1, e2, p[_GAINS.c_check], 0.0, q_dot) / g[k]  # III.19

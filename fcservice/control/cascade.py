@@ -84,6 +84,9 @@ __all__ = [
     "transfer_weight",
     "warm_up",
     "INTERVAL_BOUNDS",
+    "INTERVAL_RESOLUTION",
+    "RATE_AVERAGING",
+    "RATE_MARGIN",
 ]
 
 #: Output modes in ``FC_OUTPUT`` order.
@@ -284,8 +287,8 @@ def step_interval(nominal: float, t_previous: float | None, t: float) -> float:
     if t_previous is None:
         return nominal
     if not t > t_previous:
-        raise ControlInputError(
-            f"state time must increase: t = {t!r} s after {t_previous!r} s (each update needs a new state)")
+        how = "the same time twice" if t == t_previous else "time went backwards"
+        raise ControlInputError(f"state time must increase: t = {t!r} s after {t_previous!r} s ({how})")
     low, high = INTERVAL_BOUNDS
     periods = min(max(round((t - t_previous) / nominal / INTERVAL_RESOLUTION) * INTERVAL_RESOLUTION, low), high)
     return nominal if periods == 1.0 else nominal * periods

@@ -46,7 +46,7 @@ from numba import njit
 from fcservice.control import fractional
 from fcservice.control.bc import backstepping_bracket, backstepping_errors
 from fcservice.control.fractional import oustaloup_sample
-from fcservice.control.kernel_arrays import gain_records, input_flats, output, records_for
+from fcservice.control.kernel_arrays import gain_layout, gain_stack, gains_for, input_flats, output
 from fcservice.control.laws import AxisGains, GainError, gain_array
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import LawDiagnostics, _readable_repr, trusted_record
@@ -55,6 +55,10 @@ __all__ = ["X_TERMS", "Gains", "State", "fractional_terms", "initial_state", "st
 
 #: How X of IV.8 is formed: ε-regularised, or left out.
 X_TERMS: tuple[str, ...] = ("regularised", "off")
+
+
+#: The per-subsystem gains the kernels read, by name (``kernel_arrays.gain_layout``): the one list.
+_GAINS = gain_layout("c", "c_check", "eta1", "eta2", "epsilon")
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -106,8 +110,8 @@ class Gains(AxisGains):
 
     @cached_property
     def kernel_gains(self) -> np.ndarray:
-        """C, Č, η1, η2, ε as the kernels' record array (``kernel_arrays.gain_records``)."""
-        return gain_records(c=self.c, c_check=self.c_check, eta1=self.eta1, eta2=self.eta2, epsilon=self.epsilon)
+        """C, Č, η1, η2, ε as the kernels' gain stack (``kernel_arrays.gain_stack`` in ``_GAINS``'s layout)."""
+        return gain_stack(_GAINS, c=self.c, c_check=self.c_check, eta1=self.eta1, eta2=self.eta2, epsilon=self.epsilon)
 
     @cached_property
     def regularised(self) -> bool:
@@ -200,7 +204,7 @@ def _advance(
     shape = inputs.shape
     out, out_flat = output(4, shape)
     state, operators = operator_arguments(gains, state, inputs, dt)
-    _step_kernel(gains.fractional_active, records_for(gains.kernel_gains, shape), *input_flats(inputs), *operators,
+    _step_kernel(gains.fractional_active, gains_for(gains.kernel_gains, shape), *input_flats(inputs), *operators,
                  out_flat)
     return state, out
 
@@ -292,10 +296,10 @@ def _step_kernel(  # type: ignore[no-untyped-def]
         fo = fo_dot = d_q_e1 = d_r_e1 = x_term = 0.0
         if active:
             fo, fo_dot, d_q_e1, d_r_e1 = fractional_terms_at(
-                k, n, p.eta1, p.eta2, yd[k] - x1[k], yd_dot[k] - x2[k], origin, fade, fade_rate,
+                k, n, p[_GAINS.eta1], p[_GAINS.eta2], yd[k] - x1[k], yd_dot[k] - x2[k], origin, fade, fade_rate,
                 gain, b0, b1, a1, sections, operator_origin, new_sections)
-        e1, e2, q_dot = backstepping_errors(p.c, x1[k], x2[k], yd[k], yd_dot[k], yd_ddot[k], fo, fo_dot)
+        e1, e2, q_dot = backstepping_errors(p[_GAINS.c], x1[k], x2[k], yd[k], yd_dot[k], yd_ddot[k], fo, fo_dot)
         if active and regularised:
-            x_term = regularised_x_term(e1, e2, p.eta1, p.eta2, p.epsilon, d_q_e1, d_r_e1)
+            x_term = regularised_x_term(e1, e2, p[_GAINS.eta1], p[_GAINS.eta2], p[_GAINS.epsilon], d_q_e1, d_r_e1)
         out[0, k], out[1, k], out[2, k] = fo, fo_dot, x_term
-        out[3, k] = backstepping_bracket(f[k], e1, e2, p.c_check, x_term, q_dot) / g[k]  # IV.8
+        out[3, k] = backstepping_bracket(f[k], e1, e2, p[_GAINS.c_check], x_term, q_dot) / g[k]  # IV.8

@@ -4,22 +4,25 @@
   k = run·n + subsystem; one vehicle's (n,) arrays as they are, C-contiguous batches as views,
   only a broadcast (an input shared by every run) materialised (`flat`, `input_flats`).
 - Per-element memory of width m (network weights) is (size, m).
-- Gains are one record array whose field names are the ``Gains`` attributes (`gain_records`):
-  (n,) when every run shares them, (size,) when they have batch axes of their own
-  (`records_for`). A kernel reads the gains of element k as ``p = gains[k % gains.shape[0]]``,
-  then ``p.c_check``: the layout is the list of names, written once, and the kernel reads them
-  by name.
+- Gains are one float array (n, count) when every run shares them, (size, count) when they have
+  batch axes of their own (`gain_stack`, `gains_for`), its last axis laid out by a module's
+  `gain_layout` of names: a kernel reads the gains of element k as
+  ``p = gains[k % gains.shape[0]]``, then ``p[_GAINS.c_check]``. The names are the one list;
+  positions follow from it. (A record array read as ``p.c_check`` would read better, but numba
+  types a structured array in Python at every call: tens of µs per control step.)
 - Results go into one (count, size) array a wrapper allocates (`output`), unpacked right after
   the call in the order the kernel's docstring gives.
 """
 
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numpy as np
 
 from fcservice.control.subsystems import SubsystemInputs
 
-__all__ = ["flat", "flat_rows", "flats", "gain_records", "input_flats", "output", "records_for"]
+__all__ = ["flat", "flat_rows", "flats", "gain_layout", "gain_stack", "gains_for", "input_bounds", "input_flats", "output"]
 
 
 def flat(x: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
@@ -48,24 +51,44 @@ def input_flats(inputs: SubsystemInputs) -> tuple[np.ndarray, ...]:
     return tuple(np.ascontiguousarray(x).reshape(-1) for x in arrays)
 
 
-def gain_records(**gains: np.ndarray | float) -> np.ndarray:
-    """Per-subsystem gains (…, n) broadcast together into one C-contiguous record array (…, n)
-    whose fields are the keyword names, float64 each: what a kernel reads by name."""
-    arrays = np.broadcast_arrays(*(np.asarray(value, dtype=float) for value in gains.values()))
-    records = np.empty(arrays[0].shape, dtype=np.dtype([(name, np.float64) for name in gains]))
-    for name, array in zip(gains, arrays):
-        records[name] = array
-    return records
+def input_bounds(inputs: SubsystemInputs) -> tuple[bool, np.ndarray, np.ndarray]:
+    """(whether the inputs bound U, their u_lower, u_upper as flat arrays — empty stand-ins of the
+    same type otherwise): a limited law's kernel clips to the caller's bounds where given, else
+    to its own limit."""
+    if inputs.u_lower is None:
+        return False, _NO_BOUNDS, _NO_BOUNDS
+    lower, upper = flats(inputs.shape, inputs.u_lower, inputs.u_upper)
+    return True, lower, upper
 
 
-def records_for(records: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
-    """`gain_records` for inputs shaped `shape` (…, n): as they are when shared (n,) or already
-    per element, else broadcast to `shape` (a copy); always flat."""
-    if records.shape == shape[-1:]:
-        return records
-    if records.shape != shape:
-        records = np.array(np.broadcast_to(records, shape))
-    return records.reshape(-1)
+_NO_BOUNDS = np.empty(0)
+
+
+def gain_layout(*names: str) -> tuple[int, ...]:
+    """The gains a kernel reads, by name: a named tuple of their positions in `gain_stack`'s last
+    axis (``layout.c_check == 1``), a module-level constant the kernels read as
+    ``p[_GAINS.c_check]``. The names are written once, here; every index follows from them."""
+    return namedtuple("GainLayout", names)(*range(len(names)))
+
+
+def gain_stack(layout: tuple[int, ...], **gains: np.ndarray | float) -> np.ndarray:
+    """Per-subsystem gains (…, n) broadcast together and stacked on a last axis in `layout`'s
+    order, (…, n, count) C-contiguous float64; the keywords must be exactly the layout's names."""
+    names = layout._fields  # type: ignore[attr-defined]
+    if set(gains) != set(names):
+        raise ValueError(f"gains {sorted(gains)} do not match the kernel's layout {sorted(names)}")
+    arrays = np.broadcast_arrays(*(np.asarray(gains[name], dtype=float) for name in names))
+    return np.ascontiguousarray(np.stack(arrays, axis=-1))
+
+
+def gains_for(stack: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """`gain_stack` for inputs shaped `shape` (…, n): (n, count) as it is when shared, else
+    broadcast to `shape` (a copy) and viewed as (size, count)."""
+    if stack.shape[:-1] == shape[-1:]:
+        return stack
+    if stack.shape[:-1] != shape:
+        stack = np.array(np.broadcast_to(stack, shape + stack.shape[-1:]))
+    return stack.reshape(-1, stack.shape[-1])
 
 
 def output(rows: int, shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:

@@ -49,7 +49,7 @@ from numba import njit
 from fcservice.control import fobc
 from fcservice.control.bc import backstepping_bracket, backstepping_errors
 from fcservice.control.fobc import fractional_terms_at, regularised_x_term
-from fcservice.control.kernel_arrays import flat, flat_rows, gain_records, input_flats, output, records_for
+from fcservice.control.kernel_arrays import flat, flat_rows, gain_layout, gain_stack, gains_for, input_flats, output
 from fcservice.control.laws import GainError, gain_array, select_axes
 from fcservice.control.rbf import RbfLayer, gaussians_into, network_output
 from fcservice.control.sosmc import smooth_sign
@@ -64,6 +64,10 @@ NETWORK = RbfLayer.on_diagonal(inputs=2, nodes=5, span=3.0, width=1.0)
 #: Network inputs are clamped to the centres' span: the compact set Ω_χ of IV.16.
 _SPAN = float(np.max(np.abs(NETWORK.centres)))
 _CENTRES, _WIDTH = NETWORK.centres, float(NETWORK.width)
+
+
+#: The per-subsystem gains the kernels read, by name (``kernel_arrays.gain_layout``): the one list.
+_GAINS = gain_layout("c", "c_check", "eta1", "eta2", "epsilon", "alpha", "rho", "sign_width", "gamma_f", "gamma_g", "sigma_f", "sigma_g", "rho_f", "rho_g", "g_floor_factor", "weight_bound", "robust_bound", "scale_x1", "scale_x2")
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -158,9 +162,9 @@ class Gains:
 
     @cached_property
     def kernel_gains(self) -> np.ndarray:
-        """The per-subsystem constants of the kernels, a record array (``kernel_arrays.gain_records``)."""
+        """The per-subsystem constants of the kernels, stacked in ``_GAINS``'s layout (``kernel_arrays.gain_stack``)."""
         fractional = self.fractional
-        return gain_records(
+        return gain_stack(_GAINS, 
             c=fractional.c, c_check=fractional.c_check, eta1=fractional.eta1, eta2=fractional.eta2,
             epsilon=fractional.epsilon, alpha=self.alpha, rho=self.rho, sign_width=self.sign_width,
             gamma_f=self.gamma_f, gamma_g=self.gamma_g, sigma_f=self.sigma_f, sigma_g=self.sigma_g,
@@ -212,7 +216,7 @@ def basis(gains: Gains, inputs: SubsystemInputs) -> np.ndarray:
     shape = inputs.shape
     h = np.empty(shape + (NETWORK.nodes,))
     x1, x2 = input_flats(inputs)[:2]
-    _basis_kernel(x1, x2, records_for(gains.kernel_gains, shape), gains.normalised_basis, _CENTRES, _WIDTH, _SPAN,
+    _basis_kernel(x1, x2, gains_for(gains.kernel_gains, shape), gains.normalised_basis, _CENTRES, _WIDTH, _SPAN,
                   h.reshape(-1, NETWORK.nodes))
     return h
 
@@ -254,7 +258,7 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
         *input_flats(inputs), gains.fractional.fractional_active, *operators,
         flat(state.eps_f, shape), flat(state.eps_g, shape),
         *(flat_rows(w) for w in (state.pi_f, state.pi_g, state.pi_f0, state.pi_g0)),
-        records_for(gains.kernel_gains, shape), gains.normalised_basis, _CENTRES, _WIDTH, _SPAN, float(dt),
+        gains_for(gains.kernel_gains, shape), gains.normalised_basis, _CENTRES, _WIDTH, _SPAN, float(dt),
         out_flat, weights.reshape(2, -1, nodes),
     )
     u, f_hat, g_hat, eps_f, eps_g, norm = out
@@ -362,7 +366,7 @@ def _basis_kernel(x1: np.ndarray, x2: np.ndarray, gains: np.ndarray, normalised:
     chi = np.empty(2)
     for k in range(x1.shape[0]):
         p = gains[k % gains.shape[0]]
-        network_inputs(x1[k], x2[k], p.scale_x1, p.scale_x2, span, chi)
+        network_inputs(x1[k], x2[k], p[_GAINS.scale_x1], p[_GAINS.scale_x2], span, chi)
         network_basis(chi, normalised, centres, width, out[k])
 
 
@@ -390,29 +394,29 @@ def _step_kernel(
         fo = fo_dot = d_q_e1 = d_r_e1 = x_term = 0.0
         if fractional:
             fo, fo_dot, d_q_e1, d_r_e1 = fractional_terms_at(
-                k, n, p.eta1, p.eta2, yd[k] - x1[k], yd_dot[k] - x2[k], origin, fade, fade_rate,
+                k, n, p[_GAINS.eta1], p[_GAINS.eta2], yd[k] - x1[k], yd_dot[k] - x2[k], origin, fade, fade_rate,
                 gain, b0, b1, a1, sections, operator_origin, new_sections)
-        e1, e2, q_dot = backstepping_errors(p.c, x1[k], x2[k], yd[k], yd_dot[k], yd_ddot[k], fo, fo_dot)
+        e1, e2, q_dot = backstepping_errors(p[_GAINS.c], x1[k], x2[k], yd[k], yd_dot[k], yd_ddot[k], fo, fo_dot)
         if fractional and regularised:
-            x_term = regularised_x_term(e1, e2, p.eta1, p.eta2, p.epsilon, d_q_e1, d_r_e1)
+            x_term = regularised_x_term(e1, e2, p[_GAINS.eta1], p[_GAINS.eta2], p[_GAINS.epsilon], d_q_e1, d_r_e1)
 
-        network_inputs(x1[k], x2[k], p.scale_x1, p.scale_x2, span, chi)
+        network_inputs(x1[k], x2[k], p[_GAINS.scale_x1], p[_GAINS.scale_x2], span, chi)
         network_basis(chi, normalised, centres, width, h)
-        g_min = p.g_floor_factor * abs(g_nominal[k])
+        g_min = p[_GAINS.g_floor_factor] * abs(g_nominal[k])
         f_hat = network_output(pi_f[k], h)  # IV.18
         g_hat = max(network_output(pi_g[k], h), g_min)  # IV.19, floored at G_min
-        inverse = regularised_inverse(g_hat, p.alpha)
-        u_nn = inverse * backstepping_bracket(f_hat, e1, e2, p.c_check, x_term, q_dot)  # IV.24
-        u_rob = robust_term(inverse, p.rho, e2, eps_f[k], eps_g[k], u_nn, p.sign_width)  # IV.25
+        inverse = regularised_inverse(g_hat, p[_GAINS.alpha])
+        u_nn = inverse * backstepping_bracket(f_hat, e1, e2, p[_GAINS.c_check], x_term, q_dot)  # IV.24
+        u_rob = robust_term(inverse, p[_GAINS.rho], e2, eps_f[k], eps_g[k], u_nn, p[_GAINS.sign_width])  # IV.25
 
-        adapted_weights(pi_f[k], pi_f0[k], dt * p.gamma_f, e2, p.sigma_f, h, new_f)  # IV.26
-        adapted_weights(pi_g[k], pi_g0[k], dt * p.gamma_g, e2 * u_nn, p.sigma_g, h, new_g)  # IV.27
+        adapted_weights(pi_f[k], pi_f0[k], dt * p[_GAINS.gamma_f], e2, p[_GAINS.sigma_f], h, new_f)  # IV.26
+        adapted_weights(pi_g[k], pi_g0[k], dt * p[_GAINS.gamma_g], e2 * u_nn, p[_GAINS.sigma_g], h, new_g)  # IV.27
         project_above(new_g, h, g_min)
         # the norm bound has the last word (where H is tiny the projection's step is large);
         # Ĝ is floored at G_min where it is used anyway
-        norm2 = bounded_norm(new_f, p.weight_bound, weights[0, k]) + bounded_norm(new_g, p.weight_bound, weights[1, k])
-        new_eps_f = adapted_robust_gain(eps_f[k], dt * p.rho_f, e2, p.robust_bound)  # IV.28
-        new_eps_g = adapted_robust_gain(eps_g[k], dt * p.rho_g, e2 * u_nn, p.robust_bound)  # IV.29
+        norm2 = bounded_norm(new_f, p[_GAINS.weight_bound], weights[0, k]) + bounded_norm(new_g, p[_GAINS.weight_bound], weights[1, k])
+        new_eps_f = adapted_robust_gain(eps_f[k], dt * p[_GAINS.rho_f], e2, p[_GAINS.robust_bound])  # IV.28
+        new_eps_g = adapted_robust_gain(eps_g[k], dt * p[_GAINS.rho_g], e2 * u_nn, p[_GAINS.robust_bound])  # IV.29
 
         out[0, k] = u_nn + u_rob  # IV.23
         out[1, k], out[2, k] = f_hat, g_hat

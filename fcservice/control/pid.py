@@ -31,7 +31,7 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
-from fcservice.control.kernel_arrays import flats, gain_records, input_flats, output, records_for
+from fcservice.control.kernel_arrays import flats, gain_layout, gain_stack, gains_for, input_bounds, input_flats, output
 from fcservice.control.laws import AxisGains, gain_array
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import LawDiagnostics, _readable_repr, trusted_record
@@ -43,6 +43,10 @@ __all__ = ["Gains", "State", "PidDiagnostics", "initial_state", "step", "px4_rat
 def px4_rate_scale(vehicle: NominalVehicle) -> np.ndarray:
     """τ_max/I [rad/s²] per attitude axis: PX4's normalised-torque gains times this are ours."""
     return vehicle.torque_max / vehicle.inertia
+
+
+#: The per-subsystem gains the kernels read, by name (``kernel_arrays.gain_layout``): the one list.
+_GAINS = gain_layout("k_outer", "inner_limit", "k_p", "k_i", "k_d", "integral_limit", "output_limit", "d_time_constant")
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -77,8 +81,8 @@ class Gains(AxisGains):
 
     @cached_property
     def kernel_gains(self) -> np.ndarray:
-        """The kernel's record array (``kernel_arrays.gain_records``), built once per gains."""
-        return gain_records(
+        """The kernel's gain stack (``kernel_arrays.gain_stack`` in ``_GAINS``'s layout), built once per gains."""
+        return gain_stack(_GAINS, 
             k_outer=self.k_outer, inner_limit=self.inner_limit, k_p=self.k_p, k_i=self.k_i, k_d=self.k_d,
             integral_limit=self.integral_limit, output_limit=self.output_limit, d_time_constant=self.d_time_constant,
         )
@@ -219,19 +223,19 @@ def _step_kernel(gains: np.ndarray, x1: np.ndarray, x2: np.ndarray, yd: np.ndarr
     inner_clipped, output_clipped."""
     for k in range(x1.shape[0]):
         p = gains[k % gains.shape[0]]
-        raw_setpoint = p.k_outer * (yd[k] - x1[k]) + yd_dot[k]
-        setpoint = min(max(raw_setpoint, -p.inner_limit), p.inner_limit)  # r
+        raw_setpoint = p[_GAINS.k_outer] * (yd[k] - x1[k]) + yd_dot[k]
+        setpoint = min(max(raw_setpoint, -p[_GAINS.inner_limit]), p[_GAINS.inner_limit])  # r
         error = setpoint - x2[k]  # ε
-        rate = filtered_rate(x2_rate[k], x2[k], previous_x2[k], p.d_time_constant, dt)
-        raw = p.k_p * error + integral[k] - p.k_d * rate + yd_ddot[k]
+        rate = filtered_rate(x2_rate[k], x2[k], previous_x2[k], p[_GAINS.d_time_constant], dt)
+        raw = p[_GAINS.k_p] * error + integral[k] - p[_GAINS.k_d] * rate + yd_ddot[k]
         if bounds_on_u:  # the caller's bounds on U (G > 0) replace ±output_limit
             lower, upper = f[k] + g[k] * u_lower[k], f[k] + g[k] * u_upper[k]
         else:
-            lower, upper = -p.output_limit, p.output_limit
+            lower, upper = -p[_GAINS.output_limit], p[_GAINS.output_limit]
         accel = min(max(raw, lower), upper)  # a_d
         output_clipped = accel != raw
         saturated = output_clipped and np.sign(error) == np.sign(raw - accel)
-        out[0, k] = integrated(integral[k], p.k_i, error, saturated, p.integral_limit, dt)
+        out[0, k] = integrated(integral[k], p[_GAINS.k_i], error, saturated, p[_GAINS.integral_limit], dt)
         out[1, k] = x2[k]
         out[2, k] = rate
         out[3, k] = (accel - f[k]) / g[k]
@@ -239,18 +243,14 @@ def _step_kernel(gains: np.ndarray, x1: np.ndarray, x2: np.ndarray, yd: np.ndarr
         flags[1, k] = output_clipped
 
 
-_NO_BOUNDS = np.empty(0)
-
-
 def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tuple[State, np.ndarray, PidDiagnostics]:
     """One sample of the cascade; see the module doc for the equations (one kernel call)."""
     shape = inputs.shape
-    bounds_on_u = inputs.u_lower is not None
-    lower, upper = flats(shape, inputs.u_lower, inputs.u_upper) if bounds_on_u else (_NO_BOUNDS, _NO_BOUNDS)
+    bounds_on_u, lower, upper = input_bounds(inputs)
     integral, previous_x2, x2_rate = flats(shape, state.integral, state.previous_x2, state.x2_rate)
     out, out_flat = output(4, shape)
     flags = np.empty((2,) + shape, dtype=bool)
-    _step_kernel(records_for(gains.kernel_gains, shape), *input_flats(inputs), bounds_on_u, lower, upper, integral,
+    _step_kernel(gains_for(gains.kernel_gains, shape), *input_flats(inputs), bounds_on_u, lower, upper, integral,
                  previous_x2, x2_rate, float(dt), out_flat, flags if len(shape) == 1 else flags.reshape(2, -1))
     integral, previous_x2, x2_rate, u = out
     inner_clipped, output_clipped = flags

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from fcservice.control.kernel_arrays import flats, gain_records, input_flats, output, records_for
+from fcservice.control.kernel_arrays import flats, gain_layout, gain_stack, gains_for, input_bounds, input_flats, output
 from fcservice.control.laws import AxisGains, gain_array
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import LawDiagnostics, _readable_repr, trusted_record
@@ -73,6 +73,10 @@ __all__ = [
 ]
 
 
+#: The per-subsystem gains the kernels read, by name (``kernel_arrays.gain_layout``): the one list.
+_GAINS = gain_layout("beta", "k_p", "k_d", "k_i", "k1", "k2", "boundary_layer", "u_lower", "u_upper")
+
+
 @dataclass(frozen=True, eq=False, repr=False)
 class Gains(AxisGains):
     """Per-subsystem gains, arrays (n,) in AXES order.
@@ -101,8 +105,8 @@ class Gains(AxisGains):
 
     @cached_property
     def kernel_gains(self) -> np.ndarray:
-        """The kernel's record array (``kernel_arrays.gain_records``), the limit as ±u_max."""
-        return gain_records(beta=self.beta, k_p=self.k_p, k_d=self.k_d, k_i=self.k_i, k1=self.k1, k2=self.k2,
+        """The kernel's gain stack (``kernel_arrays.gain_stack`` in ``_GAINS``'s layout), the limit as ±u_max."""
+        return gain_stack(_GAINS, beta=self.beta, k_p=self.k_p, k_d=self.k_d, k_i=self.k_i, k1=self.k1, k2=self.k2,
                             boundary_layer=self.boundary_layer, u_lower=-self.u_max, u_upper=self.u_max)
 
     @classmethod
@@ -177,25 +181,13 @@ def torque_limit(gains: Any, vehicle: NominalVehicle) -> np.ndarray | None:
     return np.minimum(u_max * np.array([vehicle.arm, vehicle.arm, 1.0]), vehicle.torque_max)
 
 
-def command_bounds(gains: Any, inputs: SubsystemInputs) -> tuple[bool, np.ndarray, np.ndarray]:
-    """(whether the inputs bound U, their u_lower, u_upper as flat arrays or empty stand-ins):
-    the kernels' bounds, the caller's where given, else the gains' own ±u_max."""
-    if inputs.u_lower is None:
-        return False, _NO_BOUNDS, _NO_BOUNDS
-    lower, upper = flats(inputs.shape, inputs.u_lower, inputs.u_upper)
-    return True, lower, upper
-
-
-_NO_BOUNDS = np.empty(0)
-
-
 def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tuple[State, np.ndarray, SlidingDiagnostics]:
     """One sample of III.44, III.49 + III.52 (with +k1 s) on the nominal F, G, with the
     anti-windup (one kernel call)."""
     shape = inputs.shape
     integral_e, s = flats(shape, state.integral_e, state.s)
     out, out_flat = output(4, shape)
-    _step_kernel(records_for(gains.kernel_gains, shape), *input_flats(inputs), *command_bounds(gains, inputs),
+    _step_kernel(gains_for(gains.kernel_gains, shape), *input_flats(inputs), *input_bounds(inputs),
                  integral_e, s, float(dt), out_flat)
     integral_e, s, u, s_dot = out
     return (trusted_record(State, integral_e=integral_e, s=s), u,
@@ -255,12 +247,12 @@ def _step_kernel(gains: np.ndarray, x1: np.ndarray, x2: np.ndarray, yd: np.ndarr
         p = gains[k % gains.shape[0]]
         e = yd[k] - x1[k]
         e_dot = yd_dot[k] - x2[k]
-        s_dot = sliding_rate(p.beta, p.k_p, p.k_d, p.k_i, e, e_dot, integral_e[k], s[k])  # III.44
-        switching = p.k2 * smooth_sign(s_dot, p.boundary_layer)
-        u_wanted = sliding_control(p.beta, p.k_p, p.k_d, p.k_i, p.k1, f[k], switching, s[k], s_dot, yd_ddot[k], e,
+        s_dot = sliding_rate(p[_GAINS.beta], p[_GAINS.k_p], p[_GAINS.k_d], p[_GAINS.k_i], e, e_dot, integral_e[k], s[k])  # III.44
+        switching = p[_GAINS.k2] * smooth_sign(s_dot, p[_GAINS.boundary_layer])
+        u_wanted = sliding_control(p[_GAINS.beta], p[_GAINS.k_p], p[_GAINS.k_d], p[_GAINS.k_i], p[_GAINS.k1], f[k], switching, s[k], s_dot, yd_ddot[k], e,
                                    e_dot, g[k])  # III.60
-        u = clipped_command(u_wanted, u_lower[k] if bounded else p.u_lower, u_upper[k] if bounded else p.u_upper)
-        out[0, k], out[1, k] = advanced_surface(p.beta, p.k_p, p.k_d, p.k_i, integral_e[k], s[k], s_dot, e, e_dot,
+        u = clipped_command(u_wanted, u_lower[k] if bounded else p[_GAINS.u_lower], u_upper[k] if bounded else p[_GAINS.u_upper])
+        out[0, k], out[1, k] = advanced_surface(p[_GAINS.beta], p[_GAINS.k_p], p[_GAINS.k_d], p[_GAINS.k_i], integral_e[k], s[k], s_dot, e, e_dot,
                                                 u != u_wanted, dt)
         out[2, k] = u
         out[3, k] = s_dot

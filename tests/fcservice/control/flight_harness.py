@@ -251,10 +251,10 @@ def mission(t_step: float = 0.5, t_circle: float = 4.5, radius: float = 0.5, per
     return reference
 
 
-#: Law-state fields that are constants of a run (no dynamics of their own): the Caputo origin
-#: and the networks' prior weights. Left out of the linearisation, they would only add
-#: eigenvalues at exactly 1.
-_CONSTANT_FIELDS = {"origin", "pi_f0", "pi_g0"}
+#: Law-state fields that are constants of a run (no dynamics of their own): the Caputo origin,
+#: the networks' prior weights and the fractional operators' filter. Left out of the
+#: linearisation, they would only add eigenvalues at exactly 1.
+_CONSTANT_FIELDS = {"origin", "pi_f0", "pi_g0", "operator"}
 
 
 def _leaves(obj: object, path: tuple[str, ...] = ()) -> list[tuple[tuple[str, ...], np.ndarray]]:
@@ -296,6 +296,8 @@ def closed_loop_jacobian(law: str, preset: str, rate_hz: float = 250.0) -> np.nd
     def close(z_plant: np.ndarray, controller: CascadeState) -> tuple[np.ndarray, CascadeState]:
         p, v, euler, rates = z_plant[0:3], z_plant[3:6], z_plant[6:9], z_plant[9:12]
         state = VehicleState(p, v, euler_to_quat(euler), euler_rates_to_body_rates(euler, rates))
+        # every application is the same control period, at t = 1 s after a state one period before
+        controller = dataclasses.replace(controller, t=1.0 - 1.0 / rate_hz)
         controller, cmd = cascade_step(config, controller, 1.0, state, reference)
         sim.reset(InitialState(tuple(p), tuple(v), tuple(euler), tuple(rates)), rotor_speeds=np.full(4, params.hover_rotor_speed))
         sim.armed = True

@@ -199,8 +199,10 @@ def test_bad_options_are_value_errors():
 def test_time_must_not_go_backwards_or_be_nan():
     fc = FlightController(law="bc")
     fc.update(1.0, hovering(), Reference(position=(0.0, 0.0, 2.0)))
-    with pytest.raises(ControlInputError, match="backwards"):
+    with pytest.raises(ControlInputError, match="must increase.*backwards"):
         fc.update(0.5, hovering(), Reference(position=(0.0, 0.0, 2.0)))
+    with pytest.raises(ControlInputError, match="must increase.*same time twice"):
+        fc.update(1.0, hovering(), Reference(position=(0.0, 0.0, 2.0)))
     with pytest.raises(ControlInputError, match="finite"):
         fc.update(np.nan, hovering(), Reference(position=(0.0, 0.0, 2.0)))
 

@@ -13,7 +13,7 @@ import pytest
 from flight_harness import circle, fly
 
 from fcservice.control import laws
-from fcservice.control.cascade import INTERVAL_BOUNDS, FlightController, step_interval
+from fcservice.control.cascade import INTERVAL_BOUNDS, INTERVAL_RESOLUTION, FlightController, step_interval
 from fcservice.control.types import ControlInputError, Reference, VehicleState
 
 NOMINAL = 1.0 / 250.0
@@ -26,7 +26,7 @@ def test_the_interval_is_the_time_between_states_rounded_and_bounded():
     assert step_interval(NOMINAL, 1.0, 1.0 + NOMINAL) == NOMINAL  # exactly, despite the rounding of t
     assert step_interval(NOMINAL, 7 / 250, 8 / 250) == NOMINAL
     assert step_interval(NOMINAL, 1.0, 1.008) == 2 * NOMINAL  # 125 Hz
-    assert step_interval(NOMINAL, 1.0, 1.0 + 0.0043) == pytest.approx(0.0043, rel=INTERVAL_BOUNDS[0] * 0.05)
+    assert abs(step_interval(NOMINAL, 1.0, 1.00437) - 0.00437) <= INTERVAL_RESOLUTION * NOMINAL / 2  # rounded
     assert step_interval(NOMINAL, 1.0, 2.0) == INTERVAL_BOUNDS[1] * NOMINAL  # a gap: bounded
     assert step_interval(NOMINAL, 1.0, 1.0 + 1e-6) == INTERVAL_BOUNDS[0] * NOMINAL  # a burst: bounded
 
