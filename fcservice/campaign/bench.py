@@ -37,12 +37,13 @@ def run_step_us(runs: int, short: float, long: float, progress: Callable[[str], 
     campaign = _campaign(samples=runs, chunk=runs)
     for law in campaign.laws:
         chunk = dataclasses.replace(chunks(campaign)[0], law=law)
-        chunk_rows(dataclasses.replace(campaign, duration=short), dataclasses.replace(chunk, stop=2))  # warm
-        times = []
-        for duration in (short, long):
+        def flight(duration: float) -> float:
             started = time.perf_counter()
             chunk_rows(dataclasses.replace(campaign, duration=duration), chunk)
-            times.append(time.perf_counter() - started)
+            return time.perf_counter() - started
+
+        flight(short)   # warm: the first flight of a law loads its kernels and builds its states
+        times = [min(flight(short), flight(short)), flight(long)]   # the least disturbed short one
         out[law] = 1e6 * (times[1] - times[0]) / (runs * (long - short) * campaign.rate_hz)
         progress(f"campaign run-step {law}: {out[law]:.2f} µs at {runs} runs")
     return out
@@ -91,8 +92,8 @@ class _Quiet:
 def campaign_section(quick: bool, progress: Callable[[str], None]) -> dict[str, Any]:
     """Every figure of the campaign section (see the module docstring)."""
     if quick:
-        return {"run_step_us": run_step_us(200, 0.04, 0.2, progress),   # no projection: minutes
+        return {"run_step_us": run_step_us(200, 0.04, 0.4, progress),   # no projection: minutes
                 "workers": workers_scaling(8, 0.5, progress)}
-    return {"run_step_us": run_step_us(10_000, 0.04, 0.2, progress),
+    return {"run_step_us": run_step_us(10_000, 0.04, 0.4, progress),
             "workers": workers_scaling(100, 10.0, progress),
             "projection": projection(25, progress)}

@@ -27,7 +27,7 @@ from fcservice.campaign.flight import METRIC_KEYS, fly_chunk
 from fcservice.campaign.spec import Campaign
 from plant.scenario import load_scenario
 
-__all__ = ["CHUNKS_DIR", "Chunk", "Progress", "RUNS_FILE", "chunk_rows", "chunks", "fly", "run_chunk"]
+__all__ = ["CHUNKS_DIR", "Chunk", "Progress", "RUNS_FILE", "chunk_rows", "chunks", "collect", "fly", "run_chunk"]
 
 RUNS_FILE = "runs.parquet"
 CHUNKS_DIR = "chunks"
@@ -129,7 +129,7 @@ class Progress:
         width = 30
         filled = int(width * self.done / max(self.total, 1))
         line = (f"[{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} runs, "
-                f"{self.failures} diverged, {rate:.1f} runs/s, ETA {_duration(eta)}")
+                f"{self.failures} diverged, {rate:.3g} runs/s, ETA {_duration(eta)}")
         print(("\r" + line) if self.tty else line, end="" if self.tty else "\n", file=self.stream, flush=True)
 
     def close(self) -> None:
@@ -144,8 +144,6 @@ def fly(campaign: Campaign, folder: Path, scheduler: str | None = None, workers:
     `scheduler`: the address of an existing cluster (``tcp://host:8786``); None starts a
     `LocalCluster` of `workers` single-threaded worker processes (default: one per core).
     """
-    import pyarrow as pa
-    import pyarrow.parquet as pq
     from distributed import Client, LocalCluster, as_completed
 
     folder.mkdir(parents=True, exist_ok=True)
@@ -171,6 +169,14 @@ def fly(campaign: Campaign, folder: Path, scheduler: str | None = None, workers:
             if cluster is not None:
                 cluster.close()
     bar.close()
+    return collect(campaign, folder)
+
+
+def collect(campaign: Campaign, folder: Path) -> Path:
+    """Every chunk's rows, in chunk order, as ``runs.parquet``; its path."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     tables = [pq.read_table(folder / CHUNKS_DIR / f"{c.id}.parquet") for c in chunks(campaign)]
     path = folder / RUNS_FILE
     pq.write_table(pa.concat_tables(tables), path)

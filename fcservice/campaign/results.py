@@ -174,13 +174,16 @@ def _figures(campaign: Campaign, table: Columns, folder: Path) -> list[str]:
         fig, axes = plt.subplots(rows, columns, figsize=(4 * columns, 2.8 * rows), squeeze=False)
         for ax, name in zip(axes.flat, parameters):
             values = table[name].astype(float)
-            edges = np.unique(np.quantile(values, np.linspace(0, 1, 9)))
-            if len(edges) < 2:
-                edges = np.array([values.min(), values.max() + 1e-12])
-            centres = 0.5 * (edges[1:] + edges[:-1])
+            distinct = np.unique(values)
+            if len(distinct) <= 8:   # a few values (a rotor, a delay): one point per value
+                edges = np.concatenate([distinct, [np.inf]])
+                centres = distinct
+            else:                    # eight bins of equal count
+                edges = np.quantile(values, np.linspace(0, 1, 9))
+                centres = 0.5 * (edges[1:] + edges[:-1])
             for law in laws:
                 mask = table["law"] == law
-                bins = np.clip(np.digitize(values[mask], edges[1:-1]), 0, len(centres) - 1)
+                bins = np.clip(np.searchsorted(edges, values[mask], side="right") - 1, 0, len(centres) - 1)
                 failed = diverged[mask]
                 rate = [failed[bins == b].mean() if (bins == b).any() else np.nan for b in range(len(centres))]
                 ax.plot(centres, 100 * np.array(rate), marker=".", label=law)
