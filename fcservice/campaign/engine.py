@@ -25,6 +25,7 @@ from typing import Any, Callable
 
 from fcservice.campaign.flight import METRIC_KEYS, fly_chunk
 from fcservice.campaign.spec import Campaign
+from fcservice.errors import UserError
 from plant.scenario import load_scenario
 
 __all__ = ["CHUNKS_DIR", "Chunk", "Progress", "RUNS_FILE", "chunk_rows", "chunks", "collect", "fly", "run_chunk"]
@@ -155,7 +156,10 @@ def fly(campaign: Campaign, folder: Path, scheduler: str | None = None, workers:
         if scheduler is None:
             cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
                                    processes=True, dashboard_address=None)
-        client = Client(cluster if cluster is not None else scheduler)
+        try:
+            client = Client(cluster if cluster is not None else scheduler, timeout="30s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise UserError(f"cannot reach the Dask scheduler {scheduler}: {exc}") from None
         try:
             futures = [client.submit(run_chunk, campaign, chunk, str(folder.resolve()), key=f"chunk-{chunk.id}",
                                      pure=False, retries=3) for chunk in todo]
