@@ -1,9 +1,8 @@
 """The campaign section of `fcservice bench`: what a batched run-step costs and how chunks scale.
 
-- ``run_step_us`` {law: µs}: wall time per run and control step of `fly_chunk` (controller,
-  plant, sensors, guards, metrics) at `BenchSettings.campaign_runs` runs with the shipped
-  campaign's full uncertainty; the marginal cost, from two flights of different length, so the
-  chunk's set-up is left out.
+- ``run_step_us`` {law: µs}: wall time per run and control step of `fly_chunk`'s loop
+  (controller, plant, sensors, guards, metrics; the chunk's set-up left out) at 10⁴ runs
+  (200 with ``--quick``) with the shipped campaign's full uncertainty.
 - ``workers`` {1, 2: s, speedup}: the same campaign slice flown on a local Dask cluster of one
   and of two worker processes (cluster start-up included: what a user waits for).
 - ``projection``: a measured slice of the issue's 8 000 sixty-second iv-circle runs (8 laws ×
@@ -31,20 +30,15 @@ def _campaign(**changes: Any) -> Campaign:
     return dataclasses.replace(load_campaign("robustness"), _points={}, **changes)
 
 
-def run_step_us(runs: int, short: float, long: float, progress: Callable[[str], None]) -> dict[str, float]:
-    """Marginal wall µs per run-step of each law at `runs` runs (flights of `short`, `long` s)."""
+def run_step_us(runs: int, duration: float, progress: Callable[[str], None]) -> dict[str, float]:
+    """Wall µs per run and control step of each law's control loop at `runs` runs."""
     out = {}
-    campaign = _campaign(samples=runs, chunk=runs)
+    campaign = _campaign(samples=runs, chunk=runs, duration=duration)
     for law in campaign.laws:
         chunk = dataclasses.replace(chunks(campaign)[0], law=law)
-        def flight(duration: float) -> float:
-            started = time.perf_counter()
-            chunk_rows(dataclasses.replace(campaign, duration=duration), chunk)
-            return time.perf_counter() - started
-
-        flight(short)   # warm: the first flight of a law loads its kernels and builds its states
-        times = [min(flight(short), flight(short)), flight(long)]   # the least disturbed short one
-        out[law] = 1e6 * (times[1] - times[0]) / (runs * (long - short) * campaign.rate_hz)
+        chunk_rows(campaign, dataclasses.replace(chunk, stop=2))   # warm: the law's kernels loaded
+        _, result = chunk_rows(campaign, chunk)
+        out[law] = 1e6 * result.loop_wall_s / (runs * result.loop_steps)
         progress(f"campaign run-step {law}: {out[law]:.2f} µs at {runs} runs")
     return out
 
@@ -92,8 +86,8 @@ class _Quiet:
 def campaign_section(quick: bool, progress: Callable[[str], None]) -> dict[str, Any]:
     """Every figure of the campaign section (see the module docstring)."""
     if quick:
-        return {"run_step_us": run_step_us(200, 0.04, 0.4, progress),   # no projection: minutes
+        return {"run_step_us": run_step_us(200, 0.2, progress),   # no projection: minutes
                 "workers": workers_scaling(8, 0.5, progress)}
-    return {"run_step_us": run_step_us(10_000, 0.04, 0.4, progress),
+    return {"run_step_us": run_step_us(10_000, 0.2, progress),
             "workers": workers_scaling(100, 10.0, progress),
             "projection": projection(25, progress)}

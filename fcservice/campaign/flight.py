@@ -19,6 +19,7 @@ with ``record=True`` the trajectories are kept too, as one `FlightLog` per run.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -64,11 +65,14 @@ class RunSpec:
 @dataclass
 class ChunkResult:
     """Per run (arrays over the chunk): the metrics of `METRIC_KEYS`, why and when [s] it
-    diverged (`DIVERGENCE_KINDS`, NaN: it did not), and with ``record`` the flights."""
+    diverged (`DIVERGENCE_KINDS`, NaN: it did not), and with ``record`` the flights; and the
+    wall time [s] and control steps of the loop itself (the chunk's set-up left out)."""
 
     metrics: dict[str, np.ndarray]
     divergence: np.ndarray
     diverged_at: np.ndarray
+    loop_wall_s: float = math.nan
+    loop_steps: int = 0
     logs: list[FlightLog] = field(default_factory=list)
 
 
@@ -178,7 +182,9 @@ def fly_chunk(scenario: Scenario, law: str, runs: list[RunSpec], output: str = "
     delays = np.zeros((count, 0), dtype=np.int64)
     trace = {key: np.full((n, count, 6), np.nan) for key in ("y", "y_ref", "u")} if record else {}
     clipped_trace = np.zeros((n, count), dtype=bool)
+    started, steps = time.perf_counter(), 0
     for k, reference in enumerate(reference_series(scenario, t)):
+        steps = k + 1
         alive = plant.active.copy()
         x = plant.x
         y = np.concatenate([x[:, 0:3], quat_to_euler(x[:, 6:10])], axis=1)
@@ -237,8 +243,9 @@ def fly_chunk(scenario: Scenario, law: str, runs: list[RunSpec], output: str = "
             diverged |= newly_failed
         if not plant.active.any():
             break
+    loop_wall_s = time.perf_counter() - started
     result = ChunkResult(metrics.finish(rate_hz, diverged),
-                         np.array(DIVERGENCE_KINDS, dtype=object)[why], diverged_at)
+                         np.array(DIVERGENCE_KINDS, dtype=object)[why], diverged_at, loop_wall_s, steps)
     if record:
         for r in range(count):
             samples = int(metrics.samples[r])
