@@ -25,8 +25,12 @@ if TYPE_CHECKING:
 
 __all__ = ["Command", "FlightController", "Reference", "VehicleState"]
 
-_HOMES = {"Command": "fcservice.control.types", "FlightController": "fcservice.control.cascade",
-          "Reference": "fcservice.control.types", "VehicleState": "fcservice.control.types"}
+_HOMES = {
+    "Command": "fcservice.control.types",
+    "FlightController": "fcservice.control.cascade",
+    "Reference": "fcservice.control.types",
+    "VehicleState": "fcservice.control.types",
+}
 
 
 def __getattr__(name: str) -> Any:

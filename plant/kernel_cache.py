@@ -73,8 +73,11 @@ def _inherited(packages: set[str]) -> Path | None:
 
 def _prune(base: Path, kind: str) -> None:
     """Leave only the `_KEEP` most recently used folders of this kind."""
-    versions = sorted((p for p in base.iterdir() if p.is_dir() and p.name.rpartition("-")[0] == kind),
-                      key=lambda p: p.stat().st_mtime, reverse=True)
+    versions = sorted(
+        (p for p in base.iterdir() if p.is_dir() and p.name.rpartition("-")[0] == kind),
+        key=lambda p: p.stat().st_mtime,
+        reverse=True,
+    )
     for stale in versions[_KEEP:]:
         shutil.rmtree(stale, ignore_errors=True)
 

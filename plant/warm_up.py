@@ -17,8 +17,12 @@ def warm_up() -> None:
     from plant.params import VehicleParams
     from plant.simulator import Simulator
 
-    setpoints = (AttitudeSetpoint((1.0, 0.0, 0.0, 0.0), 0.5), TorqueSetpoint((0.0, 0.0, 0.0), 0.5),
-                 PositionSetpoint((0.0, 0.0, 1.0), 0.0), None)
+    setpoints = (
+        AttitudeSetpoint((1.0, 0.0, 0.0, 0.0), 0.5),
+        TorqueSetpoint((0.0, 0.0, 0.0), 0.5),
+        PositionSetpoint((0.0, 0.0, 1.0), 0.0),
+        None,
+    )
     for model in MODELS:
         for rig in RIGS:
             core = AutopilotCore(Simulator(VehicleParams(), model=model, rig=rig), control_period=1 / 250)

@@ -25,11 +25,11 @@ def test_the_command_is_the_first_word_that_is_not_an_option():
     assert chosen_command(["nosuch", "sim"]) is None
 
 
-def test_only_the_named_command_has_its_options():
-    parser = build_parser("sim")
-    subparsers = parser._subparsers._group_actions[0].choices  # argparse keeps them there
-    assert len(subparsers["sim"]._actions) > 1
-    assert all(len(sub._actions) == 1 for name, sub in subparsers.items() if name != "sim")  # -h only
+def test_only_the_named_command_has_its_options(capsys: pytest.CaptureFixture[str]) -> None:
+    assert build_parser("bench").parse_args(["bench", "--quick"]).quick
+    with pytest.raises(SystemExit):
+        build_parser("sim").parse_args(["bench", "--quick"])  # bench's module was not imported
+    assert "unrecognized arguments: --quick" in capsys.readouterr().err
 
 
 def test_no_command_prints_the_list_and_exits_2_and_an_unknown_one_is_one_line(capsys):

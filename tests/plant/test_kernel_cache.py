@@ -2,10 +2,12 @@
 starts a fresh cache (numba's own check looks at the decorated function's file only), an
 unchanged tree reuses it; importing a package sets nothing up."""
 
+import importlib
 import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -24,10 +26,13 @@ def packages(tmp_path, monkeypatch):
     for variable in ("FCS_NUMBA_CACHE_BASE", "FCS_NUMBA_CACHE_PACKAGES"):
         monkeypatch.delenv(variable, raising=False)
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
-    import numba
-
-    monkeypatch.setattr(numba.config, "CACHE_DIR", numba.config.CACHE_DIR)
+    monkeypatch.setattr(_numba_config(), "CACHE_DIR", _numba_config().CACHE_DIR)
     return tmp_path / "src"
+
+
+def _numba_config() -> Any:
+    """numba's configuration module (`numba.config`): its settings are made at run time, untyped."""
+    return importlib.import_module("numba.core.config")
 
 
 def _forget_parent(monkeypatch, base: Path) -> None:
@@ -38,7 +43,8 @@ def _forget_parent(monkeypatch, base: Path) -> None:
 
 
 def test_an_edit_in_any_file_of_a_keyed_package_gives_a_new_folder_and_an_unchanged_tree_the_same(
-        packages, monkeypatch):
+    packages, monkeypatch
+):
     base = Path(os.environ["NUMBA_CACHE_DIR"])
     first = kernel_cache.use_kernel_cache("pkg_a", "pkg_b")
     assert first.parent == base and first.is_dir()
@@ -49,9 +55,7 @@ def test_an_edit_in_any_file_of_a_keyed_package_gives_a_new_folder_and_an_unchan
     second = kernel_cache.use_kernel_cache("pkg_a", "pkg_b")
     assert second != first and second.parent == base
     assert os.environ["NUMBA_CACHE_DIR"] == str(second)
-    import numba
-
-    assert numba.config.CACHE_DIR == str(second)
+    assert _numba_config().CACHE_DIR == str(second)
 
 
 def test_a_package_outside_the_key_does_not_change_the_folder(packages, monkeypatch):
@@ -81,7 +85,7 @@ def test_only_the_newest_versions_of_each_kind_stay_on_disk(packages, monkeypatc
         os.utime(folders[-1], (1_000_000 + k, 1_000_000 + k))  # distinct ages whatever the clock
     _forget_parent(monkeypatch, base)
     kernel_cache.use_kernel_cache("pkg_a")
-    assert sorted(base.iterdir()) == sorted([*folders[-kernel_cache._KEEP:], other])
+    assert sorted(base.iterdir()) == sorted([*folders[-kernel_cache._KEEP :], other])
 
 
 def test_not_a_package_is_one_clear_error(packages):
@@ -91,12 +95,15 @@ def test_not_a_package_is_one_clear_error(packages):
 
 def test_importing_plant_sets_no_cache_up_and_a_child_inherits_the_parents_folder():
     ours = os.environ["NUMBA_CACHE_DIR"]  # the test session's, keyed as fcservice keys it
-    code = ("import os, plant, plant.simulator; before = os.environ.get('NUMBA_CACHE_DIR'); "
-            "from plant.kernel_cache import use_kernel_cache; print(before, use_kernel_cache('plant'))")
+    code = (
+        "import os, plant, plant.simulator; before = os.environ.get('NUMBA_CACHE_DIR'); "
+        "from plant.kernel_cache import use_kernel_cache; print(before, use_kernel_cache('plant'))"
+    )
     clean = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_", "FCS_NUMBA_"))}
     child = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=clean)
     before, _ = child.stdout.split()
     assert before == "None"
-    child = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
-                           env=dict(os.environ))
+    child = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, env=dict(os.environ)
+    )
     assert [Path(p) for p in child.stdout.split()] == [Path(ours), Path(ours)]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import socket
 import time
+from collections.abc import Iterable
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -40,9 +41,10 @@ class Sender:
         self.socket.close()
 
 
-def reassemble(messages) -> list[str]:
+def reassemble(messages: Iterable[mavlink.MAVLink_statustext_message]) -> list[str]:
     """What a ground station shows: chunked STATUSTEXTs (id ≠ 0) joined until a short chunk."""
-    texts, pending = [], {}
+    texts: list[str] = []
+    pending: dict[int, dict[int, str]] = {}
     for msg in messages:
         if msg.id == 0:
             texts.append(msg.text)
