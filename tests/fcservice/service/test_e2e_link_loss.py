@@ -6,8 +6,10 @@ from __future__ import annotations
 import threading
 import time
 
+import numpy as np
 import pytest
 
+from plant.autopilot.params import default_values as autopilot_defaults
 from plant.link import read_tlog
 
 from .conftest import run_folder_of, run_summary, start_service
@@ -65,7 +67,15 @@ def test_plant_killed_and_restarted_mid_flight(plant_factory, tmp_path):
         if msg.get_type() in ("SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET") and lost + 0.1 < stamp < back
     ]
     assert sent_while_lost == []
-    # AND before OFFBOARD was requested again, at least a second of fresh setpoints went out
-    fresh = [stamp for stamp, msg in read_tlog(folder / "flight.tlog")
-             if msg.get_type() == "SET_ATTITUDE_TARGET" and back < stamp < offboard_requests[1]["wall_time"]]
-    assert len(fresh) >= 250
+    # AND before OFFBOARD was requested again, a second of fresh setpoints went out as a live
+    # stream. A second of vehicle time, read from the setpoints' stamps (the state each answers),
+    # not 250 setpoints: on a loaded machine the lockstep plant falls back to real time while the
+    # service waits for a core, and the service then answers only the freshest state (245 seen).
+    # The second counts from the state at which the stream was enabled, one answered state
+    # before the first setpoint: so the span plus one gap between answered states.
+    answered = np.array([msg.time_boot_ms / 1e3 for stamp, msg in read_tlog(folder / "flight.tlog")
+                         if msg.get_type() == "SET_ATTITUDE_TARGET"
+                         and back < stamp < offboard_requests[1]["wall_time"]])
+    gaps = np.diff(answered)
+    assert answered[-1] - answered[0] + gaps.max() >= 1.0
+    assert gaps.max() < autopilot_defaults()["COM_OF_LOSS_T"]  # no gap the autopilot calls a loss
