@@ -3,9 +3,15 @@
 import time
 
 import pytest
+from hypothesis import settings
 
 from fcservice.cli import KERNEL_PACKAGES
 from plant.kernel_cache import use_kernel_cache
+
+# hypothesis's default deadline (200 ms per example) is a wall-clock bound, which a loaded machine
+# can exceed with correct code (test_dynamics.py had turned it off for its slow properties).
+settings.register_profile("loaded-machine", deadline=None)
+settings.load_profile("loaded-machine")
 
 # Before any test module imports a kernel, and as `fcservice` keys it: the service and plant
 # processes the tests start inherit this folder.

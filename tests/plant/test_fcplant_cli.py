@@ -55,10 +55,17 @@ def test_defaults_are_the_px4_sitl_ports() -> None:
     assert docker.gcs == "udpin:0.0.0.0:14550"
 
 
+START_UP_S = 120.0
+
+
+@pytest.mark.realtime
 def test_fcplant_runs_and_sends_heartbeats_where_told() -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as listener:
         listener.bind(("127.0.0.1", 0))
-        listener.settimeout(10.0)
+        # the first HEARTBEAT comes once the plant has loaded its kernels: seconds, more on a
+        # loaded machine (11.8 s seen beside a CPU hog), so the bound is for a plant that never
+        # starts, not a start-up time
+        listener.settimeout(START_UP_S)
         port = listener.getsockname()[1]
         process = subprocess.Popen(
             [sys.executable, "-m", "plant", "--api", f"127.0.0.1:{port}", "--api-bind", "127.0.0.1:0",
@@ -67,7 +74,7 @@ def test_fcplant_runs_and_sends_heartbeats_where_told() -> None:
         try:
             parser = mavlink.MAVLink(None)
             heartbeat = None
-            deadline = time.monotonic() + 10.0
+            deadline = time.monotonic() + START_UP_S
             while heartbeat is None and time.monotonic() < deadline:
                 data, _ = listener.recvfrom(4096)
                 for msg in parser.parse_buffer(data) or []:
