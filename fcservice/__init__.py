@@ -28,9 +28,14 @@ if TYPE_CHECKING:
 
 __all__ = ["Command", "FlightController", "NominalVehicle", "Reference", "VehicleState", "warm_up"]
 
-_HOMES = {"Command": "fcservice.control.types", "FlightController": "fcservice.control.cascade",
-          "NominalVehicle": "fcservice.control.vehicle", "Reference": "fcservice.control.types",
-          "VehicleState": "fcservice.control.types", "warm_up": "fcservice.control.cascade"}
+_HOMES = {
+    "Command": "fcservice.control.types",
+    "FlightController": "fcservice.control.cascade",
+    "NominalVehicle": "fcservice.control.vehicle",
+    "Reference": "fcservice.control.types",
+    "VehicleState": "fcservice.control.types",
+    "warm_up": "fcservice.control.cascade",
+}
 
 
 def __getattr__(name: str) -> Any:
