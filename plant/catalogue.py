@@ -6,16 +6,25 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["CATALOGUE", "DEFAULT_FIDELITY", "ESTIMATORS", "EXTENSIONS", "FIDELITIES", "MODELS", "RIGS",
-           "TORQUE_EXTENSION", "scenario_names"]
+__all__ = [
+    "CATALOGUE",
+    "DEFAULT_FIDELITY",
+    "ESTIMATORS",
+    "EXTENSIONS",
+    "FIDELITIES",
+    "MODELS",
+    "RIGS",
+    "TORQUE_EXTENSION",
+    "scenario_names",
+]
 
 MODELS = ("newton-euler", "thesis")  # the keys of `plant.dynamics.MODELS`
 RIGS = ("free", "gimbal")
-FIDELITIES = ("ideal", "px4")        # the keys of `plant.autopilot.fidelity.FIDELITIES`
-DEFAULT_FIDELITY = "ideal"           # "px4" once the service lands and disarms by PX4's rules
-TORQUE_EXTENSION = "torque"          # not PX4: torque setpoints and MAV_CMD_USER_1 (scenario time 0)
+FIDELITIES = ("ideal", "px4")  # the keys of `plant.autopilot.fidelity.FIDELITIES`
+DEFAULT_FIDELITY = "ideal"  # "px4" once the service lands and disarms by PX4's rules
+TORQUE_EXTENSION = "torque"  # not PX4: torque setpoints and MAV_CMD_USER_1 (scenario time 0)
 EXTENSIONS = (TORQUE_EXTENSION,)
-ESTIMATORS = ("model", "truth")      # what ODOMETRY reports: `plant.estimator`'s model, or the exact state
+ESTIMATORS = ("model", "truth")  # what ODOMETRY reports: `plant.estimator`'s model, or the exact state
 CATALOGUE = Path(__file__).with_name("scenarios")
 
 
