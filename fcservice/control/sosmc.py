@@ -192,7 +192,7 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     integral_e, s, u, s_dot = out
     return (trusted_record(State, integral_e=integral_e, s=s), u,
             trusted_record(SlidingDiagnostics, adaptive_norm=np.zeros(shape), s_dot=s_dot,
-                           k2=np.broadcast_to(gains.k2, shape)))
+                           k2=gains.k2 if gains.k2.shape == shape else np.broadcast_to(gains.k2, shape)))
 
 
 # The equations, one scalar helper each, shared with AFCN-CSOSMC's kernel (and NNFOBC's sign).
