@@ -151,8 +151,7 @@ class Mission:
         await service.sim_wait(_STREAM_BEFORE_OFFBOARD, timeout=10.0)
         await self._enter_offboard()
         if not status.armed:
-            await service.command_ok("arming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-            service.event("armed")
+            await self._arm()
         self.armed = True
 
         if self.flown:
@@ -201,6 +200,15 @@ class Mission:
         """Ask for offboard and wait for HEARTBEAT to show it: an ACCEPTED ack alone is no proof
         (PX4 accepts the mode, then stays out of it when it cannot take the stream)."""
         service, status, profile = self.service, self._status, self.service.profile
+        if self.torque_output and not status.armed and profile.in_offboard(status.custom_mode):
+            # an offboard left over from an earlier flight proves nothing about our request:
+            # leave it first, so the heartbeat's confirmation is of this one
+            hold, hold_params = profile.hold_command()
+            with contextlib.suppress(FlightAborted):
+                await service.command(hold, *hold_params)
+            with contextlib.suppress(TimeoutError):
+                await service.sim_wait_for(lambda: not profile.in_offboard(status.custom_mode), _OFFBOARD_CONFIRM,
+                                           timeout=10.0)
         command, params = profile.offboard_command()
         await service.command_ok("offboard", command, *params)
         try:
@@ -214,6 +222,21 @@ class Mission:
                                     f"({mode}): it does not take SET_ACTUATOR_CONTROL_TARGET; {support.why}") from None
             raise FlightAborted(f"offboard accepted but the heartbeat never showed it ({mode})") from None
         service.event("offboard (confirmed by the heartbeat)")
+
+    async def _arm(self) -> None:
+        """Arm; in torque output a refusal means the autopilot does not fly torque setpoints
+        (measured on PX4 SITL 1.18: it advertises SET_ACTUATOR_TARGET in AUTOPILOT_VERSION and
+        enters offboard on a SET_ACTUATOR_CONTROL_TARGET stream, then refuses to arm)."""
+        service = self.service
+        result = await service.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        if result != mavlink.MAV_RESULT_ACCEPTED:
+            if self.torque_output:
+                support = service.profile.torque_support(self._status.capabilities)
+                raise OutputRefused(f"torque output: the vehicle refused to arm with torque setpoints "
+                                    f"(MAV_RESULT {result}): it does not fly SET_ACTUATOR_CONTROL_TARGET "
+                                    f"(PX4 1.14 and later have no handler for it; {support.why})")
+            raise FlightAborted(f"arming refused by the vehicle (MAV_RESULT {result})")
+        service.event("armed")
 
     async def _go_to_start(self) -> None:
         service = self.service

@@ -66,6 +66,9 @@ class AutopilotProfile(Protocol):
     def offboard_command(self) -> tuple[int, tuple[float, ...]]:
         """The COMMAND_LONG (command, params) that asks for the offboard mode."""
 
+    def hold_command(self) -> tuple[int, tuple[float, ...]]:
+        """The COMMAND_LONG (command, params) that asks for the autopilot's own hold mode."""
+
     def in_offboard(self, custom_mode: int) -> bool:
         """HEARTBEAT's custom mode says the autopilot is in the offboard mode."""
 

@@ -29,6 +29,7 @@ from plant.frames import euler_to_quat, flu_to_frd, frd_to_flu, ned_to_nwu, quat
 __all__ = ["PX4", "odometry_to_state", "OFFBOARD_MAIN_MODE"]
 
 OFFBOARD_MAIN_MODE = 6  # PX4 custom main mode
+_AUTO_MAIN_MODE, _LOITER_SUB_MODE = 4, 3  # AUTO.LOITER: PX4's hold
 #: MAV_PROTOCOL_CAPABILITY_SET_ACTUATOR_TARGET (common.xml; not in every pymavlink's enums)
 CAPABILITY_SET_ACTUATOR_TARGET = 32
 _FORCE_DISARM = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even when not landed
@@ -76,6 +77,10 @@ class PX4:
 
     def offboard_command(self) -> tuple[int, tuple[float, ...]]:
         return mavlink.MAV_CMD_DO_SET_MODE, (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(OFFBOARD_MAIN_MODE))
+
+    def hold_command(self) -> tuple[int, tuple[float, ...]]:
+        return mavlink.MAV_CMD_DO_SET_MODE, (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(_AUTO_MAIN_MODE),
+                                             float(_LOITER_SUB_MODE))
 
     def in_offboard(self, custom_mode: int) -> bool:
         return (custom_mode >> 16) & 0xFF == OFFBOARD_MAIN_MODE

@@ -85,7 +85,7 @@ def test_report_command_reads_a_tlog_of_the_service(tmp_path, capsys):
     from pymavlink.dialects.v20 import common as mavlink
 
     from fcservice.evaluation.metrics import compute_metrics
-    from fcservice.flightlog import encode_meta, encode_tick
+    from fcservice.flightlog import TickSample, encode_meta, encode_tick
     from plant.link import TlogWriter
     from plant.scenario import scenario_index
 
@@ -95,7 +95,7 @@ def test_report_command_reads_a_tlog_of_the_service(tmp_path, capsys):
     with TlogWriter(path) as tlog:
         tlog.write(encode_meta(mav, scenario_index("iv-hover"), 0, 1, 250.0).pack(mav))
         for k in range(len(log)):
-            msg = encode_tick(mav, log.t[k], 4, log.y[k], log.y_ref[k], log.u[k], False, 2e-4)
+            msg = encode_tick(mav, TickSample(log.t[k], 4, log.y[k], log.y_ref[k], log.u[k], False, 2e-4))
             tlog.write(msg.pack(mav))
     # WHEN it is reported
     assert main(["report", str(path), "--json"]) == 0
