@@ -8,8 +8,10 @@
 - Attitude setpoints: SET_ATTITUDE_TARGET with the body-rate fields ignored. PX4 takes those
   rates as a second rate setpoint beside its own attitude loop, not as a feed-forward, so
   sending them makes the two alternate.
-- Torque setpoints: SET_ACTUATOR_CONTROL_TARGET group 0, which PX4 ≥ 1.14 drops silently;
-  only an autopilot that says so (AUTOPILOT_VERSION capability SET_ACTUATOR_TARGET) takes it.
+- Torque setpoints: SET_ACTUATOR_CONTROL_TARGET group 0, which PX4 ≥ 1.14 drops silently
+  (and still accepts OFFBOARD for, then refuses to arm); only an autopilot that says so in
+  AUTOPILOT_VERSION (the former SET_ACTUATOR_TARGET capability, 1024: fcplant's torque
+  extension) takes it, so torque output is refused before arming on any other.
 - Landing: the land detector (EXTENDED_SYS_STATE) must report landed — in offboard attitude
   mode after 1–3 s at minimum thrust — before PX4 accepts a disarm.
 """
@@ -30,8 +32,10 @@ __all__ = ["PX4", "odometry_to_state", "OFFBOARD_MAIN_MODE"]
 
 OFFBOARD_MAIN_MODE = 6  # PX4 custom main mode
 _AUTO_MAIN_MODE, _LOITER_SUB_MODE = 4, 3  # AUTO.LOITER: PX4's hold
-#: MAV_PROTOCOL_CAPABILITY_SET_ACTUATOR_TARGET (common.xml; not in every pymavlink's enums)
-CAPABILITY_SET_ACTUATOR_TARGET = 32
+#: MAVLink's former MAV_PROTOCOL_CAPABILITY_SET_ACTUATOR_TARGET, bit 10 (RESERVED3 in today's
+#: common.xml): real PX4 (capabilities 0xe8ff measured) does not set it, fcplant's torque
+#: extension does. Not 32: that is MAV_PROTOCOL_CAPABILITY_FTP, which PX4 sets.
+CAPABILITY_SET_ACTUATOR_TARGET = 1024
 _FORCE_DISARM = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even when not landed
 _IGNORE_BODY_RATES = (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
                       | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
@@ -113,10 +117,9 @@ class PX4:
             return Support(None, "no AUTOPILOT_VERSION heard")
         if capabilities & CAPABILITY_SET_ACTUATOR_TARGET:
             return Support(True, "AUTOPILOT_VERSION advertises SET_ACTUATOR_TARGET")
-        # PX4 ≥ 1.14 has no handler; an autopilot that does not say so may still take it
-        # (fcplant before it advertised the bit): the heartbeat's mode then decides.
-        return Support(None, "AUTOPILOT_VERSION does not advertise SET_ACTUATOR_TARGET "
-                             "(PX4 1.14 and later have no SET_ACTUATOR_CONTROL_TARGET)")
+        return Support(False, "its AUTOPILOT_VERSION does not advertise SET_ACTUATOR_TARGET: PX4 1.14 and "
+                              "later have no SET_ACTUATOR_CONTROL_TARGET; fly --output attitude, or fcplant "
+                              "--extension torque")
 
     def landed(self, landed_state: int) -> bool | None:
         return _LANDED.get(landed_state)
