@@ -29,7 +29,7 @@ from fcservice.control.cascade import FlightController
 from fcservice.control.laws import law_id
 from fcservice.control.types import VehicleState
 from fcservice.evaluation.metrics import AXES, DIVERGED_HOLD_TIME, outside_envelope, wrapped_errors
-from fcservice.evaluation.sim import thrust_limits
+from fcservice.setpoint import THRUST_LIMITS
 from fcservice.flightlog import FlightLog
 from fcservice.guidance import reference_series
 from plant.batch import ATTITUDE_MODE, COMMAND_WIDTH, TORQUE_MODE, BatchPlant, RunWorld
@@ -166,7 +166,7 @@ def fly_chunk(scenario: Scenario, law: str, runs: list[RunSpec], output: str = "
     delayed = bool((latency > 0).any() or (jitter > 0).any())
     controller = FlightController(law=law, output=output, preset=preset, rate_hz=rate_hz)
     vehicle = controller.config.vehicle
-    low, high = thrust_limits()
+    low, high = THRUST_LIMITS
     torque_max = vehicle.torque_max
     mode = TORQUE_MODE if output == "torque" else ATTITUDE_MODE
 

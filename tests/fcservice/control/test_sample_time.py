@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from flight_harness import circle, fly
+from support.flight_harness import circle, fly
 
 from fcservice.control import laws
 from fcservice.control.cascade import INTERVAL_BOUNDS, INTERVAL_RESOLUTION, FlightController, step_interval

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 import pytest
-from autopilot_client import Client, attitude_hover, start_plant, take_off
+from support.autopilot_client import Client, attitude_hover, start_plant, take_off
 from pymavlink.dialects.v20 import common as mavlink
 
 from plant.autopilot.core import AttitudeSetpoint, AutopilotCore
