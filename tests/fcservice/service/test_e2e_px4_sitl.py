@@ -19,6 +19,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from support.px4_sitl import runnable_sitl
 
 pytestmark = pytest.mark.e2e
 
@@ -36,7 +37,7 @@ def px4_sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         pytest.skip(f"FCS_PX4_SITL={script}: no such run script")
     instance = int(os.environ.get("FCS_PX4_INSTANCE", "0"))
     work = tmp_path_factory.mktemp("px4")
-    px4 = subprocess.Popen([script, str(work / "vehicle"), str(instance)], stdout=subprocess.PIPE,
+    px4 = subprocess.Popen([str(runnable_sitl(Path(script), work)), str(work / "vehicle"), str(instance)], stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
     lines: list[str] = []
     threading.Thread(target=lambda: lines.extend(px4.stdout), daemon=True).start()  # type: ignore[arg-type]
