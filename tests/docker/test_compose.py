@@ -517,7 +517,8 @@ async def fly_until(telemetry: Telemetry, scenario_seconds: float, wall_limit: f
 def assert_telemetry_published(telemetry: Telemetry) -> None:
     for stream in ("status", "params", "state", "setpoint", "controller", "tracking"):
         assert telemetry.messages.get(f"fcs/1/{stream}"), f"nothing on fcs/1/{stream}"
-    assert {"vehicle 1/1 found", "taking off"} <= set(telemetry.events())
+    events = telemetry.events()
+    assert any(event.startswith("vehicle 1/1 found") for event in events) and "taking off" in events
     assert [m["law"] for m in telemetry.messages["fcs/1/controller"] if m["law"]][:1] == ["nnfobc"]
     assert telemetry.messages["fcs/1/params"][-1]["FC_SCENARIO"] >= 0
 
@@ -674,7 +675,8 @@ def test_on_loopback_the_containers_commands_run_publish_and_stop(loopback_run: 
     assert {"fcs/1/status", "fcs/1/state", "fcs/1/tracking"} <= loopback_run.viewer_topics
     assert loopback_run.exit_codes["plant"] == 0
     assert loopback_run.exit_codes["fcservice"] is not None, "the service did not stop on SIGTERM"
-    assert "offline" in loopback_run.telemetry.messages["fcs/1/status"], "no 'offline' status on the way out"
+    statuses = loopback_run.telemetry.messages["fcs/1/status"]
+    assert any(isinstance(m, dict) and m.get("state") == "offline" for m in statuses), "no 'offline' status on the way out"
 
 
 @pytest.mark.realtime

@@ -132,9 +132,10 @@ def test_with_the_key_from_the_environment_the_service_signs(tmp_path, key_file)
         assert "preparing the control laws" in service.stdout.readline()
         assert "MAVLink 2 signing on" in service.stdout.readline()
         service.send_signal(signal.SIGTERM)
-        service.communicate(timeout=60)
+        out, err = service.communicate(timeout=60)
     finally:
         if service.poll() is None:
             service.kill()
             service.communicate()
-    assert service.returncode == 0
+    # stopped before any vehicle was heard: a clean stop, but nothing was flown (exit 1, said)
+    assert service.returncode == 1 and "nothing was flown" in out + err and "Traceback" not in err, out + err
