@@ -5,9 +5,9 @@
   not enter it (a stream it cannot take), so the mode counts only once HEARTBEAT shows it.
 - State: ODOMETRY, pose in LOCAL_NED, velocity in LOCAL_NED or BODY_FRD (as `child_frame_id`
   says), rates in FRD; vehicle time from its `time_usec`.
-- Attitude setpoints: SET_ATTITUDE_TARGET with the body-rate fields ignored. PX4 takes those
-  rates as a second rate setpoint beside its own attitude loop, not as a feed-forward, so
-  sending them makes the two alternate.
+- Attitude setpoints: SET_ATTITUDE_TARGET with the attitude's body rates. PX4 takes those
+  rates as a rate setpoint beside its own attitude loop (for one estimator cycle after each
+  setpoint), not as a feed-forward; ignoring them still flew worse where measured (below).
 - Torque setpoints: SET_ACTUATOR_CONTROL_TARGET group 0, which PX4 ≥ 1.14 drops silently
   (and still accepts OFFBOARD for, then refuses to arm); only an autopilot that says so in
   AUTOPILOT_VERSION (the former SET_ACTUATOR_TARGET capability, 1024: fcplant's torque
@@ -99,9 +99,12 @@ class PX4:
             return mav.set_actuator_control_target_encode(int(time_s * 1e6), 0, *target, controls)
         q = quat_nwu_flu_to_ned_frd(setpoint.attitude)
         rates = flu_to_frd(setpoint.body_rates)
-        # the rates travel for a ground station's eyes only: PX4 would take them as a second
-        # rate setpoint beside its own attitude loop, not as a feed-forward
-        return mav.set_attitude_target_encode(int(time_s * 1e3), *target, _IGNORE_BODY_RATES, q.tolist(),
+        # Body rates sent with the attitude (type_mask 0). fcplant takes them as the attitude
+        # loop's feed-forward; PX4 as a rate setpoint beside its attitude loop for one estimator
+        # cycle. Ignoring them measured worse on both (the demo on fcplant: NNFOBC's first 20 s
+        # 0.50 m against 0.27 m, the whole demo 0.44 m against 0.30 m; one loaded iv-hover on PX4 SITL: 0.81 m against 0.47 m), so they
+        # stay until a proper comparison on PX4 says otherwise.
+        return mav.set_attitude_target_encode(int(time_s * 1e3), *target, 0, q.tolist(),
                                               *rates.tolist(), setpoint.thrust)
 
     def idle_message(self, mav: Any, torque_output: bool, yaw: float, target: tuple[int, int],

@@ -37,11 +37,9 @@ def test_attitude_setpoint_reaches_the_plant_as_commanded():
     wire = _wire(msg, SERVICE)
     setpoint = attitude_setpoint_from_mavlink(wire, 1, 1, None)
     np.testing.assert_allclose(setpoint.q_nwu_flu, command.attitude, atol=1e-6)
-    # PX4 takes SET_ATTITUDE_TARGET's body rates as a second rate setpoint, not a feed-forward:
-    # the PX4 profile marks them ignored
-    rate_ignore = (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
-                   | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
-    assert wire.type_mask & rate_ignore == rate_ignore
+    # the attitude's body rates travel with it, in FRD (the PX4 profile's choice, px4.py says why)
+    assert wire.type_mask == 0
+    np.testing.assert_allclose(setpoint.body_rates_ff, command.body_rates, atol=1e-6)
     assert setpoint.thrust_norm == pytest.approx(float(command.thrust) / vehicle.thrust_max, rel=1e-6)
 
 
