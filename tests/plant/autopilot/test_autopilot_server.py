@@ -19,13 +19,6 @@ HOVER = np.array([0.0, 0.0, 1.0])
 PERIOD = 1.0 / 250.0
 
 
-@pytest.fixture
-async def client():
-    client = await Client.open()
-    yield client
-    await client.close()
-
-
 async def test_offboard_is_refused_without_a_setpoint_stream(client: Client) -> None:
     plant = await start_plant(client)
     try:

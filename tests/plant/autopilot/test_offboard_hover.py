@@ -21,13 +21,6 @@ def tilt(state) -> float:
     return float(np.arccos(np.clip(1.0 - 2.0 * (x * x + y * y), -1.0, 1.0)))
 
 
-@pytest.fixture
-async def client():
-    client = await Client.open()
-    yield client
-    await client.close()
-
-
 @pytest.mark.parametrize("setpoint_of", [attitude_hover(HOVER), torque_hover(HOVER)], ids=["attitude", "torque"])
 async def test_hover_holds_within_5_cm_for_10_simulated_seconds(client: Client, setpoint_of) -> None:
     plant = await start_plant(client)

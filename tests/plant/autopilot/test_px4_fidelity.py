@@ -25,13 +25,6 @@ HOVER = np.array([0.0, 0.0, 1.5])
 LEVEL = (1.0, 0.0, 0.0, 0.0)
 
 
-@pytest.fixture
-async def client():
-    client = await Client.open()
-    yield client
-    await client.close()
-
-
 async def _acks(client: Client, command: int, *params: float) -> list[int]:
     client.command(command, *params)
     first = await client.wait_for(lambda rx: rx.msg.get_type() == "COMMAND_ACK" and rx.msg.command == command)

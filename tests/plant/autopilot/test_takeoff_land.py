@@ -7,18 +7,10 @@ autopilot flies itself, as PX4 does outside OFFBOARD.
 from __future__ import annotations
 
 import numpy as np
-import pytest
 from support.autopilot_client import Client, attitude_hover, start_plant, take_off
 from pymavlink.dialects.v20 import common as mavlink
 
 LEVEL = (1.0, 0.0, 0.0, 0.0)
-
-
-@pytest.fixture
-async def client():
-    client = await Client.open()
-    yield client
-    await client.close()
 
 
 def idle(client: Client, state):
