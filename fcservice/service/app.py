@@ -44,7 +44,7 @@ from fcservice.service.runfiles import RunFiles, run_summary
 from fcservice.service.statustext import printable, statustext_messages
 from fcservice.service.supervisor import Event, GainsRefused, GuardTookOver, LawSwitched, Supervisor
 from fcservice.service.vehicle import trust
-from fcservice.service.vehicle.profile import AutopilotProfile, NoProfileError, profile_for
+from fcservice.service.vehicle.profile import AutopilotProfile, NoProfileError, profile_for, profile_named
 from fcservice.service.vehicle.status import VehicleStatus
 from fcservice.setpoint import command_to_setpoint
 from plant.frames import quat_to_euler
@@ -304,11 +304,15 @@ class FlightService:
             return
         if from_vehicle:
             self.status.telemetry_wall = now
+        if self.profile is not None and kind in self.profile.state_messages:
+            self._on_state(msg)
+            return
         handler = getattr(self, f"_on_{kind.lower()}", None)
         if handler is not None:
             handler(msg, rx)
             return
-        reply = handle_param_message(self.store, msg, flying=self.supervisor is not None)
+        reply = handle_param_message(self.store, msg, flying=self.supervisor is not None,
+                                     vehicle_encoding=self.profile.param_encoding if self.profile else "bytewise")
         if reply is not None:
             self._apply_params(reply)
 
@@ -318,18 +322,22 @@ class FlightService:
             return
         self.status.autopilot = autopilot
         try:
-            self.profile = profile_for(autopilot)
+            forced = self.options.autopilot
+            self.profile = profile_for(autopilot) if forced == "auto" else profile_named(forced)
         except NoProfileError as exc:
             self.profile, self.notes["autopilot"] = None, str(exc)
             self.event(str(exc), mavlink.MAV_SEVERITY_CRITICAL)
 
-    def _on_odometry(self, msg: Any, rx: Received) -> None:
-        if self.profile is None or self.profile.state_message != "ODOMETRY":
-            return
+    def _on_state(self, msg: Any) -> None:
+        """One of the profile's state messages: a new state once the profile has a whole one."""
+        assert self.profile is not None
         try:
-            t, state = self.profile.state_from(msg)
+            joined = self.profile.state_from(msg)
         except ValueError:
             return  # an invalid state from the vehicle is not flown on
+        if joined is None:
+            return
+        t, state = joined
         if t < self.status.state_time - 0.5:
             # A restarted vehicle: treat it as a loss, so the flow restarts from the top.
             self.event("vehicle clock restarted", sim_time=t)
@@ -341,6 +349,13 @@ class FlightService:
 
     def _on_extended_sys_state(self, msg: Any, rx: Received) -> None:
         self.status.landed_state = msg.landed_state
+
+    def _on_param_value(self, msg: Any, rx: Received) -> None:
+        """One of the vehicle's own parameters (the profile reads some before arming)."""
+        if self.profile is not None:
+            name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+            self.status.params[name.rstrip("\x00")] = self.profile.param_value(msg.param_value, msg.param_type)
+            self.status.param_types[name.rstrip("\x00")] = int(msg.param_type)
 
     def _on_autopilot_version(self, msg: Any, rx: Received) -> None:
         self.status.capabilities = int(msg.capabilities)

@@ -30,6 +30,7 @@ from fcservice.service.options import (
 )
 from fcservice.service.params import ParamFileError
 from fcservice.service.runfiles import RUN_FILE, evaluate_run, run_folder
+from fcservice.service.vehicle.profile import PROFILE_NAMES
 from fcservice.setpoint import OUTPUTS
 from plant.link import LinkUrlError, SigningKeyError, load_signing_key, parse_url
 from plant.scenario import ScenarioError, load_scenario, scenario_names
@@ -73,6 +74,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect-timeout", type=float, default=DEFAULT_CONNECT_TIMEOUT, metavar="S",
                         help="seconds to wait for the vehicle's heartbeat before giving up "
                              f"(default {DEFAULT_CONNECT_TIMEOUT:g}; 0: wait forever)")
+    parser.add_argument("--autopilot", choices=("auto", *PROFILE_NAMES), default="auto",
+                        help="the vehicle's autopilot profile (default auto: from its HEARTBEAT)")
+    parser.add_argument("--set-raw-thrust", action="store_true",
+                        help="ArduPilot: when the vehicle's GUID_OPTIONS reads SET_ATTITUDE_TARGET's thrust as a "
+                             "climb rate, set its bit 3 (raw thrust) on the vehicle; without this flag the flight "
+                             "is refused (the service changes no vehicle parameter unasked)")
     parser.add_argument("--signing-key", type=Path, metavar="FILE", default=os.environ.get(SIGNING_KEY_ENV) or None,
                         help="MAVLink 2 signing: the 32-byte secret as 64 hex characters; frames are then "
                              "signed, and unsigned or badly signed ones (but heartbeats) refused "
@@ -131,6 +138,7 @@ def options_from_args(args: argparse.Namespace) -> ServiceOptions:
         hold=args.hold, preset=args.preset, rate_hz=args.rate, duration=args.duration, mqtt_url=args.mqtt,
         mqtt_security=mqtt_security, vehicle_name=args.name, params_file=args.params, out_dir=args.out,
         quiet=args.quiet, signing_key=signing_key, connect_timeout=args.connect_timeout,
+        autopilot=args.autopilot, set_raw_thrust=args.set_raw_thrust,
     )
     try:
         initial_store(options)

@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from fcservice.control.vehicle import NominalVehicle
 from fcservice.guidance import phases
 from fcservice.service.supervisor import Supervisor
 from plant.frames import euler_ned_to_nwu, ned_to_nwu, quat_to_euler
@@ -134,8 +135,9 @@ class Mission:
         rate = int(service.store["FC_RATE_HZ"])
         for message_id, interval in service.profile.message_intervals(rate):
             await service.command_ok("message interval", mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, interval)
-        await service.until(lambda: status.state is not None, timeout=10.0)
+        await self._wait_for_state()
         await self._ask_capabilities()
+        await self._prepare()
         service.restart_timing()
 
         if self.flown and (self.gimbal or self.on_ground()) and not status.armed:
@@ -176,6 +178,63 @@ class Mission:
             service.finish("landed")
             return
         await self._land()
+
+    async def _wait_for_state(self) -> None:
+        """Until the vehicle's first state (the profile says what it waits for: ArduPilot's
+        position needs its EKF's origin), saying so every few seconds; FlightAborted after the
+        profile's bound."""
+        service, profile = self.service, self.service.profile
+        started, next_note = time.monotonic(), _FIRST_WAIT_NOTE
+        while self._status.state is None:
+            service.check_link()
+            waited = time.monotonic() - started
+            if waited >= profile.ready_timeout:
+                raise FlightAborted(f"the vehicle never became ready: no {profile.ready_what} "
+                                    f"within {profile.ready_timeout:g} s")
+            if waited >= next_note:
+                service.event(f"waiting for {profile.ready_what} ({waited:.0f} s)")
+                next_note = math.floor(waited / _WAIT_NOTE_EVERY + 1) * _WAIT_NOTE_EVERY
+            await asyncio.sleep(0.05)
+
+    async def _prepare(self) -> None:
+        """The vehicle's parameters the profile needs read (C-cast or bytewise, as the profile
+        says), its decision on them: a refusal ends the flight before arming (exit 2); a change
+        it names (only with the user's consent) is set and read back."""
+        service, profile, status = self.service, self.service.profile, self._status
+        if not profile.vehicle_params:
+            return
+        for name in profile.vehicle_params:
+            await self._read_vehicle_param(name)
+        model = NominalVehicle()
+        preparation = profile.prepare({name: status.params[name] for name in profile.vehicle_params},
+                                      model.mass * model.gravity / model.thrust_max, service.options.set_raw_thrust)
+        if preparation.refusal is not None:
+            raise OutputRefused(preparation.refusal)
+        for name, value in preparation.changes.items():
+            link = service.link
+            link.send(link.mav.param_set_encode(*status.target, name.encode(),
+                                                profile.param_carried(value, status.param_types[name]),
+                                                status.param_types[name]))
+            status.params.pop(name)
+            await self._read_vehicle_param(name)
+            if status.params[name] != value:
+                raise FlightAborted(f"the vehicle kept {name} = {status.params[name]:g}, not {value:g}")
+        for note in preparation.notes:
+            service.notes.setdefault("vehicle", "")
+            service.notes["vehicle"] = "; ".join(filter(None, (service.notes["vehicle"], note)))
+            service.event(note)
+
+    async def _read_vehicle_param(self, name: str) -> None:
+        """PARAM_REQUEST_READ until its PARAM_VALUE is heard (three tries, one second each)."""
+        service, status = self.service, self._status
+        for _ in range(3):
+            if name in status.params:
+                return
+            service.link.send(service.link.mav.param_request_read_encode(*status.target, name.encode(), -1))
+            with contextlib.suppress(TimeoutError):
+                await service.until(lambda: name in status.params, timeout=1.0)
+        if name not in status.params:
+            raise FlightAborted(f"the vehicle never answered a read of its parameter {name}")
 
     async def _ask_capabilities(self) -> None:
         """AUTOPILOT_VERSION (its capabilities say which setpoints the autopilot takes); a
@@ -227,8 +286,15 @@ class Mission:
         """Arm; in torque output a refusal means the autopilot does not fly torque setpoints
         (measured on PX4 SITL 1.18: it advertises SET_ACTUATOR_TARGET in AUTOPILOT_VERSION and
         enters offboard on a SET_ACTUATOR_CONTROL_TARGET stream, then refuses to arm)."""
-        service = self.service
+        service, patience = self.service, self.service.profile.arming_patience
         result = await service.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        since = self._status.state_time
+        while result == mavlink.MAV_RESULT_FAILED and self._status.state_time - since < patience:
+            # its pre-arm checks still running (the vehicle's STATUSTEXT says which): ask again
+            if int(self._status.state_time - since) % 5 == 0:
+                service.event(f"arming refused (MAV_RESULT {result}); asking again for up to {patience:g} s")
+            await service.sim_wait(1.0, timeout=10.0)
+            result = await service.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         if result != mavlink.MAV_RESULT_ACCEPTED:
             if self.torque_output:
                 support = service.profile.torque_support(self._status.capabilities)
@@ -305,6 +371,9 @@ class Mission:
 
     async def _land(self) -> None:
         service, status, rules = self.service, self._status, self.service.profile.landing
+        if rules.by_autopilot:
+            await self._autopilot_lands(rules)
+            return
         service.event("landing")
         service.phase = phases.Descend(tuple(self._position()), self._yaw(), status.state_time)
         slow_since: list[float] = []
@@ -338,6 +407,22 @@ class Mission:
                else f"disarming refused {rules.disarm_attempts} times")
         await self._hand_over_landing(why, rules.handover_timeout)
 
+    async def _autopilot_lands(self, rules: Any) -> None:
+        """The autopilot's own landing (ArduCopter's LAND mode): its land detector and its
+        auto-disarm end the flight; bounded by `handover_timeout` of vehicle time."""
+        service, status = self.service, self._status
+        command, params = service.profile.land_command()
+        service.event("landing: handed to the autopilot's landing mode, which disarms after touchdown")
+        await service.command_ok("landing mode", command, *params)
+        service.output_enabled = False
+        service.supervisor = None
+        since = status.state_time
+        if await self._vehicle_time_until(lambda: not status.armed, rules.handover_timeout):
+            service.event(f"disarmed by the autopilot {status.state_time - since:.1f} s after the landing began")
+            service.finish("landed")
+            return
+        raise FlightAborted(f"the autopilot's landing did not disarm within {rules.handover_timeout:g} s")
+
     async def _vehicle_time_until(self, condition: Any, seconds: float) -> bool:
         """condition() within `seconds` of vehicle time (a wall bound of 4× that and 10 s)."""
         try:
@@ -366,8 +451,9 @@ class Mission:
         service, status = self.service, self._status
         service.event(f"{why}: landing handed to the autopilot (NAV_LAND)", mavlink.MAV_SEVERITY_WARNING)
         service.output_enabled = False
+        command, params = service.profile.land_command()
         with contextlib.suppress(FlightAborted):
-            await service.command(mavlink.MAV_CMD_NAV_LAND, retries=1)
+            await service.command(command, *params, retries=1)
         disarmed = await self._vehicle_time_until(lambda: not status.armed, timeout)
         ending = "the autopilot disarmed" if disarmed else f"still armed after {timeout:g} s"
         raise FlightAborted(f"{why}; landing handed to the autopilot, {ending}")
@@ -377,8 +463,9 @@ class Mission:
         setpoint stream makes it run its offboard-loss failsafe (hold, or land)."""
         service = self.service
         if service.status.armed and not self.on_ground() and not service.lost:
+            command, params = service.profile.land_command() if service.profile else (mavlink.MAV_CMD_NAV_LAND, ())
             with contextlib.suppress(FlightAborted, VehicleLost):
-                await service.command(mavlink.MAV_CMD_NAV_LAND, retries=1)
+                await service.command(command, *params, retries=1)
                 service.event("stop requested: the autopilot is landing")
         service.output_enabled = False
 

@@ -40,6 +40,8 @@ class ServiceOptions:
     quiet: bool = False
     signing_key: bytes | None = dataclasses.field(default=None, repr=False)  # MAVLink 2 signing secret
     connect_timeout: float = DEFAULT_CONNECT_TIMEOUT  # s; 0: wait forever
+    autopilot: str = "auto"  # the profile: "auto" (HEARTBEAT's autopilot field) or one of PROFILE_NAMES
+    set_raw_thrust: bool = False  # the user lets the service set ArduPilot's GUID_OPTIONS raw-thrust bit
 
 
 def initial_store(options: ServiceOptions) -> ParamStore:

@@ -15,7 +15,8 @@ by its own rule, so the service chooses per peer and per message:
 
 - QGroundControl, Mission Planner and MAVSDK speak as MAV_COMP_ID_MISSIONPLANNER (190) and
   decode every component of a vehicle by that vehicle's autopilot: PX4 (the plant, a real PX4)
-  means bytewise. Lists and reads asked by such a peer are answered bytewise.
+  means bytewise, ArduPilot C-cast. Lists and reads asked by such a peer are answered in the
+  vehicle's encoding (`vehicle_encoding`: the autopilot profile's; bytewise before it is known).
 - MAVProxy keeps parameters per (system, component) and decodes bytewise only for a component
   whose own heartbeat, sent as component 1, says PX4 — never true of component 191 — so it
   reads C-cast, and writes every parameter whose type it did not learn that way as REAL32
@@ -54,8 +55,9 @@ from fcservice.service.params import (
 
 Encoding = Literal["bytewise", "ccast"]
 MAV_COMP_ID_ALL = 0
-#: Ground-station components that decode INT32 by the vehicle's autopilot (PX4: bytewise).
-BYTEWISE_PEERS = frozenset({mavlink.MAV_COMP_ID_MISSIONPLANNER})
+#: Ground-station components that decode INT32 by the vehicle's autopilot (PX4: bytewise,
+#: ArduPilot: C-cast).
+VEHICLE_DECODING_PEERS = frozenset({mavlink.MAV_COMP_ID_MISSIONPLANNER})
 #: Parameters fixed for a flight: the loop's rate, the setpoint type, what is flown, and the
 #: tilt limit (part of the controller's nominal vehicle).
 NOT_IN_FLIGHT = frozenset({"FC_RATE_HZ", "FC_OUTPUT", "FC_SCENARIO", "FC_TILT_MAX"})
@@ -104,9 +106,9 @@ def param_value_message(param: Parameter, value: Value, encoding: Encoding = "by
     )
 
 
-def peer_encoding(msg: Any) -> Encoding:
+def peer_encoding(msg: Any, vehicle_encoding: Encoding = "bytewise") -> Encoding:
     """How the sender of a list or read request decodes INT32 values (see the module's rule)."""
-    return "bytewise" if msg.get_srcComponent() in BYTEWISE_PEERS else "ccast"
+    return vehicle_encoding if msg.get_srcComponent() in VEHICLE_DECODING_PEERS else "ccast"
 
 
 def _statustext(text: str, severity: int = mavlink.MAV_SEVERITY_WARNING) -> Any:
@@ -129,7 +131,7 @@ def list_replies(store: ParamStore, encoding: Encoding = "bytewise") -> tuple[An
     return tuple(param_value_message(p, store[p.name], encoding) for p in PARAMETERS)
 
 
-def _read(store: ParamStore, msg: Any) -> ParamReply:
+def _read(store: ParamStore, msg: Any, vehicle_encoding: Encoding) -> ParamReply:
     name = _param_id(msg)
     if msg.param_index >= 0:
         if msg.param_index >= len(PARAMETERS):
@@ -141,10 +143,10 @@ def _read(store: ParamStore, msg: Any) -> ParamReply:
             param = lookup(name)
         except ParamRejected as rejected:
             return ParamReply(store, (_param_error(msg, name, -1, rejected.error),))
-    return ParamReply(store, (param_value_message(param, store[param.name], peer_encoding(msg)),))
+    return ParamReply(store, (param_value_message(param, store[param.name], peer_encoding(msg, vehicle_encoding)),))
 
 
-def _decode_set_value(param: Parameter, msg: Any) -> tuple[Value, Encoding]:
+def _decode_set_value(param: Parameter, msg: Any, vehicle_encoding: Encoding) -> tuple[Value, Encoding]:
     real32 = msg.param_type == mavlink.MAV_PARAM_TYPE_REAL32
     if param.type == "INT32" and real32:
         # The number itself (MAVProxy's write); Parameter.check refuses a fraction.
@@ -155,14 +157,14 @@ def _decode_set_value(param: Parameter, msg: Any) -> tuple[Value, Encoding]:
             mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE,
         )
     if real32:
-        return float(msg.param_value), peer_encoding(msg)
+        return float(msg.param_value), peer_encoding(msg, vehicle_encoding)
     decoded = decode_int32(float(msg.param_value))
     if decoded is None:
         raise ParamRejected(f"{param.name}: not an INT32", mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE)
     return decoded
 
 
-def _set(store: ParamStore, msg: Any, flying: bool) -> ParamReply:
+def _set(store: ParamStore, msg: Any, flying: bool, vehicle_encoding: Encoding) -> ParamReply:
     name = _param_id(msg)
     try:
         param = lookup(name)
@@ -171,9 +173,9 @@ def _set(store: ParamStore, msg: Any, flying: bool) -> ParamReply:
             _param_error(msg, name, -1, rejected.error),
             _statustext(f"param {name}: no such parameter"),
         ))
-    encoding = peer_encoding(msg)
+    encoding = peer_encoding(msg, vehicle_encoding)
     try:
-        value, encoding = _decode_set_value(param, msg)
+        value, encoding = _decode_set_value(param, msg, vehicle_encoding)
         if flying and param.name in NOT_IN_FLIGHT:
             raise ParamRejected(f"{param.name}: not while flying", mavlink.MAV_PARAM_ERROR_PERMISSION_DENIED)
         new_store = store.with_value(param.name, value)
@@ -191,10 +193,11 @@ def _set(store: ParamStore, msg: Any, flying: bool) -> ParamReply:
 
 
 def handle_param_message(store: ParamStore, msg: Any, system: int = 1, component: int = 191,
-                         flying: bool = False) -> ParamReply | None:
+                         flying: bool = False, vehicle_encoding: Encoding = "bytewise") -> ParamReply | None:
     """Answer one parameter-protocol message; None when it is not one addressed to us.
 
-    `flying` refuses writes that cannot take effect mid-flight (`NOT_IN_FLIGHT`).
+    `flying` refuses writes that cannot take effect mid-flight (`NOT_IN_FLIGHT`);
+    `vehicle_encoding`: how the vehicle's autopilot encodes INT32 (the peers that decode by it).
     """
     kind = msg.get_type()
     if kind not in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET", "FILE_TRANSFER_PROTOCOL"):
@@ -204,10 +207,10 @@ def handle_param_message(store: ParamStore, msg: Any, system: int = 1, component
     if kind == "FILE_TRANSFER_PROTOCOL":
         return ParamReply(store, ftp_refusal(msg))
     if kind == "PARAM_REQUEST_LIST":
-        return ParamReply(store, list_replies(store, peer_encoding(msg)))
+        return ParamReply(store, list_replies(store, peer_encoding(msg, vehicle_encoding)))
     if kind == "PARAM_REQUEST_READ":
-        return _read(store, msg)
-    return _set(store, msg, flying)
+        return _read(store, msg, vehicle_encoding)
+    return _set(store, msg, flying, vehicle_encoding)
 
 
 # MAVLink FTP (https://mavlink.io/en/services/ftp.html): the header of FILE_TRANSFER_PROTOCOL's

@@ -6,19 +6,28 @@ state and how it decodes, how a `fcservice.setpoint.Setpoint` becomes the autopi
 message (its type_mask: what the autopilot treats as feed-forward), what the autopilot supports
 (torque setpoints, scenario disturbances), and its landing and disarm rules.
 
-`profile_for(autopilot)` picks one from HEARTBEAT's autopilot field; `PROFILES` lists them.
+`profile_for(autopilot)` picks one from HEARTBEAT's autopilot field; `PROFILES` lists them,
+`profile_named(name)` forces one (`--autopilot`). `ProfileDefaults` holds what an autopilot does
+unless its profile says otherwise (PX4's ways: one state message, state within seconds, no
+vehicle parameter to check, NAV_LAND for the autopilot's own landing, INT32 parameters bytewise).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any, Protocol
+import struct
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal, Protocol
 
 from fcservice.control.types import VehicleState
 from fcservice.setpoint import Setpoint
 
-__all__ = ["AutopilotProfile", "LandingRules", "Support", "PROFILES", "profile_for", "NoProfileError"]
+__all__ = ["AutopilotProfile", "LandingRules", "Support", "Preparation", "ProfileDefaults", "PROFILES",
+           "PROFILE_NAMES", "profile_for", "profile_named", "NoProfileError"]
+
+
+#: How an INT32 parameter travels in a float field: its bytes (PX4) or its number (ArduPilot).
+ParamEncoding = Literal["bytewise", "ccast"]
 
 
 class NoProfileError(LookupError):
@@ -50,14 +59,40 @@ class LandingRules:
     disarm_retry: float = 1.0
     disarm_attempts: int = 10
     handover_timeout: float = 60.0
+    #: the autopilot lands and disarms by itself (`land_command`), as ArduCopter's LAND mode
+    #: does; False: the service lands, the autopilot's land detector confirms, the service disarms
+    by_autopilot: bool = False
+
+
+@dataclass(frozen=True)
+class Preparation:
+    """What the vehicle's parameters (`vehicle_params`) mean for the flight, decided before arming.
+
+    refusal: why the vehicle cannot fly what was asked (the flight is refused: exit 2), else
+    None. changes: vehicle parameters to set first (only ever with the user's consent). notes:
+    what the user should know (said, and kept in run.json).
+    """
+
+    refusal: str | None
+    changes: dict[str, float] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
 
 
 class AutopilotProfile(Protocol):
     """What the service needs to know of an autopilot (module docstring)."""
 
     name: str
-    #: The message carrying the vehicle's state.
-    state_message: str
+    #: The messages carrying the vehicle's state (`state_from` joins them).
+    state_messages: frozenset[str]
+    #: What the first state waits for, for the user, and for how long [s] at most.
+    ready_what: str
+    ready_timeout: float
+    #: s of vehicle time an arming refusal is asked again (pre-arm checks still running); 0: none.
+    arming_patience: float
+    #: The vehicle's parameters read before arming (`prepare` decides on them).
+    vehicle_params: tuple[str, ...]
+    #: How a ground station decoding component 191 by this autopilot reads an INT32.
+    param_encoding: ParamEncoding
     landing: LandingRules
 
     def message_intervals(self, rate_hz: int) -> tuple[tuple[int, float], ...]:
@@ -69,11 +104,19 @@ class AutopilotProfile(Protocol):
     def hold_command(self) -> tuple[int, tuple[float, ...]]:
         """The COMMAND_LONG (command, params) that asks for the autopilot's own hold mode."""
 
+    def land_command(self) -> tuple[int, tuple[float, ...]]:
+        """The COMMAND_LONG (command, params) that hands the landing to the autopilot."""
+
     def in_offboard(self, custom_mode: int) -> bool:
         """HEARTBEAT's custom mode says the autopilot is in the offboard mode."""
 
-    def state_from(self, msg: Any) -> tuple[float, VehicleState]:
-        """(vehicle time [s], state NWU/FLU) of a `state_message`; ValueError when invalid."""
+    def state_from(self, msg: Any) -> tuple[float, VehicleState] | None:
+        """(vehicle time [s], state NWU/FLU) after one of `state_messages`; None while no whole
+        state is known yet; ValueError when invalid."""
+
+    def prepare(self, params: Mapping[str, float], model_hover: float, consent: bool) -> Preparation:
+        """The flight's preparation from `vehicle_params`' values; `model_hover`: the laws' model's
+        hover thrust fraction; `consent`: the user lets the service set the thrust semantics."""
 
     def setpoint_message(self, mav: Any, setpoint: Setpoint, target: tuple[int, int], time_s: float) -> Any:
         """The setpoint message of `setpoint` (frames converted, type_mask per autopilot)."""
@@ -91,6 +134,41 @@ class AutopilotProfile(Protocol):
     def disarm_params(self, forced: bool) -> tuple[float, ...]:
         """MAV_CMD_COMPONENT_ARM_DISARM params to disarm (`forced`: even when not landed)."""
 
+    def param_value(self, carried: float, mav_type: int) -> float:
+        """The number a vehicle's PARAM_VALUE float field carries for a parameter of `mav_type`."""
+
+    def param_carried(self, value: float, mav_type: int) -> float:
+        """The float field that carries `value` in a PARAM_SET to the vehicle."""
+
+
+class ProfileDefaults:
+    """What an autopilot does unless its profile says otherwise (the module's docstring)."""
+
+    state_messages = frozenset({"ODOMETRY"})
+    ready_what = "the vehicle's state"
+    ready_timeout = 10.0
+    arming_patience = 0.0
+    vehicle_params: tuple[str, ...] = ()
+    param_encoding: ParamEncoding = "bytewise"
+
+    def land_command(self) -> tuple[int, tuple[float, ...]]:
+        from pymavlink.dialects.v20 import common as mavlink
+
+        return mavlink.MAV_CMD_NAV_LAND, ()
+
+    def prepare(self, params: Mapping[str, float], model_hover: float, consent: bool) -> Preparation:
+        return Preparation(None)
+
+    def param_value(self, carried: float, mav_type: int) -> float:
+        if mav_type == 6:  # MAV_PARAM_TYPE_INT32, its bytes in the float
+            return float(struct.unpack("<i", struct.pack("<f", carried))[0])
+        return float(carried)
+
+    def param_carried(self, value: float, mav_type: int) -> float:
+        if mav_type == 6:
+            return float(struct.unpack("<f", struct.pack("<i", int(value)))[0])
+        return float(value)
+
 
 def _px4() -> AutopilotProfile:
     from fcservice.service.vehicle.px4 import PX4
@@ -98,8 +176,21 @@ def _px4() -> AutopilotProfile:
     return PX4()
 
 
-#: HEARTBEAT.autopilot → the profile flying it (an ArduPilot profile registers MAV_AUTOPILOT_ARDUPILOTMEGA).
-PROFILES: dict[int, Callable[[], AutopilotProfile]] = {12: _px4}  # MAV_AUTOPILOT_PX4
+def _ardupilot() -> AutopilotProfile:
+    from fcservice.service.vehicle.ardupilot import ArduPilot
+
+    return ArduPilot()
+
+
+#: HEARTBEAT.autopilot → the profile flying it.
+PROFILES: dict[int, Callable[[], AutopilotProfile]] = {12: _px4, 3: _ardupilot}  # PX4, ARDUPILOTMEGA
+#: `--autopilot` names → HEARTBEAT.autopilot.
+PROFILE_NAMES: dict[str, int] = {"px4": 12, "ardupilot": 3}
+
+
+def profile_named(name: str) -> AutopilotProfile:
+    """The profile `--autopilot NAME` forces (one of `PROFILE_NAMES`)."""
+    return PROFILES[PROFILE_NAMES[name]]()
 
 
 def profile_for(autopilot: int) -> AutopilotProfile:
@@ -111,4 +202,4 @@ def profile_for(autopilot: int) -> AutopilotProfile:
 
         name = mavlink.enums["MAV_AUTOPILOT"].get(autopilot)
         raise NoProfileError(f"the vehicle's autopilot is {name.name if name else autopilot}: "
-                             "the service has no profile for it (it flies PX4)") from None
+                             "the service has no profile for it (it flies PX4 and ArduPilot)") from None

@@ -24,7 +24,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from fcservice.control.types import VehicleState
-from fcservice.service.vehicle.profile import LandingRules, Support
+from fcservice.service.vehicle.profile import LandingRules, ProfileDefaults, Support
 from fcservice.setpoint import Setpoint
 from plant.frames import euler_to_quat, flu_to_frd, frd_to_flu, ned_to_nwu, quat_nwu_flu_to_ned_frd, quat_to_rotation
 
@@ -68,11 +68,10 @@ def odometry_to_state(msg: Any) -> VehicleState:
     )
 
 
-class PX4:
+class PX4(ProfileDefaults):
     """The PX4 autopilot profile (module docstring)."""
 
     name = "px4"
-    state_message = "ODOMETRY"
     landing = LandingRules()
 
     def message_intervals(self, rate_hz: int) -> tuple[tuple[int, float], ...]:

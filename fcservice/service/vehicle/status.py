@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -31,6 +31,8 @@ class VehicleStatus:
     telemetry_wall: float = -math.inf
     state: VehicleState | None = None
     state_time: float = -math.inf  # vehicle time of `state` [s]
+    params: dict[str, float] = field(default_factory=dict)  # the vehicle's parameters read (PARAM_VALUE)
+    param_types: dict[str, int] = field(default_factory=dict)  # their MAV_PARAM_TYPE
 
     @property
     def identity(self) -> Identity | None:

@@ -21,7 +21,7 @@ Address = tuple[str, int]
 
 #: What only the vehicle may tell us (anything else may come from a ground station, forwarded).
 VEHICLE_MESSAGES = frozenset({"HEARTBEAT", "ODOMETRY", "COMMAND_ACK", "STATUSTEXT", "EXTENDED_SYS_STATE",
-                              "AUTOPILOT_VERSION"})
+                              "AUTOPILOT_VERSION", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "PARAM_VALUE"})
 #: s: a claim of the vehicle's ids this close to its own frames is a spoof, not a restart elsewhere.
 HEARD_RECENTLY_S = 0.5
 

@@ -1,0 +1,196 @@
+"""ArduPilot's profile: how ArduCopter's external-attitude interface behaves, as measured on the
+prebuilt ArduCopter SITL (`../shared/ardupilot-sitl/README.md`, docs/ardupilot.md).
+
+- Offboard: GUIDED_NOGPS, Copter mode 20, by DO_SET_MODE(1, 20); ArduCopter's ack is honest,
+  and HEARTBEAT's custom_mode is the mode number itself (no PX4 main/sub packing).
+- State: two messages, asked at the control rate with SET_MESSAGE_INTERVAL (ArduPilot sends
+  no ODOMETRY and refuses the interval for it): ATTITUDE_QUATERNION (attitude and FRD rates)
+  and LOCAL_POSITION_NED (position and velocity, from the EKF origin, which exists only some
+  tens of seconds after boot). `StateJoin` aligns them: the state's time is the attitude's, and
+  the latest position is carried to it along its own velocity (gaps of a few ms).
+- Thrust: SET_ATTITUDE_TARGET.thrust is a climb-rate demand unless GUID_OPTIONS bit 3 makes it
+  raw collective thrust; the service reads GUID_OPTIONS before arming and refuses (exit 2) when
+  the bit is clear, or sets it only with the user's consent (`--set-raw-thrust`). The laws'
+  normalised thrust is scaled to the vehicle by its own hover thrust, MOT_THST_HOVER, against the
+  laws' model's hover fraction, so the laws' feed-forward hovers the vehicle (measured SITL: 0.39
+  against the model's 0.32).
+- Setpoint loss: after GUID_TIMEOUT seconds without a target ArduCopter levels and holds a zero
+  climb rate (its own failsafe, read and reported, never changed).
+- Landing: LAND mode (9); ArduCopter's land detector disarms it by itself 2–4 s after touchdown.
+- Arming: refused (COMMAND_ACK FAILED) until its pre-arm checks pass — with the default checks
+  until the EKF has an origin — so a refusal is asked again for a while before it counts.
+- Parameters: PARAM_VALUE carries the number cast to float (C-cast), for the vehicle's own and
+  for ground stations decoding component 191 by the vehicle's autopilot.
+- Torque: ArduPilot has no MAVLink torque setpoint; torque output is refused before arming.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from fcservice.control.types import VehicleState
+from fcservice.service.vehicle.profile import LandingRules, ParamEncoding, Preparation, Support
+from fcservice.setpoint import Setpoint
+from plant.frames import euler_to_quat, flu_to_frd, frd_to_flu, ned_to_nwu, quat_nwu_flu_to_ned_frd
+
+__all__ = ["ArduPilot", "StateJoin", "GUIDED_NOGPS", "LAND", "RAW_THRUST_BIT"]
+
+GUIDED_NOGPS, LAND, ALT_HOLD = 20, 9, 2  # ArduCopter mode numbers (HEARTBEAT.custom_mode)
+RAW_THRUST_BIT = 8  # GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET.thrust is raw thrust, not a climb rate
+#: s of vehicle time: a position older than this beside an attitude makes no state (its
+#: stream stopped, or has not started: the EKF has no origin yet).
+_POSITION_STALE = 0.1
+_IGNORE_BODY_RATES = (
+    mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+    | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+    | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+)
+#: Streams asked of the vehicle [Hz]; 0: the control rate. Nothing else streams on Copter
+#: until asked (its MAVn_* stream rates are 0).
+_MESSAGE_RATES = {
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 0,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5,
+}
+_LANDED = {
+    mavlink.MAV_LANDED_STATE_ON_GROUND: True,
+    mavlink.MAV_LANDED_STATE_IN_AIR: False,
+    mavlink.MAV_LANDED_STATE_TAKEOFF: False,
+    mavlink.MAV_LANDED_STATE_LANDING: False,
+}
+
+
+@dataclass
+class StateJoin:
+    """The vehicle's state from ATTITUDE_QUATERNION and LOCAL_POSITION_NED, aligned in time.
+
+    A state is made at each new attitude (the faster, rate-carrying half) from the latest
+    position no more than `_POSITION_STALE` s away from it, moved to the attitude's time by its
+    velocity; both carry the vehicle's boot time in ms.
+    """
+
+    position_time: float = -np.inf
+    position: np.ndarray | None = None  # NWU
+    velocity: np.ndarray | None = None  # NWU
+
+    def take(self, msg: Any) -> tuple[float, VehicleState] | None:
+        t = msg.time_boot_ms * 1e-3
+        if msg.get_type() == "LOCAL_POSITION_NED":
+            self.position_time = t
+            self.position = ned_to_nwu([msg.x, msg.y, msg.z])
+            self.velocity = ned_to_nwu([msg.vx, msg.vy, msg.vz])
+            return None
+        if self.position is None or self.velocity is None or abs(t - self.position_time) > _POSITION_STALE:
+            return None
+        q_ned_frd = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
+        if not np.all(np.isfinite(q_ned_frd)) or not 0.9 < float(np.linalg.norm(q_ned_frd)) < 1.1:
+            raise ValueError("ATTITUDE_QUATERNION: not a rotation")
+        return t, VehicleState(
+            position=self.position + self.velocity * (t - self.position_time),
+            velocity=self.velocity,
+            quaternion=quat_nwu_flu_to_ned_frd(q_ned_frd),
+            body_rates=frd_to_flu([msg.rollspeed, msg.pitchspeed, msg.yawspeed]),
+        )
+
+
+class ArduPilot:
+    """The ArduPilot (ArduCopter) profile (module docstring)."""
+
+    name = "ardupilot"
+    state_messages = frozenset({"ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"})
+    ready_what = "LOCAL_POSITION_NED (ArduPilot sends it once its EKF has an origin)"
+    ready_timeout = 120.0  # s: the origin came 14–45 s after boot on the SITL, loaded
+    arming_patience = 60.0  # s: pre-arm checks pass ~23 s after boot with the default checks
+    vehicle_params: tuple[str, ...] = ("GUID_OPTIONS", "MOT_THST_HOVER", "GUID_TIMEOUT")
+    param_encoding: ParamEncoding = "ccast"
+    landing = LandingRules(by_autopilot=True)
+
+    def __init__(self) -> None:
+        self._join = StateJoin()
+        self.thrust_scale = 1.0  # vehicle thrust per unit of the laws' normalised thrust
+
+    def message_intervals(self, rate_hz: int) -> tuple[tuple[int, float], ...]:
+        return tuple((message_id, 1e6 / (hz or rate_hz)) for message_id, hz in _MESSAGE_RATES.items())
+
+    def offboard_command(self) -> tuple[int, tuple[float, ...]]:
+        return mavlink.MAV_CMD_DO_SET_MODE, (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(GUIDED_NOGPS))
+
+    def hold_command(self) -> tuple[int, tuple[float, ...]]:
+        return mavlink.MAV_CMD_DO_SET_MODE, (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(ALT_HOLD))
+
+    def land_command(self) -> tuple[int, tuple[float, ...]]:
+        return mavlink.MAV_CMD_DO_SET_MODE, (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(LAND))
+
+    def in_offboard(self, custom_mode: int) -> bool:
+        return custom_mode == GUIDED_NOGPS
+
+    def state_from(self, msg: Any) -> tuple[float, VehicleState] | None:
+        return self._join.take(msg)
+
+    def prepare(self, params: Mapping[str, float], model_hover: float, consent: bool) -> Preparation:
+        options = int(params["GUID_OPTIONS"])
+        changes: dict[str, float] = {}
+        notes = [
+            f"setpoint loss: ArduCopter levels and holds a zero climb rate after GUID_TIMEOUT = "
+            f"{params['GUID_TIMEOUT']:g} s without a target"
+        ]
+        if not options & RAW_THRUST_BIT:
+            if not consent:
+                return Preparation(
+                    f"thrust semantics: the vehicle's GUID_OPTIONS = {options} makes SET_ATTITUDE_TARGET's "
+                    f"thrust a climb-rate demand, not thrust; set bit 3 on the vehicle (GUID_OPTIONS = "
+                    f"{options | RAW_THRUST_BIT}), or pass --set-raw-thrust to let the service set it",
+                    {},
+                    (),
+                )
+            changes["GUID_OPTIONS"] = float(options | RAW_THRUST_BIT)
+            notes.append(
+                f"GUID_OPTIONS set from {options} to {options | RAW_THRUST_BIT} on the vehicle "
+                "(--set-raw-thrust): thrust is raw collective thrust"
+            )
+        hover = float(params["MOT_THST_HOVER"])
+        if not 0.05 < hover < 0.95:
+            return Preparation(f"the vehicle's hover thrust MOT_THST_HOVER = {hover:g} is no hover thrust", {}, ())
+        self.thrust_scale = hover / model_hover
+        notes.append(
+            f"thrust scaled ×{self.thrust_scale:.3f}: the vehicle's hover thrust MOT_THST_HOVER = "
+            f"{hover:.3f}, the laws' model's {model_hover:.3f}"
+        )
+        return Preparation(None, changes, tuple(notes))
+
+    def setpoint_message(self, mav: Any, setpoint: Setpoint, target: tuple[int, int], time_s: float) -> Any:
+        assert setpoint.attitude is not None and setpoint.body_rates is not None  # torque output is refused
+        q = quat_nwu_flu_to_ned_frd(setpoint.attitude)
+        rates = flu_to_frd(setpoint.body_rates)
+        thrust = min(max(setpoint.thrust * self.thrust_scale, 0.0), 1.0)
+        # type_mask 0: the rates go with the attitude (ArduCopter takes all three or none, as
+        # its attitude loop's feed-forward)
+        return mav.set_attitude_target_encode(int(time_s * 1e3), *target, 0, q.tolist(), *rates.tolist(), thrust)
+
+    def idle_message(self, mav: Any, torque_output: bool, yaw: float, target: tuple[int, int], time_s: float) -> Any:
+        # zero raw thrust: on the ground ArduCopter stays landed (motors at their idle) until a
+        # positive thrust arrives
+        q = quat_nwu_flu_to_ned_frd(euler_to_quat([0.0, 0.0, yaw]))
+        return mav.set_attitude_target_encode(
+            int(time_s * 1e3), *target, _IGNORE_BODY_RATES, q.tolist(), 0.0, 0.0, 0.0, 0.0
+        )
+
+    def torque_support(self, capabilities: int | None) -> Support:
+        return Support(False, "ArduPilot has no MAVLink torque setpoint; fly --output attitude")
+
+    def landed(self, landed_state: int) -> bool | None:
+        return _LANDED.get(landed_state)
+
+    def disarm_params(self, forced: bool) -> tuple[float, ...]:
+        return (0.0, float(21196 if forced else 0))  # 21196: ArduPilot's force-disarm magic too
+
+    def param_value(self, carried: float, mav_type: int) -> float:
+        return float(carried)  # C-cast: the number itself, whatever its type
+
+    def param_carried(self, value: float, mav_type: int) -> float:
+        return float(value)
