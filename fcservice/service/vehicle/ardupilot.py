@@ -6,8 +6,8 @@ prebuilt ArduCopter SITL (`../shared/ardupilot-sitl/README.md`, docs/ardupilot.m
 - State: two messages, asked at the control rate with SET_MESSAGE_INTERVAL (ArduPilot sends
   no ODOMETRY and refuses the interval for it): ATTITUDE_QUATERNION (attitude and FRD rates)
   and LOCAL_POSITION_NED (position and velocity, from the EKF origin, which exists only some
-  tens of seconds after boot). `StateJoin` aligns them: the state's time is the attitude's, and
-  the latest position is carried to it along its own velocity (gaps of a few ms).
+  tens of seconds after boot). `StateJoin` aligns them: a state at each position, at its time,
+  with the attitude of the same scheduler tick (or one carried to it by its rates).
 - Thrust: SET_ATTITUDE_TARGET.thrust is a climb-rate demand unless GUID_OPTIONS bit 3 makes it
   raw collective thrust; the service reads GUID_OPTIONS before arming and refuses (exit 2) when
   the bit is clear, or sets it only with the user's consent (`--set-raw-thrust`). The laws'
@@ -42,8 +42,8 @@ __all__ = ["ArduPilot", "StateJoin", "GUIDED_NOGPS", "LAND", "RAW_THRUST_BIT"]
 
 GUIDED_NOGPS, LAND, ALT_HOLD = 20, 9, 2  # ArduCopter mode numbers (HEARTBEAT.custom_mode)
 RAW_THRUST_BIT = 8  # GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET.thrust is raw thrust, not a climb rate
-#: s of vehicle time: a position older than this beside an attitude makes no state (its
-#: stream stopped, or has not started: the EKF has no origin yet).
+#: s of vehicle time: an attitude older than this beside a position makes no state (its
+#: stream stopped).
 _POSITION_STALE = 0.1
 _IGNORE_BODY_RATES = (
     mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
@@ -69,32 +69,41 @@ _LANDED = {
 class StateJoin:
     """The vehicle's state from ATTITUDE_QUATERNION and LOCAL_POSITION_NED, aligned in time.
 
-    A state is made at each new attitude (the faster, rate-carrying half) from the latest
-    position no more than `_POSITION_STALE` s away from it, moved to the attitude's time by its
-    velocity; both carry the vehicle's boot time in ms.
+    Both carry the vehicle's boot time in ms and, asked at the same rate, ArduPilot sends them
+    in the same scheduler tick, the attitude first (measured: equal time_boot_ms, 0.1 ms apart).
+    A state is made at each position, at its time, with the latest attitude no more than
+    `_POSITION_STALE` s older (the same tick's when both stream), its quaternion carried to the
+    position's time by its body rates.
     """
 
-    position_time: float = -np.inf
-    position: np.ndarray | None = None  # NWU
-    velocity: np.ndarray | None = None  # NWU
+    attitude_time: float = -np.inf
+    quaternion: np.ndarray | None = None  # NED/FRD (w, x, y, z)
+    rates: np.ndarray | None = None  # FRD [rad/s]
 
     def take(self, msg: Any) -> tuple[float, VehicleState] | None:
         t = msg.time_boot_ms * 1e-3
-        if msg.get_type() == "LOCAL_POSITION_NED":
-            self.position_time = t
-            self.position = ned_to_nwu([msg.x, msg.y, msg.z])
-            self.velocity = ned_to_nwu([msg.vx, msg.vy, msg.vz])
+        if msg.get_type() == "ATTITUDE_QUATERNION":
+            q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
+            if not np.all(np.isfinite(q)) or not 0.9 < float(np.linalg.norm(q)) < 1.1:
+                raise ValueError("ATTITUDE_QUATERNION: not a rotation")
+            self.attitude_time, self.quaternion = t, q
+            self.rates = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
             return None
-        if self.position is None or self.velocity is None or abs(t - self.position_time) > _POSITION_STALE:
+        if self.quaternion is None or self.rates is None or not 0.0 <= t - self.attitude_time <= _POSITION_STALE:
             return None
-        q_ned_frd = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
-        if not np.all(np.isfinite(q_ned_frd)) or not 0.9 < float(np.linalg.norm(q_ned_frd)) < 1.1:
-            raise ValueError("ATTITUDE_QUATERNION: not a rotation")
+        q = self.quaternion
+        if t > self.attitude_time:  # one attitude older: q̇ = ½ q ⊗ (0, ω), a first-order step
+            w, x, y, z = q
+            p, r_, s_ = self.rates * (0.5 * (t - self.attitude_time))
+            q = q + np.array(
+                [-x * p - y * r_ - z * s_, w * p + y * s_ - z * r_, w * r_ + z * p - x * s_, w * s_ + x * r_ - y * p]
+            )
+            q = q / np.linalg.norm(q)
         return t, VehicleState(
-            position=self.position + self.velocity * (t - self.position_time),
-            velocity=self.velocity,
-            quaternion=quat_nwu_flu_to_ned_frd(q_ned_frd),
-            body_rates=frd_to_flu([msg.rollspeed, msg.pitchspeed, msg.yawspeed]),
+            position=ned_to_nwu([msg.x, msg.y, msg.z]),
+            velocity=ned_to_nwu([msg.vx, msg.vy, msg.vz]),
+            quaternion=quat_nwu_flu_to_ned_frd(q),
+            body_rates=frd_to_flu(self.rates),
         )
 
 

@@ -2,6 +2,8 @@
 
 import pytest
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from fcservice.service.vehicle.profile import NoProfileError, profile_for
 
 PX4_SITL_CAPABILITIES = 0xE8FF  # AUTOPILOT_VERSION.capabilities of PX4 SITL 1.18 (docs/px4.md)
@@ -21,4 +23,4 @@ def test_torque_output_is_refused_on_real_px4_and_taken_where_advertised():
 
 def test_an_autopilot_without_a_profile_is_named():
     with pytest.raises(NoProfileError):
-        profile_for(3)
+        profile_for(mavlink.MAV_AUTOPILOT_OPENPILOT)
