@@ -1,15 +1,17 @@
 """The mission: the flow of a flight, from the vehicle's first heartbeat to disarmed.
 
 wait for the vehicle's heartbeat (saying so, within --connect-timeout) → its profile (HEARTBEAT's
-autopilot) → AUTOPILOT_VERSION → message intervals → stream setpoints → offboard, confirmed by
-HEARTBEAT → arm → take off to the scenario's start → hold 2 s → scenario time 0 (MAV_CMD_USER_1:
+autopilot) → message intervals → its first state (the profile's bound: ArduPilot's needs its
+EKF's origin) → AUTOPILOT_VERSION → the vehicle's parameters the profile checks (ArduPilot's
+thrust semantics: refused before arming, or set with the user's consent) → stream setpoints →
+offboard, confirmed by HEARTBEAT → arm (a refusal asked again while the profile is patient) → take off to the scenario's start → hold 2 s → scenario time 0 (MAV_CMD_USER_1:
 the vehicle's disturbances) → fly the scenario (or hold, following a ground station's
 SET_POSITION_TARGET_LOCAL_NED) → land → disarm.
 
 The references of each phase come from `fcservice.guidance.phases`; what to send and how to
 tell what the vehicle did from `fcservice.service.vehicle` (the profile). The flow restarts from
 the top after a link loss (`VehicleLost`); a step the vehicle refuses ends it (`FlightAborted`).
-Every wait is on vehicle time (ODOMETRY's timestamps, so a vehicle faster or slower than real
+Every wait is on vehicle time (the state's timestamps, so a vehicle faster or slower than real
 time is flown the same), bounded by a wall-clock time-out.
 
 Landing (PX4's rules, `LandingRules`): descend below the ground; when the vehicle has stopped
@@ -17,6 +19,8 @@ descending (or says it is landed) cut the thrust to its minimum; wait for the au
 report landed; disarm, asking again while it refuses. Should it never report landed, or keep
 refusing, the landing is handed to the autopilot (NAV_LAND), the service waits for it to
 disarm and the flight ends non-zero with the reason: the vehicle is safe, the sequence failed.
+An autopilot that lands by itself (`LandingRules.by_autopilot`: ArduCopter's LAND mode) is given
+the landing at once, and the flight ends when it has disarmed.
 """
 
 from __future__ import annotations
