@@ -334,6 +334,8 @@ class Mission:
         t0 = service.start_scenario_time(index, log_until=duration)
         service.phase = phases.Flying(scenario, t0)
         ack = asyncio.create_task(service.command(mavlink.MAV_CMD_USER_1, index, retries=1), name="scenario-start")
+        # a flight restarted by a link loss never awaits it: its outcome is then of no interest
+        ack.add_done_callback(lambda task: task.cancelled() or task.exception())
         service.event(f"scenario {scenario.name}: t = 0", scenario=scenario.name)
         last_report = 0.0
         async with asyncio.timeout(max(60.0, 20 * duration)):
