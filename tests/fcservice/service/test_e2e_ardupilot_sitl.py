@@ -25,10 +25,10 @@ from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
-from support.ardupilot_sitl import free_udp_port, start_ardupilot_sitl
-from support.ground_station import Sender, signer
 
 from fcservice.control.laws import law_id
+from support.ardupilot_sitl import free_udp_port, start_ardupilot_sitl
+from support.ground_station import Sender, signer
 
 pytestmark = pytest.mark.e2e
 

@@ -1,7 +1,6 @@
 """The PX4 profile's pure decisions, against what PX4 SITL and fcplant were measured to say."""
 
 import pytest
-
 from pymavlink.dialects.v20 import common as mavlink
 
 from fcservice.service.vehicle.profile import NoProfileError, profile_for
