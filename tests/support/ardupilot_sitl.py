@@ -24,14 +24,20 @@ def free_udp_port() -> int:
         return int(probe.getsockname()[1])
 
 
-def start_ardupilot_sitl(run: Path, work: Path, instance: int, udp_port: int,
-                         defaults: Mapping[str, float]) -> subprocess.Popen[bytes]:
+def start_ardupilot_sitl(
+    run: Path, work: Path, instance: int, udp_port: int, defaults: Mapping[str, float]
+) -> subprocess.Popen[bytes]:
     """The SITL of `run` as instance `instance` (its TCP and RC ports move with it), sending to
     127.0.0.1:`udp_port`, from ArduPilot's defaults plus `defaults` (a .parm file under `work`)."""
     work.mkdir(parents=True, exist_ok=True)
     parm = work / "extra.parm"
     parm.write_text("".join(f"{name} {value:g}\n" for name, value in defaults.items()))
     env = {**os.environ, "WIPE": "1", "EXTRA_DEFAULTS": str(parm)}
-    log = (work / "sitl.log").open("wb")
-    return subprocess.Popen([str(run), str(work / "vehicle"), str(instance), str(udp_port)], env=env,
-                            stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    with (work / "sitl.log").open("wb") as log:  # the SITL writes to its own copy of the descriptor
+        return subprocess.Popen(
+            [str(run), str(work / "vehicle"), str(instance), str(udp_port)],
+            env=env,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )

@@ -42,8 +42,13 @@ def ardupilot_sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[int]:
     if not Path(script).is_file():
         pytest.skip(f"FCS_ARDUPILOT_SITL={script}: no such run script")
     port = free_udp_port()
-    sitl = start_ardupilot_sitl(Path(script), tmp_path_factory.mktemp("ardupilot"),
-                                int(os.environ.get("FCS_ARDUPILOT_INSTANCE", "6")), port, {"ARMING_SKIPCHK": -1})
+    sitl = start_ardupilot_sitl(
+        Path(script),
+        tmp_path_factory.mktemp("ardupilot"),
+        int(os.environ.get("FCS_ARDUPILOT_INSTANCE", "6")),
+        port,
+        {"ARMING_SKIPCHK": -1},
+    )
     time.sleep(1.0)
     if sitl.poll() is not None:
         pytest.fail(f"the ArduCopter SITL exited at once ({sitl.returncode})")
@@ -56,9 +61,26 @@ def ardupilot_sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[int]:
 
 
 def _service(port: int, out: Path, *args: str) -> subprocess.Popen[str]:
-    return subprocess.Popen([sys.executable, "-m", "fcservice", "run", "--vehicle", f"udpin:127.0.0.1:{port}",
-                             "--out", str(out), "--connect-timeout", "60", "--rate", "100", *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "fcservice",
+            "run",
+            "--vehicle",
+            f"udpin:127.0.0.1:{port}",
+            "--out",
+            str(out),
+            "--connect-timeout",
+            "60",
+            "--rate",
+            "100",
+            *args,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
 
 
 def _events(out: Path) -> tuple[dict, list[str]]:
@@ -78,9 +100,11 @@ def test_climb_rate_thrust_is_refused_before_arming_with_one_line(ardupilot_sitl
 
 
 def test_ardupilot_flies_iv_hover_switches_law_from_a_ground_station_and_lands_by_itself(
-        ardupilot_sitl: int, tmp_path: Path) -> None:
-    service = _service(ardupilot_sitl, tmp_path, "--scenario", "iv-hover", "--law", "pid", "--duration", "12",
-                       "--set-raw-thrust")
+    ardupilot_sitl: int, tmp_path: Path
+) -> None:
+    service = _service(
+        ardupilot_sitl, tmp_path, "--scenario", "iv-hover", "--law", "pid", "--duration", "12", "--set-raw-thrust"
+    )
     assert service.stdout is not None
     lines: list[str] = []
     gcs, codec = Sender(("127.0.0.1", ardupilot_sitl)), signer(None, 255, mavlink.MAV_COMP_ID_MISSIONPLANNER)
@@ -88,8 +112,11 @@ def test_ardupilot_flies_iv_hover_switches_law_from_a_ground_station_and_lands_b
         for line in service.stdout:
             lines.append(line)
             if line.startswith("  t =   5.0"):  # mid-scenario: the ground station switches the law
-                gcs.send(codec.param_set_encode(1, 191, b"FC_CTRL", float(law_id("nnfobc")),
-                                                mavlink.MAV_PARAM_TYPE_INT32).pack(codec))
+                gcs.send(
+                    codec.param_set_encode(
+                        1, 191, b"FC_CTRL", float(law_id("nnfobc")), mavlink.MAV_PARAM_TYPE_INT32
+                    ).pack(codec)
+                )
         service.wait(60)
     finally:
         gcs.close()
