@@ -29,6 +29,7 @@ from fcservice.service.cli import StopSignals, fly, signing_key_from_args
 from fcservice.service.options import ServiceOptions
 from fcservice.service.runfiles import evaluate_run, run_folder
 from fcservice.service.param_server import decode_int32, encode_int32
+from plant.catalogue import TORQUE_EXTENSION
 from plant.link import MavlinkLink, free_local_port
 from plant.scenario import ScenarioError, load_scenario
 
@@ -42,13 +43,15 @@ _PLANT_STOP_TIMEOUT = 5.0
 
 
 def plant_command(api_port: int, gcs_port: int, scenario: str, rate_hz: int,
-                  key_file: Path | None = None) -> list[str]:
+                  key_file: Path | None = None, extensions: tuple[str, ...] = ()) -> list[str]:
     """The fcplant command line of a lockstep plant sending to the given local ports (signing
-    with the key in `key_file`, when given)."""
+    with the key in `key_file`, when given; with fcplant's non-PX4 `extensions`)."""
     signing = ["--signing-key", str(key_file)] if key_file is not None else []
+    extension_args = [arg for extension in extensions for arg in ("--extension", extension)]
     return [sys.executable, "-m", "plant", "--lockstep", "--rate", str(rate_hz),
             "--api", f"127.0.0.1:{api_port}", "--api-bind", "127.0.0.1:0",
-            "--gcs", f"127.0.0.1:{gcs_port}", "--gcs-bind", "127.0.0.1:0", "--scenario", scenario, *signing]
+            "--gcs", f"127.0.0.1:{gcs_port}", "--gcs-bind", "127.0.0.1:0", "--scenario", scenario, *signing,
+            *extension_args]
 
 
 async def switch_law_as_gcs(gcs_port: int, service: FlightService, at_scenario_time: float,
@@ -89,8 +92,11 @@ async def _demo(args: argparse.Namespace, run_dir: Path, duration: float, signin
     )
     run_dir.mkdir(parents=True, exist_ok=True)
     plant_log = (run_dir / "plant.log").open("wb")
+    # The demo flies the thesis's scenario as written, its wind included: the plant's torque
+    # extension (not PX4) takes the scenario start, MAV_CMD_USER_1, and --output torque.
     plant = subprocess.Popen(plant_command(api_port, gcs_port, args.scenario, args.rate,
-                                           args.signing_key if signing_key is not None else None),
+                                           args.signing_key if signing_key is not None else None,
+                                           extensions=(TORQUE_EXTENSION,)),
                              stdout=plant_log, stderr=subprocess.STDOUT)
     switch_note: list[str] = []
     switch_task: list[asyncio.Task[str]] = []

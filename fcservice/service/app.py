@@ -35,8 +35,16 @@ from fcservice.errors import UserError
 from fcservice.flightlog import encode_meta, encode_tick, tick_sample
 from fcservice.guidance import phases
 from fcservice.service.commands import OUR_IDS, Commander
-from fcservice.service.loop_timing import LoopTiming, achieved_state_rate, record_tick
-from fcservice.service.mission import FlightAborted, Mission, NoVehicle, OutputRefused, VehicleLost
+from fcservice.service.loop_timing import LoopTiming, record_tick
+from fcservice.service.mission import (
+    FlightAborted,
+    Mission,
+    NoVehicle,
+    OffboardLeft,
+    OutputRefused,
+    StateLost,
+    VehicleLost,
+)
 from fcservice.service.options import ServiceOptions, initial_store, scenario_of
 from fcservice.service.param_server import ParamReply, handle_param_message, param_value_message
 from fcservice.service.params import lookup, parameters, save_params
@@ -63,8 +71,11 @@ HEARTBEAT_LOSS_S = 3.0
 # slow stream; longer than a lockstep plant's own fallback (0.2 s), so lockstep stays 1:1.
 _RESEND_AFTER = 0.3
 _MAX_SPOOFERS = 1024  # spoofing addresses remembered (the oldest forgotten first)
-_RATE_CHECK_S = 2.0  # s of vehicle time of states before the achieved rate is judged
-_RATE_SHORTFALL = 0.95  # below this fraction of FC_RATE_HZ the user is told
+#: s of wall time the vehicle may go on talking (heartbeat, other telemetry) without sending a
+#: new state while setpoints stream: then the state stream has stopped (`StateLost`). Wall
+#: time, as a stopped stream has no vehicle time of its own; measured against the vehicle's
+#: other messages, so a stall of the service's own loop (all messages late alike) is no loss.
+STATE_LOSS_S = 0.5
 _SEVERITY_LEVEL = {mavlink.MAV_SEVERITY_CRITICAL: logging.CRITICAL, mavlink.MAV_SEVERITY_WARNING: logging.WARNING}
 
 
@@ -113,6 +124,10 @@ class FlightService:
         self._t0 = 0.0  # vehicle time of scenario time 0
         self._log_until = math.inf  # scenario time after which no FCTICK is written
         self._rate_said = False
+        self._state_wall = -math.inf  # wall time of the last new state
+        self.state_loss: str | None = None  # why the state stream counts as stopped (StateLost)
+        self.offboard_held = False  # the mission confirmed offboard and flies in it
+        self.offboard_left: str | None = None  # how the autopilot left offboard by itself (OffboardLeft)
         self._spoofers: dict[trust.Address, None] = {}  # addresses caught spoofing (insertion-ordered set)
         self._statustext_id = 0
 
@@ -172,7 +187,7 @@ class FlightService:
         # neither the first tick nor a law switch in flight waits for a compiler.
         self.progress("preparing the control laws (compiled on the first run, then cached) ...")
         started = time.perf_counter()
-        await asyncio.to_thread(warm_up)
+        await asyncio.to_thread(self._warm_up)
         seconds = time.perf_counter() - started
         tlog = self.files.open_tlog()
         try:
@@ -217,6 +232,14 @@ class FlightService:
                 self.files.write(self.summary(), self.store)
         return self.exit_code
 
+    def _warm_up(self) -> None:
+        """The laws' kernels and the scenario's reference signals (their kernels compile on
+        first use too: a 2–3 s stall at scenario time 0 measured, long enough for PX4's
+        offboard-loss failsafe)."""
+        warm_up()
+        if self.scenario is not None:
+            phases.phase_reference(phases.Flying(self.scenario, 0.0), 0.0)
+
     async def _supervise(self) -> None:
         """Run the mission; restart it after a link loss; on a stop request, leave safely."""
         while True:
@@ -227,7 +250,7 @@ class FlightService:
                 mission.cancel()
                 with contextlib.suppress(asyncio.CancelledError, VehicleLost, FlightAborted):
                     await mission
-                await self.mission.leave_safely()
+                await self.mission.leave_safely("stop requested")
                 if self.result == "not flown":
                     self.result = "stopped" if self.mission.armed else "stopped before anything was flown"
                 return
@@ -250,7 +273,10 @@ class FlightService:
                 self.event(f"flight {'refused' if kind == 'refused' else 'aborted'}: {reason}",
                            mavlink.MAV_SEVERITY_CRITICAL)
                 self.result = f"{kind}: {reason}"
-                await self.mission.leave_safely()
+                if isinstance(exc, OffboardLeft):
+                    self.output_enabled = False  # a failsafe or a pilot flies it: no command over theirs
+                else:
+                    await self.mission.leave_safely("flight aborted")
                 return
 
     def summary(self) -> dict[str, Any]:
@@ -299,6 +325,10 @@ class FlightService:
         if kind == "HEARTBEAT":
             self.status.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             self.status.custom_mode = msg.custom_mode
+            if self.offboard_held and self.offboard_left is None and self.profile is not None \
+                    and not self.profile.in_offboard(msg.custom_mode):
+                self.offboard_left = (f"the vehicle left offboard by itself (custom mode 0x{msg.custom_mode:08x}, "
+                                      f"vehicle time {self.status.state_time:.2f} s): the autopilot has it")
             self.status.heartbeat_wall, self.status.heartbeat_sim = now, self.status.state_time
             self.lost = False
             return
@@ -337,6 +367,7 @@ class FlightService:
             self.status.heartbeat_wall = -math.inf
         if t != self.status.state_time:
             self.status.state, self.status.state_time = state, t
+            self._state_wall = time.monotonic()
             self._new_state.set()
 
     def _on_extended_sys_state(self, msg: Any, rx: Received) -> None:
@@ -430,6 +461,18 @@ class FlightService:
             no_heartbeat = min(now - self.status.heartbeat_wall, self.status.state_time - self.status.heartbeat_sim)
             if silent > HEARTBEAT_LOSS_S or no_heartbeat > HEARTBEAT_LOSS_S:
                 self._declare_lost()
+            self._watch_state(now)
+
+    def _watch_state(self, now: float) -> None:
+        """While setpoints stream: the vehicle talks on but its states have stopped."""
+        if not self.output_enabled or self.status.state is None or self.state_loss is not None:
+            return
+        talking = max(self.status.heartbeat_wall, self.status.telemetry_wall)
+        if talking - self._state_wall > STATE_LOSS_S:
+            assert self.profile is not None
+            self.state_loss = (f"the vehicle's {self.profile.state_message} stream stopped at vehicle time "
+                               f"{self.status.state_time:.2f} s (nothing for {now - self._state_wall:.1f} s "
+                               f"while the vehicle still talks)")
 
     def _declare_lost(self) -> None:
         self.lost = True
@@ -481,7 +524,8 @@ class FlightService:
         self.link.send(message)
         self.last_setpoint = message
         self.timing = record_tick(self.timing, t, time.monotonic(), compute_time)
-        self._check_state_rate()
+        if self.supervisor is not None:
+            self._check_state_rate(self.supervisor.controller)
         if command is not None and setpoint is not None and self.scenario_time is not None \
                 and isinstance(self.phase, (phases.Flying, phases.Hold, phases.Transit)) \
                 and t - self._t0 < self._log_until - 1e-9:
@@ -496,15 +540,15 @@ class FlightService:
         if events:
             self._on_supervisor_events(events)
 
-    def _check_state_rate(self) -> None:
-        """Say once when the vehicle's states come slower than FC_RATE_HZ (vehicle time)."""
-        achieved = None if self._rate_said else achieved_state_rate(self.timing, _RATE_CHECK_S)
-        if achieved is None:
+    def _check_state_rate(self, controller: Any) -> None:
+        """Say once per run when the laws' states come slower than FC_RATE_HZ (the controller's
+        own judgement, on the states' timestamps; the laws integrate the actual interval)."""
+        if self._rate_said or not controller.rate_below_nominal:
             return
         self._rate_said = True
-        if achieved < _RATE_SHORTFALL / self.timing.nominal_period:
-            self.event(f"the vehicle's state comes at {achieved:.0f} Hz, below FC_RATE_HZ = "
-                       f"{1 / self.timing.nominal_period:.0f} Hz", mavlink.MAV_SEVERITY_WARNING)
+        self.event(f"the vehicle's state comes slower than FC_RATE_HZ = {int(self.store['FC_RATE_HZ'])} Hz "
+                   f"({controller.achieved_rate_hz:.0f} Hz, the mean of the latest intervals): the laws fly "
+                   f"on the actual interval, with less bandwidth than tuned for", mavlink.MAV_SEVERITY_WARNING)
 
     # ------------------------------------------------------------------ what the mission uses
 
@@ -514,6 +558,7 @@ class FlightService:
         self.output_enabled = False
         self.supervisor = None
         self.scenario_time = None  # scenario time starts again, or not at all once flown
+        self.offboard_held, self.offboard_left, self.state_loss = False, None, None
 
     def restart_timing(self) -> None:
         self.timing = dataclasses.replace(self.timing, nominal_period=1.0 / int(self.store["FC_RATE_HZ"]),
@@ -529,6 +574,12 @@ class FlightService:
         return self._t0
 
     def check_link(self) -> None:
-        """VehicleLost when the link was lost since this attempt of the flow began."""
+        """VehicleLost when the link was lost since this attempt of the flow began; StateLost
+        when the vehicle's state stream stopped while setpoints streamed; OffboardLeft when the
+        autopilot left offboard by itself."""
         if self.lost or self._losses != self._losses_seen:
             raise VehicleLost()
+        if self.state_loss is not None:
+            raise StateLost(self.state_loss)
+        if self.offboard_left is not None:
+            raise OffboardLeft(self.offboard_left)

@@ -39,7 +39,7 @@ from plant.scenario import scenario_index, scenario_names
 if TYPE_CHECKING:
     from fcservice.service.app import FlightService
 
-__all__ = ["Mission", "VehicleLost", "FlightAborted", "NoVehicle", "OutputRefused"]
+__all__ = ["Mission", "VehicleLost", "FlightAborted", "NoVehicle", "OutputRefused", "StateLost", "OffboardLeft"]
 
 log = logging.getLogger(__name__)
 
@@ -66,6 +66,16 @@ class NoVehicle(FlightAborted):
 
 class OutputRefused(FlightAborted):
     """The vehicle cannot take the setpoint type asked for (a user's choice: exit 2)."""
+
+
+class OffboardLeft(FlightAborted):
+    """The autopilot left offboard by itself mid-flight (its failsafe, a pilot): the vehicle is
+    the autopilot's now, so the service stops its output and asks nothing more of it."""
+
+
+class StateLost(FlightAborted):
+    """The vehicle's state stream stopped while it still talks: the laws fly blind, so the
+    flight ends and the autopilot, which still has its estimate, lands the vehicle."""
 
 
 class Mission:
@@ -222,6 +232,7 @@ class Mission:
                                     f"({mode}): it does not take SET_ACTUATOR_CONTROL_TARGET; {support.why}") from None
             raise FlightAborted(f"offboard accepted but the heartbeat never showed it ({mode})") from None
         service.event("offboard (confirmed by the heartbeat)")
+        service.offboard_held = True
 
     async def _arm(self) -> None:
         """Arm; in torque output a refusal means the autopilot does not fly torque setpoints
@@ -365,21 +376,22 @@ class Mission:
         """NAV_LAND: the autopilot lands and disarms by itself; the flight ends non-zero."""
         service, status = self.service, self._status
         service.event(f"{why}: landing handed to the autopilot (NAV_LAND)", mavlink.MAV_SEVERITY_WARNING)
-        service.output_enabled = False
+        service.output_enabled = service.offboard_held = False
         with contextlib.suppress(FlightAborted):
             await service.command(mavlink.MAV_CMD_NAV_LAND, retries=1)
         disarmed = await self._vehicle_time_until(lambda: not status.armed, timeout)
         ending = "the autopilot disarmed" if disarmed else f"still armed after {timeout:g} s"
         raise FlightAborted(f"{why}; landing handed to the autopilot, {ending}")
 
-    async def leave_safely(self) -> None:
-        """Stopped mid-flight: ask the autopilot to land; if it does not answer, stopping the
-        setpoint stream makes it run its offboard-loss failsafe (hold, or land)."""
+    async def leave_safely(self, why: str) -> None:
+        """Stopped mid-flight (`why`): ask the autopilot to land where it is; if it does not
+        answer, stopping the setpoint stream makes it run its offboard-loss failsafe (hold, or land)."""
         service = self.service
+        service.offboard_held = False
         if service.status.armed and not self.on_ground() and not service.lost:
             with contextlib.suppress(FlightAborted, VehicleLost):
-                await service.command(mavlink.MAV_CMD_NAV_LAND, retries=1)
-                service.event("stop requested: the autopilot is landing")
+                result = await service.command(mavlink.MAV_CMD_NAV_LAND, retries=1)
+                service.event(f"{why}: landing handed to the autopilot (NAV_LAND, MAV_RESULT {result})")
         service.output_enabled = False
 
     # ------------------------------------------------------------------ a ground station's target

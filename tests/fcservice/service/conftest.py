@@ -15,7 +15,17 @@ import numpy as np
 import pytest
 
 from fcservice.demo import plant_command
+from plant.catalogue import TORQUE_EXTENSION
+from plant.estimator import EstimatorParams
 from plant.link import free_local_port
+
+#: The vehicle time between two states of a default fcplant (PX4-faithful: one per estimator
+#: cycle, 8 ms; lockstep answers each setpoint with the next one).
+STATE_PERIOD = EstimatorParams().output_period_s
+#: fcplant's torque extension (not PX4): torque setpoints and MAV_CMD_USER_1 (scenario disturbances).
+TORQUE = ("--extension", TORQUE_EXTENSION)
+#: ODOMETRY as the exact state instead of the estimator model's (PX4-like drifting errors).
+TRUE_STATE = ("--estimator", "truth")
 
 
 @dataclass
@@ -24,10 +34,12 @@ class Plant:
     gcs_port: int
     scenario: str
     log: Path
+    options: tuple[str, ...] = ()  # more fcplant options, e.g. TORQUE ("not PX4") or TRUE_STATE
     process: subprocess.Popen | None = None
 
     def start(self) -> None:
-        self.process = subprocess.Popen(plant_command(self.api_port, self.gcs_port, self.scenario, 250),
+        self.process = subprocess.Popen(plant_command(self.api_port, self.gcs_port, self.scenario, 250)
+                                        + list(self.options),
                                         stdout=self.log.open("ab"), stderr=subprocess.STDOUT)
 
     def kill(self) -> None:
@@ -40,8 +52,9 @@ class Plant:
 def plant_factory(tmp_path: Path) -> Iterator:
     plants: list[Plant] = []
 
-    def start(scenario: str) -> Plant:
-        plant = Plant(free_local_port(), free_local_port(), scenario, tmp_path / f"plant{len(plants)}.log")
+    def start(scenario: str, options: tuple[str, ...] = ()) -> Plant:
+        plant = Plant(free_local_port(), free_local_port(), scenario, tmp_path / f"plant{len(plants)}.log",
+                      options)
         plant.start()
         plants.append(plant)
         return plant
@@ -71,8 +84,8 @@ def run_summary(folder: Path) -> dict:
     return json.loads((folder / "run.json").read_text())
 
 
-def assert_steady_ticks(t, period: float = 1 / 250) -> None:
-    """One control step per period of scenario time (lockstep: simulation time), allowing the
+def assert_steady_ticks(t, period: float = STATE_PERIOD) -> None:
+    """One control step per state period of scenario time (lockstep: simulation time), allowing the
     few states a heavily loaded machine makes the loop skip (it flies the freshest state), but
     no gap that a blocked loop would leave (the plant then runs on in real time)."""
     periods = np.diff(t)

@@ -1,4 +1,5 @@
-"""End to end in lockstep: `fcplant` and `fcservice run` as processes, over real UDP.
+"""End to end in lockstep: `fcplant` (PX4-faithful, the default, with the exact state) and
+`fcservice run` as processes, over real UDP.
 
 Each flight takes off from the ground, flies a few seconds of scenario time, lands and
 disarms; the position RMSE comes from the .tlog the service wrote (FCTICK records), so it is
@@ -17,7 +18,7 @@ from fcservice.control.laws import law_id
 from fcservice.evaluation.metrics import compute_metrics
 from fcservice.flightlog import read_flight_log
 
-from .conftest import assert_steady_ticks, run_folder_of, run_summary, service_command
+from .conftest import TORQUE, TRUE_STATE, assert_steady_ticks, run_folder_of, run_summary, service_command
 
 pytestmark = pytest.mark.e2e
 
@@ -33,7 +34,11 @@ FLIGHTS = [
 @pytest.mark.parametrize("scenario, law, output, duration, bound", FLIGHTS)
 def test_flight_over_mavlink_tracks_within_bound(plant_factory, tmp_path, scenario, law, output,
                                                  duration, bound):
-    plant = plant_factory(scenario)
+    # The bounds are on the laws' tracking: the state is the exact one (the estimator model's
+    # drifting errors, decimetres, would be what is tracked: iv-hover with NNFOBC 0.37 m against
+    # 0.15 m measured), the rest of the vehicle PX4's (125 Hz states, land detector, acks).
+    # Torque output is not PX4's: the plant's torque extension takes it.
+    plant = plant_factory(scenario, TRUE_STATE + (TORQUE if output == "torque" else ()))
     out = tmp_path / "runs"
     done = subprocess.run(
         service_command(plant, out, "--scenario", scenario, "--law", law, "--output", output,
