@@ -7,7 +7,8 @@ scenario time starts, so a ``.tlog`` alone is enough to rebuild a `FlightLog`
 (`read_flight_log`), and the tlog stays readable by mavlogdump.py / MAVExplorer.
 
 FCTICK layout (``time_usec`` = scenario time in µs, ``array_id`` = the FC_CTRL id of the law
-that computed the row, ``data`` = the row)::
+that computed the row, or `AUTOPILOT_BASELINE_ID` when the autopilot's own position controller
+flew it (``fcservice run --baseline autopilot``), ``data`` = the row)::
 
     data[0:6]    y       measured x, y, z [m] (NWU), φ, θ, ψ [rad] (ZYX, FLU -> NWU)
     data[6:12]   y_ref   x_d, y_d, z_d, φ_d, θ_d (II.29), ψ_d
@@ -42,6 +43,10 @@ _U = slice(12, 18)
 _CLIPPED = 18
 _COMPUTE_TIME = 19
 ROW_WIDTH = 20
+#: The FCTICK law id of a tick flown by the autopilot's own position controller, not a thesis
+#: law (outside FC_CTRL's range 0..7; DEBUG_FLOAT_ARRAY.array_id is a uint16).
+AUTOPILOT_BASELINE_ID = 255
+AUTOPILOT_BASELINE = "autopilot"
 _MAVLINK_ARRAY_LENGTH = 58  # DEBUG_FLOAT_ARRAY.data is float[58]; MAVLink 2 trims the zeros
 
 
@@ -100,15 +105,20 @@ class FlightLog:
                          compute_time=self.compute_time[keep], meta=self.meta)
 
 
-def laws_flown(law_ids: np.ndarray) -> list[str]:
-    """Names of the laws in the order they were first flown (a switch back repeats a name)."""
+def controller_name(law: int) -> str:
+    """The name of an FCTICK law id: a law's, or `AUTOPILOT_BASELINE` for the autopilot's own."""
     from fcservice.control.laws import law_name
 
+    return AUTOPILOT_BASELINE if law == AUTOPILOT_BASELINE_ID else law_name(law)
+
+
+def laws_flown(law_ids: np.ndarray) -> list[str]:
+    """Names of the laws in the order they were first flown (a switch back repeats a name)."""
     ids = np.asarray(law_ids, dtype=int)
     if ids.size == 0:
         return []
     changes = np.flatnonzero(np.diff(ids)) + 1
-    return [law_name(int(i)) for i in ids[np.concatenate(([0], changes))]]
+    return [controller_name(int(i)) for i in ids[np.concatenate(([0], changes))]]
 
 
 def _scenario_name(index: int) -> str | None:
@@ -158,13 +168,18 @@ def tick_sample(t: float, law: int, position: np.ndarray, euler: np.ndarray, ref
     """The sample of a tick: the measured `position` (NWU) and ZYX `euler` angles, the
     reference's position (NaN on the gimbal rig), the attitude reference after II.29 and the
     command filter, and the six U_i — U_φ, U_θ, U_ψ NaN in attitude output (the vehicle's own
-    attitude loop computed those), U_x, U_y, U_z NaN on the rig (no position loop ran)."""
+    attitude loop computed those), U_x, U_y, U_z NaN on the rig (no position loop ran).
+    `command` None: the autopilot's own position controller flew the tick (the baseline), so
+    only ψ_d is known of the attitude reference and no U_i."""
     y = np.empty(6)
     y[:3] = position
     y[3:] = euler
     y_ref = np.full(6, np.nan)
     if not reference.is_attitude_only:
         y_ref[:3] = reference.position
+    if command is None:
+        y_ref[5] = float(reference.yaw)
+        return TickSample(float(t), int(law), y, y_ref, np.full(6, np.nan), bool(clipped), float(compute_time))
     y_ref[3:] = command.attitude_reference
     u = np.array(command.u, dtype=float)
     if command.torque is None:

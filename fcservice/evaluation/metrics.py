@@ -44,8 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from fcservice.control.laws import law_name
-from fcservice.flightlog import FlightLog
+from fcservice.flightlog import FlightLog, controller_name
 from plant.frames import wrap_angle
 from plant.scenario import ScenarioError, load_scenario
 
@@ -177,7 +176,8 @@ def segments(log: FlightLog) -> list[Segment]:
     cuts = [0, *(np.flatnonzero(np.diff(ids)) + 1).tolist(), ids.size]
     t = np.asarray(log.t, dtype=float)
     period = float(np.median(np.diff(t))) if t.size > 1 else 0.0
-    return [Segment(law_name(int(ids[a])), a, b, float(t[a]), float(t[b]) if b < t.size else float(t[-1]) + period)
+    return [Segment(controller_name(int(ids[a])), a, b, float(t[a]),
+                    float(t[b]) if b < t.size else float(t[-1]) + period)
             for a, b in zip(cuts[:-1], cuts[1:])]
 
 

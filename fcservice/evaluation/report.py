@@ -285,8 +285,9 @@ def write_report(run_dir: Path, log: FlightLog, metrics: Mapping[str, float] | N
     label = ", ".join(map(str, log.meta.get("laws") or [params.get("law", "flight")]))
     title = f"{params.get('scenario', log.meta.get('scenario') or '')} — {label}"
     takeovers = params.get("guard_fallbacks") or ()
-    figures = [plot_responses({label: log}, run_dir / "responses.png", title=title, takeovers=takeovers),
-               plot_controls({label: log}, run_dir / "controls.png", title=title, takeovers=takeovers)]
+    figures = [plot_responses({label: log}, run_dir / "responses.png", title=title, takeovers=takeovers)]
+    if np.isfinite(log.u).any():  # none when the autopilot's own controller flew (the baseline)
+        figures.append(plot_controls({label: log}, run_dir / "controls.png", title=title, takeovers=takeovers))
     if np.isfinite(log.y_ref[:, :3]).all() and len(log):
         figures.append(plot_trajectory_3d({label: log}, run_dir / "trajectory.png", title=title))
     (run_dir / METRICS_FILE).write_text(

@@ -32,7 +32,7 @@ from fcservice.control.cascade import warm_up
 from fcservice.control.laws import law_id
 from fcservice.control.types import ControlInputError, VehicleState
 from fcservice.errors import UserError
-from fcservice.flightlog import encode_meta, encode_tick, tick_sample
+from fcservice.flightlog import AUTOPILOT_BASELINE_ID, encode_meta, encode_tick, tick_sample
 from fcservice.guidance import phases
 from fcservice.service.commands import OUR_IDS, Commander
 from fcservice.service.loop_timing import LoopTiming, achieved_state_rate, record_tick
@@ -462,10 +462,14 @@ class FlightService:
         target = self.status.target
         started = time.perf_counter()
         events: tuple[Event, ...] = ()
+        command = setpoint = None
         if reference is None or self.supervisor is None:
             yaw = self.phase.yaw if isinstance(self.phase, phases.Idle) else 0.0
             message = profile.idle_message(self.link.mav, int(self.store["FC_OUTPUT"]) == 1, yaw, target, t)
-            command = setpoint = None
+        elif self.options.baseline is not None:
+            # the autopilot's own position controller flies the reference (no law runs; the
+            # supervisor only marks that the vehicle is being flown)
+            message = profile.position_target_message(self.link.mav, reference, target, t)
         else:
             try:
                 command, events = self.supervisor.step(t, state, reference, self.store)
@@ -482,19 +486,37 @@ class FlightService:
         self.last_setpoint = message
         self.timing = record_tick(self.timing, t, time.monotonic(), compute_time)
         self._check_state_rate()
-        if command is not None and setpoint is not None and self.scenario_time is not None \
+        flown = setpoint is not None or (self.options.baseline is not None and reference is not None
+                                         and self.supervisor is not None)
+        if flown and self.scenario_time is not None \
                 and isinstance(self.phase, (phases.Flying, phases.Hold, phases.Transit)) \
                 and t - self._t0 < self._log_until - 1e-9:
             assert self.tlog is not None and self.supervisor is not None and reference is not None
             self.scenario_time = t - self._t0
-            sample = tick_sample(self.scenario_time, law_id(self.supervisor.law), state.position,
-                                 quat_to_euler(state.quaternion), reference, command, setpoint.clipped,
-                                 compute_time)
+            sample = tick_sample(self.scenario_time, self.controller_id, state.position,
+                                 quat_to_euler(state.quaternion), reference, command,
+                                 setpoint is not None and setpoint.clipped, compute_time)
             self.tlog.write(encode_tick(self.link.mav, sample).pack(self.link.mav))
         if self.telemetry is not None:
             self.telemetry.tick(self, state, reference, command)
         if events:
             self._on_supervisor_events(events)
+
+    @property
+    def controller_id(self) -> int:
+        """The FCTICK id of what flies the vehicle now: the law's, or the autopilot's own."""
+        if self.options.baseline is not None:
+            return AUTOPILOT_BASELINE_ID
+        assert self.supervisor is not None
+        return law_id(self.supervisor.law)
+
+    @property
+    def controller_label(self) -> str:
+        """What flies the vehicle now, for the console: "law NNFOBC" or "baseline autopilot"."""
+        if self.options.baseline is not None:
+            return f"baseline {self.options.baseline} (its own position controller)"
+        assert self.supervisor is not None
+        return f"law {self.supervisor.law.upper()}"
 
     def _check_state_rate(self) -> None:
         """Say once when the vehicle's states come slower than FC_RATE_HZ (vehicle time)."""

@@ -22,6 +22,7 @@ from fcservice.control.laws import LAWS, PRESETS, UnknownLawError, law_name
 from fcservice.errors import UserError
 from fcservice.service.app import FlightService
 from fcservice.service.options import (
+    BASELINES,
     DEFAULT_CONNECT_TIMEOUT,
     DEFAULT_VEHICLE_URL,
     ServiceOptions,
@@ -53,6 +54,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
                       help="take off and hold (following SET_POSITION_TARGET_LOCAL_NED) until stopped")
     parser.add_argument("--law", type=str.lower, metavar="L", help=f"control law (FC_CTRL): {', '.join(LAWS)}")
     parser.add_argument("--output", choices=OUTPUTS, help="setpoint type (FC_OUTPUT)")
+    parser.add_argument("--baseline", choices=BASELINES,
+                        help="no thesis law: the autopilot's own position controller flies the same take-off, "
+                             "reference and landing (SET_POSITION_TARGET_LOCAL_NED with position, velocity, "
+                             "acceleration and yaw at the control rate), for comparison")
     parser.add_argument("--preset", choices=PRESETS, help="gain preset (FC_PRESET)")
     parser.add_argument("--rate", type=int, metavar="HZ", help="control rate (FC_RATE_HZ)")
     parser.add_argument("--duration", type=float, metavar="S",
@@ -126,11 +131,21 @@ def options_from_args(args: argparse.Namespace) -> ServiceOptions:
     signing_key = signing_key_from_args(args)
     if args.law is not None and args.law not in LAWS:
         raise UserError(f"unknown law {args.law!r}; choose one of {', '.join(LAWS)}")
+    if args.baseline is not None:
+        given = [option for option, value in (("--law", args.law), ("--output", args.output),
+                                              ("--preset", args.preset))
+                 if value is not None]
+        if given:
+            raise UserError(f"--baseline {args.baseline}: the autopilot flies the reference; "
+                            f"{', '.join(given)} would not be used")
+        if args.scenario is not None and load_scenario(args.scenario).rig == "gimbal":
+            raise UserError(f"--baseline {args.baseline}: {args.scenario} is flown on the attitude rig, "
+                            "where there is no position for the autopilot to fly")
     options = ServiceOptions(
         vehicle_url=args.vehicle, scenario=args.scenario, law=args.law, output=args.output,
         hold=args.hold, preset=args.preset, rate_hz=args.rate, duration=args.duration, mqtt_url=args.mqtt,
         mqtt_security=mqtt_security, vehicle_name=args.name, params_file=args.params, out_dir=args.out,
-        quiet=args.quiet, signing_key=signing_key, connect_timeout=args.connect_timeout,
+        quiet=args.quiet, signing_key=signing_key, connect_timeout=args.connect_timeout, baseline=args.baseline,
     )
     try:
         initial_store(options)
@@ -208,7 +223,8 @@ def _run(args: argparse.Namespace, signals: StopSignals) -> int:
     options = options_from_args(args)
     store = initial_store(options)
     scenario = scenario_of(options, store)
-    run_dir = run_folder(options.out_dir, scenario and Path(scenario).stem, law_name(int(store["FC_CTRL"])))
+    run_dir = run_folder(options.out_dir, scenario and Path(scenario).stem,
+                         options.baseline or law_name(int(store["FC_CTRL"])))
     progress = None if options.quiet else (lambda text: print(text, flush=True))
     code = asyncio.run(fly(options, run_dir, progress, signals=signals))
     if not (run_dir / RUN_FILE).is_file():

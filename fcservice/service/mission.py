@@ -272,7 +272,7 @@ class Mission:
                 t = self._status.state_time - t0
                 if t - last_report >= 5.0:
                     last_report = t
-                    service.progress(f"  t = {t:5.1f} / {duration:g} s  law {service.supervisor.law.upper()}")
+                    service.progress(f"  t = {t:5.1f} / {duration:g} s  {service.controller_label}")
                 await asyncio.sleep(0.01)
         with contextlib.suppress(FlightAborted, VehicleLost):
             result = await ack

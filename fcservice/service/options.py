@@ -14,10 +14,14 @@ from plant.scenario import scenario_index, scenario_names
 if TYPE_CHECKING:
     from fcservice.service.mqtt import BrokerSecurity
 
-__all__ = ["DEFAULT_VEHICLE_URL", "DEFAULT_CONNECT_TIMEOUT", "ServiceOptions", "initial_store", "scenario_of"]
+__all__ = ["DEFAULT_VEHICLE_URL", "DEFAULT_CONNECT_TIMEOUT", "BASELINES", "ServiceOptions", "initial_store",
+           "scenario_of"]
 
 DEFAULT_VEHICLE_URL = "udpin:0.0.0.0:14540"
 DEFAULT_CONNECT_TIMEOUT = 60.0  # s to wait for the vehicle's first heartbeat (0: forever)
+#: Controllers that fly the reference instead of a thesis law (``--baseline``): "autopilot" is
+#: the autopilot's own position controller, streamed position targets (the profile's message).
+BASELINES: tuple[str, ...] = ("autopilot",)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,6 +44,7 @@ class ServiceOptions:
     quiet: bool = False
     signing_key: bytes | None = dataclasses.field(default=None, repr=False)  # MAVLink 2 signing secret
     connect_timeout: float = DEFAULT_CONNECT_TIMEOUT  # s; 0: wait forever
+    baseline: str | None = None  # one of BASELINES: it flies the reference, no law runs
 
 
 def initial_store(options: ServiceOptions) -> ParamStore:

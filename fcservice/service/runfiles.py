@@ -83,7 +83,8 @@ def run_summary(service: FlightService) -> dict[str, Any]:
         "vehicle": service.options.vehicle_url,
         "autopilot": service.profile.name if service.profile is not None else None,
         "scenario": service.scenario_name,
-        "law": law_name(int(service.store["FC_CTRL"])),
+        "law": service.options.baseline or law_name(int(service.store["FC_CTRL"])),
+        "baseline": service.options.baseline,  # the autopilot's own controller flew it, no law
         "output": OUTPUTS[int(service.store["FC_OUTPUT"])],
         "preset": PRESETS[int(service.store["FC_PRESET"])],
         "rate_hz": int(service.store["FC_RATE_HZ"]),

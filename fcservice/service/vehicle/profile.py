@@ -15,7 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from fcservice.control.types import VehicleState
+from fcservice.control.types import Reference, VehicleState
 from fcservice.setpoint import Setpoint
 
 __all__ = ["AutopilotProfile", "LandingRules", "Support", "PROFILES", "profile_for", "NoProfileError"]
@@ -77,6 +77,11 @@ class AutopilotProfile(Protocol):
 
     def setpoint_message(self, mav: Any, setpoint: Setpoint, target: tuple[int, int], time_s: float) -> Any:
         """The setpoint message of `setpoint` (frames converted, type_mask per autopilot)."""
+
+    def position_target_message(self, mav: Any, reference: Reference, target: tuple[int, int],
+                                time_s: float) -> Any:
+        """The autopilot's own position controller asked to fly `reference` (NWU; position,
+        velocity, acceleration, yaw): the baseline the laws are compared with."""
 
     def idle_message(self, mav: Any, torque_output: bool, yaw: float, target: tuple[int, int],
                      time_s: float) -> Any:

@@ -12,6 +12,9 @@
   (and still accepts OFFBOARD for, then refuses to arm); only an autopilot that says so in
   AUTOPILOT_VERSION (the former SET_ACTUATOR_TARGET capability, 1024: fcplant's torque
   extension) takes it, so torque output is refused before arming on any other.
+- Position targets (the baseline: PX4's own position controller): SET_POSITION_TARGET_LOCAL_NED
+  in LOCAL_NED with position, velocity, acceleration, yaw and yaw rate, all used (type_mask 0):
+  PX4's multicopter position controller takes velocity and acceleration as feed-forward.
 - Landing: the land detector (EXTENDED_SYS_STATE) must report landed — in offboard attitude
   mode after 1–3 s at minimum thrust — before PX4 accepts a disarm.
 """
@@ -23,10 +26,19 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from fcservice.control.types import VehicleState
+from fcservice.control.types import Reference, VehicleState
 from fcservice.service.vehicle.profile import LandingRules, Support
 from fcservice.setpoint import Setpoint
-from plant.frames import euler_to_quat, flu_to_frd, frd_to_flu, ned_to_nwu, quat_nwu_flu_to_ned_frd, quat_to_rotation
+from plant.frames import (
+    euler_nwu_to_ned,
+    euler_to_quat,
+    flu_to_frd,
+    frd_to_flu,
+    ned_to_nwu,
+    nwu_to_ned,
+    quat_nwu_flu_to_ned_frd,
+    quat_to_rotation,
+)
 
 __all__ = ["PX4", "odometry_to_state", "OFFBOARD_MAIN_MODE"]
 
@@ -106,6 +118,19 @@ class PX4:
         # stay until a proper comparison on PX4 says otherwise.
         return mav.set_attitude_target_encode(int(time_s * 1e3), *target, 0, q.tolist(),
                                               *rates.tolist(), setpoint.thrust)
+
+    def position_target_message(self, mav: Any, reference: Reference, target: tuple[int, int],
+                                time_s: float) -> Any:
+        assert reference.position is not None  # free flight: the gimbal rig has no position to fly
+        zero = np.zeros(3)
+        position = nwu_to_ned(reference.position)
+        velocity = nwu_to_ned(zero if reference.velocity is None else reference.velocity)
+        acceleration = nwu_to_ned(zero if reference.acceleration is None else reference.acceleration)
+        yaw = float(euler_nwu_to_ned([0.0, 0.0, float(reference.yaw)])[2])
+        yaw_rate = -float(reference.yaw_rate)  # about up (NWU) → about down (NED)
+        return mav.set_position_target_local_ned_encode(int(time_s * 1e3), *target, mavlink.MAV_FRAME_LOCAL_NED, 0,
+                                                        *position.tolist(), *velocity.tolist(),
+                                                        *acceleration.tolist(), yaw, yaw_rate)
 
     def idle_message(self, mav: Any, torque_output: bool, yaw: float, target: tuple[int, int],
                      time_s: float) -> Any:

@@ -1,0 +1,474 @@
+"""`fcservice fly-table`: laws × scenarios flown through the real service against real vehicles,
+as one markdown table and a CSV.
+
+Each flight is ``fcservice run`` as a user runs it (its own process, its own run folder, the
+same take-off, reference, landing and metrics), against a vehicle a `fcservice.launchers`
+launcher starts: real PX4 SITL (``--px4-sitl RUN``), fcplant at PX4 fidelity, or both. Beside
+the laws, the autopilot's own position controller flies each scenario (``fcservice run
+--baseline autopilot``). No vehicle applies scenario disturbances here (PX4 cannot, fcplant is
+given no scenario), so every vehicle flies the same thing.
+
+Per flight the table gives the exit code, who landed and disarmed the vehicle (the service's own
+sequence, or the autopilot after NAV_LAND), the position RMSE — J_x + J_y + J_z (the spec's
+``rmse_position``, thesis IV.6) and the euclidean ``rmse_position_euclidean`` — and two ratios
+of ``rmse_position``: this vehicle against the other (``px4-sitl/fcplant``) and this law
+against the baseline on the same vehicle and scenario. A progress line per flight goes to
+stderr. Flights already in the output folder are read, not flown again (``--again`` flies them
+anew), so a table can be resumed or put together from runs made one vehicle at a time.
+
+Files in ``--out``: ``flights.csv`` (one row per flight), ``table.md`` (one row per scenario ×
+controller), and ``<vehicle>/<scenario>/<controller>/`` with each flight's run folder, its
+console (``console.log``) and ``flight.json`` (exit code, wall time).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from fcservice.control.laws import LAWS
+from fcservice.errors import UserError
+from fcservice.flightlog import AUTOPILOT_BASELINE
+from fcservice.launchers import Fcplant, Launcher, LaunchError, PX4Sitl, px4_sitl_script
+from plant.scenario import ScenarioError, load_scenario
+
+__all__ = [
+    "Flight",
+    "FlightResult",
+    "configure",
+    "run",
+    "fly_table",
+    "landed_by",
+    "with_ratios",
+    "format_table",
+    "VEHICLES",
+]
+
+VEHICLES = ("px4-sitl", "fcplant")
+DEFAULT_SCENARIOS = ("iv-hover", "iv-circle")
+_FLIGHT_FILE = "flight.json"
+_STOP_GRACE_S = 90.0  # s a flight stopped at its time-out may take to land (SIGTERM: NAV_LAND)
+CSV_FIELDS = (
+    "vehicle",
+    "scenario",
+    "controller",
+    "exit_code",
+    "result",
+    "landed_by",
+    "rmse_position",
+    "rmse_position_euclidean",
+    "rmse_x",
+    "rmse_y",
+    "rmse_z",
+    "state_rate_hz",
+    "wall_s",
+    "ratio_to_baseline",
+    "ratio_to_other_vehicle",
+    "run_dir",
+)
+
+
+@dataclass(frozen=True)
+class Flight:
+    """One flight of the table: a vehicle, a scenario, a law or the `AUTOPILOT_BASELINE`."""
+
+    vehicle: str
+    scenario: str
+    controller: str
+
+    @property
+    def label(self) -> str:
+        return f"{self.vehicle} {self.scenario} {self.controller}"
+
+
+@dataclass(frozen=True)
+class FlightResult:
+    """What one flight did (NaN where a figure does not exist, e.g. nothing was flown)."""
+
+    vehicle: str
+    scenario: str
+    controller: str
+    exit_code: int
+    result: str
+    landed_by: str
+    rmse_position: float
+    rmse_position_euclidean: float
+    rmse_x: float
+    rmse_y: float
+    rmse_z: float
+    state_rate_hz: float
+    wall_s: float
+    run_dir: str
+    ratio_to_baseline: float = math.nan
+    ratio_to_other_vehicle: float = math.nan
+
+
+def landed_by(run: dict[str, Any] | None) -> str:
+    """Who landed and disarmed the vehicle, from run.json: "service" (its own sequence),
+    "autopilot (NAV_LAND)" (the landing handed over), else what is known."""
+    if run is None:
+        return "no run folder"
+    result, events = str(run.get("result", "")), [str(e.get("event", "")) for e in run.get("events", [])]
+    if result == "landed" and events and events[-1] == "disarmed":
+        return "service"
+    if "landing handed to the autopilot" in result:
+        return "autopilot (NAV_LAND)" if "the autopilot disarmed" in result else "nobody: still armed"
+    if not run.get("flown"):
+        return "not flown"
+    return "unknown (see run.json)"
+
+
+def _number(value: Any) -> float:
+    return float(value) if isinstance(value, (int, float)) and value is not None else math.nan
+
+
+def _flight_dir(out: Path, flight: Flight) -> Path:
+    return out / flight.vehicle / flight.scenario / flight.controller
+
+
+def read_result(out: Path, flight: Flight) -> FlightResult | None:
+    """The recorded result of `flight` in `out`, None when it was not flown there."""
+    folder = _flight_dir(out, flight)
+    record_file = folder / _FLIGHT_FILE
+    if not record_file.is_file():
+        return None
+    record = json.loads(record_file.read_text())
+    runs = sorted(folder.glob("runs/*/run.json"))
+    run = json.loads(runs[-1].read_text()) if runs else None
+    metrics_file = runs[-1].parent / "metrics.json" if runs else None
+    metrics = json.loads(metrics_file.read_text()) if metrics_file is not None and metrics_file.is_file() else {}
+    return FlightResult(
+        vehicle=flight.vehicle,
+        scenario=flight.scenario,
+        controller=flight.controller,
+        exit_code=int(record["exit_code"]),
+        result=str(run.get("result")) if run else record.get("why", "?"),
+        landed_by=landed_by(run),
+        rmse_position=_number(metrics.get("rmse_position")),
+        rmse_position_euclidean=_number(metrics.get("rmse_position_euclidean")),
+        rmse_x=_number(metrics.get("rmse_x")),
+        rmse_y=_number(metrics.get("rmse_y")),
+        rmse_z=_number(metrics.get("rmse_z")),
+        state_rate_hz=_number(run.get("state_rate_hz") if run else None),
+        wall_s=float(record["wall_s"]),
+        run_dir=str(runs[-1].parent) if runs else "",
+    )
+
+
+def _service_command(flight: Flight, url: str, runs: Path, duration: float | None) -> list[str]:
+    command = [
+        sys.executable,
+        "-m",
+        "fcservice",
+        "run",
+        "--vehicle",
+        url,
+        "--scenario",
+        flight.scenario,
+        "--out",
+        str(runs),
+        "--connect-timeout",
+        "60",
+    ]
+    command += (
+        ["--baseline", AUTOPILOT_BASELINE]
+        if flight.controller == AUTOPILOT_BASELINE
+        else ["--law", flight.controller, "--output", "attitude"]
+    )
+    if duration is not None:
+        command += ["--duration", f"{duration:g}"]
+    return command
+
+
+def fly_one(flight: Flight, launcher: Launcher, out: Path, duration: float | None, timeout: float) -> None:
+    """Fly `flight` with ``fcservice run`` against `launcher`'s vehicle; record it in its folder."""
+    folder = _flight_dir(out, flight)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / _FLIGHT_FILE).unlink(missing_ok=True)
+    started = time.monotonic()
+    why = ""
+    try:
+        url = launcher.start()
+    except LaunchError as exc:
+        code, why = 1, f"the vehicle did not start: {str(exc).splitlines()[0]}"
+    else:
+        with (folder / "console.log").open("w") as console:
+            service = subprocess.Popen(
+                _service_command(flight, url, folder / "runs", duration), stdout=console, stderr=subprocess.STDOUT
+            )
+            try:
+                code = service.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                service.send_signal(signal.SIGTERM)  # the service hands the landing to the autopilot
+                try:
+                    service.wait(timeout=_STOP_GRACE_S)
+                except subprocess.TimeoutExpired:
+                    service.kill()
+                    service.wait()
+                code, why = 1, f"stopped after the flight time-out ({timeout:g} s)"
+        launcher.after_flight()
+    record = {"exit_code": code, "wall_s": time.monotonic() - started, "why": why}
+    (folder / _FLIGHT_FILE).write_text(json.dumps(record, indent=1))
+
+
+def with_ratios(results: Sequence[FlightResult]) -> list[FlightResult]:
+    """Each result with its ``rmse_position`` against the baseline on the same vehicle and
+    scenario, and against the same flight on the other vehicle (px4-sitl against fcplant; fcplant
+    against px4-sitl when it is the only other one)."""
+    by_key = {(r.vehicle, r.scenario, r.controller): r for r in results}
+    vehicles = list(dict.fromkeys(r.vehicle for r in results))
+
+    def ratio(a: FlightResult | None, b: FlightResult | None) -> float:
+        if a is None or b is None or not (b.rmse_position > 0 and math.isfinite(a.rmse_position)):
+            return math.nan
+        return a.rmse_position / b.rmse_position
+
+    out = []
+    for r in results:
+        baseline = by_key.get((r.vehicle, r.scenario, AUTOPILOT_BASELINE))
+        others = [v for v in vehicles if v != r.vehicle]
+        other = by_key.get((others[0], r.scenario, r.controller)) if len(others) == 1 else None
+        to_baseline = ratio(r, baseline) if r.controller != AUTOPILOT_BASELINE else math.nan
+        out.append(
+            FlightResult(**{**asdict(r), "ratio_to_baseline": to_baseline, "ratio_to_other_vehicle": ratio(r, other)})
+        )
+    return out
+
+
+def _f(value: float, digits: int = 3) -> str:
+    return f"{value:.{digits}f}" if math.isfinite(value) else "—"
+
+
+def format_table(results: Sequence[FlightResult]) -> str:
+    """The markdown table: one row per scenario × controller, the vehicles side by side."""
+    vehicles = list(dict.fromkeys(r.vehicle for r in results))
+    rows = list(dict.fromkeys((r.scenario, r.controller) for r in results))
+    by_key = {(r.vehicle, r.scenario, r.controller): r for r in results}
+    header = ["scenario", "controller"]
+    for v in vehicles:
+        header += [f"{v} exit", f"{v} landed by", f"{v} RMSE Σ [m]", f"{v} RMSE ‖·‖ [m]", f"{v} ÷ baseline"]
+    if len(vehicles) == 2:
+        header.append(f"{vehicles[0]} ÷ {vehicles[1]}")
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for scenario, controller in rows:
+        cells = [scenario, controller]
+        for v in vehicles:
+            r = by_key.get((v, scenario, controller))
+            cells += [
+                "" if r is None else str(r.exit_code),
+                "" if r is None else r.landed_by,
+                "" if r is None else _f(r.rmse_position),
+                "" if r is None else _f(r.rmse_position_euclidean),
+                "" if r is None else _f(r.ratio_to_baseline, 2),
+            ]
+        if len(vehicles) == 2:
+            first = by_key.get((vehicles[0], scenario, controller))
+            cells.append("" if first is None else _f(first.ratio_to_other_vehicle, 2))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_csv(results: Sequence[FlightResult], path: Path) -> None:
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=CSV_FIELDS, lineterminator="\n")
+    writer.writeheader()
+    for r in results:
+        writer.writerow({key: getattr(r, key) for key in CSV_FIELDS})
+    path.write_text(buffer.getvalue())
+
+
+def fly_table(
+    flights: Sequence[Flight],
+    launchers: dict[str, Launcher],
+    out: Path,
+    duration: float | None,
+    timeout: float,
+    again: bool,
+    progress: Callable[[str], None],
+) -> list[FlightResult]:
+    """Fly (or read back) every flight, the vehicles stopped at the end; the results with ratios."""
+    results = []
+    try:
+        for n, flight in enumerate(flights, 1):
+            result = None if again else read_result(out, flight)
+            flown_now = result is None
+            if result is None:
+                progress(f"[{n}/{len(flights)}] {flight.label}: flying ...")
+                fly_one(flight, launchers[flight.vehicle], out, duration, timeout)
+                result = read_result(out, flight)
+                assert result is not None
+            progress(
+                f"[{n}/{len(flights)}] {flight.label}: exit {result.exit_code}, landed by {result.landed_by}, "
+                f"RMSE Σ {_f(result.rmse_position)} m, ‖·‖ {_f(result.rmse_position_euclidean)} m"
+                + (f", {result.wall_s:.0f} s" if flown_now else " (already flown)")
+                + ("" if result.exit_code == 0 else f" — {result.result}")
+            )
+            results.append(result)
+    finally:
+        for launcher in launchers.values():
+            launcher.stop()
+    return with_ratios(results)
+
+
+def _names(text: str, what: str, known: Sequence[str]) -> list[str]:
+    names = [name.strip().lower() for name in text.split(",") if name.strip()]
+    unknown = [name for name in names if name not in known]
+    if unknown or not names:
+        raise UserError(
+            f"--{what} {text!r}: {'unknown ' + ', '.join(unknown) if unknown else 'empty'}; "
+            f"choose from {', '.join(known)}"
+        )
+    return names
+
+
+def _scenarios(text: str) -> list[str]:
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    if not names:
+        raise UserError("--scenarios: empty")
+    for name in names:
+        try:
+            scenario = load_scenario(name)
+        except ScenarioError as exc:
+            raise UserError(f"--scenarios: {exc}") from None
+        if scenario.rig == "gimbal":
+            raise UserError(f"--scenarios: {name} is flown on the attitude rig, which no autopilot here flies")
+    return names
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.description = (__doc__ or "").split("\n\n")[0].replace("\n", " ").split(": ", 1)[1]
+    parser.add_argument(
+        "--px4-sitl",
+        metavar="RUN",
+        help="a PX4 SITL run script (run WORKDIR [INSTANCE]), e.g. ../shared/px4-sitl/run: flies the px4-sitl vehicle",
+    )
+    parser.add_argument(
+        "--px4-instance",
+        type=int,
+        default=0,
+        metavar="N",
+        help="PX4 SITL instance (its API link on UDP 14540+N; default 0)",
+    )
+    parser.add_argument(
+        "--px4-fresh",
+        action="store_true",
+        help="boot a fresh PX4 for every flight (default: one PX4 for all its flights; each ends landed and disarmed)",
+    )
+    parser.add_argument(
+        "--px4-speed-factor", type=float, metavar="N", help="PX4_SIM_SPEED_FACTOR for the SITL (default: real time)"
+    )
+    parser.add_argument(
+        "--vehicles",
+        metavar="LIST",
+        help=f"comma-separated, of {', '.join(VEHICLES)} (default: px4-sitl,fcplant with --px4-sitl, else fcplant)",
+    )
+    parser.add_argument(
+        "--laws",
+        default=",".join(LAWS),
+        metavar="LIST",
+        help="comma-separated laws, flown in attitude output (default: all eight)",
+    )
+    parser.add_argument(
+        "--scenarios",
+        default=",".join(DEFAULT_SCENARIOS),
+        metavar="LIST",
+        help=f"comma-separated scenarios (default: {','.join(DEFAULT_SCENARIOS)})",
+    )
+    parser.add_argument(
+        "--no-baseline",
+        action="store_true",
+        help="leave out the autopilot's own position controller (fcservice run --baseline autopilot)",
+    )
+    parser.add_argument(
+        "--fcplant-lockstep",
+        action="store_true",
+        help="fcplant in lockstep (one control period per setpoint; default: real time, as PX4 SITL)",
+    )
+    parser.add_argument("--duration", type=float, metavar="S", help="scenario seconds per flight (default: whole)")
+    parser.add_argument(
+        "--flight-timeout",
+        type=float,
+        default=900.0,
+        metavar="S",
+        help="wall seconds a flight may take before it is stopped (default 900)",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("runs/fly-table"),
+        metavar="DIR",
+        help="where the table, the CSV and every flight's run folder go (default runs/fly-table)",
+    )
+    parser.add_argument("--again", action="store_true", help="fly again the flights already in --out")
+
+
+def _launchers(args: argparse.Namespace, vehicles: Sequence[str]) -> dict[str, Launcher]:
+    launchers: dict[str, Launcher] = {}
+    if "px4-sitl" in vehicles:
+        if args.px4_sitl is None:
+            raise UserError(
+                "--vehicles px4-sitl needs --px4-sitl RUN (a PX4 SITL run script, e.g. ../shared/px4-sitl/run)"
+            )
+        if args.px4_instance < 0:
+            raise UserError(f"--px4-instance must be >= 0, got {args.px4_instance}")
+        if args.px4_speed_factor is not None and not args.px4_speed_factor > 0:
+            raise UserError(f"--px4-speed-factor must be > 0, got {args.px4_speed_factor}")
+        launchers["px4-sitl"] = PX4Sitl(
+            px4_sitl_script(args.px4_sitl),
+            args.out / "px4-sitl" / "vehicle",
+            args.px4_instance,
+            fresh=args.px4_fresh,
+            speed_factor=args.px4_speed_factor,
+        )
+    if "fcplant" in vehicles:
+        launchers["fcplant"] = Fcplant(args.out / "fcplant" / "vehicle", lockstep=args.fcplant_lockstep)
+    return launchers
+
+
+def run(args: argparse.Namespace) -> int:
+    default = "px4-sitl,fcplant" if args.px4_sitl else "fcplant"
+    vehicles = _names(args.vehicles or default, "vehicles", VEHICLES)
+    laws = _names(args.laws, "laws", LAWS)
+    scenarios = _scenarios(args.scenarios)
+    if args.duration is not None and not args.duration > 0:
+        raise UserError(f"--duration must be > 0 s, got {args.duration}")
+    if not args.flight_timeout > 0:
+        raise UserError(f"--flight-timeout must be > 0 s, got {args.flight_timeout}")
+    launchers = _launchers(args, vehicles)
+    controllers = laws + ([] if args.no_baseline else [AUTOPILOT_BASELINE])
+    flights = [Flight(v, s, c) for v in vehicles for s in scenarios for c in controllers]
+    args.out.mkdir(parents=True, exist_ok=True)
+    speed = os.environ.get("PX4_SIM_SPEED_FACTOR")
+    if speed and args.px4_speed_factor is None and "px4-sitl" in vehicles:
+        print(
+            f"fcservice fly-table: PX4_SIM_SPEED_FACTOR={speed} in the environment is not passed on "
+            "(--px4-speed-factor N does)",
+            file=sys.stderr,
+        )
+    results = fly_table(
+        flights,
+        launchers,
+        args.out,
+        args.duration,
+        args.flight_timeout,
+        args.again,
+        lambda text: print(text, file=sys.stderr, flush=True),
+    )
+    write_csv(results, args.out / "flights.csv")
+    table = format_table(results)
+    (args.out / "table.md").write_text(table)
+    print(table, end="")
+    print(f"table {args.out / 'table.md'}; CSV {args.out / 'flights.csv'}", file=sys.stderr)
+    return 0 if all(r.exit_code == 0 for r in results) else 1
