@@ -14,6 +14,8 @@ from fcservice.cli import main
     (["--vehicle", "udpin:localhost:99999"], "outside 0..65535"),
     (["--mqtt", "mqtt://"], "MQTT broker"),
     (["--duration", "-1", "--scenario", "iv-hover"], "--duration must be > 0"),
+    (["--baseline", "autopilot", "--law", "pid"], "--baseline autopilot: the autopilot flies the reference; --law"),
+    (["--baseline", "autopilot", "--scenario", "iii-step"], "iii-step is flown on the attitude rig"),
 ])
 def test_bad_input_is_one_line_exit_2(capsys, tmp_path, args, message):
     assert main(["run", "--out", str(tmp_path), *args]) == 2

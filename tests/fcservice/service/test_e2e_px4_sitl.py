@@ -2,9 +2,10 @@
 
 Set ``FCS_PX4_SITL`` to a ``run`` script like ``../shared/px4-sitl/run`` (``run WORKDIR
 [INSTANCE]``); ``FCS_PX4_INSTANCE`` picks the instance (default 0: the API link on UDP 14540+n).
-One PX4 for the session, two flights: the PX4 profile's whole sequence (offboard confirmed by
-the heartbeat, landing to PX4's land detector, disarm) on iv-hover, and torque output refused
-before arming with one line.
+One PX4 for the session (started by the package's `fcservice.launchers.PX4Sitl`), three
+flights: the PX4 profile's whole sequence (offboard confirmed by the heartbeat, landing to
+PX4's land detector, disarm) on iv-hover, torque output refused before arming with one line,
+and the baseline: PX4's own position controller flying iv-hover (``--baseline autopilot``).
 """
 
 from __future__ import annotations
@@ -13,18 +14,14 @@ import json
 import os
 import subprocess
 import sys
-import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from support.px4_sitl import runnable_sitl
+
+from fcservice.launchers import LaunchError, PX4Sitl
 
 pytestmark = pytest.mark.e2e
-
-_READY = "Ready for takeoff"
-_BOOT_TIMEOUT = 120.0
 
 
 @pytest.fixture(scope="session")
@@ -35,24 +32,15 @@ def px4_sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         pytest.skip("FCS_PX4_SITL is not set (a PX4 SITL run script, e.g. ../shared/px4-sitl/run)")
     if not Path(script).is_file():
         pytest.skip(f"FCS_PX4_SITL={script}: no such run script")
-    instance = int(os.environ.get("FCS_PX4_INSTANCE", "0"))
-    work = tmp_path_factory.mktemp("px4")
-    px4 = subprocess.Popen([str(runnable_sitl(Path(script), work)), str(work / "vehicle"), str(instance)], stdout=subprocess.PIPE,
-                           stderr=subprocess.STDOUT, text=True, start_new_session=True)
-    lines: list[str] = []
-    threading.Thread(target=lambda: lines.extend(px4.stdout), daemon=True).start()  # type: ignore[arg-type]
-    deadline = time.monotonic() + _BOOT_TIMEOUT
-    while not any(_READY in line for line in lines):
-        if px4.poll() is not None or time.monotonic() > deadline:
-            px4.kill()
-            pytest.fail("PX4 SITL did not boot:\n" + "".join(lines[-30:]))
-        time.sleep(0.2)
-    yield f"udpin:127.0.0.1:{14540 + instance}"
-    px4.terminate()
+    px4 = PX4Sitl(Path(script), tmp_path_factory.mktemp("px4"), int(os.environ.get("FCS_PX4_INSTANCE", "0")))
     try:
-        px4.wait(20)
-    except subprocess.TimeoutExpired:
-        px4.kill()
+        url = px4.start()
+    except LaunchError as exc:
+        pytest.fail(str(exc))
+    try:
+        yield url
+    finally:
+        px4.stop()
 
 
 def _fly(vehicle: str, out: Path, *args: str) -> subprocess.CompletedProcess[str]:
@@ -86,3 +74,23 @@ def test_torque_output_is_refused_before_arming_with_one_line(px4_sitl: str, tmp
     (run_file,) = tmp_path.glob("*/run.json")
     events = [e["event"] for e in json.loads(run_file.read_text())["events"]]
     assert "armed" not in events
+
+
+def test_the_baseline_is_px4s_own_position_controller_flying_the_same_reference(px4_sitl: str,
+                                                                                tmp_path: Path) -> None:
+    done = _fly(px4_sitl, tmp_path, "--scenario", "iv-hover", "--baseline", "autopilot", "--duration", "10")
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "baseline autopilot (its own position controller)" in done.stdout
+    (run_file,) = tmp_path.glob("*-iv-hover-autopilot/run.json")
+    run = json.loads(run_file.read_text())
+    events = [e["event"] for e in run["events"]]
+    # the same flow as a law's: offboard, armed, take-off, the scenario, PX4's land detector, our disarm
+    assert run["result"] == "landed" and run["law"] == run["baseline"] == "autopilot"
+    assert events[-1] == "disarmed" and not any("NAV_LAND" in e for e in events)
+    # labelled as the baseline and judged by the same metrics on the same samples
+    metrics = json.loads((run_file.parent / "metrics.json").read_text())
+    assert metrics["laws"] == ["autopilot"] and metrics["rmse_position"] > 0
+    # a sample per state (PX4 sends ~125 Hz; a loaded machine reads fewer, never none for a second)
+    assert metrics["samples"] > 10 * 25
+    assert metrics["rmse_roll"] is None and metrics["rmse_yaw"] is not None  # PX4 computed the tilt
+    assert "autopilot" in (run_file.parent / "report.md").read_text()

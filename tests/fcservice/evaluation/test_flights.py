@@ -1,0 +1,133 @@
+"""`fcservice fly-table`: its pure pieces (who landed, ratios, the table) and its command line.
+
+The flights themselves are real `fcservice run` processes against real vehicles: the end-to-end
+test flies one against fcplant (`test_a_short_table_against_fcplant`).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import pytest
+
+from fcservice.cli import main
+from fcservice.evaluation.flights import FlightResult, format_table, landed_by, with_ratios
+
+
+def _result(vehicle: str, scenario: str, controller: str, rmse: float, code: int = 0) -> FlightResult:
+    return FlightResult(
+        vehicle,
+        scenario,
+        controller,
+        code,
+        "landed",
+        "service",
+        rmse,
+        rmse / 2,
+        rmse / 3,
+        rmse / 3,
+        rmse / 3,
+        125.0,
+        80.0,
+        "",
+    )
+
+
+def test_who_landed_comes_from_run_json() -> None:
+    ours = {"result": "landed", "flown": True, "events": [{"event": "touchdown"}, {"event": "disarmed"}]}
+    handed = {
+        "result": "aborted: the vehicle did not report landed within 15 s; landing handed to the "
+        "autopilot, the autopilot disarmed",
+        "flown": True,
+        "events": [],
+    }
+    stuck = {
+        "result": "aborted: disarming refused 10 times; landing handed to the autopilot, still armed after 60 s",
+        "flown": True,
+        "events": [],
+    }
+    refused = {"result": "refused: torque output ...", "flown": False, "events": []}
+    assert [landed_by(r) for r in (ours, handed, stuck, refused, None)] == [
+        "service",
+        "autopilot (NAV_LAND)",
+        "nobody: still armed",
+        "not flown",
+        "no run folder",
+    ]
+
+
+def test_ratios_are_to_the_baseline_on_the_same_vehicle_and_to_the_other_vehicle() -> None:
+    results = with_ratios(
+        [
+            _result("px4-sitl", "iv-hover", "pid", 0.6),
+            _result("px4-sitl", "iv-hover", "autopilot", 1.2),
+            _result("fcplant", "iv-hover", "pid", 0.3),
+            _result("fcplant", "iv-hover", "autopilot", 0.6),
+            _result("fcplant", "iv-circle", "pid", 0.5),
+        ]
+    )
+    by = {(r.vehicle, r.scenario, r.controller): r for r in results}
+    assert by["px4-sitl", "iv-hover", "pid"].ratio_to_baseline == pytest.approx(0.5)
+    assert by["px4-sitl", "iv-hover", "pid"].ratio_to_other_vehicle == pytest.approx(2.0)
+    assert by["fcplant", "iv-hover", "pid"].ratio_to_other_vehicle == pytest.approx(0.5)
+    assert math.isnan(by["px4-sitl", "iv-hover", "autopilot"].ratio_to_baseline)  # the baseline itself
+    assert by["px4-sitl", "iv-hover", "autopilot"].ratio_to_other_vehicle == pytest.approx(2.0)
+    circle = by["fcplant", "iv-circle", "pid"]  # no baseline, no other vehicle flew it
+    assert math.isnan(circle.ratio_to_baseline) and math.isnan(circle.ratio_to_other_vehicle)
+    table = format_table(results).splitlines()
+    assert "px4-sitl ÷ fcplant" in table[0] and len(table) == 2 + 3
+    assert table[2].startswith("| iv-hover | pid | 0 | service | 0.600 | 0.300 | 0.50 | 0 | service | 0.300 |")
+    assert table[2].endswith("| 2.00 |") and "| — |" in table[4]
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--laws", "pid,lqr"], "--laws 'pid,lqr': unknown lqr"),
+        (["--scenarios", "iii-step"], "iii-step is flown on the attitude rig"),
+        (["--scenarios", "iv-square"], "unknown scenario 'iv-square'"),
+        (["--vehicles", "px4-sitl"], "needs --px4-sitl RUN"),
+        (["--px4-sitl", "/no/such/run"], "--px4-sitl /no/such/run: no such file"),
+        (["--vehicles", "ardupilot"], "--vehicles 'ardupilot': unknown ardupilot"),
+        (["--duration", "0"], "--duration must be > 0"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, args: list[str], message: str
+) -> None:
+    assert main(["fly-table", "--out", str(tmp_path / "table"), *args]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err, err
+    assert not (tmp_path / "table").exists()
+
+
+@pytest.mark.e2e
+def test_a_short_table_against_fcplant(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # GIVEN one law for 3 s of iv-hover against fcplant (PX4 fidelity, real time)
+    args = [
+        "fly-table",
+        "--vehicles",
+        "fcplant",
+        "--laws",
+        "pid",
+        "--no-baseline",
+        "--scenarios",
+        "iv-hover",
+        "--duration",
+        "3",
+        "--out",
+        str(tmp_path),
+    ]
+    assert main(args) == 0
+    out, err = capsys.readouterr()
+    # THEN a progress line for the flight, the table on stdout, the same in table.md, one CSV row
+    assert "[1/1] fcplant iv-hover pid: exit 0, landed by service, RMSE Σ" in err
+    assert out == (tmp_path / "table.md").read_text() and "| iv-hover | pid | 0 | service |" in out
+    (row,) = csv.DictReader((tmp_path / "flights.csv").open())
+    assert row["exit_code"] == "0" and float(row["rmse_position"]) > 0
+    assert (Path(row["run_dir"]) / "report.md").is_file()
+    # WHEN asked again, the flight is read back, not flown again
+    assert main(args) == 0
+    assert "(already flown)" in capsys.readouterr().err
