@@ -9,8 +9,9 @@ A launcher starts a vehicle (a process of its own), says when it is ready and wh
   fresh one is asked for (``fresh``): each flight ends landed and disarmed, which is where the
   next one starts from.
 - `Fcplant`: ``fcplant --fidelity px4`` (PX4-faithful) on free local ports, fresh per flight
-  (it boots in seconds), in real time as PX4 SITL by default, or lockstep (one control period
-  per setpoint).
+  (it boots in seconds), lockstep by default: one control period per setpoint, so a loaded
+  machine slows the flight down instead of changing it (in real time on a machine at load 18
+  on 2 cores its physics fell to 35–75 states/s and two laws diverged); real time on request.
 
 An ArduPilot SITL launcher fits the same interface (start → URL, stop).
 
@@ -188,7 +189,7 @@ class Fcplant:
 
     name = "fcplant"
 
-    def __init__(self, work: Path, lockstep: bool = False, rate_hz: int = 250, estimator_seed: int = 0) -> None:
+    def __init__(self, work: Path, lockstep: bool = True, rate_hz: int = 250, estimator_seed: int = 0) -> None:
         self.work, self.lockstep, self.rate_hz, self.estimator_seed = work, lockstep, rate_hz, estimator_seed
         self.boots = 0
         self._process: subprocess.Popen[bytes] | None = None

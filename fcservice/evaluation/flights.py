@@ -392,9 +392,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="leave out the autopilot's own position controller (fcservice run --baseline autopilot)",
     )
     parser.add_argument(
-        "--fcplant-lockstep",
+        "--fcplant-realtime",
         action="store_true",
-        help="fcplant in lockstep (one control period per setpoint; default: real time, as PX4 SITL)",
+        help="fcplant in real time, as PX4 SITL (default: lockstep, one control period per setpoint: the same "
+        "flight in vehicle time whatever the machine's load)",
     )
     parser.add_argument("--duration", type=float, metavar="S", help="scenario seconds per flight (default: whole)")
     parser.add_argument(
@@ -433,7 +434,7 @@ def _launchers(args: argparse.Namespace, vehicles: Sequence[str]) -> dict[str, L
             speed_factor=args.px4_speed_factor,
         )
     if "fcplant" in vehicles:
-        launchers["fcplant"] = Fcplant(args.out / "fcplant" / "vehicle", lockstep=args.fcplant_lockstep)
+        launchers["fcplant"] = Fcplant(args.out / "fcplant" / "vehicle", lockstep=not args.fcplant_realtime)
     return launchers
 
 

@@ -173,6 +173,10 @@ class FlightService:
         self.progress("preparing the control laws (compiled on the first run, then cached) ...")
         started = time.perf_counter()
         await asyncio.to_thread(warm_up)
+        if self.scenario is not None:
+            # the scenario's reference kernels too (plant.signals): compiled lazily at t = 0 on a
+            # cold cache, they stalled the stream ~3 s under load and PX4-like offboard was lost
+            await asyncio.to_thread(phases.phase_reference, phases.Flying(self.scenario, 0.0), 0.0)
         seconds = time.perf_counter() - started
         tlog = self.files.open_tlog()
         try:

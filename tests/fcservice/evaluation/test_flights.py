@@ -105,7 +105,7 @@ def test_bad_input_is_one_line_exit_2(
 
 @pytest.mark.e2e
 def test_a_short_table_against_fcplant(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    # GIVEN one law for 3 s of iv-hover against fcplant (PX4 fidelity, real time)
+    # GIVEN one law for 3 s of iv-hover against fcplant (PX4 fidelity, lockstep)
     args = [
         "fly-table",
         "--vehicles",
