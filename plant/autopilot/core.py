@@ -10,9 +10,9 @@ Per physics step (``simulator.dt``, 1 ms by default) inside a control period:
 - :class:`AttitudeSetpoint` (attitude mode): attitude P → rate setpoint → rate PID → torque
   (:mod:`plant.autopilot.attitude_loop`), U_z = thrust_norm · U_z,max;
 - :class:`TorqueSetpoint` (torque mode): τ = torque_norm ∘ τ_max, U_z = thrust_norm · U_z,max;
-- :class:`PositionSetpoint`: the autopilot's own position hold
-  (:mod:`plant.autopilot.position_hold`) evaluated once per control period, then as attitude
-  mode; on the ground with nothing to climb to it idles;
+- :class:`PositionSetpoint`: the autopilot's own position control (its modes, position
+  targets; :mod:`plant.autopilot.position_hold`) evaluated once per control period, then as
+  attitude mode; on the ground with nothing to climb to it idles;
 - ``None``: no command (rotors idle when armed, stopped when not);
 
 then U4 = [U_z, τx/l, τy/l, τz] (II.17) through the mixer into ``Simulator.step_forces``.
@@ -224,8 +224,9 @@ class AutopilotCore:
 
     def _hold(self, setpoint: PositionSetpoint) -> AttitudeSetpoint:
         state = self.simulator.state
-        climbing = setpoint.vertical_speed is not None and setpoint.vertical_speed > 0.0
-        above = setpoint.position_nwu[2] > state.position[2] + _CLIMB_MARGIN_M
+        climb = setpoint.vertical_speed if setpoint.vertical_speed is not None else setpoint.velocity_nwu[2]
+        climbing = climb > 0.0 or setpoint.acceleration_nwu[2] > 0.0
+        above = setpoint.held[2] and setpoint.position_nwu[2] > state.position[2] + _CLIMB_MARGIN_M
         if state.landed and not (climbing or above):
             return AttitudeSetpoint(frames.euler_to_quat([0.0, 0.0, setpoint.yaw]).tolist(), 0.0)  # type: ignore[arg-type]
         return position_hold_setpoint(state.position, state.velocity, setpoint, self.simulator.params, self.hold_gains)

@@ -1,13 +1,17 @@
-"""The autopilot's own simple position control: what it flies when it is not in OFFBOARD.
+"""The autopilot's own simple position control: its own modes, and position targets.
 
 Hold (the offboard-loss action, POSCTL / AUTO_LOITER), takeoff and land need the vehicle to
-fly itself. A cascade like PX4's `mc_pos_control`, reduced to what those modes need:
-position P → velocity setpoint (limited) → velocity P → acceleration → thrust vector
-m (a + g ẑ) → attitude with the thrust axis along it and the held heading, tilt limited →
-an :class:`~plant.autopilot.setpoints.AttitudeSetpoint` for the inner loop.
+fly itself, and a position target (SET_POSITION_TARGET_LOCAL_NED in PX4's OFFBOARD or
+ArduCopter's GUIDED) asks it to follow a trajectory. A cascade like PX4's `mc_pos_control`
+and ArduCopter's `AC_PosControl`, reduced to what those need: position P (+ the target's
+velocity feed-forward) → velocity setpoint (limited) → velocity P (+ the target's
+acceleration feed-forward) → acceleration → thrust vector m (a + g ẑ) → attitude with the
+thrust axis along it and the held heading, tilt limited → an
+:class:`~plant.autopilot.setpoints.AttitudeSetpoint` for the inner loop.
 
 It assumes the nominal vehicle (no integral term): good enough to hold a point after a
-failsafe and to land, not a flight controller for the thesis's disturbances.
+failsafe, to land and to follow a smooth trajectory as an autopilot's baseline, not a flight
+controller for the thesis's disturbances (which is the point of the comparison).
 """
 
 from __future__ import annotations
@@ -49,17 +53,19 @@ def position_hold_setpoint(
     """The attitude and thrust that bring the vehicle to ``setpoint`` (or keep it there)."""
     position = np.asarray(position_nwu, dtype=float)
     velocity = np.asarray(velocity_nwu, dtype=float)
-    error = np.asarray(setpoint.position_nwu, dtype=float) - position
-    velocity_sp_xy = gains.position_p_xy * error[:2]
+    # an axis not held has no position error: its velocity feed-forward alone drives it
+    error = np.where(setpoint.held, np.asarray(setpoint.position_nwu, dtype=float) - position, 0.0)
+    feed_forward = np.asarray(setpoint.velocity_nwu, dtype=float)
+    velocity_sp_xy = gains.position_p_xy * error[:2] + feed_forward[:2]
     speed = float(np.linalg.norm(velocity_sp_xy))
     if speed > gains.speed_max_xy:
         velocity_sp_xy *= gains.speed_max_xy / speed
     if setpoint.vertical_speed is not None:
         velocity_sp_z = setpoint.vertical_speed
     else:
-        velocity_sp_z = gains.position_p_z * error[2]
+        velocity_sp_z = gains.position_p_z * error[2] + feed_forward[2]
     velocity_sp_z = float(np.clip(velocity_sp_z, -gains.descent_speed_max, gains.climb_speed_max))
-    acceleration = np.array([
+    acceleration = np.asarray(setpoint.acceleration_nwu, dtype=float) + np.array([
         gains.velocity_p_xy * (velocity_sp_xy[0] - velocity[0]),
         gains.velocity_p_xy * (velocity_sp_xy[1] - velocity[1]),
         gains.velocity_p_z * (velocity_sp_z - velocity[2]),

@@ -66,6 +66,7 @@ from plant.autopilot.setpoints import (
     PositionSetpoint,
     TorqueSetpoint,
     attitude_setpoint_from_mavlink,
+    position_setpoint_from_mavlink,
     torque_setpoint_from_mavlink,
 )
 from plant.link import MavlinkLink, Received, TlogWriter
@@ -83,6 +84,8 @@ _REJECT_TEXT_PERIOD_S = 1.0  # wall clock: rejection STATUSTEXTs are for people
 _TAKEOFF_REACHED_M = 0.1
 _RTL_ARRIVED_M = 0.3   # a return this close over its point descends
 _EPOLL_MARGIN_S = 5e-5  # see _epoll_sleep
+# what an offboard program flies with: attitude, torque (the extension) and position targets
+_SETPOINT_KINDS = ("SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET", "SET_POSITION_TARGET_LOCAL_NED")
 
 # Default streams [Hz] per link, PX4-like: the API link ("onboard") fast, the GCS link slower.
 _API_RATES = {
@@ -225,7 +228,7 @@ class PlantServer:
         self._land = LandDetectorState()
         self._home: tuple[float, ...] = (0.0, 0.0, 0.0)   # where the vehicle armed: AUTO_RTL returns there
         self.channels: list[_Channel] = []
-        self._offboard_setpoint: AttitudeSetpoint | TorqueSetpoint | None = None
+        self._offboard_setpoint: Setpoint | None = None
         self._hold_target: PositionSetpoint | None = None
         self._setpoint_channel: _Channel | None = None
         self._last_setpoint_wall = -math.inf
@@ -532,7 +535,7 @@ class PlantServer:
         if kind == "SET_ACTUATOR_CONTROL_TARGET" and TORQUE_EXTENSION not in self.extensions:
             self._ignored += 1   # PX4 >= 1.14 has no handler for it: dropped, silently, as there
             return
-        if kind in ("SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET"):
+        if kind in _SETPOINT_KINDS:
             self._on_setpoint(channel, msg)  # a wrong target is counted as a rejection there
             return
         if target_system not in (None, 0, SYSTEM_ID) or target_component not in (None, 0, COMPONENT_ID):
@@ -558,12 +561,16 @@ class PlantServer:
 
     def _on_setpoint(self, channel: _Channel, msg: mavlink.MAVLink_message) -> None:
         try:
-            if msg.get_type() == "SET_ATTITUDE_TARGET":
+            if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+                state = self.core.state
+                setpoint: Setpoint = position_setpoint_from_mavlink(
+                    msg, SYSTEM_ID, COMPONENT_ID, state.position.tolist(), float(state.euler[2]))
+            elif msg.get_type() == "SET_ATTITUDE_TARGET":
                 previous = self._offboard_setpoint if isinstance(self._offboard_setpoint, AttitudeSetpoint) else None
                 # PX4's attitude loop publishes its rate setpoint once per attitude estimate (per
                 # estimator cycle): the offboard rates rule the rate loop until then
                 window = self.estimator_params.output_period_s if self.fidelity.rates_as_setpoint else 0.0
-                setpoint: AttitudeSetpoint | TorqueSetpoint = attitude_setpoint_from_mavlink(
+                setpoint = attitude_setpoint_from_mavlink(
                     msg, SYSTEM_ID, COMPONENT_ID, previous, rate_window_s=window)
             else:
                 setpoint = torque_setpoint_from_mavlink(msg, SYSTEM_ID, COMPONENT_ID)
@@ -591,7 +598,7 @@ class PlantServer:
 
     def _is_stale(self, msg: mavlink.MAVLink_message, now: float) -> bool:
         """Whether a setpoint's stamp names a state before the latest one (0: unstamped)."""
-        if msg.get_type() == "SET_ATTITUDE_TARGET":
+        if msg.get_type() in ("SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED"):
             stamp, resolution = msg.time_boot_ms * 1e-3, 1e-3
         else:
             stamp, resolution = msg.time_usec * 1e-6, 1e-6

@@ -6,7 +6,9 @@ Three kinds of setpoint drive :class:`plant.autopilot.core.AutopilotCore`:
   inner attitude/rate loop;
 - :class:`TorqueSetpoint` — **torque mode** (SET_ACTUATOR_CONTROL_TARGET, #139, group 0),
   straight to the mixer;
-- :class:`PositionSetpoint` — the autopilot's own position hold / takeoff / land.
+- :class:`PositionSetpoint` — the autopilot's own position control: hold / takeoff / land,
+  and position targets (SET_POSITION_TARGET_LOCAL_NED, #84) with velocity and acceleration
+  feed-forward, as PX4's OFFBOARD and ArduCopter's GUIDED follow them.
 
 Inside, everything is in the project's frames (NWU world, FLU body); the ``*_from_mavlink``
 functions are the only place where MAVLink's NED/FRD values come in, converted by
@@ -32,6 +34,7 @@ __all__ = [
     "THROTTLE_IGNORE",
     "TorqueSetpoint",
     "attitude_setpoint_from_mavlink",
+    "position_setpoint_from_mavlink",
     "torque_setpoint_from_mavlink",
 ]
 
@@ -39,6 +42,14 @@ RATE_IGNORE = (1, 2, 4)  # ATTITUDE_TARGET_TYPEMASK_BODY_{ROLL,PITCH,YAW}_RATE_I
 THROTTLE_IGNORE = 64
 ATTITUDE_IGNORE = 128
 QUATERNION_TOLERANCE = 1e-3  # |‖q‖ − 1| above this is a broken sender, not rounding
+# POSITION_TARGET_TYPEMASK: bits 0-2 x/y/z ignored, 3-5 vx/vy/vz, 6-8 afx/afy/afz, 9 force
+# (not flown: acceleration, never force), 10 yaw, 11 yaw rate
+POSITION_IGNORE = (1, 2, 4)
+VELOCITY_IGNORE = (8, 16, 32)
+ACCELERATION_IGNORE = (64, 128, 256)
+FORCE_SETPOINT = 512
+YAW_IGNORE = 1024
+_ZERO3 = (0.0, 0.0, 0.0)
 
 
 class InvalidSetpoint(ValueError):
@@ -92,7 +103,7 @@ class TorqueSetpoint:
 
 @dataclass(frozen=True)
 class PositionSetpoint:
-    """The autopilot's own position control: hold a point, or move vertically at a speed.
+    """The autopilot's own position control: hold or follow a point, or move vertically at a speed.
 
     Attributes
     ----------
@@ -102,11 +113,19 @@ class PositionSetpoint:
         Heading to hold [rad] (NWU, ψ).
     vertical_speed
         Climb (+) or descent (−) rate [m/s] instead of holding the height, or None.
+    velocity_nwu, acceleration_nwu
+        Feed-forward of a moving target [m/s, m/s²] (a trajectory's derivatives).
+    held
+        Per axis, whether the position is held; an axis not held follows the velocity
+        feed-forward alone (a target with only a velocity on it).
     """
 
     position_nwu: tuple[float, float, float]
     yaw: float
     vertical_speed: float | None = None
+    velocity_nwu: tuple[float, float, float] = _ZERO3
+    acceleration_nwu: tuple[float, float, float] = _ZERO3
+    held: tuple[bool, bool, bool] = (True, True, True)
 
 
 class _AttitudeTargetFields(Protocol):
@@ -120,6 +139,23 @@ class _AttitudeTargetFields(Protocol):
     thrust: float
 
 
+class _PositionTargetFields(Protocol):
+    target_system: int
+    target_component: int
+    coordinate_frame: int
+    type_mask: int
+    x: float
+    y: float
+    z: float
+    vx: float
+    vy: float
+    vz: float
+    afx: float
+    afy: float
+    afz: float
+    yaw: float
+
+
 class _ActuatorControlFields(Protocol):
     target_system: int
     target_component: int
@@ -127,7 +163,8 @@ class _ActuatorControlFields(Protocol):
     controls: Sequence[float]
 
 
-def _check_target(msg: _AttitudeTargetFields | _ActuatorControlFields, system: int, component: int) -> None:
+def _check_target(msg: _AttitudeTargetFields | _ActuatorControlFields | _PositionTargetFields,
+                  system: int, component: int) -> None:
     if msg.target_system != system or msg.target_component not in (component, 0):
         raise InvalidSetpoint(
             f"setpoint for {msg.target_system}/{msg.target_component}, this is {system}/{component}")
@@ -188,6 +225,53 @@ def attitude_setpoint_from_mavlink(
         body_rates_ff=tuple(frames.frd_to_flu(rates_frd).tolist()),  # type: ignore[arg-type]
         rates_only=rates_only,
         rate_window_s=rate_window_s if not rates_only and not all(mask & bit for bit in RATE_IGNORE) else 0.0,
+    )
+
+
+def position_setpoint_from_mavlink(
+    msg: _PositionTargetFields,
+    system: int,
+    component: int,
+    position_nwu: Sequence[float],
+    yaw: float,
+) -> PositionSetpoint:
+    """Validate and convert a SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED) into a :class:`PositionSetpoint`.
+
+    type_mask is honoured per field: an ignored position axis is not held (it follows its
+    velocity, if any), an ignored velocity or acceleration is no feed-forward, an ignored yaw
+    keeps ``yaw``; ``position_nwu`` (where the vehicle is) fills the ignored position axes.
+
+    Raises
+    ------
+    InvalidSetpoint
+        Wrong target or frame, a force setpoint, NaN/Inf in a field used, or everything ignored.
+    """
+    _check_target(msg, system, component)
+    if msg.coordinate_frame != 1:   # MAV_FRAME_LOCAL_NED; offsets and body frames are not flown
+        raise InvalidSetpoint(f"position target frame {msg.coordinate_frame} is not supported (only LOCAL_NED, 1)")
+    mask = int(msg.type_mask)
+    if mask & FORCE_SETPOINT:
+        raise InvalidSetpoint("position target with a force setpoint (type_mask bit 9) is not supported")
+
+    def used(values: tuple[float, float, float], bits: tuple[int, int, int], what: str) -> tuple[float, ...]:
+        kept = tuple(0.0 if mask & bit else value for value, bit in zip(values, bits))
+        return _finite(kept, what)
+
+    held = tuple(not mask & bit for bit in POSITION_IGNORE)
+    moving = any(not mask & bit for bit in VELOCITY_IGNORE + ACCELERATION_IGNORE)
+    if not any(held) and not moving:
+        raise InvalidSetpoint("type_mask ignores the position, the velocity and the acceleration")
+    position = frames.ned_to_nwu(used((msg.x, msg.y, msg.z), POSITION_IGNORE, "position")).tolist()
+    position = [p if keep else float(here) for p, keep, here in zip(position, held, position_nwu)]
+    velocity = frames.ned_to_nwu(used((msg.vx, msg.vy, msg.vz), VELOCITY_IGNORE, "velocity")).tolist()
+    acceleration = frames.ned_to_nwu(used((msg.afx, msg.afy, msg.afz), ACCELERATION_IGNORE, "acceleration")).tolist()
+    heading = yaw if mask & YAW_IGNORE else float(frames.euler_ned_to_nwu([0.0, 0.0, _finite((msg.yaw,), "yaw")[0]])[2])
+    return PositionSetpoint(
+        position_nwu=tuple(position),  # type: ignore[arg-type]
+        yaw=float(heading),
+        velocity_nwu=tuple(velocity),  # type: ignore[arg-type]
+        acceleration_nwu=tuple(acceleration),  # type: ignore[arg-type]
+        held=held,  # type: ignore[arg-type]
     )
 
 
