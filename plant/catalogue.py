@@ -7,6 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 __all__ = [
+    "AUTOPILOTS",
     "CATALOGUE",
     "DEFAULT_FIDELITY",
     "ESTIMATORS",
@@ -20,6 +21,7 @@ __all__ = [
 
 MODELS = ("newton-euler", "thesis")  # the keys of `plant.dynamics.MODELS`
 RIGS = ("free", "gimbal")
+AUTOPILOTS = ("px4", "ardupilot")  # the dialects fcplant speaks (`plant.autopilot.fidelity.ARDUCOPTER`)
 FIDELITIES = ("ideal", "px4")  # the keys of `plant.autopilot.fidelity.FIDELITIES`
 DEFAULT_FIDELITY = "ideal"  # "px4" once the service lands and disarms by PX4's rules
 TORQUE_EXTENSION = "torque"  # not PX4: torque setpoints and MAV_CMD_USER_1 (scenario time 0)

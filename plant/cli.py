@@ -39,6 +39,17 @@ PX4's land detector (disarm refused until landed), body rates as a second rate s
 acks per mode command, no torque setpoints, MAV_CMD_USER_1 unsupported. --extension torque
 adds what PX4 has not (torque setpoints, MAV_CMD_USER_1 scenario start), advertised in
 AUTOPILOT_VERSION (capability 1024). ideal is the plant before those measurements.
+
+autopilot: px4 (the default) speaks PX4's dialect at --fidelity. ardupilot speaks ArduCopter's
+as measured on ArduCopter SITL (docs/ardupilot.md): HEARTBEAT autopilot 3 with Copter mode
+numbers (boots in STABILIZE 0; GUIDED 4, LAND 9, GUIDED_NOGPS 20), one ack per command (4 FAILED
+when refused), arming only once the EKF is ready (SIM_EKF_READY_S, 29 s; ARMING_SKIPCHK -1: 9 s),
+SET_ATTITUDE_TARGET thrust a climb-rate demand unless GUID_OPTIONS bit 3 (8), GUID_TIMEOUT,
+SET_POSITION_TARGET_LOCAL_NED in GUIDED once airborne (NAV_TAKEOFF first), nothing streamed until
+SET_MESSAGE_INTERVAL (ODOMETRY denied), PARAM_VALUE C-cast, LAND disarming after touchdown. It
+has one behaviour, so --fidelity and --extension are refused with it; its API link sends to
+127.0.0.1:14550 (ArduPilot SITL's SERIAL0) unless --api says otherwise, and the GCS link is off
+unless --gcs is given.
 """
 
 
@@ -57,12 +68,12 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     links = parser.add_argument_group("links")
-    links.add_argument("--api", metavar="HOST:PORT", default="127.0.0.1:14540",
-                       help="where the offboard API link sends (default %(default)s)")
+    links.add_argument("--api", metavar="HOST:PORT",
+                       help="where the offboard API link sends (default 127.0.0.1:14540; ardupilot: 14550)")
     links.add_argument("--api-bind", metavar="HOST:PORT",
                        help="local address of the API link (default 0.0.0.0 and --api's port + 40: 14580; port 0: any)")
-    links.add_argument("--gcs", metavar="HOST:PORT", default="127.0.0.1:14550",
-                       help="where the ground-station link sends (default %(default)s)")
+    links.add_argument("--gcs", metavar="HOST:PORT",
+                       help="where the ground-station link sends (default 127.0.0.1:14550; ardupilot: off)")
     links.add_argument("--gcs-bind", metavar="HOST:PORT",
                        help="local address of the GCS link (default 0.0.0.0:18570, shifted by --api's and "
                             "--gcs's offsets from 14540 and 14550; port 0: any)")
@@ -97,9 +108,12 @@ def build_parser() -> argparse.ArgumentParser:
     physics.add_argument("--no-disturbances", action="store_true",
                          help="fly the scenario's world without its disturbances and changes")
     autopilot = parser.add_argument_group("autopilot")
-    autopilot.add_argument("--fidelity", choices=catalogue.FIDELITIES, default=catalogue.DEFAULT_FIDELITY,
-                           help="px4: behave as PX4 SITL does, as measured; ideal: exact state, no land "
-                                "detector, torque setpoints built in (default %(default)s)")
+    autopilot.add_argument("--autopilot", choices=catalogue.AUTOPILOTS, default="px4",
+                           help="the dialect: px4 (at --fidelity) or ardupilot (ArduCopter as measured on its "
+                                "SITL; see below) (default %(default)s)")
+    autopilot.add_argument("--fidelity", choices=catalogue.FIDELITIES,
+                           help="px4 dialect: px4 = behave as PX4 SITL does, as measured; ideal = exact state, no "
+                                f"land detector, torque setpoints built in (default {catalogue.DEFAULT_FIDELITY})")
     autopilot.add_argument("--extension", choices=catalogue.EXTENSIONS, action="append", default=[],
                            help="a non-PX4 extension at px4 fidelity: torque = SET_ACTUATOR_CONTROL_TARGET "
                                 "and MAV_CMD_USER_1 (scenario time 0), advertised in AUTOPILOT_VERSION")
@@ -161,10 +175,16 @@ def config_from_args(args: argparse.Namespace) -> PlantConfig:
     for option, limit in (("--api-rate-limit", args.api_rate_limit), ("--gcs-rate-limit", args.gcs_rate_limit)):
         if not (limit == 0.0 or limit >= 1.0):
             raise ValueError(f"{option} {limit:g}: give at least 1 frame/s, or 0 for no limit")
-    api_bind, gcs_bind = default_binds(args.api, args.gcs)
+    ardupilot = args.autopilot == "ardupilot"
+    if ardupilot and (args.fidelity is not None or args.extension):
+        option = "--fidelity" if args.fidelity is not None else "--extension"
+        raise ValueError(f"{option} is for the px4 dialect; --autopilot ardupilot is ArduCopter as measured")
+    api = args.api or ("127.0.0.1:14550" if ardupilot else "127.0.0.1:14540")
+    gcs = args.gcs or (None if ardupilot else "127.0.0.1:14550")
+    api_bind, gcs_bind = default_binds(api, gcs or "127.0.0.1:14550")
     return PlantConfig(
-        api=_link_url(args.api, args.api_bind or api_bind, "--api"),
-        gcs=None if args.no_gcs else _link_url(args.gcs, args.gcs_bind or gcs_bind, "--gcs"),
+        api=_link_url(api, args.api_bind or api_bind, "--api"),
+        gcs=None if args.no_gcs or gcs is None else _link_url(gcs, args.gcs_bind or gcs_bind, "--gcs"),
         lockstep=args.lockstep,
         rate_hz=args.rate,
         lockstep_wait_s=args.lockstep_wait,
@@ -177,7 +197,8 @@ def config_from_args(args: argparse.Namespace) -> PlantConfig:
         signing_key=load_signing_key(args.signing_key) if args.signing_key is not None else None,
         api_rx_limit_hz=args.api_rate_limit or None,
         gcs_rx_limit_hz=args.gcs_rate_limit or None,
-        fidelity=args.fidelity,
+        fidelity=args.fidelity or catalogue.DEFAULT_FIDELITY,
+        autopilot=args.autopilot,
         extensions=tuple(dict.fromkeys(args.extension)),
         estimator=args.estimator,
         estimator_seed=args.estimator_seed,
@@ -191,9 +212,9 @@ def _banner(config: PlantConfig, server: PlantServer) -> str:
     simulator = server.core.simulator
     scenario = simulator.scenario.name if simulator.scenario is not None else "none"
     lines = [
-        f"fcplant: quadrotor 1/1 (PX4-like), {simulator.model} model, {simulator.rig} rig, "
+        f"fcplant: quadrotor 1/1 ({'ArduCopter' if server.fidelity.ardupilot else 'PX4'}-like), {simulator.model} model, {simulator.rig} rig, "
         f"scenario {scenario}, {config.rate_hz:g} Hz control, dt {simulator.dt:g} s, clock {clock}",
-        f"  fidelity {config.fidelity}, estimator {config.estimator_kind}, extensions: "
+        f"  autopilot {config.autopilot}, fidelity {server.fidelity.name}, estimator {config.estimator_kind}, extensions: "
         f"{', '.join(sorted(server.extensions)) or 'none'}",
         f"  API link: {config.api}",
         f"  GCS link: {config.gcs or 'off'}",

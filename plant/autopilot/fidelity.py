@@ -22,7 +22,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from plant.autopilot.modes import Mode
 from plant.catalogue import DEFAULT_FIDELITY, EXTENSIONS, TORQUE_EXTENSION
 
-__all__ = ["DEFAULT_FIDELITY", "EXTENSION_CAPABILITY", "EXTENSIONS", "FIDELITIES", "Fidelity", "TORQUE_EXTENSION"]
+__all__ = ["ARDUCOPTER", "DEFAULT_FIDELITY", "EXTENSION_CAPABILITY", "EXTENSIONS", "FIDELITIES", "Fidelity",
+           "TORQUE_EXTENSION", "fidelity_of"]
 
 # AUTOPILOT_VERSION.capabilities bit that says "torque setpoints taken": MAVLink's former
 # MAV_PROTOCOL_CAPABILITY_SET_ACTUATOR_TARGET, value 1024 (bit 10, RESERVED3 in today's
@@ -77,6 +78,9 @@ class Fidelity:
         offboard-loss action "position" (which needs sticks) becomes a return (measured: AUTO.RTL).
     version, capabilities
         AUTOPILOT_VERSION's flight_sw_version and capabilities (the extension bit added when on).
+    ardupilot
+        ArduCopter's dialect instead of PX4's (:mod:`plant.autopilot.ardupilot`): its mode
+        numbers, heartbeat, acks, parameters (C-cast), streams off until asked, GUIDED rules.
     """
 
     name: str
@@ -92,6 +96,7 @@ class Fidelity:
     no_rc: bool
     version: int
     capabilities: int
+    ardupilot: bool = False
 
     def extensions(self, asked: tuple[str, ...]) -> frozenset[str]:
         """The extensions on: the ones asked for, or all of them where they are built in."""
@@ -108,3 +113,14 @@ FIDELITIES = {
                     rates_as_setpoint=True, odometry_velocity_ned=True, extensions_builtin=False, no_rc=True,
                     version=_PX4_VERSION, capabilities=_PX4_CAPABILITIES),
 }
+
+# ArduCopter as measured on its SITL (docs/ardupilot.md): 4.8.0-dev, capabilities 64495
+ARDUCOPTER = Fidelity("ardupilot", Mode.STABILIZE, estimator_timing=False, land_detector=False, mode_acks=1,
+                      refused_result=mavlink.MAV_RESULT_FAILED, offboard_needs_stream_disarmed=False,
+                      rates_as_setpoint=False, odometry_velocity_ned=True, extensions_builtin=False, no_rc=True,
+                      version=0x04080000, capabilities=64495, ardupilot=True)
+
+
+def fidelity_of(autopilot: str, fidelity: str) -> Fidelity:
+    """The behaviour of a dialect: PX4's at ``fidelity``, or ArduCopter's (one: as measured)."""
+    return ARDUCOPTER if autopilot == "ardupilot" else FIDELITIES[fidelity]

@@ -29,6 +29,7 @@ __all__ = [
     "Mode",
     "ModeState",
     "Outcome",
+    "PX4_MODES",
     "STREAM_MAX_GAP_S",
     "SystemStatus",
     "custom_mode",
@@ -47,19 +48,23 @@ FORCE_DISARM_MAGIC = 21196  # COMPONENT_ARM_DISARM param2 that disarms even in f
 
 
 class Mode(enum.Enum):
-    """Flight modes the plant flies, valued by PX4's (main mode, sub mode)."""
+    """Flight modes the plant flies. PX4 numbers its modes by :data:`PX4_MODES`; ArduCopter's
+    (STABILIZE, GUIDED, GUIDED_NOGPS and its LAND / RTL / LOITER as the AUTO ones) by
+    :data:`plant.autopilot.ardupilot.COPTER_MODES`."""
 
-    POSCTL = (3, 0)
-    AUTO_TAKEOFF = (4, 2)
-    AUTO_LOITER = (4, 3)
-    AUTO_RTL = (4, 5)
-    AUTO_LAND = (4, 6)
-    OFFBOARD = (6, 0)
+    POSCTL = "Position"
+    AUTO_TAKEOFF = "Takeoff"
+    AUTO_LOITER = "Hold"
+    AUTO_RTL = "Return"
+    AUTO_LAND = "Land"
+    OFFBOARD = "Offboard"
+    STABILIZE = "Stabilize"        # ArduCopter: the pilot's throttle, which without a radio is none
+    GUIDED = "Guided"              # ArduCopter: attitude and position targets
+    GUIDED_NOGPS = "Guided NoGPS"  # ArduCopter: attitude targets only
 
     @property
     def label(self) -> str:
-        return {"POSCTL": "Position", "AUTO_TAKEOFF": "Takeoff", "AUTO_LOITER": "Hold",
-                "AUTO_RTL": "Return", "AUTO_LAND": "Land", "OFFBOARD": "Offboard"}[self.name]
+        return self.value
 
     @property
     def base_mode_flags(self) -> int:
@@ -71,6 +76,16 @@ class Mode(enum.Enum):
         if self is Mode.POSCTL:
             return manual | stabilize | guided
         return auto | guided | stabilize
+
+    @property
+    def flies_targets(self) -> bool:
+        """Whether the offboard program's setpoints fly the vehicle in this mode."""
+        return self in (Mode.OFFBOARD, Mode.GUIDED, Mode.GUIDED_NOGPS)
+
+
+# PX4's (main mode, sub mode) of each mode it has (`px4_custom_mode.h`)
+PX4_MODES = {Mode.POSCTL: (3, 0), Mode.AUTO_TAKEOFF: (4, 2), Mode.AUTO_LOITER: (4, 3), Mode.AUTO_RTL: (4, 5),
+             Mode.AUTO_LAND: (4, 6), Mode.OFFBOARD: (6, 0)}
 
 
 class LossAction(enum.IntEnum):
@@ -97,7 +112,7 @@ class SystemStatus(enum.IntEnum):
 
 def custom_mode(mode: Mode) -> int:
     """HEARTBEAT.custom_mode of ``mode`` in PX4's encoding."""
-    main, sub = mode.value
+    main, sub = PX4_MODES[mode]
     return (main << 16) | (sub << 24)
 
 
@@ -108,7 +123,7 @@ def decode_custom_mode(value: int) -> Mode | None:
     """
     main = (int(value) >> 16) & 0xFF
     sub = (int(value) >> 24) & 0xFF if main == 4 else 0  # PX4 ignores sub modes outside AUTO
-    return next((mode for mode in Mode if mode.value == (main, sub)), None)
+    return next((mode for mode, number in PX4_MODES.items() if number == (main, sub)), None)
 
 
 @dataclass(frozen=True)

@@ -5,8 +5,11 @@ The parameter protocol server (:mod:`plant.autopilot.server`), the CLI and the d
 vehicle rebuilt (``rebuild``: model, rig, physics step, vehicle values, scenario), which the
 server allows only while disarmed.
 
-INT32 values travel in PARAM_VALUE bytewise (PX4's MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE);
-PARAM_SET accepts both the bytewise and the C-cast encoding.
+Each dialect shows its own list: :data:`PARAMETERS` (PX4's names) or
+:data:`ARDUPILOT_PARAMETERS` (ArduCopter's: GUID_OPTIONS, GUID_TIMEOUT, ...); the fcplant
+``SIM_*`` / ``VEH_*`` / ``MC_*`` ones are in both. INT32 values travel in PARAM_VALUE bytewise
+toward PX4 (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE) and C-cast toward an ArduPilot
+client, as ArduCopter sends them (8 → 8.0f, measured); PARAM_SET accepts both encodings.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from plant.params import VehicleParams
 from plant.scenario import scenario_names
 
 __all__ = [
+    "ARDUPILOT_PARAMETERS",
     "MODELS",
     "PARAMETERS",
     "ParamError",
@@ -75,13 +79,15 @@ def _vehicle(name: str, field_name: str, unit: str, description: str, low: float
 
 _GAINS = AttitudeLoopGains()
 
-PARAMETERS: tuple[ParamSpec, ...] = (
+_SIM = (
     ParamSpec("SIM_SCENARIO", "INT32", -1, -1, len(scenario_names()) - 1, "",
               "Scenario index in the catalogue (-1: none); its world applies from MAV_CMD_USER_1", "rebuild"),
     ParamSpec("SIM_DIST_EN", "INT32", 1, 0, 1, "", "Apply the scenario's disturbances and changes (1) or not (0)"),
     ParamSpec("SIM_MODEL", "INT32", 0, 0, 1, "", "Dynamics model: 0 newton-euler, 1 thesis (II.25-II.27)", "rebuild"),
     ParamSpec("SIM_RIG", "INT32", 0, 0, 1, "", "Rig: 0 free flight, 1 gimbal (attitude only)", "rebuild"),
     ParamSpec("SIM_DT", "REAL32", 1e-3, 1e-4, 1e-2, "s", "Physics step (RK4)", "rebuild"),
+)
+_PX4 = (
     ParamSpec("COM_OF_LOSS_T", "REAL32", 1.0, 0.1, 60.0, "s", "Offboard loss timeout"),
     ParamSpec("COM_OBL_RC_ACT", "INT32", int(LossAction.POSITION), 0, 5, "",
               "Offboard loss action: 0 position hold (px4 fidelity: return, as PX4 without RC), 3 return, 4 land, 5 hold",
@@ -90,6 +96,25 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               "Estimator cycle asked for; taken in whole IMU samples (4 ms): 10000 gives 8 ms (px4 fidelity)"),
     ParamSpec("MIS_TAKEOFF_ALT", "REAL32", 2.5, 0.5, 50.0, "m", "Takeoff height above the ground"),
     ParamSpec("MPC_LAND_SPEED", "REAL32", 0.7, 0.1, 2.0, "m/s", "Descent speed when landing"),
+)
+_VEHICLE = VehicleParams()
+# ArduCopter's names and defaults as measured on its SITL (GUID_OPTIONS 0, GUID_TIMEOUT 3, ...);
+# MOT_THST_HOVER is fcplant's vehicle's hover thrust (ArduCopter learns its own: 0.39 on the SITL)
+_ARDUPILOT = (
+    ParamSpec("SIM_EKF_READY_S", "REAL32", 29.0, 0.0, 120.0, "s",
+              "fcplant: boot time until the EKF passes the arming checks (measured: arming accepted at 29 s)"),
+    ParamSpec("GUID_OPTIONS", "INT32", 0, 0, 2047, "", "Guided options; bit 3 (8): SET_ATTITUDE_TARGET thrust is "
+              "raw thrust 0..1, else a climb-rate demand (0.5 holds the height)"),
+    ParamSpec("GUID_TIMEOUT", "REAL32", 3.0, 0.1, 5.0, "s", "Without a new target this long: level, climb rate 0"),
+    ParamSpec("MOT_THST_HOVER", "REAL32", _VEHICLE.weight / _VEHICLE.thrust_max, 0.125, 0.6875, "",
+              "Hover thrust, the climb-rate loop's feed-forward"),
+    ParamSpec("ARMING_SKIPCHK", "INT32", 0, -1, 2**31 - 1, "",
+              "Arming checks skipped (-1: all, arming without waiting for the EKF)"),
+    ParamSpec("WP_SPD_UP", "REAL32", 2.5, 0.1, 10.0, "m/s", "Climb rate at GUIDED thrust 1 (climb-rate demand)"),
+    ParamSpec("WP_SPD_DN", "REAL32", 1.5, 0.1, 5.0, "m/s", "Descent rate at GUIDED thrust 0 (climb-rate demand)"),
+    ParamSpec("LAND_SPD_MS", "REAL32", 0.5, 0.3, 2.0, "m/s", "Descent speed in LAND"),
+)
+_GAINS_AND_VEHICLE = (
     ParamSpec("MC_ROLL_P", "REAL32", float(_GAINS.attitude_p[0]), 0.0, 12.0, "1/s", "Roll attitude P gain"),
     ParamSpec("MC_PITCH_P", "REAL32", float(_GAINS.attitude_p[1]), 0.0, 12.0, "1/s", "Pitch attitude P gain"),
     ParamSpec("MC_YAW_P", "REAL32", float(_GAINS.attitude_p[2]), 0.0, 5.0, "1/s", "Yaw attitude P gain"),
@@ -108,7 +133,12 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     _vehicle("VEH_TAU_M", "motor_time_constant", "s", "Motor time constant", 1e-3, 0.5),
 )
 
-_BY_NAME = {spec.name: spec for spec in PARAMETERS}
+PARAMETERS: tuple[ParamSpec, ...] = _SIM + _PX4 + _GAINS_AND_VEHICLE
+"""PX4's dialect (its order is the index PARAM_REQUEST_READ and PARAM_VALUE carry)."""
+ARDUPILOT_PARAMETERS: tuple[ParamSpec, ...] = _SIM + _ARDUPILOT + _GAINS_AND_VEHICLE
+"""ArduPilot's dialect."""
+
+_BY_NAME = {spec.name: spec for spec in PARAMETERS + _ARDUPILOT}
 
 
 def spec_by_name(name: str) -> ParamSpec:
@@ -120,12 +150,13 @@ def spec_by_name(name: str) -> ParamSpec:
 
 
 def default_values() -> dict[str, float]:
-    return {spec.name: spec.default for spec in PARAMETERS}
+    """Every parameter of both dialects: the plant reads PX4's names inside whichever it speaks."""
+    return {spec.name: spec.default for spec in _BY_NAME.values()}
 
 
-def encode_param_value(spec: ParamSpec, value: float) -> float:
-    """The float that carries ``value`` in PARAM_VALUE (INT32 bytewise)."""
-    if spec.kind == "INT32":
+def encode_param_value(spec: ParamSpec, value: float, bytewise: bool = True) -> float:
+    """The float that carries ``value`` in PARAM_VALUE: INT32 bytewise (PX4), or C-cast (ArduPilot)."""
+    if spec.kind == "INT32" and bytewise:
         return struct.unpack("<f", struct.pack("<i", int(value)))[0]
     return float(value)
 

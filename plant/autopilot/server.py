@@ -41,6 +41,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from plant import estimator as estimation
 from plant import frames
+from plant.autopilot import ardupilot
 from plant.autopilot import modes as mode_rules
 from plant.autopilot import params as plant_params
 from plant.autopilot import telemetry
@@ -52,6 +53,7 @@ from plant.autopilot.fidelity import (
     FIDELITIES,
     TORQUE_EXTENSION,
     Fidelity,
+    fidelity_of,
 )
 from plant.autopilot.land_detector import (
     LandDetectorInputs,
@@ -64,11 +66,11 @@ from plant.autopilot.setpoints import (
     AttitudeSetpoint,
     InvalidSetpoint,
     PositionSetpoint,
-    TorqueSetpoint,
     attitude_setpoint_from_mavlink,
     position_setpoint_from_mavlink,
     torque_setpoint_from_mavlink,
 )
+from plant.catalogue import AUTOPILOTS
 from plant.link import MavlinkLink, Received, TlogWriter
 from plant.scenario import Scenario, load_scenario, scenario_names
 from plant.simulator import PlantState, Simulator
@@ -132,8 +134,13 @@ class PlantConfig:
     extensions: tuple[str, ...] = ()          # non-PX4 extensions at px4 fidelity ("torque")
     estimator: str | None = None              # "model" or "truth"; None: model at px4 fidelity, else truth
     estimator_seed: int = 0
+    autopilot: str = "px4"                    # the dialect: "px4" (at `fidelity`) or "ardupilot" (ArduCopter)
 
     def __post_init__(self) -> None:
+        if self.autopilot not in AUTOPILOTS:
+            raise ValueError(f"autopilot {self.autopilot!r} is not one of {', '.join(AUTOPILOTS)}")
+        if self.autopilot == "ardupilot" and self.extensions:
+            raise ValueError("extensions are PX4-dialect additions; ArduCopter has none")
         if self.fidelity not in FIDELITIES:
             raise ValueError(f"fidelity {self.fidelity!r} is not one of {', '.join(FIDELITIES)}")
         unknown = [name for name in self.extensions if name not in EXTENSIONS]
@@ -144,7 +151,7 @@ class PlantConfig:
 
     @property
     def estimator_kind(self) -> str:
-        return self.estimator or ("model" if FIDELITIES[self.fidelity].estimator_timing else "truth")
+        return self.estimator or ("model" if fidelity_of(self.autopilot, self.fidelity).estimator_timing else "truth")
 
 
 @dataclass(frozen=True)
@@ -216,7 +223,8 @@ class PlantServer:
         self.values = _initial_values(config)
         if config.rig is None and self._configured_scenario is not None:
             self.values["SIM_RIG"] = plant_params.RIGS.index(self._configured_scenario.rig)
-        self.fidelity: Fidelity = FIDELITIES[config.fidelity]
+        self.fidelity: Fidelity = fidelity_of(config.autopilot, config.fidelity)
+        self.parameters = plant_params.ARDUPILOT_PARAMETERS if self.fidelity.ardupilot else plant_params.PARAMETERS
         self.extensions = self.fidelity.extensions(config.extensions)
         self.modes = ModeState(mode=self.fidelity.boot_mode)
         self.core = self._build_core()
@@ -232,6 +240,8 @@ class PlantServer:
         self._hold_target: PositionSetpoint | None = None
         self._setpoint_channel: _Channel | None = None
         self._last_setpoint_wall = -math.inf
+        self._last_target_t = -math.inf    # ArduCopter's GUID_TIMEOUT: when the last target came [sim s]
+        self._resting_since: float | None = None   # ArduCopter's land detector: on the ground since
         self._next_heartbeat = 0.0
         self._rejected = 0
         self._accepted = 0
@@ -272,8 +282,14 @@ class PlantServer:
 
     @property
     def landed(self) -> bool:
-        """On the ground as the autopilot judges it: PX4's land detector, or the physics at rest."""
+        """On the ground as the autopilot judges it: PX4's land detector, ArduCopter's (at rest for
+        a second), or the physics at rest."""
+        if self.fidelity.ardupilot:
+            return self._resting_for() >= ardupilot.LAND_COMPLETE_S
         return self._land.landed if self.fidelity.land_detector else self.core.state.landed
+
+    def _resting_for(self) -> float:
+        return 0.0 if self._resting_since is None else self.core.state.t - self._resting_since
 
     @property
     def estimator_params(self) -> estimation.EstimatorParams:
@@ -298,8 +314,9 @@ class PlantServer:
         config = self.config
         if config.tlog is not None:
             self._tlog = TlogWriter(config.tlog)
-        links = (("api", config.api, _API_RATES, config.api_rx_limit_hz),
-                 ("gcs", config.gcs, _GCS_RATES, config.gcs_rx_limit_hz))
+        api_rates, gcs_rates = ({}, {}) if self.fidelity.ardupilot else (_API_RATES, _GCS_RATES)  # ArduCopter: none
+        links = (("api", config.api, api_rates, config.api_rx_limit_hz),
+                 ("gcs", config.gcs, gcs_rates, config.gcs_rx_limit_hz))
         streams: dict[tuple[int, int, int], int] = {}  # one replay memory for both links
         for link_id, (name, url, rates, limit) in enumerate(links):  # the link id signs: API 0, GCS 1
             if url is None:
@@ -372,9 +389,33 @@ class PlantServer:
     def _physics_setpoint(self) -> Setpoint | None:
         if not self.modes.armed:
             return None
-        if self.modes.mode is Mode.OFFBOARD:
+        if self.fidelity.ardupilot and self.modes.mode in (Mode.GUIDED, Mode.GUIDED_NOGPS):
+            return self._guided_setpoint()
+        if self.modes.mode.flies_targets:
             return self._offboard_setpoint
+        if self.modes.mode is Mode.STABILIZE:
+            return None   # the pilot's throttle: without a radio, none
         return self._hold_target
+
+    def _guided_setpoint(self) -> Setpoint:
+        """ArduCopter's GUIDED: the target; an attitude's thrust as raw thrust (GUID_OPTIONS bit 3) or a
+        climb-rate demand; after GUID_TIMEOUT without a target (or before the first) level, climb rate 0."""
+        state, target = self.core.state, self._offboard_setpoint
+        if isinstance(target, PositionSetpoint):
+            return target   # a position target is held, timeout or not
+        expired = state.t - self._last_target_t > float(self.values["GUID_TIMEOUT"])
+        if not isinstance(target, AttitudeSetpoint) or expired:
+            level = tuple(frames.euler_to_quat([0.0, 0.0, float(state.euler[2])]).tolist())
+            target, climb = AttitudeSetpoint(level, 0.0), 0.0  # type: ignore[arg-type]
+        elif int(self.values["GUID_OPTIONS"]) & ardupilot.RAW_THRUST_OPTION:
+            return target
+        else:
+            climb = ardupilot.climb_rate_demand(target.thrust_norm, float(self.values["WP_SPD_UP"]),
+                                                float(self.values["WP_SPD_DN"]))
+        w, x, y, _ = state.quaternion
+        thrust = ardupilot.climb_rate_thrust(climb, float(state.velocity[2]), 1.0 - 2.0 * (x * x + y * y),
+                                             float(self.values["MOT_THST_HOVER"]))
+        return replace(target, thrust_norm=thrust)
 
     def _advance(self) -> None:
         """One control period of physics, then the estimate, modes and telemetry at the new time.
@@ -406,6 +447,9 @@ class PlantServer:
             self._estimate = PlantState(state.t, row[0:3], row[3:6], row[6:10], row[10:13], state.rotor_speeds,
                                         state.landed)
         estimate = self._estimate or state
+        if self.fidelity.ardupilot:
+            self._resting_since = (self._resting_since if self._resting_since is not None else state.t) \
+                if state.landed else None
         if self.fidelity.land_detector:
             thrust = self.core.status.thrust_norm if self.modes.armed else 0.0
             velocity_ned = tuple(frames.nwu_to_ned(estimate.velocity).tolist())
@@ -425,11 +469,15 @@ class PlantServer:
             target = (position[0], position[1], position[2] + float(self.values["MIS_TAKEOFF_ALT"]))
             self._hold_target = PositionSetpoint(target, yaw)  # type: ignore[arg-type]
         elif mode is Mode.AUTO_LAND:
-            self._hold_target = PositionSetpoint(position, yaw, -float(self.values["MPC_LAND_SPEED"]))  # type: ignore[arg-type]
+            self._hold_target = PositionSetpoint(position, yaw, -self._land_speed)  # type: ignore[arg-type]
         elif mode in (Mode.POSCTL, Mode.AUTO_LOITER):
             self._hold_target = PositionSetpoint(position, yaw)  # type: ignore[arg-type]
         elif mode is Mode.AUTO_RTL:   # back over the arming point at the current height, then down
             self._hold_target = PositionSetpoint((self._home[0], self._home[1], position[2]), yaw)  # type: ignore[arg-type]
+
+    @property
+    def _land_speed(self) -> float:
+        return float(self.values["LAND_SPD_MS" if self.fidelity.ardupilot else "MPC_LAND_SPEED"])
 
     def _set_modes(self, new: ModeState) -> None:
         old = self.modes
@@ -440,18 +488,28 @@ class PlantServer:
                 self._home = tuple(float(v) for v in self.core.state.position)
         if new.mode is not old.mode or (new.armed and not old.armed):
             self._enter_mode(new.mode)
+        if new.mode is not old.mode and self.fidelity.ardupilot and new.mode.flies_targets:
+            self._offboard_setpoint = None   # GUIDED starts afresh: level, climb rate 0 until a target
 
     def _update_modes(self, now: float) -> None:
-        loss_action = LossAction(int(self.values["COM_OBL_RC_ACT"]))
-        if self.fidelity.no_rc and loss_action is LossAction.POSITION:
-            loss_action = LossAction.RTL   # position mode needs sticks: PX4 returns instead
-        new, text = mode_rules.on_tick(self.modes, now, float(self.values["COM_OF_LOSS_T"]), loss_action,
-                                       disarmed_too=self.fidelity.offboard_needs_stream_disarmed)
-        self._set_modes(new)
-        if text:
-            self._statustext(mavlink.MAV_SEVERITY_CRITICAL, text)
+        if self.fidelity.ardupilot:
+            # ArduCopter has no offboard-loss mode change (GUID_TIMEOUT levels instead); its LAND
+            # (an RTL's too) disarms a while after touchdown and stays in its mode
+            if (self.modes.armed and self.modes.mode in (Mode.AUTO_LAND, Mode.AUTO_RTL)
+                    and self._resting_for() >= ardupilot.LAND_DISARM_S):
+                self._set_modes(replace(self.modes, armed=False, failsafe=False))
+                self._statustext(mavlink.MAV_SEVERITY_INFO, "Disarming motors")
+        else:
+            loss_action = LossAction(int(self.values["COM_OBL_RC_ACT"]))
+            if self.fidelity.no_rc and loss_action is LossAction.POSITION:
+                loss_action = LossAction.RTL   # position mode needs sticks: PX4 returns instead
+            new, text = mode_rules.on_tick(self.modes, now, float(self.values["COM_OF_LOSS_T"]), loss_action,
+                                           disarmed_too=self.fidelity.offboard_needs_stream_disarmed)
+            self._set_modes(new)
+            if text:
+                self._statustext(mavlink.MAV_SEVERITY_CRITICAL, text)
         state = self.core.state
-        if self.landed:
+        if self.landed and not self.fidelity.ardupilot:
             new, text = mode_rules.on_landed(self.modes)
             self._set_modes(new)
             if text:
@@ -460,7 +518,7 @@ class PlantServer:
         if (self.modes.mode is Mode.AUTO_RTL and target is not None and target.vertical_speed is None
                 and math.hypot(state.position[0] - target.position_nwu[0], state.position[1] - target.position_nwu[1])
                 < _RTL_ARRIVED_M):
-            self._hold_target = PositionSetpoint(target.position_nwu, target.yaw, -float(self.values["MPC_LAND_SPEED"]))
+            self._hold_target = PositionSetpoint(target.position_nwu, target.yaw, -self._land_speed)
         if (self.modes.mode is Mode.AUTO_TAKEOFF and self._hold_target is not None
                 and state.position[2] >= self._hold_target.position_nwu[2] - _TAKEOFF_REACHED_M):
             target = self._hold_target
@@ -487,7 +545,7 @@ class PlantServer:
         if now >= self._next_heartbeat:
             self._next_heartbeat = max(self._next_heartbeat + _HEARTBEAT_PERIOD_S, now)
             for channel in self.channels:
-                channel.link.send(telemetry.heartbeat(channel.link.mav, self.modes, self.fidelity.no_rc))
+                channel.link.send(self._heartbeat(channel.link.mav))
         for channel in self.channels:
             every_step = self.config.lockstep and (
                 channel is self._setpoint_channel or (self._setpoint_channel is None and channel.name == "api"))
@@ -496,6 +554,9 @@ class PlantServer:
                 odometry = message_id == mavlink.MAVLINK_MSG_ID_ODOMETRY
                 if odometry and not self._new_estimate:
                     continue   # PX4 sends ODOMETRY only with a new estimate
+                if message_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED and self.fidelity.ardupilot \
+                        and now < float(self.values["SIM_EKF_READY_S"]):
+                    continue   # ArduCopter: no local position before the EKF has one
                 odometry_now = every_step and odometry
                 if not odometry_now and (interval <= 0.0 or now + 1e-9 < due):
                     continue
@@ -503,6 +564,11 @@ class PlantServer:
                     channel.next_due[message_id] = due + interval if due + interval > now else now + interval
                 snapshot = snapshot or self._snapshot()
                 channel.link.send(telemetry.ENCODERS[message_id](channel.link.mav, snapshot))
+
+    def _heartbeat(self, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
+        if self.fidelity.ardupilot:
+            return telemetry.copter_heartbeat(mav, self.modes, self.landed)
+        return telemetry.heartbeat(mav, self.modes, self.fidelity.no_rc)
 
     def _statustext(self, severity: int, text: str) -> None:
         self._print(text)
@@ -577,8 +643,13 @@ class PlantServer:
         except InvalidSetpoint as why:
             self._reject(str(why))
             return
-        self._accepted += 1
         now = self.core.state.t
+        if self.fidelity.ardupilot and isinstance(setpoint, PositionSetpoint) \
+                and (self.modes.mode is not Mode.GUIDED or self.landed):
+            self._ignored += 1   # ArduCopter: position targets in GUIDED only, and not while landed
+            return
+        self._accepted += 1
+        self._last_target_t = now
         self.modes = mode_rules.on_setpoint(self.modes, now)
         if self.config.lockstep and self._is_stale(msg, now):
             # An answer to an older state (two in flight): advancing on it would make the run
@@ -619,7 +690,9 @@ class PlantServer:
             msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
 
     def _on_command(self, channel: _Channel, msg: mavlink.MAVLink_message) -> None:
-        result = self._command_result(channel, msg)
+        result = self._copter_command_result(msg) if self.fidelity.ardupilot else None
+        if result is None:
+            result = self._command_result(channel, msg)
         # PX4 acks a mode command twice (its MAVLink receiver, then its commander)
         for _ in range(self.fidelity.mode_acks if msg.command == mavlink.MAV_CMD_DO_SET_MODE else 1):
             self._ack(channel, msg, result)
@@ -643,6 +716,33 @@ class PlantServer:
         new, outcome = mode_rules.request_mode(self.modes, mode, self.core.state.t,
                                                self.fidelity.offboard_needs_stream_disarmed)
         return self._outcome(new, outcome, mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
+
+    def _copter_command_result(self, msg: mavlink.MAVLink_message) -> int | None:
+        """ArduCopter's answer where it differs from PX4's (None: the same handling)."""
+        command, now = msg.command, self.core.state.t
+        if command == mavlink.MAV_CMD_DO_SET_MODE:
+            mode, text = ardupilot.copter_mode(_whole(msg.param2, -1))
+            if mode is None:
+                self._statustext(mavlink.MAV_SEVERITY_WARNING, text)
+                return mavlink.MAV_RESULT_FAILED
+            return self._request_mode(mode)
+        if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and _whole(msg.param1) == 1 and not self.modes.armed \
+                and not ardupilot.arming_ready(now, int(self.values["ARMING_SKIPCHK"]) == -1,
+                                               float(self.values["SIM_EKF_READY_S"])):
+            self._statustext(mavlink.MAV_SEVERITY_CRITICAL, ardupilot.ARM_NOT_READY_TEXT)
+            return mavlink.MAV_RESULT_FAILED
+        if command == mavlink.MAV_CMD_NAV_TAKEOFF:   # GUIDED, armed, on the ground: climb by param7
+            if self.modes.mode is not Mode.GUIDED or not self.modes.armed or not self.landed:
+                return mavlink.MAV_RESULT_FAILED
+            state = self.core.state
+            self._offboard_setpoint = PositionSetpoint(
+                (float(state.position[0]), float(state.position[1]), float(state.position[2]) + max(msg.param7, 0.5)),
+                float(state.euler[2]))
+            return mavlink.MAV_RESULT_ACCEPTED
+        if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and _whole(msg.param1, -1) == mavlink.MAVLINK_MSG_ID_ODOMETRY:
+            self._statustext(mavlink.MAV_SEVERITY_INFO, ardupilot.NO_SUCH_STREAM_TEXT.format(mavlink.MAVLINK_MSG_ID_ODOMETRY))
+            return mavlink.MAV_RESULT_DENIED
+        return None
 
     def _command_result(self, channel: _Channel, msg: mavlink.MAVLink_message) -> int:
         command = msg.command
@@ -682,9 +782,9 @@ class PlantServer:
     def _set_interval(self, channel: _Channel, message_id: int, interval_us: float) -> int:
         if message_id not in telemetry.ENCODERS or not math.isfinite(interval_us):
             return mavlink.MAV_RESULT_DENIED
-        if interval_us == 0:
-            defaults = _API_RATES if channel.name == "api" else _GCS_RATES
-            channel.intervals[message_id] = 1.0 / defaults[message_id]
+        if interval_us == 0:   # the default rate: none on ArduCopter
+            defaults = {} if self.fidelity.ardupilot else _API_RATES if channel.name == "api" else _GCS_RATES
+            channel.intervals[message_id] = 1.0 / defaults[message_id] if message_id in defaults else 0.0
         elif interval_us < 0:
             channel.intervals[message_id] = 0.0  # −1: stop the stream
         else:
@@ -700,7 +800,7 @@ class PlantServer:
                 capabilities |= EXTENSION_CAPABILITY
             channel.link.send(telemetry.autopilot_version(mav, self.fidelity.version, capabilities))
         elif message_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
-            channel.link.send(telemetry.heartbeat(mav, self.modes, self.fidelity.no_rc))
+            channel.link.send(self._heartbeat(mav))
         else:
             channel.link.send(telemetry.ENCODERS[message_id](mav, self._snapshot()))
 
@@ -726,8 +826,9 @@ class PlantServer:
         return mavlink.MAV_RESULT_ACCEPTED
 
     def _on_set_mode(self, channel: _Channel, msg: mavlink.MAVLink_message) -> None:
-        if msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            self._request_mode(mode_rules.decode_custom_mode(msg.custom_mode))
+        if msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:   # no ack, on either autopilot
+            self._request_mode(ardupilot.copter_mode(msg.custom_mode)[0] if self.fidelity.ardupilot
+                               else mode_rules.decode_custom_mode(msg.custom_mode))
 
     def _on_timesync(self, channel: _Channel, msg: mavlink.MAVLink_message) -> None:
         if msg.tc1 == 0:  # a request: answer with our (simulation) clock in ns
@@ -736,10 +837,10 @@ class PlantServer:
     # ------------------------------------------------------------------ parameters
 
     def _param_value(self, channel: _Channel, index: int) -> None:
-        spec = plant_params.PARAMETERS[index]
+        spec = self.parameters[index]
+        value = plant_params.encode_param_value(spec, self.values[spec.name], bytewise=not self.fidelity.ardupilot)
         channel.link.send(channel.link.mav.param_value_encode(
-            spec.name.encode(), plant_params.encode_param_value(spec, self.values[spec.name]),
-            spec.mav_type, len(plant_params.PARAMETERS), index))
+            spec.name.encode(), value, spec.mav_type, len(self.parameters), index))
 
     def _param_error(self, channel: _Channel, msg: mavlink.MAVLink_message, name: str, index: int, error: int) -> None:
         channel.link.send(channel.link.mav.param_error_encode(
@@ -750,11 +851,11 @@ class PlantServer:
         return (raw.decode("utf-8", "replace") if isinstance(raw, bytes) else raw).rstrip("\x00")
 
     def _on_param_request_list(self, channel: _Channel, msg: mavlink.MAVLink_message) -> None:
-        for index in range(len(plant_params.PARAMETERS)):
+        for index in range(len(self.parameters)):
             self._param_value(channel, index)
 
     def _on_param_request_read(self, channel: _Channel, msg: mavlink.MAVLink_message) -> None:
-        names = [spec.name for spec in plant_params.PARAMETERS]
+        names = [spec.name for spec in self.parameters]
         name = self._param_name(msg.param_id)
         if 0 <= msg.param_index < len(names):
             self._param_value(channel, msg.param_index)
@@ -764,14 +865,14 @@ class PlantServer:
             self._param_error(channel, msg, name, msg.param_index, mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST)
 
     def _on_param_set(self, channel: _Channel, msg: mavlink.MAVLink_message) -> None:
-        names = [spec.name for spec in plant_params.PARAMETERS]
+        names = [spec.name for spec in self.parameters]
         name = self._param_name(msg.param_id)
         if name not in names:
             self._param_error(channel, msg, name, -1, mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST)
             self._statustext(mavlink.MAV_SEVERITY_WARNING, f"Unknown parameter {name}")
             return
         index = names.index(name)
-        spec = plant_params.PARAMETERS[index]
+        spec = self.parameters[index]
         try:
             if spec.applies == "rebuild" and self.modes.armed:
                 raise plant_params.ParamError(f"{name} can only be changed while disarmed")

@@ -15,11 +15,12 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from plant import frames
+from plant.autopilot import ardupilot
 from plant.autopilot.core import InnerLoopStatus
 from plant.autopilot.modes import Mode, ModeState, custom_mode
 from plant.simulator import PlantState
 
-__all__ = ["ENCODERS", "Snapshot", "autopilot_version", "heartbeat", "statustext"]
+__all__ = ["ENCODERS", "Snapshot", "autopilot_version", "copter_heartbeat", "heartbeat", "statustext"]
 
 _UNKNOWN_COVARIANCE = [float("nan")] + [0.0] * 20
 _SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
@@ -99,12 +100,19 @@ def _landed_state(snapshot: Snapshot) -> int:
 
 
 def heartbeat(mav: mavlink.MAVLink, modes: ModeState, mode_flags: bool = False) -> mavlink.MAVLink_message:
-    """HEARTBEAT; ``mode_flags``: base_mode also carries PX4's flags of the mode (`Mode.base_mode_flags`)."""
+    """PX4's HEARTBEAT; ``mode_flags``: base_mode also carries PX4's flags of the mode (`Mode.base_mode_flags`)."""
     base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if modes.armed else 0)
     if mode_flags:
         base |= modes.mode.base_mode_flags
     return mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base,
                                 custom_mode(modes.mode), int(modes.system_status))
+
+
+def copter_heartbeat(mav: mavlink.MAVLink, modes: ModeState, landed: bool) -> mavlink.MAVLink_message:
+    """ArduCopter's HEARTBEAT: autopilot 3, base_mode 81 (+128 armed), the Copter mode number."""
+    return mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                ardupilot.base_mode(modes.armed), ardupilot.COPTER_MODE_NUMBERS[modes.mode],
+                                int(ardupilot.system_status(modes, landed)))
 
 
 def statustext(mav: mavlink.MAVLink, severity: int, text: str) -> mavlink.MAVLink_message:

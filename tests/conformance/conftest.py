@@ -1,4 +1,5 @@
-"""The two vehicles the conformance suite judges alike: fcplant at px4 fidelity and real PX4 SITL.
+"""The vehicles the conformance suite judges alike: fcplant at px4 fidelity and real PX4 SITL;
+fcplant --autopilot ardupilot and real ArduCopter SITL (``FCS_ARDUPILOT_SITL``, the same way).
 
 Each is started once for the suite's module, a fresh vehicle, probed through one
 :class:`Vehicle` client (PX4 answers the first peer that writes to its API port, so the client
@@ -20,6 +21,7 @@ from pathlib import Path
 from typing import Iterator
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
 from support.px4_sitl import runnable_sitl
 from support.vehicle_probe import Vehicle
@@ -95,5 +97,68 @@ def px4_vehicle(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Vehicle]:
 def vehicle(request: pytest.FixtureRequest) -> Vehicle:
     """Each conformance test runs on both vehicles; ``vehicle.name`` says which."""
     found: Vehicle = request.getfixturevalue(f"{request.param}_vehicle")
+    found.name = request.param
+    return found
+
+
+# ---------------------------------------------------------------------------- ArduCopter
+
+_ARDUPILOT_BOOT_S = 60.0   # HEARTBEAT ~1 s after start; a loaded machine takes longer
+FCPLANT_EKF_READY_S = 12.0  # fcplant's EKF readiness, shortened from the SITL's 29 s to spare CI time
+
+
+@pytest.fixture(scope="module")
+def fcplant_copter(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Vehicle]:
+    """fcplant --autopilot ardupilot, sending to a port the client listens on, as ArduPilot SITL does."""
+    port = free_local_port()
+    log = tmp_path_factory.mktemp("fcplant-copter") / "console.log"
+    vehicle = Vehicle(f"udpin:127.0.0.1:{port}")
+    with log.open("wb") as console:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "plant", "--autopilot", "ardupilot", "--api", f"127.0.0.1:{port}",
+             "--api-bind", "127.0.0.1:0"], stdout=console, stderr=subprocess.STDOUT)
+    try:
+        try:
+            vehicle.heartbeat(timeout=60.0)
+            vehicle.set_param("SIM_EKF_READY_S", FCPLANT_EKF_READY_S, mavlink.MAV_PARAM_TYPE_REAL32)
+            yield vehicle
+        finally:
+            vehicle.close()
+    finally:
+        _stop(process)
+
+
+@pytest.fixture(scope="module")
+def ardupilot_sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Vehicle]:
+    """Real ArduCopter SITL from its defaults (WIPE=1), instance ``FCS_ARDUPILOT_INSTANCE`` (default 1)."""
+    run = os.environ.get("FCS_ARDUPILOT_SITL")
+    if not run:
+        pytest.skip("FCS_ARDUPILOT_SITL is not set (the path of an ArduCopter SITL run script, "
+                    "e.g. ../shared/ardupilot-sitl/run)")
+    if not os.access(run, os.X_OK):
+        pytest.skip(f"FCS_ARDUPILOT_SITL={run} is not an executable run script")
+    instance = int(os.environ.get("FCS_ARDUPILOT_INSTANCE", "1"))
+    port = free_local_port()
+    workdir = tmp_path_factory.mktemp("ardupilot")
+    vehicle = Vehicle(f"udpin:127.0.0.1:{port}")
+    env = {**os.environ, "WIPE": "1", "SPEEDUP": "1"}
+    env.pop("EXTRA_DEFAULTS", None)   # ArduCopter's own defaults: the suite sets what it needs
+    with (workdir / "console.log").open("wb") as console:
+        process = subprocess.Popen([run, str(workdir / "vehicle"), str(instance), str(port)], stdout=console,
+                                   stderr=subprocess.STDOUT, env=env)
+    try:
+        try:
+            vehicle.heartbeat(timeout=_ARDUPILOT_BOOT_S)
+            yield vehicle
+        finally:
+            vehicle.close()
+    finally:
+        _stop(process)
+
+
+@pytest.fixture(scope="module", params=["fcplant", "ardupilot"])
+def copter(request: pytest.FixtureRequest) -> Vehicle:
+    """Each ArduCopter conformance test runs on fcplant-as-ArduCopter and on the SITL."""
+    found: Vehicle = request.getfixturevalue("fcplant_copter" if request.param == "fcplant" else "ardupilot_sitl")
     found.name = request.param
     return found

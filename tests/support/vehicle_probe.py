@@ -40,12 +40,13 @@ class Frame:
 
 
 class Vehicle:
-    """The vehicle at ``api`` (HOST:PORT it listens on); frames recorded from construction on."""
+    """The vehicle at ``api`` (HOST:PORT it listens on, or ``udpin:HOST:PORT`` where a vehicle that
+    sends first, as ArduPilot SITL does, sends to); frames recorded from construction on."""
 
     def __init__(self, api: str, system: int = 1, component: int = 1, name: str = "") -> None:
         self.system, self.component, self.name = system, component, name
-        self._conn = mavutil.mavlink_connection(f"udpout:{api}", source_system=245, source_component=190,
-                                                dialect="common")
+        url = api if api.startswith("udpin:") else f"udpout:{api}"
+        self._conn = mavutil.mavlink_connection(url, source_system=245, source_component=190, dialect="common")
         self._frames: list[Frame] = []
         self._lock = threading.Lock()
         self._send_lock = threading.Lock()
@@ -141,6 +142,17 @@ class Vehicle:
             time.sleep(min(0.5, wait))  # later acks of the same command
         acks = [f.msg.result for f in self.frames("COMMAND_ACK", sent) if f.msg.command == command]
         return acks, sent
+
+    def set_param(self, name: str, value: float, kind: int, timeout: float = 3.0) -> mavlink.MAVLink_message | None:
+        """PARAM_SET (the value as the vehicle's encoding wants it); the PARAM_VALUE answering it, or None."""
+        sent = time.monotonic()
+        self.send(self._conn.mav.param_set_encode(self.system, self.component, name.encode(), value, kind))
+        return self.wait_for("PARAM_VALUE", lambda m: m.param_id == name, timeout=timeout, since=sent)
+
+    def get_param(self, name: str, timeout: float = 3.0) -> mavlink.MAVLink_message | None:
+        sent = time.monotonic()
+        self.send(self._conn.mav.param_request_read_encode(self.system, self.component, name.encode(), -1))
+        return self.wait_for("PARAM_VALUE", lambda m: m.param_id == name, timeout=timeout, since=sent)
 
     def set_interval(self, message_id: int, hz: float) -> list[int]:
         return self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, 1e6 / hz)[0]
