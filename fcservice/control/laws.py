@@ -18,7 +18,7 @@ from fcservice.control.subsystems import AXES, axis_indices
 from fcservice.control.types import LawDiagnostics, _readable_repr
 
 #: Law names in ``FC_CTRL`` order: the index is the parameter's value.
-LAWS: tuple[str, ...] = ("pid", "bc", "fobc", "nnbc", "nnfobc", "afnn_dbc", "sosmc", "afcn_csosmc")
+LAWS: tuple[str, ...] = ("pid", "bc", "fobc", "nnbc", "nnfobc", "afnn_dbc", "sosmc", "afcn_csosmc", "px4pid")
 
 #: Preset names in ``FC_PRESET`` order.
 PRESETS: tuple[str, ...] = ("thesis", "tuned")

@@ -48,7 +48,7 @@ GAIN_GROUPS: dict[str, tuple[int, ...]] = {"XY": (0, 1), "Z": (2,), "ATT": (3, 4
 #: Parameter-name prefix of each law's gains (names must fit in 16 characters).
 GAIN_PREFIX: dict[str, str] = {
     "pid": "PID", "bc": "BC", "fobc": "FOBC", "nnbc": "NNBC", "nnfobc": "NN",
-    "afnn_dbc": "AF", "sosmc": "SMC", "afcn_csosmc": "CSMC",
+    "afnn_dbc": "AF", "sosmc": "SMC", "afcn_csosmc": "CSMC", "px4pid": "PX4",
 }
 
 #: Short forms that keep gain names within 16 characters (PX4 style).

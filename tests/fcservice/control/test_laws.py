@@ -35,7 +35,7 @@ def snapshot(state: object) -> dict[str, object]:
 
 
 def test_names_and_fc_ctrl_ids_match_interfaces_md():
-    assert laws.LAWS == ("pid", "bc", "fobc", "nnbc", "nnfobc", "afnn_dbc", "sosmc", "afcn_csosmc")
+    assert laws.LAWS == ("pid", "bc", "fobc", "nnbc", "nnfobc", "afnn_dbc", "sosmc", "afcn_csosmc", "px4pid")
     for fc_ctrl, name in enumerate(laws.LAWS):
         assert laws.law_id(name) == fc_ctrl
         assert laws.law_name(fc_ctrl) == name
@@ -49,9 +49,9 @@ def test_unknown_law_name_is_a_value_error_listing_the_choices(bad):
         laws.law_module(bad)
 
 
-@pytest.mark.parametrize("bad", [-1, 8, 1.0, "1"])
+@pytest.mark.parametrize("bad", [-1, 9, 1.0, "1"])
 def test_unknown_fc_ctrl_id_is_rejected(bad):
-    with pytest.raises(laws.UnknownLawError, match="0..7"):
+    with pytest.raises(laws.UnknownLawError, match="0..8"):
         laws.law_name(bad)
 
 

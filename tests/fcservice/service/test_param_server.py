@@ -7,6 +7,7 @@ import struct
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from fcservice.control.laws import LAWS
 from fcservice.service.param_server import decode_int32, encode_int32, handle_param_message
 from fcservice.service.params import INDEX, PARAMETERS, ParamStore
 
@@ -65,7 +66,7 @@ def test_negative_int32_round_trips_bytewise():
 @pytest.mark.parametrize(
     "name, value, ptype, error",
     [
-        (b"FC_CTRL", 8.0, mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE),
+        (b"FC_CTRL", float(len(LAWS)), mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE),
         (b"FC_CTRL", 2.5, mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE),
         (b"FC_TILT_MAX", 30.0, mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE),
         (b"FC_TILT_MAX", 90.0, mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE),

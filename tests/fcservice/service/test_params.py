@@ -43,7 +43,7 @@ def test_gain_parameters_cover_every_numeric_gains_field_of_every_law(law):
 
 def test_refused_writes_leave_the_store_unchanged():
     store = ParamStore.defaults()
-    for name, value, match in [("FC_CTRL", 8, "out of range"), ("FC_CTRL", 2.5, "integer"),
+    for name, value, match in [("FC_CTRL", len(LAWS), "out of range"), ("FC_CTRL", 2.5, "integer"),
                                ("FC_TILT_MAX", float("nan"), "finite"), ("NO_SUCH", 1, "no parameter")]:
         with pytest.raises(ParamRejected, match=match):
             store.with_value(name, value)

@@ -303,7 +303,65 @@ def pid_step(gains, state, inputs, dt):
     return {"u": u, "integral": integral, "previous_x2": inputs.x2, "x2_rate": rate}
 
 
+# ---- PX4PID ---------------------------------------------------------------------------------
+
+def px4pid_step(gains, state, inputs, dt):
+    """PX4's PositionControl on x, y, z (NWU), the PID cascade on φ, θ, ψ: the module doc's
+    equations, vectorised over the runs."""
+    x = inputs.select(slice(0, 3))
+    xy_speed, up_speed, down_speed, tilt, hover, t_min, t_max, margin = gains.position_limits
+    gravity, mass = -x.f_nominal[..., 2], 1.0 / x.g_nominal[..., 0]
+    newtons = mass * gravity / hover
+    position_part = gains.k_outer[:3] * x.e1
+    v_sp = position_part + x.yd_dot
+    v0, v1 = position_part[..., :2], x.yd_dot[..., :2]
+    over = np.linalg.norm(v_sp[..., :2], axis=-1) > xy_speed
+    for r in np.flatnonzero(over):  # the largest feed-forward share within the speed limit
+        n0 = np.linalg.norm(v0[r])
+        if n0 >= xy_speed:
+            v_sp[r, :2] = v0[r] / n0 * xy_speed
+        else:
+            a, b, c = v1[r] @ v1[r], 2.0 * v0[r] @ v1[r], n0 * n0 - xy_speed**2
+            v_sp[r, :2] = v0[r] + (-b + np.sqrt(b * b - 4 * a * c)) / (2 * a) * v1[r]
+    v_sp[..., 2] = np.clip(v_sp[..., 2], -down_speed, up_speed)
+    error = v_sp - x.x2
+    time_constant = 1.0 / (2.0 * np.pi * gains.d_cutoff_hz[:3])
+    rate = state.acceleration + dt / (dt + time_constant) * ((x.x2 - state.previous_velocity) / dt - state.acceleration)
+    integral = state.integral.copy()
+    integral[..., 2] = np.clip(integral[..., 2], -gravity, gravity)
+    accel = x.yd_ddot + gains.k_p[:3] * error + integral - gains.k_d[:3] * rate
+    body = np.stack([accel[..., 0], accel[..., 1], gravity], axis=-1)
+    body /= np.linalg.norm(body, axis=-1, keepdims=True)
+    limited = body[..., 2] < np.cos(tilt)
+    horizontal = np.linalg.norm(body[..., :2], axis=-1, keepdims=True)
+    body = np.where(limited[..., None], np.concatenate(
+        [np.sin(tilt) * body[..., :2] / np.where(horizontal > 0, horizontal, 1.0),
+         np.full(horizontal.shape, np.cos(tilt))], axis=-1), body)
+    collective = np.maximum(mass * (accel[..., 2] + gravity) / body[..., 2], t_min * newtons)
+    thrust = collective[..., None] * body
+    ez = error[..., 2].copy()
+    ez[((thrust[..., 2] <= t_min * newtons) & (ez <= 0)) | ((thrust[..., 2] >= t_max * newtons) & (ez >= 0))] = 0.0
+    txy = np.linalg.norm(thrust[..., :2], axis=-1)
+    top = t_max * newtons
+    thrust[..., 2] = np.minimum(thrust[..., 2], np.sqrt(np.maximum(top**2 - np.minimum(txy, margin * newtons)**2, 0)))
+    txy_max = np.sqrt(np.maximum(top**2 - thrust[..., 2] ** 2, 0.0))
+    cut = txy > txy_max
+    thrust[cut, :2] *= (txy_max[cut] / txy[cut])[:, None]
+    produced = thrust[..., :2] / mass[..., None]
+    wanted = accel[..., :2]
+    unproduced = np.where((np.sum(wanted**2, -1) > np.sum(produced**2, -1))[..., None], wanted - produced, 0.0)
+    errors = np.concatenate([error[..., :2] - 2.0 / gains.k_p[0] * unproduced, ez[..., None]], axis=-1)
+    new_integral = state.integral + gains.k_i[:3] * errors * dt
+    new_integral[..., 2] = np.clip(new_integral[..., 2], -gravity, gravity)
+    u = np.empty(inputs.shape)
+    u[..., :2] = thrust[..., :2]
+    u[..., 2] = np.linalg.norm(thrust, axis=-1)
+    u[..., 3:] = pid_step(gains.attitude_gains, state.attitude, inputs.select(slice(3, 6)), dt)["u"]
+    return {"u": u, "integral": new_integral}
+
+
 STEPS = {
+    "px4pid": px4pid_step,
     "pid": pid_step, "bc": bc_step, "fobc": fobc_step, "nnbc": nnfobc_step, "nnfobc": nnfobc_step,
     "afnn_dbc": afnn_dbc_step, "sosmc": sosmc_step, "afcn_csosmc": afcn_csosmc_step,
 }

@@ -21,7 +21,7 @@ from fcservice.control.vehicle import NominalVehicle
 DT = 1.0 / 250.0
 RUNS = 3
 TOLERANCE = 1e-12
-BOUNDED = ("pid", "sosmc", "afcn_csosmc")  # the laws whose anti-windup reads u_lower, u_upper
+BOUNDED = ("pid", "sosmc", "afcn_csosmc", "px4pid")  # the laws whose anti-windup reads u_lower, u_upper
 
 
 def _inputs(x1: np.ndarray, x2: np.ndarray, reference: np.ndarray, bounds=None) -> SubsystemInputs:
