@@ -272,3 +272,15 @@ def euler_nwu_to_ned(euler: ArrayLike) -> FloatArray:
 
 
 euler_ned_to_nwu = euler_nwu_to_ned
+
+
+# --- scalar-last quaternions (scipy, ROS, rotorpy) -------------------------------------------
+
+def quat_xyzw_to_wxyz(q: ArrayLike) -> FloatArray:
+    """A quaternion (..., 4) from scalar-last (x, y, z, w) to this project's (w, x, y, z)."""
+    return np.roll(np.asarray(q, dtype=float), 1, axis=-1)
+
+
+def quat_wxyz_to_xyzw(q: ArrayLike) -> FloatArray:
+    """A quaternion (..., 4) from (w, x, y, z) to scalar-last (x, y, z, w)."""
+    return np.roll(np.asarray(q, dtype=float), -1, axis=-1)

@@ -1,0 +1,1 @@
+"""Adapters that fly this library's laws in other simulators (each an optional extra)."""

@@ -1,0 +1,129 @@
+"""Any law of this library as a rotorpy controller (``pip install -e '.[rotorpy]'``).
+
+rotorpy (3.x) calls ``controller.update(t, state, flat_output)`` every simulation step and reads
+the command for the vehicle's control abstraction. `RotorpyController` wraps a `FlightController`:
+
+- ``cmd_ctbm`` (collective thrust + body moments): the cascade's torque output;
+- ``cmd_ctatt`` (collective thrust + attitude quaternion): its attitude output, flown by
+  rotorpy's own attitude loop (its ``kp_att``, ``kd_att``).
+
+Frames: rotorpy's world is z-up right-handed (gravity along −z) and its body frame x-forward,
+z-up (rotors in its xy-plane, thrust along +z) — the same axes as this library's NWU world and
+FLU body, so positions, velocities, rates and moments pass unchanged; only its quaternions are
+scalar-last (x, y, z, w), converted by ``plant.frames``. Yaw is measured from world x in both.
+
+`nominal_vehicle` turns a rotorpy ``quad_params`` dict into the `NominalVehicle` the laws
+assume: its mass, inertia, rotor distance (as the arm: for an X frame l·k_f·Ω² is then the
+largest roll moment, two rotors at d/√2), k_eta, k_m and rotor speed limits.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from fcservice.control import FlightController, NominalVehicle, Reference, VehicleState
+from plant.frames import quat_wxyz_to_xyzw, quat_xyzw_to_wxyz
+
+__all__ = ["ABSTRACTIONS", "RotorpyController", "hover_rotor_speed", "nominal_vehicle"]
+
+#: rotorpy control abstraction → this library's output mode.
+ABSTRACTIONS: dict[str, str] = {"cmd_ctbm": "torque", "cmd_ctatt": "attitude"}
+
+
+def nominal_vehicle(quad_params: dict[str, Any], **overrides: float) -> NominalVehicle:
+    """The `NominalVehicle` of a rotorpy ``quad_params`` (e.g.
+    ``rotorpy.vehicles.hummingbird_params.quad_params``); `overrides` replace any field."""
+    rotors = np.array(list(quad_params["rotor_pos"].values()), dtype=float)
+    values: dict[str, float] = {
+        "mass": float(quad_params["mass"]),
+        "ixx": float(quad_params["Ixx"]),
+        "iyy": float(quad_params["Iyy"]),
+        "izz": float(quad_params["Izz"]),
+        "rotor_inertia": 0.0,  # rotorpy models no rotor gyroscopic torque
+        "arm": float(np.mean(np.linalg.norm(rotors[:, :2], axis=1))),
+        "k_f": float(quad_params["k_eta"]),
+        "k_m": float(quad_params["k_m"]),
+        "rotor_speed_max": float(quad_params["rotor_speed_max"]),
+        "rotor_speed_min": float(quad_params["rotor_speed_min"]),
+    }
+    values.update(overrides)
+    return NominalVehicle(**values)
+
+
+class RotorpyController:
+    """A rotorpy controller flying one of this library's laws.
+
+    quad_params: the rotorpy vehicle's parameter dict (its `nominal_vehicle` is what the law
+    assumes, unless `vehicle` is given). control_abstraction: ``"cmd_ctbm"`` or ``"cmd_ctatt"``,
+    as the rotorpy ``Multirotor`` was made with. rate_hz: the rate rotorpy calls `update` at
+    (1 / its t_step). The other keywords go to `FlightController` (law, preset, gains, ...).
+    """
+
+    def __init__(
+        self,
+        quad_params: dict[str, Any],
+        control_abstraction: str = "cmd_ctbm",
+        *,
+        law: str = "nnfobc",
+        preset: str = "tuned",
+        rate_hz: float = 500.0,
+        vehicle: NominalVehicle | None = None,
+        **controller_options: Any,
+    ) -> None:
+        if control_abstraction not in ABSTRACTIONS:
+            raise ValueError(
+                f"control_abstraction must be one of {', '.join(ABSTRACTIONS)}, got {control_abstraction!r}"
+            )
+        self.control_abstraction = control_abstraction
+        self.vehicle = vehicle if vehicle is not None else nominal_vehicle(quad_params)
+        self.controller = FlightController(
+            law=law,
+            output=ABSTRACTIONS[control_abstraction],
+            preset=preset,
+            rate_hz=rate_hz,
+            vehicle=self.vehicle,
+            **controller_options,
+        )
+        self._last_t: float | None = None
+        self._last: dict[str, Any] = {}
+
+    def update(self, t: float, state: dict[str, Any], flat_output: dict[str, Any]) -> dict[str, Any]:
+        """rotorpy's controller interface: the command for the state at time t [s].
+
+        rotorpy calls `update` twice at t = 0 (once before its loop); a repeated time returns the
+        previous command without stepping the law again."""
+        if self._last_t is not None and t <= self._last_t:
+            return self._last
+        vehicle_state = VehicleState(
+            position=state["x"], velocity=state["v"], quaternion=quat_xyzw_to_wxyz(state["q"]), body_rates=state["w"]
+        )
+        reference = Reference(
+            position=flat_output["x"],
+            velocity=flat_output["x_dot"],
+            acceleration=flat_output["x_ddot"],
+            yaw=float(flat_output.get("yaw", 0.0)),
+            yaw_rate=float(flat_output.get("yaw_dot", 0.0)),
+            yaw_acceleration=float(flat_output.get("yaw_ddot", 0.0)),
+        )
+        command = self.controller.update(t, vehicle_state, reference)
+        thrust = float(command.thrust)
+        if command.torque is not None:
+            self._last = {"cmd_thrust": thrust, "cmd_moment": np.array(command.torque, dtype=float)}
+        else:
+            assert command.attitude is not None  # attitude output
+            self._last = {
+                "cmd_thrust": thrust,
+                "cmd_q": quat_wxyz_to_xyzw(command.attitude),
+                "cmd_w": np.array(command.body_rates, dtype=float),
+            }
+        self._last_t = float(t)
+        return self._last
+
+
+def hover_rotor_speed(quad_params: dict[str, Any]) -> float:
+    """The rotor speed [rad/s] at which the four rotors carry the vehicle's weight (a start
+    for rotorpy's ``initial_state['rotor_speeds']``)."""
+    return math.sqrt(float(quad_params["mass"]) * 9.81 / (4.0 * float(quad_params["k_eta"])))
