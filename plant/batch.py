@@ -7,8 +7,10 @@ one — and winds), Dryden turbulence (`plant.batch_wind`), a stuck rotor, and a
 Each control period every active run flies the emulated autopilot's fused inner loop
 (`plant.autopilot.core._inner_loop`: rate loop, mixer, `plant.dynamics.step_kernel`) —
 the very kernel `AutopilotCore` runs, called once per run from one compiled loop, so a run of
-the batch is the same flight as `fcservice sim` with its parameters — and its conditions rows
-come from `plant.simulator._world_table`, the simulator's own.
+the batch is the same flight as `fcservice sim` with its parameters. Its conditions rows are
+`plant.dynamics.condition_table`'s, built for the whole batch by one compiled kernel
+(`_fill_conditions`, the same arithmetic in the same order): the scenario's time series
+(disturbances, winds) are evaluated once per distinct scenario world, not once per run.
 
 A run that cannot go on (non-finite U4 or state) is reported, restored to its last finite
 state and frozen; the others continue. Control-loop latency: per run and period, the first
@@ -31,21 +33,26 @@ from numba import njit
 
 from plant.autopilot.attitude_loop import AttitudeLoopGains, gain_vector
 from plant.autopilot.core import _ATTITUDE, _TORQUE, _inner_loop
-from plant.batch_wind import DrydenGusts, DrydenSpec, gust_force
+from plant.batch_wind import DrydenGusts, DrydenSpec
 from plant.dynamics import CONDITION_FIELDS, NEWTON_EULER
 from plant.params import VehicleParams
 from plant.scenario import InitialState, ParameterChange, Scenario
-from plant.simulator import PlantInputError, Simulator, _world_table
+from plant.simulator import PlantInputError, Simulator
 
 __all__ = ["ATTITUDE_MODE", "BatchPlant", "RunWorld", "StuckRotor", "TORQUE_MODE", "loss_of_effectiveness"]
 
 TORQUE_MODE, ATTITUDE_MODE = _TORQUE, _ATTITUDE   # what a setpoint row means (`BatchPlant.step`)
 COMMAND_WIDTH = 11   # torque (3) | attitude (4) | rate feed-forward (3) | thrust_norm
 _BLOCK = 1000        # physics steps of world rows built at once (fewer for a large batch)
-_BLOCK_ROWS = 1_000_000   # ... so that a block holds at most this many rows (≈ 180 MB)
+_BLOCK_ROWS = 250_000   # ... so that a block holds at most this many rows (≈ 46 MB)
 _KF, _KM = CONDITION_FIELDS.index("kf1"), CONDITION_FIELDS.index("km1")
 _ARM, _INV_MASS = CONDITION_FIELDS.index("arm"), CONDITION_FIELDS.index("inv_mass")
 _AX, _TX = CONDITION_FIELDS.index("ax"), CONDITION_FIELDS.index("tx")
+#: What a parameter change multiplies, as `_fill_conditions` codes it: mass, ixx..izz, rotor 1..4.
+_CHANGE_CODES = {"mass": 0, "ixx": 1, "iyy": 2, "izz": 3}
+#: A run's vehicle as `_fill_conditions` reads it (one row per run).
+_VEHICLE_COLUMNS = ("thrust_coefficient", "torque_coefficient", "arm_length", "rotor_inertia", "ixx", "iyy",
+                    "izz", "mass", "gravity", "drag_coefficient")
 
 
 @dataclass(frozen=True)
@@ -78,6 +85,63 @@ def _constants(params: VehicleParams, dt: float) -> list[float]:
     """`AutopilotCore._constants` of a vehicle (what its inner loop assumes)."""
     return [dt, params.thrust_coefficient, params.torque_coefficient, params.rotor_speed_max,
             params.idle_rotor_speed, params.thrust_max, params.arm_length, *params.inertia.tolist()]
+
+
+def _vehicle_row(params: VehicleParams) -> list[float]:
+    return [*(getattr(params, name) for name in _VEHICLE_COLUMNS), *params.rotor_efficiency,
+            1.0 / params.motor_time_constant]
+
+
+def _change_rows(changes: tuple[ParameterChange, ...]) -> list[list[float]]:
+    """A scenario's changes as (code, factor, t_from, t_to) rows, rotor i coded 3 + i."""
+    return [[float(_CHANGE_CODES[c.what] if c.what != "rotor_efficiency" else 3 + (c.rotor or 1)),
+             c.factor, c.t_from, c.t_to] for c in changes]
+
+
+@njit(cache=True)
+def _fill_conditions(out: np.ndarray, vehicle: np.ndarray, changes: np.ndarray, change_counts: np.ndarray,
+                     times: np.ndarray, world: np.ndarray, accel: np.ndarray, force: np.ndarray,
+                     torque: np.ndarray) -> None:
+    """`condition_table` rows (R, n, fields) of each run at `times` (n,): its vehicle row
+    (`_vehicle_row`), its changes (`_change_rows`, the first `change_counts[r]`), and the
+    disturbances (n, 6), wind force (n, 3) and torque (n, 3) of its world `world[r]`."""
+    factor = np.empty(8)   # mass, inertia (3), rotor efficiency (4)
+    for r in range(out.shape[0]):
+        v = vehicle[r]
+        g = world[r]
+        for k in range(times.shape[0]):
+            t = times[k]
+            for i in range(8):
+                factor[i] = 1.0
+            for j in range(change_counts[r]):
+                code = int(changes[r, j, 0])
+                active = t >= 0.0 and t >= changes[r, j, 2] and t < changes[r, j, 3]
+                factor[code] = factor[code] * (changes[r, j, 1] if active else 1.0)
+            row = out[r, k]
+            mass = v[7] * factor[0]
+            for i in range(4):
+                efficiency = v[10 + i] * factor[4 + i]
+                row[i] = v[0] * efficiency
+                row[4 + i] = v[1] * efficiency
+            row[8], row[9] = v[2], v[3]
+            for i in range(3):
+                row[10 + i] = v[4 + i] * factor[1 + i]
+            row[13] = 1.0 / mass
+            row[14] = v[8]
+            row[15] = v[9] / mass
+            row[16] = v[14]
+            for i in range(3):
+                row[17 + i] = accel[g, k, i] + force[g, k, i] / mass
+                row[20 + i] = row[10 + i] * accel[g, k, 3 + i] + torque[g, k, i]
+
+
+@njit(cache=True)
+def _add_gusts(rows: np.ndarray, velocity: np.ndarray, drag: np.ndarray) -> None:
+    """The gusts' force per unit mass into the rows' external acceleration (`gust_force` / m)."""
+    for r in range(rows.shape[0]):
+        for k in range(rows.shape[1]):
+            for i in range(3):
+                rows[r, k, _AX + i] += velocity[r, k, i] * drag[r] * rows[r, k, _INV_MASS]
 
 
 @njit(cache=True)
@@ -141,6 +205,21 @@ class BatchPlant:
                                   generators if generators is not None else
                                   [np.random.default_rng(0) for _ in runs], self.dt)
         self._stuck = [r for r, world in enumerate(runs) if world.stuck is not None]
+        self._vehicle = np.array([_vehicle_row(world.params) for world in runs])
+        changes = [_change_rows(world.scenario.changes) for world in runs]
+        self._change_counts = np.array([len(c) for c in changes], dtype=np.int64)
+        self._changes = np.zeros((count, max(1, int(self._change_counts.max())), 4))
+        for r, rows in enumerate(changes):
+            self._changes[r, :len(rows)] = np.reshape(rows, (-1, 4))
+        # the runs' distinct worlds (disturbances and winds): their time series are shared
+        self._worlds: list[Scenario] = []
+        self._world_of = np.empty(count, dtype=np.int64)
+        for r, world in enumerate(runs):
+            key = (world.scenario.disturbances, world.scenario.winds)
+            match = [i for i, s in enumerate(self._worlds) if (s.disturbances, s.winds) == key]
+            if not match:
+                self._worlds.append(world.scenario)
+            self._world_of[r] = match[0] if match else len(self._worlds) - 1
         self._stuck_speed = np.full(count, np.nan)   # latched when the rotor sticks
 
     @property
@@ -151,11 +230,17 @@ class BatchPlant:
         block = max(min(_BLOCK, _BLOCK_ROWS // len(self.runs)), 1)
         steps = self._step_index + np.arange(block)
         times = (steps + 0.5) * self.dt - 0.0   # the simulator's midpoint rule, start 0
-        rows = np.stack([_world_table(world.params, world.scenario, times) for world in self.runs])
+        accel = np.stack([world.accelerations(times) for world in self._worlds])
+        winds = [world.wind(times) for world in self._worlds]
+        force, torque = np.stack([w[0] for w in winds]), np.stack([w[1] for w in winds])
+        if self._rows.shape[1] != block:
+            self._rows = np.empty((len(self.runs), block, len(CONDITION_FIELDS)))
+        rows = self._rows
+        _fill_conditions(rows, self._vehicle, self._changes, self._change_counts, times, self._world_of,
+                         accel, force, torque)
         if self._gusts.any:   # the wind's force per unit mass, as `condition_table` adds F/m
-            force = gust_force(self._gusts.block(block), self._gusts.drag)
-            rows[:, :, _AX:_AX + 3] += force * rows[:, :, _INV_MASS:_INV_MASS + 1]
-        self._rows, self._rows_from = rows, self._step_index
+            _add_gusts(rows, self._gusts.block(block), self._gusts.drag)
+        self._rows_from = self._step_index
 
     def _stick(self, first: int, steps: int) -> None:
         """Stuck rotors: latch their speed at their time; add their force and torque to the
