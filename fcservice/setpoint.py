@@ -2,8 +2,10 @@
 
 Both the MAVLink service (`fcservice.service`, which then encodes it for the autopilot it talks
 to) and the in-process simulator (`fcservice.evaluation.sim`, which hands it to the plant's
-inner loop) go through `command_to_setpoint`, so a flight in `run` and in `sim` sends the same
-numbers and `clipped` — hence the metric ``saturation_pct`` — means the same in both:
+inner loop) go through `command_to_setpoint`, and a batch of vehicles flown together (a campaign
+chunk, `fcservice.campaign.flight`) through `commands_to_setpoints`, its vectorised form (the same
+arithmetic, one row per vehicle), so a flight in `run`, `sim` and a campaign sends the same
+numbers and `clipped` — hence the metric ``saturation_pct`` — means the same in all:
 
     clipped = the setpoint is not what the law computed: II.29's tilt or thrust clip engaged,
               a torque hit the vehicle's limit, or the normalised thrust (or torque) was
@@ -24,7 +26,7 @@ import numpy as np
 from fcservice.control.types import Command
 from fcservice.control.vehicle import NominalVehicle
 
-__all__ = ["OUTPUTS", "THRUST_LIMITS", "Setpoint", "command_to_setpoint"]
+__all__ = ["OUTPUTS", "THRUST_LIMITS", "Setpoint", "SetpointRows", "command_to_setpoint", "commands_to_setpoints"]
 
 #: Output modes in ``FC_OUTPUT`` order (the one spelling of their names).
 OUTPUTS: tuple[str, ...] = ("attitude", "torque")
@@ -73,3 +75,36 @@ def command_to_setpoint(command: Command, vehicle: NominalVehicle,
     attitude = tuple(np.asarray(command.attitude, dtype=float).tolist())
     rates = tuple(np.asarray(command.body_rates, dtype=float).tolist())
     return Setpoint(thrust, attitude, rates, None, clipped)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class SetpointRows:
+    """`Setpoint` for a batch of R vehicles, one row each: thrust (R,); attitude (R, 4) and
+    body_rates (R, 3) (attitude output, else None); torque (R, 3) (torque output, else None);
+    clipped (R,) bool."""
+
+    thrust: np.ndarray
+    attitude: np.ndarray | None
+    body_rates: np.ndarray | None
+    torque: np.ndarray | None
+    clipped: np.ndarray
+
+
+def commands_to_setpoints(command: Command, vehicle: NominalVehicle,
+                          thrust_limits: tuple[float, float] = THRUST_LIMITS) -> SetpointRows:
+    """`command_to_setpoint` of a batched `command` (leading axis R), row by row."""
+    wanted = np.asarray(command.thrust, dtype=float).reshape(-1) / vehicle.thrust_max
+    rows = wanted.shape[0]
+    thrust = np.minimum(np.maximum(wanted, thrust_limits[0]), thrust_limits[1])
+    d = command.diagnostics
+    clipped = np.abs(thrust - wanted) > 1e-9
+    for flags in (d.tilt_clipped, d.thrust_clipped, d.torque_clipped):
+        clipped |= np.reshape(flags, (rows, -1)).any(axis=1)
+    if command.torque is not None:
+        wanted_torque = np.reshape(command.torque, (rows, 3)) / vehicle.torque_max
+        torque = np.minimum(np.maximum(wanted_torque, -1.0), 1.0)
+        clipped |= (torque != wanted_torque).any(axis=1)
+        return SetpointRows(thrust, None, None, torque, clipped)
+    assert command.attitude is not None and command.body_rates is not None
+    return SetpointRows(thrust, np.reshape(command.attitude, (rows, 4)).astype(float),
+                        np.reshape(command.body_rates, (rows, 3)).astype(float), None, clipped)

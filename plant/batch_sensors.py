@@ -45,7 +45,10 @@ class BatchSensors:
         self.bias = np.array([s.rate_bias * g.standard_normal(3) if s.rate_bias > 0.0 else np.zeros(3)
                               for s, g in zip(specs, generators)]).reshape(len(specs), 3)
         self._delay = np.array([s.delay for s in specs], dtype=int)
-        self._history: np.ndarray | None = None   # (depth, R, 13) true states, newest last
+        self._depth = int(self._delay.max()) + 1 if len(self._delay) else 1
+        self._history: np.ndarray | None = None   # (depth, R, 13) true states, a ring
+        self._newest = 0                          # the ring's slot of the newest state
+        self._runs = np.arange(len(specs))
         self._noise = np.zeros((0, len(specs), 12))
         self._used = 0
 
@@ -59,13 +62,13 @@ class BatchSensors:
     def report(self, true_state: np.ndarray) -> np.ndarray:
         """The reported (position, velocity, quaternion, body rates) rows (R, 13) of `true_state`
         (R, 13, the Newton–Euler layout without rotor speeds)."""
-        depth = int(self._delay.max()) + 1 if len(self._delay) else 1
+        depth = self._depth
         if self._history is None:
             self._history = np.repeat(true_state[None], depth, axis=0)   # the past is the start
         else:
-            self._history = np.concatenate([self._history[1:], true_state[None]])
-        runs = np.arange(true_state.shape[0])
-        seen = self._history[depth - 1 - self._delay, runs].copy()
+            self._newest = (self._newest + 1) % depth
+            self._history[self._newest] = true_state
+        seen = self._history[(self._newest - self._delay) % depth, self._runs]   # a copy
         if self._noisy.size:
             if self._used == len(self._noise):
                 self._draw()

@@ -3,7 +3,7 @@
 The loop is `fcservice.evaluation.sim.simulate`'s with a leading batch axis: each control period
 the R states go through the sensors (`plant.batch_sensors`) into one `FlightController` (the
 library takes the batch axis), its commands become setpoints as the service normalises them
-(`command_to_setpoint`, row by row here) and `plant.batch.BatchPlant` flies them for one period.
+(`fcservice.setpoint.commands_to_setpoints`, the vectorised `command_to_setpoint`) and `plant.batch.BatchPlant` flies them for one period.
 A run is recorded as diverged and frozen, while the chunk goes on, when its tracking error stays
 outside the envelope of `fcservice.evaluation.metrics` for its hold time (the rule of
 `fcservice sim` and `fcservice eval`), when a numeric guard of `fcservice.control.divergence`
@@ -29,7 +29,7 @@ from fcservice.control.cascade import FlightController
 from fcservice.control.laws import law_id
 from fcservice.control.types import VehicleState
 from fcservice.evaluation.metrics import AXES, DIVERGED_HOLD_TIME, outside_envelope, wrapped_errors
-from fcservice.setpoint import THRUST_LIMITS
+from fcservice.setpoint import THRUST_LIMITS, commands_to_setpoints
 from fcservice.flightlog import FlightLog
 from fcservice.guidance import reference_series
 from plant.batch import ATTITUDE_MODE, COMMAND_WIDTH, TORQUE_MODE, BatchPlant, RunWorld
@@ -166,8 +166,6 @@ def fly_chunk(scenario: Scenario, law: str, runs: list[RunSpec], output: str = "
     delayed = bool((latency > 0).any() or (jitter > 0).any())
     controller = FlightController(law=law, output=output, preset=preset, rate_hz=rate_hz)
     vehicle = controller.config.vehicle
-    low, high = THRUST_LIMITS
-    torque_max = vehicle.torque_max
     mode = TORQUE_MODE if output == "torque" else ATTITUDE_MODE
 
     n = int(round((duration if duration is not None else scenario.duration) * rate_hz))
@@ -212,14 +210,13 @@ def fly_chunk(scenario: Scenario, law: str, runs: list[RunSpec], output: str = "
             diverged_at = np.where(lost, t[k], diverged_at)
             diverged |= lost
             plant.freeze(lost)
-        wanted = np.asarray(command.thrust, dtype=float) / vehicle.thrust_max
-        setpoints[:, 10] = np.clip(wanted, low, high)
-        limited = np.abs(setpoints[:, 10] - wanted) > 1e-9
-        if mode == TORQUE_MODE:
-            setpoints[:, 0:3] = np.clip(command.torque / torque_max, -1.0, 1.0) * plant.torque_max
+        setpoint = commands_to_setpoints(command, vehicle, THRUST_LIMITS)
+        setpoints[:, 10] = setpoint.thrust
+        if setpoint.torque is not None:   # the autopilot scales the normalised torque by its vehicle's
+            np.multiply(setpoint.torque, plant.torque_max, out=setpoints[:, 0:3])
         else:
-            setpoints[:, 3:7] = command.attitude
-            setpoints[:, 7:10] = command.body_rates
+            setpoints[:, 3:7] = setpoint.attitude
+            setpoints[:, 7:10] = setpoint.body_rates
         if delayed:
             if delays.shape[1] == 0:
                 delays = np.stack([np.round((latency[r] + jitter[r] * streams[r][2].random(_DELAY_BLOCK))
@@ -227,13 +224,8 @@ def fly_chunk(scenario: Scenario, law: str, runs: list[RunSpec], output: str = "
             plant_delay, delays = delays[:, 0], delays[:, 1:]
         else:
             plant_delay = None
-        saturated_before = plant.saturated_steps.copy()
         plant.step(mode, setpoints, plant_delay)
-        d = command.diagnostics
-        clipped = (limited | np.reshape(d.tilt_clipped, (count, -1)).any(axis=1)
-                   | np.reshape(d.thrust_clipped, (count, -1)).any(axis=1)
-                   | np.reshape(d.torque_clipped, (count, -1)).any(axis=1)
-                   | (plant.saturated_steps > saturated_before))
+        clipped = setpoint.clipped
         metrics.clipped += clipped & alive
         clipped_trace[k] = clipped
         newly_failed = plant.failed & alive & ~diverged
