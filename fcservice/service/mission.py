@@ -350,9 +350,12 @@ class Mission:
         await self._hand_over_landing(why, rules.handover_timeout)
 
     async def _vehicle_time_until(self, condition: Any, seconds: float) -> bool:
-        """condition() within `seconds` of vehicle time (a wall bound of 4× that and 10 s)."""
+        """condition() within `seconds` of vehicle time. The wall bound (20× that, at least a
+        minute) only catches a vehicle clock that all but stopped: a lockstep vehicle on a
+        loaded machine ran at 0.2× real time, measured, and tripped a bound of 4×; a state
+        stream that stops is the state-loss watchdog's (`StateLost`)."""
         try:
-            await self.service.sim_wait_for(condition, seconds, timeout=max(10.0, 4 * seconds))
+            await self.service.sim_wait_for(condition, seconds, timeout=max(60.0, 20 * seconds))
         except TimeoutError:
             return False
         return True

@@ -37,7 +37,9 @@ RELATIVE, ABSOLUTE = 0.05, 1e-3
 async def _mavlink_flight(tmp_path, law: str, output: str):
     api_port, gcs_port = free_local_port(), free_local_port()
     with (tmp_path / "plant.log").open("wb") as plant_log:
-        plant = subprocess.Popen(demo.plant_command(api_port, gcs_port, SCENARIO, RATE_HZ),
+        # the in-process simulation's autopilot is the ideal one (exact state every period):
+        # the same vehicle over MAVLink, so only the transport differs
+        plant = subprocess.Popen(demo.plant_command(api_port, gcs_port, SCENARIO, RATE_HZ) + ["--fidelity", "ideal"],
                                  stdout=plant_log, stderr=subprocess.STDOUT)
         try:
             options = ServiceOptions(vehicle_url=f"udpin:127.0.0.1:{api_port}",
