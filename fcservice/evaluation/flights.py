@@ -378,7 +378,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--laws",
         default=",".join(LAWS),
         metavar="LIST",
-        help="comma-separated laws, flown in attitude output (default: all eight)",
+        help="comma-separated laws, flown in attitude output (default: all eight; none: only the baseline)",
     )
     parser.add_argument(
         "--scenarios",
@@ -441,7 +441,9 @@ def _launchers(args: argparse.Namespace, vehicles: Sequence[str]) -> dict[str, L
 def run(args: argparse.Namespace) -> int:
     default = "px4-sitl,fcplant" if args.px4_sitl else "fcplant"
     vehicles = _names(args.vehicles or default, "vehicles", VEHICLES)
-    laws = _names(args.laws, "laws", LAWS)
+    laws = [] if args.laws.strip().lower() == "none" else _names(args.laws, "laws", LAWS)
+    if not laws and args.no_baseline:
+        raise UserError("--laws none with --no-baseline: nothing to fly")
     scenarios = _scenarios(args.scenarios)
     if args.duration is not None and not args.duration > 0:
         raise UserError(f"--duration must be > 0 s, got {args.duration}")
