@@ -189,8 +189,13 @@ class Fcplant:
 
     name = "fcplant"
 
-    def __init__(self, work: Path, lockstep: bool = True, rate_hz: int = 250, estimator_seed: int = 0) -> None:
+    def __init__(
+        self, work: Path, lockstep: bool = True, rate_hz: int = 250, estimator_seed: int = 0, lockstep_wait: float = 2.0
+    ) -> None:
         self.work, self.lockstep, self.rate_hz, self.estimator_seed = work, lockstep, rate_hz, estimator_seed
+        #: wall s without setpoints before lockstep falls back to real time: longer than the service's
+        #: stalls on a loaded machine (fcplant's 0.2 s let a load of 20 advance the vehicle 0.6 s unflown)
+        self.lockstep_wait = lockstep_wait
         self.boots = 0
         self._process: subprocess.Popen[bytes] | None = None
         self._url = ""
@@ -218,7 +223,7 @@ class Fcplant:
             str(self.estimator_seed),
         ]
         if self.lockstep:
-            command.append("--lockstep")
+            command += ["--lockstep", "--lockstep-wait", f"{self.lockstep_wait:g}"]
         log = self.work / f"console-{self.boots}.log"
         with log.open("wb") as console:
             self._process = subprocess.Popen(command, stdout=console, stderr=subprocess.STDOUT, start_new_session=True)
