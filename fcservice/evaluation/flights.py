@@ -297,13 +297,18 @@ def fly_table(
     timeout: float,
     again: bool,
     progress: Callable[[str], None],
+    fly: bool = True,
 ) -> list[FlightResult]:
-    """Fly (or read back) every flight, the vehicles stopped at the end; the results with ratios."""
+    """Fly (or read back) every flight, the vehicles stopped at the end; the results with ratios.
+    `fly` False: only read back, leaving out (and saying so) what was not flown."""
     results = []
     try:
         for n, flight in enumerate(flights, 1):
             result = None if again else read_result(out, flight)
             flown_now = result is None
+            if result is None and not fly:
+                progress(f"[{n}/{len(flights)}] {flight.label}: not in {out}, left out (--read-only)")
+                continue
             if result is None:
                 progress(f"[{n}/{len(flights)}] {flight.label}: flying ...")
                 fly_one(flight, launchers[flight.vehicle], out, duration, timeout)
@@ -413,6 +418,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="where the table, the CSV and every flight's run folder go (default runs/fly-table)",
     )
     parser.add_argument("--again", action="store_true", help="fly again the flights already in --out")
+    parser.add_argument(
+        "--read-only", action="store_true", help="fly nothing: the table of the flights already in --out"
+    )
 
 
 def _launchers(args: argparse.Namespace, vehicles: Sequence[str]) -> dict[str, Launcher]:
@@ -449,7 +457,9 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--duration must be > 0 s, got {args.duration}")
     if not args.flight_timeout > 0:
         raise UserError(f"--flight-timeout must be > 0 s, got {args.flight_timeout}")
-    launchers = _launchers(args, vehicles)
+    if args.read_only and args.again:
+        raise UserError("--read-only and --again: one reads the flights in --out, the other flies them anew")
+    launchers = {} if args.read_only else _launchers(args, vehicles)
     controllers = laws + ([] if args.no_baseline else [AUTOPILOT_BASELINE])
     flights = [Flight(v, s, c) for v in vehicles for s in scenarios for c in controllers]
     args.out.mkdir(parents=True, exist_ok=True)
@@ -468,6 +478,7 @@ def run(args: argparse.Namespace) -> int:
         args.flight_timeout,
         args.again,
         lambda text: print(text, file=sys.stderr, flush=True),
+        fly=not args.read_only,
     )
     write_csv(results, args.out / "flights.csv")
     table = format_table(results)

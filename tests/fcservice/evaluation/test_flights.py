@@ -93,6 +93,7 @@ def test_ratios_are_to_the_baseline_on_the_same_vehicle_and_to_the_other_vehicle
         (["--vehicles", "ardupilot"], "--vehicles 'ardupilot': unknown ardupilot"),
         (["--duration", "0"], "--duration must be > 0"),
         (["--laws", "none", "--no-baseline"], "nothing to fly"),
+        (["--read-only", "--again"], "--read-only and --again"),
     ],
 )
 def test_bad_input_is_one_line_exit_2(
