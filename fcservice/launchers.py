@@ -118,7 +118,7 @@ class PX4Sitl:
     """A real PX4 SITL from its ``run`` script (module docstring).
 
     `work`: its folder (the vehicle's parameters and logs under ``vehicle-<k>``, the console in
-    ``console-<k>.log``, a repaired run script when needed). `speed_factor`: PX4_SIM_SPEED_FACTOR
+    ``console-<pid>-<k>.log``, a repaired run script when needed). `speed_factor`: PX4_SIM_SPEED_FACTOR
     (None: real time, whatever the environment says).
     """
 
@@ -151,7 +151,7 @@ class PX4Sitl:
         env = {key: value for key, value in os.environ.items() if key != "PX4_SIM_SPEED_FACTOR"}
         if self.speed_factor is not None:
             env["PX4_SIM_SPEED_FACTOR"] = f"{self.speed_factor:g}"
-        log = self.work / f"console-{self.boots}.log"
+        log = self.work / f"console-{os.getpid()}-{self.boots}.log"  # several tables may share a folder
         with log.open("wb") as console:
             self._process = subprocess.Popen(
                 [str(script), str(self.work / f"vehicle-{self.boots}"), str(self.instance)],
@@ -224,7 +224,7 @@ class Fcplant:
         ]
         if self.lockstep:
             command += ["--lockstep", "--lockstep-wait", f"{self.lockstep_wait:g}"]
-        log = self.work / f"console-{self.boots}.log"
+        log = self.work / f"console-{os.getpid()}-{self.boots}.log"  # several tables may share a folder
         with log.open("wb") as console:
             self._process = subprocess.Popen(command, stdout=console, stderr=subprocess.STDOUT, start_new_session=True)
         time.sleep(0.5)
