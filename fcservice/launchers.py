@@ -190,11 +190,17 @@ class Fcplant:
     name = "fcplant"
 
     def __init__(
-        self, work: Path, lockstep: bool = True, rate_hz: int = 250, estimator_seed: int = 0, lockstep_wait: float = 2.0
+        self,
+        work: Path,
+        lockstep: bool = True,
+        rate_hz: int = 250,
+        estimator_seed: int = 0,
+        lockstep_wait: float = 10.0,
     ) -> None:
         self.work, self.lockstep, self.rate_hz, self.estimator_seed = work, lockstep, rate_hz, estimator_seed
         #: wall s without setpoints before lockstep falls back to real time: longer than the service's
-        #: stalls on a loaded machine (fcplant's 0.2 s let a load of 20 advance the vehicle 0.6 s unflown)
+        #: stalls on a loaded machine (fcplant's 0.2 s let a load of 20 advance the vehicle 0.6 s unflown,
+        #: 2 s let a load of 26 advance it through a 4 s stall: offboard lost in the take-off)
         self.lockstep_wait = lockstep_wait
         self.boots = 0
         self._process: subprocess.Popen[bytes] | None = None
