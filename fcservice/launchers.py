@@ -118,7 +118,7 @@ class PX4Sitl:
     """A real PX4 SITL from its ``run`` script (module docstring).
 
     `work`: its folder (the vehicle's parameters and logs under ``vehicle-<k>``, the console in
-    ``console-<k>.log``, a repaired run script when needed). `speed_factor`: PX4_SIM_SPEED_FACTOR
+    ``console-<pid>-<k>.log``, a repaired run script when needed). `speed_factor`: PX4_SIM_SPEED_FACTOR
     (None: real time, whatever the environment says).
     """
 
@@ -151,7 +151,7 @@ class PX4Sitl:
         env = {key: value for key, value in os.environ.items() if key != "PX4_SIM_SPEED_FACTOR"}
         if self.speed_factor is not None:
             env["PX4_SIM_SPEED_FACTOR"] = f"{self.speed_factor:g}"
-        log = self.work / f"console-{self.boots}.log"
+        log = self.work / f"console-{os.getpid()}-{self.boots}.log"  # several tables may share a folder
         with log.open("wb") as console:
             self._process = subprocess.Popen(
                 [str(script), str(self.work / f"vehicle-{self.boots}"), str(self.instance)],
@@ -189,8 +189,19 @@ class Fcplant:
 
     name = "fcplant"
 
-    def __init__(self, work: Path, lockstep: bool = True, rate_hz: int = 250, estimator_seed: int = 0) -> None:
+    def __init__(
+        self,
+        work: Path,
+        lockstep: bool = True,
+        rate_hz: int = 250,
+        estimator_seed: int = 0,
+        lockstep_wait: float = 10.0,
+    ) -> None:
         self.work, self.lockstep, self.rate_hz, self.estimator_seed = work, lockstep, rate_hz, estimator_seed
+        #: wall s without setpoints before lockstep falls back to real time: longer than the service's
+        #: stalls on a loaded machine (fcplant's 0.2 s let a load of 20 advance the vehicle 0.6 s unflown,
+        #: 2 s let a load of 26 advance it through a 4 s stall: offboard lost in the take-off)
+        self.lockstep_wait = lockstep_wait
         self.boots = 0
         self._process: subprocess.Popen[bytes] | None = None
         self._url = ""
@@ -218,8 +229,8 @@ class Fcplant:
             str(self.estimator_seed),
         ]
         if self.lockstep:
-            command.append("--lockstep")
-        log = self.work / f"console-{self.boots}.log"
+            command += ["--lockstep", "--lockstep-wait", f"{self.lockstep_wait:g}"]
+        log = self.work / f"console-{os.getpid()}-{self.boots}.log"  # several tables may share a folder
         with log.open("wb") as console:
             self._process = subprocess.Popen(command, stdout=console, stderr=subprocess.STDOUT, start_new_session=True)
         time.sleep(0.5)
