@@ -54,6 +54,7 @@ _OFFBOARD_CONFIRM = 3.0  # s of vehicle time for HEARTBEAT to show the offboard 
 _FIRST_WAIT_NOTE = 1.0  # s before saying what the service waits for, then every _WAIT_NOTE_EVERY
 _WAIT_NOTE_EVERY = 5.0
 _DESCENDING = 0.2  # m/s: slower than this, the vehicle has stopped descending
+_SPOOL_UP = 10.0  # s of vehicle time for the motors' spool-up (ArduCopter: ~2 s measured)
 NO_DISTURBANCES = "this vehicle cannot apply the scenario's disturbances"
 
 
@@ -160,6 +161,8 @@ class Mission:
             await self._arm()
         self.armed = True
 
+        if not self.flown and not self.gimbal:
+            await self._spool_up()
         if self.flown:
             pass  # the loss came after the scenario: land from where it holds
         elif self.gimbal:
@@ -307,6 +310,22 @@ class Mission:
                                     f"(PX4 1.14 and later have no handler for it; {support.why})")
             raise FlightAborted(f"arming refused by the vehicle (MAV_RESULT {result})")
         service.event("armed")
+
+    async def _spool_up(self) -> None:
+        """Landed, on an autopilot that spools its motors up before it takes off (the profile's
+        `spool_thrust`): its small thrust until the autopilot reports in the air, so no law
+        winds up against a vehicle that cannot move yet; bounded, then the law takes off anyway."""
+        service, profile = self.service, self.service.profile
+        if not profile.spool_thrust or not self.on_ground():
+            return
+        profile.spooling = True
+        try:
+            spun = await self._vehicle_time_until(lambda: profile.landed(self._status.landed_state) is False,
+                                                  _SPOOL_UP)
+        finally:
+            profile.spooling = False
+        service.event("motors spooled up: the vehicle reports in the air" if spun else
+                      f"the vehicle did not report in the air within {_SPOOL_UP:g} s of spool-up thrust")
 
     async def _go_to_start(self) -> None:
         service = self.service

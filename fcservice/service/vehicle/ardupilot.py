@@ -118,10 +118,16 @@ class ArduPilot:
     vehicle_params: tuple[str, ...] = ("GUID_OPTIONS", "MOT_THST_HOVER", "GUID_TIMEOUT")
     param_encoding: ParamEncoding = "ccast"
     landing = LandingRules(by_autopilot=True)
+    #: Landed, ArduCopter answers the first positive thrust by spooling its motors up with the
+    #: throttle at zero, and takes off only then (1.9 s after arming, measured): a law flying
+    #: meanwhile winds up (SOSMC to full thrust: 7.4 m over its 2.5 m target). A small thrust
+    #: asks for the spool-up first; the law starts once ArduCopter reports in the air.
+    spool_thrust = 0.05
 
     def __init__(self) -> None:
         self._join = StateJoin()
         self.thrust_scale = 1.0  # vehicle thrust per unit of the laws' normalised thrust
+        self.spooling = False
 
     def message_intervals(self, rate_hz: int) -> tuple[tuple[int, float], ...]:
         return tuple((message_id, 1e6 / (hz or rate_hz)) for message_id, hz in _MESSAGE_RATES.items())
@@ -183,10 +189,11 @@ class ArduPilot:
 
     def idle_message(self, mav: Any, torque_output: bool, yaw: float, target: tuple[int, int], time_s: float) -> Any:
         # zero raw thrust: on the ground ArduCopter stays landed (motors at their idle) until a
-        # positive thrust arrives
+        # positive thrust arrives (`spooling`: the spool-up's small one)
         q = quat_nwu_flu_to_ned_frd(euler_to_quat([0.0, 0.0, yaw]))
+        thrust = self.spool_thrust if self.spooling else 0.0
         return mav.set_attitude_target_encode(
-            int(time_s * 1e3), *target, _IGNORE_BODY_RATES, q.tolist(), 0.0, 0.0, 0.0, 0.0
+            int(time_s * 1e3), *target, _IGNORE_BODY_RATES, q.tolist(), 0.0, 0.0, 0.0, thrust
         )
 
     def torque_support(self, capabilities: int | None) -> Support:

@@ -93,6 +93,10 @@ class AutopilotProfile(Protocol):
     vehicle_params: tuple[str, ...]
     #: How a ground station decoding component 191 by this autopilot reads an INT32.
     param_encoding: ParamEncoding
+    #: Thrust of the idle setpoint while the motors spool up, landed, before the law takes off
+    #: (0: the autopilot needs no spool-up step); `spooling` switches it on.
+    spool_thrust: float
+    spooling: bool
     landing: LandingRules
 
     def message_intervals(self, rate_hz: int) -> tuple[tuple[int, float], ...]:
@@ -150,6 +154,8 @@ class ProfileDefaults:
     arming_patience = 0.0
     vehicle_params: tuple[str, ...] = ()
     param_encoding: ParamEncoding = "bytewise"
+    spool_thrust = 0.0
+    spooling = False
 
     def land_command(self) -> tuple[int, tuple[float, ...]]:
         from pymavlink.dialects.v20 import common as mavlink
