@@ -11,6 +11,7 @@ __all__ = ["warm_up"]
 def warm_up() -> None:
     """A few control periods of every model × rig under every setpoint kind."""
     # imported here: `python -m plant.warm_up` sets numba's cache up before the first kernel
+    from plant import frames
     from plant.autopilot.core import AutopilotCore
     from plant.autopilot.setpoints import AttitudeSetpoint, PositionSetpoint, TorqueSetpoint
     from plant.catalogue import MODELS, RIGS
@@ -30,6 +31,9 @@ def warm_up() -> None:
             for setpoint in setpoints:
                 for _ in range(2):
                     core.step(setpoint)
+    # what the autopilot's mode changes read (the heading, a level attitude): else the first
+    # mode command of a real-time plant waits ~1 s for these kernels (measured: a late ack)
+    frames.quat_to_euler(frames.euler_to_quat([0.0, 0.0, 0.0]))
 
 
 if __name__ == "__main__":

@@ -42,20 +42,26 @@ __all__ = [
 ]
 
 # Copter mode numbers (ArduCopter `mode.h`) of the modes fcplant flies
-COPTER_MODES = {0: Mode.STABILIZE, 4: Mode.GUIDED, 5: Mode.AUTO_LOITER, 6: Mode.AUTO_RTL, 9: Mode.AUTO_LAND,
-                20: Mode.GUIDED_NOGPS}
+COPTER_MODES = {
+    0: Mode.STABILIZE,
+    4: Mode.GUIDED,
+    5: Mode.AUTO_LOITER,
+    6: Mode.AUTO_RTL,
+    9: Mode.AUTO_LAND,
+    20: Mode.GUIDED_NOGPS,
+}
 COPTER_MODE_NUMBERS = {mode: number for number, mode in COPTER_MODES.items()}
 # every number ArduCopter has a mode for: the others are "No such mode" (measured for 99)
 _COPTER_NUMBERS = frozenset({*range(0, 8), 9, 11, *range(13, 29)})
 
-RAW_THRUST_OPTION = 8        # GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET.thrust is raw thrust 0..1
-BASE_MODE = 81               # CUSTOM_MODE | STABILIZE | MANUAL_INPUT, measured disarmed
-LAND_COMPLETE_S = 1.0        # ArduCopter's LAND_DETECTOR_TRIGGER_SEC at rest before "landed"
-LAND_DISARM_S = 3.0          # LAND: at rest this long → disarmed (measured 3.6 s after z < 5 cm)
-SKIPCHK_READY_S = 9.0        # ARMING_SKIPCHK -1: arming accepted ~9 s after boot (measured)
-CLIMB_VELOCITY_GAIN = 4.0    # [1/s] the vertical velocity loop of a climb-rate demand
+RAW_THRUST_OPTION = 8  # GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET.thrust is raw thrust 0..1
+BASE_MODE = 81  # CUSTOM_MODE | STABILIZE | MANUAL_INPUT, measured disarmed
+LAND_COMPLETE_S = 1.0  # ArduCopter's LAND_DETECTOR_TRIGGER_SEC at rest before "landed"
+LAND_DISARM_S = 3.0  # LAND: at rest this long → disarmed (measured 3.6 s after z < 5 cm)
+SKIPCHK_READY_S = 9.0  # ARMING_SKIPCHK -1: arming accepted ~9 s after boot (measured)
+CLIMB_VELOCITY_GAIN = 4.0  # [1/s] the vertical velocity loop of a climb-rate demand
 ARM_NOT_READY_TEXT = "Arm: EKF not ready"  # fcplant's words; ArduCopter says "Arm: ..." (its reason)
-NO_SUCH_STREAM_TEXT = "No ap_message for mavlink id ({})"        # measured, for ODOMETRY (331)
+NO_SUCH_STREAM_TEXT = "No ap_message for mavlink id ({})"  # measured, for ODOMETRY (331)
 
 
 def copter_mode(number: int) -> tuple[Mode | None, str]:

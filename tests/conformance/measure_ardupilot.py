@@ -34,8 +34,9 @@ class Link:
     """pymavlink on udpin: every frame from system 1 kept with its wall time."""
 
     def __init__(self, port: int) -> None:
-        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=245,
-                                               source_component=190, dialect="common")
+        self.conn = mavutil.mavlink_connection(
+            f"udpin:127.0.0.1:{port}", source_system=245, source_component=190, dialect="common"
+        )
         self.frames: list[tuple[float, mavlink.MAVLink_message]] = []
 
     def pump(self, seconds: float = 0.0) -> None:
@@ -99,32 +100,57 @@ def main(port: int = 14650) -> int:
     v.conn.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
     v.pump(2.5)
     beat = v.last("HEARTBEAT")
-    report("HEARTBEAT type/autopilot/sys/comp", (beat.type, beat.autopilot, beat.get_srcSystem(), beat.get_srcComponent()))
+    report(
+        "HEARTBEAT type/autopilot/sys/comp", (beat.type, beat.autopilot, beat.get_srcSystem(), beat.get_srcComponent())
+    )
     report("HEARTBEAT base_mode/custom_mode/system_status", (beat.base_mode, beat.custom_mode, beat.system_status))
     kinds = sorted({m.get_type() for _, m in v.frames})
     report("streamed unasked (first 2.5 s)", kinds)
-    for name in ("GUID_OPTIONS", "GUID_TIMEOUT", "MOT_THST_HOVER", "ARMING_SKIPCHK", "WP_SPD_UP", "WP_SPD_DN",
-                 "LAND_SPD_MS", "LAND_SPEED", "DISARM_DELAY", "PILOT_SPD_UP"):
+    for name in (
+        "GUID_OPTIONS",
+        "GUID_TIMEOUT",
+        "MOT_THST_HOVER",
+        "ARMING_SKIPCHK",
+        "WP_SPD_UP",
+        "WP_SPD_DN",
+        "LAND_SPD_MS",
+        "LAND_SPEED",
+        "DISARM_DELAY",
+        "PILOT_SPD_UP",
+    ):
         p = v.param(name)
-        report(f"PARAM {name} value/type/count", None if p is None else (round(p.param_value, 4), p.param_type, p.param_count))
+        report(
+            f"PARAM {name} value/type/count",
+            None if p is None else (round(p.param_value, 4), p.param_type, p.param_count),
+        )
     acks, sent = v.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
     version = v.since("AUTOPILOT_VERSION", sent)
     report("REQUEST_MESSAGE(AUTOPILOT_VERSION) acks", acks)
     if version:
-        report("AUTOPILOT_VERSION flight_sw_version/capabilities", (hex(version[-1].flight_sw_version), version[-1].capabilities))
+        report(
+            "AUTOPILOT_VERSION flight_sw_version/capabilities",
+            (hex(version[-1].flight_sw_version), version[-1].capabilities),
+        )
     for command in (mavlink.MAV_CMD_USER_1, mavlink.MAV_CMD_USER_5):
         report(f"unknown command {command} acks", v.command(command)[0])
     acks, sent = v.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 99)
     report("DO_SET_MODE 99 acks / texts", (acks, v.texts(sent)))
     acks, sent = v.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ODOMETRY, 1e4)
     report("SET_MESSAGE_INTERVAL(ODOMETRY) acks / texts", (acks, v.texts(sent)))
-    for message, hz in ((mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 100.0), (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 200.0),
-                        (mavlink.MAVLINK_MSG_ID_ATTITUDE, 250.0), (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 10.0),
-                        (mavlink.MAVLINK_MSG_ID_SYS_STATUS, 2.0)):
-        report(f"SET_MESSAGE_INTERVAL({message}, {hz:g} Hz) acks", v.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message, 1e6 / hz)[0])
+    for message, hz in (
+        (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 100.0),
+        (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 200.0),
+        (mavlink.MAVLINK_MSG_ID_ATTITUDE, 250.0),
+        (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 10.0),
+        (mavlink.MAVLINK_MSG_ID_SYS_STATUS, 2.0),
+    ):
+        report(
+            f"SET_MESSAGE_INTERVAL({message}, {hz:g} Hz) acks",
+            v.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message, 1e6 / hz)[0],
+        )
     acks, sent = v.command(mavlink.MAV_CMD_DO_SET_MODE, 1, GUIDED_NOGPS)
     report("DO_SET_MODE GUIDED_NOGPS acks", acks)
-    while True:   # arming refused until the EKF is ready
+    while True:  # arming refused until the EKF is ready
         acks, sent = v.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, wait=1.0)
         if acks == [0]:
             report("arming accepted at [s after first HEARTBEAT]", round(sent - boot, 1))
@@ -137,12 +163,27 @@ def main(port: int = 14650) -> int:
             return 1
         v.pump(2.0)
     first_position = v.since("LOCAL_POSITION_NED", boot)
-    report("first LOCAL_POSITION_NED at [s]", round(next(w for w, m in v.frames if m.get_type() == "LOCAL_POSITION_NED") - boot, 1)
-           if first_position else None)
+    report(
+        "first LOCAL_POSITION_NED at [s]",
+        round(next(w for w, m in v.frames if m.get_type() == "LOCAL_POSITION_NED") - boot, 1)
+        if first_position
+        else None,
+    )
     t0 = time.monotonic()
     v.pump(3.0)
-    for kind in ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "ATTITUDE", "EXTENDED_SYS_STATE", "SYS_STATUS", "HEARTBEAT"):
-        stamps = [m.time_boot_ms for m in v.since(kind, t0)] if kind not in ("EXTENDED_SYS_STATE", "SYS_STATUS", "HEARTBEAT") else []
+    for kind in (
+        "ATTITUDE_QUATERNION",
+        "LOCAL_POSITION_NED",
+        "ATTITUDE",
+        "EXTENDED_SYS_STATE",
+        "SYS_STATUS",
+        "HEARTBEAT",
+    ):
+        stamps = (
+            [m.time_boot_ms for m in v.since(kind, t0)]
+            if kind not in ("EXTENDED_SYS_STATE", "SYS_STATUS", "HEARTBEAT")
+            else []
+        )
         count = len(v.since(kind, t0))
         rate = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) * 1e-3) if len(stamps) > 2 else count / 3.0
         report(f"{kind} delivered [Hz]", round(rate, 1))
@@ -171,14 +212,14 @@ def main(port: int = 14650) -> int:
             v.fly(lambda: thrust, 0.1)
             note_landed()
 
-    climb(0.8, 6.0)   # climb-rate semantics (GUID_OPTIONS 0): 0.8 → 0.6 · WP_SPD_UP
+    climb(0.8, 6.0)  # climb-rate semantics (GUID_OPTIONS 0): 0.8 → 0.6 · WP_SPD_UP
     vz = [-m.vz for m in v.since("LOCAL_POSITION_NED", time.monotonic() - 1.0)]
     report("GUID_OPTIONS 0, thrust 0.8: climb [m/s] / up [m]", (round(float(np.mean(vz)), 2), round(v.up(), 2)))
     climb(0.5, 3.0)
     vz = [-m.vz for m in v.since("LOCAL_POSITION_NED", time.monotonic() - 1.0)]
     report("GUID_OPTIONS 0, thrust 0.5: climb [m/s]", round(float(np.mean(vz)), 2))
     climb(0.8, 1.0)
-    stopped = time.monotonic()   # setpoints stop while climbing: GUID_TIMEOUT
+    stopped = time.monotonic()  # setpoints stop while climbing: GUID_TIMEOUT
     v.pump(6.0)
     samples = [(w - stopped, -m.vz) for w, m in v.frames if w >= stopped and m.get_type() == "LOCAL_POSITION_NED"]
     slow = next((round(t, 1) for t, vz in samples if abs(vz) < 0.2), None)
@@ -199,7 +240,9 @@ def main(port: int = 14650) -> int:
     if touchdown is not None:
         report("LAND: disarmed after touchdown [s]", round(time.monotonic() - touchdown, 1))
     report("mode after the landing", v.last("HEARTBEAT").custom_mode)
-    report("HEARTBEAT base_mode/system_status landed", (v.last("HEARTBEAT").base_mode, v.last("HEARTBEAT").system_status))
+    report(
+        "HEARTBEAT base_mode/system_status landed", (v.last("HEARTBEAT").base_mode, v.last("HEARTBEAT").system_status)
+    )
     return 0
 
 

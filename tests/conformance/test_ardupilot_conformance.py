@@ -9,7 +9,6 @@ flight), each leaving it disarmed on the ground. Where the two differ on purpose
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
@@ -23,7 +22,8 @@ STABILIZE, GUIDED, LAND, GUIDED_NOGPS = 0, 4, 9, 20
 ON_GROUND, IN_AIR, LANDING = 1, 2, 4
 INT32, REAL32 = mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_REAL32
 LEVEL = (1.0, 0.0, 0.0, 0.0)
-CLIMB = 0.8   # a climb-rate demand: (0.8 - 0.5) * 2 * WP_SPD_UP (2.5 m/s) = 1.5 m/s
+CLIMB = 0.8  # a climb-rate demand: (0.8 - 0.5) * 2 * WP_SPD_UP (2.5 m/s) = 1.5 m/s
+DESCEND = 0.3  # (0.3 - 0.5) * 2 * WP_SPD_DN (1.5 m/s) = -0.6 m/s
 # fcplant's refusal text is its own ("Arm: EKF not ready"); ArduCopter names its failing check
 FCPLANT_TEXTS = {"fcplant": True, "ardupilot": False}
 
@@ -55,10 +55,15 @@ def _climb_rate(v: Vehicle, seconds: float = 1.0) -> float:
 
 
 def test_boots_disarmed_in_stabilize_and_streams_nothing_unasked(copter: Vehicle) -> None:
+    # ArduCopter's first heartbeats say BOOT (1); fcplant is up at once (a difference without effect)
+    booted = _wait(lambda: copter.heartbeat().system_status != mavlink.MAV_STATE_BOOT, timeout=10.0)
+    assert booted is not None, "still booting 10 s after the first HEARTBEAT"
     beat = copter.heartbeat()
     assert (beat.get_srcSystem(), beat.get_srcComponent()) == (1, 1)
     assert (beat.type, beat.autopilot) == (mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA)
-    assert (beat.base_mode, beat.custom_mode, beat.system_status) == (81, STABILIZE, mavlink.MAV_STATE_STANDBY)
+    # GUIDED_ENABLED (8) comes and goes on ArduCopter (89 seen): custom_mode is the mode
+    base_mode = beat.base_mode & ~mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+    assert (base_mode, beat.custom_mode, beat.system_status) == (81, STABILIZE, mavlink.MAV_STATE_STANDBY)
     time.sleep(1.0)
     for kind in ("ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "ODOMETRY", "EXTENDED_SYS_STATE"):
         assert not copter.frames(kind), f"{kind} streamed before anyone asked"
@@ -95,7 +100,7 @@ def test_an_unknown_mode_fails_once_and_says_so(copter: Vehicle) -> None:
     acks, sent = copter.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 99)
     assert acks == [FAILED]
     assert "No such mode 99" in copter.texts(sent)
-    assert _set_mode(copter, GUIDED_NOGPS) == [ACCEPTED]   # one ack, not PX4's two
+    assert _set_mode(copter, GUIDED_NOGPS) == [ACCEPTED]  # one ack, not PX4's two
     assert _mode(copter) == GUIDED_NOGPS or _wait(lambda: _mode(copter) == GUIDED_NOGPS, 3.0) is not None
 
 
@@ -107,7 +112,7 @@ def test_odometry_does_not_exist_and_streams_come_at_the_rate_asked(copter: Vehi
     since = time.monotonic()
     time.sleep(2.0)
     stamps = np.array([f.msg.time_boot_ms for f in copter.frames("ATTITUDE_QUATERNION", since + 0.5)], dtype=float)
-    rate = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) * 1e-3)   # per vehicle second
+    rate = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) * 1e-3)  # per vehicle second
     assert 80.0 < rate < 120.0, f"ATTITUDE_QUATERNION at {rate:.1f} Hz with 100 Hz asked"
 
 
@@ -117,7 +122,7 @@ def test_parameters_are_c_cast_with_their_types(copter: Vehicle) -> None:
     timeout = copter.get_param("GUID_TIMEOUT")
     assert timeout is not None and (timeout.param_type, timeout.param_value) == (REAL32, 3.0)
     changed = copter.set_param("GUID_OPTIONS", 8.0, INT32)
-    assert changed is not None and changed.param_value == 8.0     # 8.0f, not the bytes of int 8
+    assert changed is not None and changed.param_value == 8.0  # 8.0f, not the bytes of int 8
     assert copter.set_param("GUID_OPTIONS", 0.0, INT32).param_value == 0.0
 
 
@@ -134,9 +139,12 @@ def test_arming_skipping_every_check_is_accepted(copter: Vehicle) -> None:
 
 
 def test_guided_nogps_flight_climb_rate_timeout_and_land(copter: Vehicle) -> None:
-    """Climb-rate thrust → height held at 0.5 → disarm refused aloft → GUID_TIMEOUT → LAND disarms."""
+    """Climb-rate thrust → height held at 0.5 → disarm refused aloft → GUID_TIMEOUT descending → LAND disarms."""
     v = copter
-    for message, hz in ((mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50.0), (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 10.0)):
+    for message, hz in (
+        (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50.0),
+        (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 10.0),
+    ):
         assert v.set_interval(message, hz) == [ACCEPTED]
     # ArduCopter has a local position only once its EKF has one (tens of seconds after boot)
     assert v.wait_for("LOCAL_POSITION_NED", timeout=60.0) is not None, "no LOCAL_POSITION_NED in 60 s"
@@ -148,29 +156,29 @@ def test_guided_nogps_flight_climb_rate_timeout_and_land(copter: Vehicle) -> Non
         assert _set_mode(v, GUIDED_NOGPS) == [ACCEPTED]
         assert v.arm(True)[0] == [ACCEPTED]
         thrust["value"] = CLIMB
-        assert _wait(lambda: v.landed_state() == IN_AIR, timeout=8.0) is not None   # after the spool-up
-        time.sleep(2.0)
+        assert _wait(lambda: v.landed_state() == IN_AIR, timeout=8.0) is not None  # after the spool-up
+        time.sleep(1.0)
         climb = _climb_rate(v)
         assert abs(climb - 1.5) < 0.3, f"climbing {climb:.2f} m/s at thrust {CLIMB} (ArduCopter: 1.51)"
         thrust["value"] = 0.5
         time.sleep(2.0)
         assert abs(_climb_rate(v)) < 0.2, "thrust 0.5 does not hold the height"
         assert v.heartbeat().system_status == mavlink.MAV_STATE_ACTIVE
-        assert v.arm(False)[0] == [FAILED] and v.armed()   # not in the air
+        assert v.arm(False)[0] == [FAILED] and v.armed()  # not in the air
 
-        thrust["value"] = CLIMB
+        thrust["value"] = DESCEND
         time.sleep(1.5)
-        v.stop_stream()   # GUID_TIMEOUT (3 s): the climb goes on, then the copter holds a climb rate of 0
+        v.stop_stream()  # GUID_TIMEOUT (3 s): the descent goes on, then the copter holds a climb rate of 0
         stopped = time.monotonic()
-        time.sleep(2.0)
-        assert _climb_rate(v, 0.5) > 1.0, "the climb stopped before GUID_TIMEOUT"
+        time.sleep(1.5)
+        assert _climb_rate(v, 0.5) < -0.4, "the descent stopped before GUID_TIMEOUT"
         held = _wait(lambda: abs(_climb_rate(v, 0.3)) < 0.2, timeout=8.0)
-        assert held is not None, "still climbing 10 s after the targets stopped"
+        assert held is not None, "still descending 10 s after the targets stopped"
         assert 2.5 < time.monotonic() - stopped < 9.0
-        assert _mode(v) == GUIDED_NOGPS   # GUID_TIMEOUT changes no mode
+        assert _mode(v) == GUIDED_NOGPS  # GUID_TIMEOUT changes no mode
     finally:
         v.stop_stream()
-    assert v.set_param("LAND_SPD_MS", 1.5, REAL32).param_value == 1.5   # down sooner (default 0.5 m/s)
+    assert v.set_param("LAND_SPD_MS", 1.5, REAL32).param_value == 1.5  # down sooner (default 0.5 m/s)
     assert _set_mode(v, LAND) == [ACCEPTED]
     assert _wait(lambda: v.landed_state() == LANDING, timeout=5.0) is not None
     assert _wait(lambda: not v.armed(), timeout=60.0) is not None, "LAND never disarmed"

@@ -30,9 +30,22 @@ VELOCITY_ONLY = POSITION | ACCELERATION | YAW_RATE
 
 
 def target(**overrides):
-    fields = dict(target_system=1, target_component=1, coordinate_frame=mavlink.MAV_FRAME_LOCAL_NED,
-                  type_mask=0, x=1.0, y=2.0, z=-3.0, vx=0.1, vy=0.2, vz=-0.3, afx=0.01, afy=0.02, afz=-0.03,
-                  yaw=0.5)
+    fields = dict(
+        target_system=1,
+        target_component=1,
+        coordinate_frame=mavlink.MAV_FRAME_LOCAL_NED,
+        type_mask=0,
+        x=1.0,
+        y=2.0,
+        z=-3.0,
+        vx=0.1,
+        vy=0.2,
+        vz=-0.3,
+        afx=0.01,
+        afy=0.02,
+        afz=-0.03,
+        yaw=0.5,
+    )
     fields.update(overrides)
     return SimpleNamespace(**fields)
 
@@ -54,13 +67,16 @@ def test_the_type_mask_is_honoured_field_by_field() -> None:
     assert np.allclose(moving.velocity_nwu, [0.1, -0.2, 0.3]) and moving.yaw == 0.7
 
 
-@pytest.mark.parametrize("overrides, why", [
-    (dict(target_system=2), "setpoint for 2/1"),
-    (dict(coordinate_frame=mavlink.MAV_FRAME_BODY_NED), "frame 8"),
-    (dict(type_mask=512), "force"),
-    (dict(type_mask=POSITION | VELOCITY | ACCELERATION), "ignores the position, the velocity and the acceleration"),
-    (dict(z=math.inf), "position is not finite"),
-])
+@pytest.mark.parametrize(
+    "overrides, why",
+    [
+        (dict(target_system=2), "setpoint for 2/1"),
+        (dict(coordinate_frame=mavlink.MAV_FRAME_BODY_NED), "frame 8"),
+        (dict(type_mask=512), "force"),
+        (dict(type_mask=POSITION | VELOCITY | ACCELERATION), "ignores the position, the velocity and the acceleration"),
+        (dict(z=math.inf), "position is not finite"),
+    ],
+)
 def test_a_bad_target_is_refused_with_the_reason(overrides, why) -> None:
     with pytest.raises(InvalidSetpoint, match=why):
         position_setpoint_from_mavlink(target(**overrides), 1, 1, (0.0, 0.0, 0.0), 0.0)
@@ -84,8 +100,14 @@ def _circle_error(feed_forward: bool) -> float:
     for _ in range(round(2 * math.pi / core.control_period)):
         position, velocity, acceleration = _circle(core.state.t)
         zero = (0.0, 0.0, 0.0)
-        state = core.step(PositionSetpoint(position, 0.0, velocity_nwu=velocity if feed_forward else zero,
-                                           acceleration_nwu=acceleration if feed_forward else zero))
+        state = core.step(
+            PositionSetpoint(
+                position,
+                0.0,
+                velocity_nwu=velocity if feed_forward else zero,
+                acceleration_nwu=acceleration if feed_forward else zero,
+            )
+        )
         if state.t > math.pi:
             errors.append(float(np.linalg.norm(state.position - np.asarray(_circle(state.t)[0]))))
     return float(np.sqrt(np.mean(np.square(errors))))
@@ -115,8 +137,21 @@ async def test_offboard_flies_to_a_position_target_over_udp(client: Client) -> N
 
     def position_target(state) -> mavlink.MAVLink_message:
         return client.mav.set_position_target_local_ned_encode(
-            client._stamp_ms(), 1, 1, mavlink.MAV_FRAME_LOCAL_NED, POSITION_ONLY, *goal_ned,
-            0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            client._stamp_ms(),
+            1,
+            1,
+            mavlink.MAV_FRAME_LOCAL_NED,
+            POSITION_ONLY,
+            *goal_ned,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+        )
 
     try:
         await client.fly(position_target, until=lambda s: s.t >= 0.3)
