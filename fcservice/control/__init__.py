@@ -4,7 +4,7 @@ One module per law (``laws.LAWS``), the building blocks they share, and the casc
 `FlightController` is the public API (re-exported by ``fcservice``).
 """
 
-from fcservice.control.cascade import FlightController
+from fcservice.control.cascade import FlightController, ThesisVehicleAssumed
 from fcservice.control.laws import LAWS, PRESETS, UnknownLawError, law_id, law_module, law_name
 from fcservice.control.types import Command, ControlInputError, Diagnostics, Reference, VehicleState
 from fcservice.control.vehicle import NominalVehicle
@@ -18,6 +18,7 @@ __all__ = [
     "FlightController",
     "NominalVehicle",
     "Reference",
+    "ThesisVehicleAssumed",
     "UnknownLawError",
     "VehicleState",
     "law_id",

@@ -49,6 +49,7 @@ from fcservice.control.laws import AxisGains, GainError, gain_array
 from fcservice.control.rbf import network_output
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import _readable_repr, trusted_record
+from fcservice.control.vehicle import NominalVehicle
 
 __all__ = ["Gains", "State", "initial_state", "step", "regressor", "estimate_f", "torque_limit"]
 
@@ -108,13 +109,14 @@ class Gains(AxisGains):
             raise GainError(f"chebyshev_order must be an integer >= 0, got {order!r}")
 
     @classmethod
-    def thesis(cls) -> Gains:
+    def thesis(cls, vehicle: NominalVehicle | None = None) -> Gains:
         """III.3.3 verbatim for φ, θ, ψ: β = 0.1, k_P = 0.1, k_D = 0.1, k_I = 3, k1 = 2, δ = 2,
         α = 2, sgn; 5 Gaussian sets per input, centres linspace(−3, 3, 5), std 0.034.
 
         Not in the thesis, ours: the same values for x, y, z (the law divides by k_D G); k̂2(0) = 0;
         L = 3; Chebyshev scales π rad and 10 rad/s (attitude), 10 m and 5 m/s (position);
-        nominal prior on x, y, z only (gravity); no guards.
+        nominal prior on x, y, z only (gravity); no guards. The same on any `vehicle` (F̂ and
+        every gain are in units of the error dynamics; the law divides by k_D G).
         """
         return cls(
             beta=0.1,
@@ -132,11 +134,12 @@ class Gains(AxisGains):
         )
 
     @classmethod
-    def tuned(cls) -> Gains:
+    def tuned(cls, vehicle: NominalVehicle | None = None) -> Gains:
         """Ours, for this plant at 250 Hz: SOSMC's tuned preset plus the adaptation, so that
         SOSMC tuned is exactly this law with α = δ = 0; the nominal F is the prior on every axis;
-        α, δ, the guards and the leakage as chosen in ``docs/tuning.md``, AFCN-CSOSMC."""
-        surface = sosmc.Gains.tuned()
+        α, δ, the guards and the leakage as chosen in ``docs/tuning.md``, AFCN-CSOSMC; u_max
+        SOSMC's for `vehicle`."""
+        surface = sosmc.Gains.tuned(vehicle)
         return cls(
             beta=surface.beta,
             k_p=surface.k_p,

@@ -39,7 +39,7 @@ from fcservice.control.fuzzy import MembershipFunctions, normalised_norm2, produ
 from fcservice.control.kernel_arrays import flat, gain_layout, gain_stack, gains_for, input_flats
 from fcservice.control.laws import AxisGains, gain_array
 from fcservice.control.rbf import RbfLayer, RbfParameterError, gaussians_into, rbf_basis
-from fcservice.control.subsystems import SubsystemInputs, nominal_model
+from fcservice.control.subsystems import SubsystemInputs, authority_ratio, hover_input_gains
 from fcservice.control.types import LawDiagnostics, _readable_repr, trusted_record
 from fcservice.control.vehicle import NominalVehicle
 
@@ -101,9 +101,12 @@ class Gains(AxisGains):
         )
 
     @classmethod
-    def thesis(cls) -> Gains:
+    def thesis(cls, vehicle: NominalVehicle | None = None) -> Gains:
         """III.2.4 verbatim for φ, θ, ψ: λ1 = 1, 0.9, 0.6; λ2 = 0.3, 0.6, 0.5; γ = 1;
-        τ = 0.0017; σ = 1; no model (ν = 0).
+        τ = 0.0017; σ = 1; no model (ν = 0). These are the thesis vehicle's; on another
+        `vehicle` λ2 and γ are divided by its authority ratio r = G/G_thesis
+        (``subsystems.authority_ratio``: λ2 G and the π̂ loop stay what they are on the thesis
+        vehicle; r = 1 exactly there, so the numbers are verbatim).
 
         Ours for x, y, z (the thesis has none): λ1 = 1; λ2 = 6 so that G λ2 ≈ 9.2/s as for
         roll (G_x = 1/m is 20 times smaller than G_φ = l/I_x); γ, τ, σ as for the attitude;
@@ -111,10 +114,11 @@ class Gains(AxisGains):
         Unstable at 250 Hz: from chapter III's 1 rad step it diverges within two samples
         (``test_afnn_dbc.py``); at hover, where e2 ≈ 0, π̂ barely moves and it flies.
         """
+        ratio = authority_ratio(vehicle if vehicle is not None else NominalVehicle())
         return cls(
             lambda1=[1.0, 1.0, 1.0, 1.0, 0.9, 0.6],
-            lambda2=[6.0, 6.0, 6.0, 0.3, 0.6, 0.5],
-            gamma=1.0,
+            lambda2=np.array([6.0, 6.0, 6.0, 0.3, 0.6, 0.5]) / ratio,
+            gamma=1.0 / ratio,
             tau=0.0017,
             sigma=1.0,
             pi_initial=0.0,
@@ -122,19 +126,20 @@ class Gains(AxisGains):
         )
 
     @classmethod
-    def tuned(cls) -> Gains:
+    def tuned(cls, vehicle: NominalVehicle | None = None) -> Gains:
         """Ours, for this plant at 250 Hz: with ν = 1 the loop without π̂ is BC with Č = λ2 G, so
-        λ1 and λ2 G are BC's tuned C, Č; τ, γ, σ and the guard pi_max as chosen in
-        ``docs/tuning.md``, AFNN-DBC."""
-        _, hover_g = nominal_model(NominalVehicle(), np.zeros(6), np.zeros(6))
+        λ1 and λ2 G (G: `vehicle`'s at hover) are BC's tuned C, Č; τ, σ and the guard pi_max
+        as chosen in ``docs/tuning.md``, AFNN-DBC; γ = 5 on the thesis vehicle, divided by the
+        authority ratio elsewhere (π̂ ∝ 1/G, as λ2), so the π̂ loop keeps its rate."""
+        vehicle = vehicle if vehicle is not None else NominalVehicle()
         c_check = np.array([2.0, 2.0, 3.0, 14.0, 14.0, 6.0])
-        lambda2 = c_check / hover_g
+        lambda2 = c_check / hover_input_gains(vehicle)
         tau = 0.1
         extra_gain_factor = np.array([0.5, 0.5, 0.5, 1.9, 1.9, 1.9])
         return cls(
             lambda1=[1.5, 1.5, 2.0, 10.0, 10.0, 4.0],
             lambda2=lambda2,
-            gamma=5.0,
+            gamma=5.0 / authority_ratio(vehicle),
             tau=tau,
             sigma=0.2,
             pi_initial=0.0,

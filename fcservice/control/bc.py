@@ -23,6 +23,7 @@ from fcservice.control.kernel_arrays import flat, gain_layout, gain_stack, gains
 from fcservice.control.laws import AxisGains, gain_array
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import LawDiagnostics
+from fcservice.control.vehicle import NominalVehicle
 
 __all__ = ["Gains", "State", "initial_state", "step", "errors", "lyapunov"]
 
@@ -48,14 +49,17 @@ class Gains(AxisGains):
         return gain_stack(_GAINS, c=self.c, c_check=self.c_check)
 
     @classmethod
-    def thesis(cls) -> Gains:
-        """Table IV.1, verbatim: x, y, z C = 0.01, Č = 0.02; φ, θ 0.1, 0.3; ψ 0.2, 0.4."""
+    def thesis(cls, vehicle: NominalVehicle | None = None) -> Gains:
+        """Table IV.1, verbatim: x, y, z C = 0.01, Č = 0.02; φ, θ 0.1, 0.3; ψ 0.2, 0.4.
+
+        `vehicle` changes nothing: C and Č are rates [1/s] and the law divides by the
+        vehicle's own G, so the same numbers give the same error dynamics on any vehicle."""
         return cls(c=[0.01, 0.01, 0.01, 0.1, 0.1, 0.2], c_check=[0.02, 0.02, 0.02, 0.3, 0.3, 0.4])
 
     @classmethod
-    def tuned(cls) -> Gains:
+    def tuned(cls, vehicle: NominalVehicle | None = None) -> Gains:
         """Ours, for this plant at 250 Hz: pole placement on the exact error dynamics
-        [[−C, −1], [1, −Č]] (``docs/tuning.md``, BC)."""
+        [[−C, −1], [1, −Č]] (``docs/tuning.md``, BC); like `thesis`, the same on any vehicle."""
         return cls(c=[1.5, 1.5, 2.0, 10.0, 10.0, 4.0], c_check=[2.0, 2.0, 3.0, 14.0, 14.0, 6.0])
 
 

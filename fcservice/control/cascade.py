@@ -41,6 +41,7 @@ achieved rate (`FlightController.achieved_rate_hz`, `FlightController.rate_below
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -76,6 +77,7 @@ __all__ = [
     "CascadeState",
     "ControllerConfigError",
     "FlightController",
+    "ThesisVehicleAssumed",
     "Transfer",
     "cascade_step",
     "initial_cascade_state",
@@ -687,6 +689,23 @@ def cascade_step(
     return new_state, command
 
 
+class ThesisVehicleAssumed(UserWarning):
+    """A `FlightController` built without ``vehicle=``: it assumes the thesis's 0.65 kg quad."""
+
+
+def _thesis_vehicle_assumed() -> NominalVehicle:
+    # A warning rather than a required argument: every existing caller keeps working, and the
+    # assumption, silent before (issue 16: BC 0.23 -> 0.37 m on a vehicle it was not told of),
+    # is now said once per calling line.
+    warnings.warn(
+        "FlightController without vehicle=: assuming the thesis vehicle (0.65 kg, arm 0.23 m); "
+        "pass vehicle=NominalVehicle(...) of the airframe you fly",
+        ThesisVehicleAssumed,
+        stacklevel=3,
+    )
+    return NominalVehicle()
+
+
 class FlightController:
     """The controller library's public entry point::
 
@@ -706,7 +725,10 @@ class FlightController:
         `INTERVAL_BOUNDS` of 1/rate_hz; the first step takes 1/rate_hz), so a slower or jittery
         stream is still controlled as designed; `achieved_rate_hz` and `rate_below_nominal`
         say what the stream delivers. The tuned presets were tuned at 250 Hz.
-    vehicle : the nominal parameters the laws may assume (the thesis values by default).
+    vehicle : the nominal parameters the laws may assume; the presets derive their
+        vehicle-bound numbers from it (``docs/tuning.md``, presets from the vehicle). Left out,
+        the thesis vehicle (0.65 kg) is assumed and a `ThesisVehicleAssumed` warning says so:
+        the laws fly another airframe badly on its numbers.
     gains : the law's ``Gains`` (over the six AXES) instead of a preset.
     transfer_time : [s] how long the command cross-fades from the old law to the new after
         `switch` (the old law keeps running meanwhile).
@@ -744,7 +766,7 @@ class FlightController:
             gains=None,
             output=output,
             dt=1.0 / float(rate_hz),
-            vehicle=vehicle if vehicle is not None else NominalVehicle(),
+            vehicle=vehicle if vehicle is not None else _thesis_vehicle_assumed(),
             attitude_filter=command_filter.CommandFilter(filter_frequency, filter_damping, 1.0 / float(rate_hz)),
             transfer_time=float(transfer_time),
         )
@@ -761,7 +783,7 @@ class FlightController:
         preset = preset if preset is not None else self._config.preset
         if preset not in PRESETS:
             raise UnknownLawError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
-        return replace(self._config, law=law, preset=preset, gains=preset_gains(law, preset))
+        return replace(self._config, law=law, preset=preset, gains=preset_gains(law, preset, self._config.vehicle))
 
     @property
     def law(self) -> str:
@@ -862,6 +884,6 @@ def warm_up(laws: tuple[str, ...] = LAWS, outputs: tuple[str, ...] = OUTPUTS) ->
     for law in laws:
         for output in outputs:
             for reference in (free_flight, rig) if output == "torque" else (free_flight,):
-                controller = FlightController(law=law, output=output)
+                controller = FlightController(law=law, output=output, vehicle=NominalVehicle())
                 for k in range(3):  # a law's first step starts its state; the later ones run on it
                     controller.update(k * controller.config.dt, hover, reference)

@@ -50,6 +50,7 @@ from fcservice.control.kernel_arrays import gain_layout, gain_stack, gains_for, 
 from fcservice.control.laws import AxisGains, GainError, gain_array
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import LawDiagnostics, _readable_repr, trusted_record
+from fcservice.control.vehicle import NominalVehicle
 
 __all__ = ["X_TERMS", "Gains", "State", "fractional_terms", "initial_state", "step"]
 
@@ -119,9 +120,10 @@ class Gains(AxisGains):
         return self.x_term == "regularised"
 
     @classmethod
-    def thesis(cls) -> Gains:
+    def thesis(cls, vehicle: NominalVehicle | None = None) -> Gains:
         """Table IV.1, verbatim (q = 0.3, r = 0.1, N = 3): x, y C = 1.5, Č = 4, η1 = 4.5,
-        η2 = 3.5; z 2.5, 3.5, 4.6, 5.2; φ, θ 5, 5.5, 4.7, 4.6; ψ 6, 5.5, 1.5, 1.5."""
+        η2 = 3.5; z 2.5, 3.5, 4.6, 5.2; φ, θ 5, 5.5, 4.7, 4.6; ψ 6, 5.5, 1.5, 1.5. The same on
+        any `vehicle` (rates; the law divides by the vehicle's G, as BC)."""
         return cls(
             c=[1.5, 1.5, 2.5, 5.0, 5.0, 6.0],
             c_check=[4.0, 4.0, 3.5, 5.5, 5.5, 5.5],
@@ -130,8 +132,8 @@ class Gains(AxisGains):
         )
 
     @classmethod
-    def tuned(cls) -> Gains:
-        """Ours, for this plant at 250 Hz: BC's tuned pole placement (``bc.Gains.tuned``) with C
+    def tuned(cls, vehicle: NominalVehicle | None = None) -> Gains:
+        """Ours, for this plant at 250 Hz (the same on any `vehicle`): BC's tuned pole placement (``bc.Gains.tuned``) with C
         lowered so that C + η1 + η2 stays near BC's C, and small η (``docs/tuning.md``, FOBC)."""
         return cls(
             c=[1.0, 1.0, 1.5, 8.0, 8.0, 2.5],

@@ -1,7 +1,7 @@
 """The registry of control laws: name ↔ ``FC_CTRL`` id ↔ module (``interfaces.md``).
 
 Every law module follows the contract of ``docs/architecture.md``: a frozen ``Gains`` with
-``thesis()`` / ``tuned()`` / ``select(idx)``, a frozen ``State``, ``initial_state(gains, inputs,
+``thesis(vehicle)`` / ``tuned(vehicle)`` (vehicle: `NominalVehicle`, default the thesis one) / ``select(idx)``, a frozen ``State``, ``initial_state(gains, inputs,
 previous_u)`` and a pure ``step(gains, state, inputs, dt) -> (State, U, LawDiagnostics)``.
 """
 
@@ -16,6 +16,7 @@ import numpy as np
 
 from fcservice.control.subsystems import AXES, axis_indices
 from fcservice.control.types import LawDiagnostics, _readable_repr
+from fcservice.control.vehicle import NominalVehicle
 
 #: Law names in ``FC_CTRL`` order: the index is the parameter's value.
 LAWS: tuple[str, ...] = ("pid", "bc", "fobc", "nnbc", "nnfobc", "afnn_dbc", "sosmc", "afcn_csosmc")
@@ -65,11 +66,12 @@ def law_module(name: str) -> LawModule:
     return module  # type: ignore[return-value]
 
 
-def preset_gains(name: str, preset: str) -> Any:
-    """The gains of a law for a named preset (``"thesis"`` or ``"tuned"``)."""
+def preset_gains(name: str, preset: str, vehicle: NominalVehicle | None = None) -> Any:
+    """The gains of a law for a named preset (``"thesis"`` or ``"tuned"``) on `vehicle` (the
+    thesis vehicle when None): every preset derives its vehicle-bound numbers from it."""
     if preset not in PRESETS:
         raise UnknownLawError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
-    return getattr(law_module(name).Gains, preset)()
+    return getattr(law_module(name).Gains, preset)(vehicle if vehicle is not None else NominalVehicle())
 
 
 def select_axes(gains: Any, index: Any) -> Any:

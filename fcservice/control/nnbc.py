@@ -9,6 +9,7 @@ from __future__ import annotations
 from fcservice.control import bc, fobc, nnfobc
 from fcservice.control.laws import GainError
 from fcservice.control.nnfobc import State, initial_state, step
+from fcservice.control.vehicle import NominalVehicle
 
 __all__ = ["Gains", "State", "initial_state", "step"]
 
@@ -22,24 +23,26 @@ class Gains(nnfobc.Gains):
             raise GainError("NNBC has no fractional terms: eta1 and eta2 must be 0")
 
     @classmethod
-    def backstepping(cls, c: object, c_check: object, **overrides: object) -> Gains:
-        """NNBC gains from C and Č (η1 = η2 = 0) and NNFOBC's adaptation defaults."""
-        return cls.from_fractional(fobc.Gains(c=c, c_check=c_check, eta1=0.0, eta2=0.0), **overrides)
+    def backstepping(cls, c: object, c_check: object, vehicle: NominalVehicle | None = None,
+                     **overrides: object) -> Gains:
+        """NNBC gains from C and Č (η1 = η2 = 0) and NNFOBC's adaptation defaults for `vehicle`."""
+        return cls.from_fractional(fobc.Gains(c=c, c_check=c_check, eta1=0.0, eta2=0.0), vehicle, **overrides)
 
     @classmethod
-    def thesis(cls) -> Gains:
+    def thesis(cls, vehicle: NominalVehicle | None = None) -> Gains:
         """Table IV.1 for NNBC verbatim: x, y C = 0.05, Č = 0.02; z 0.01, 0.09; φ, θ 0.07, 0.09;
         ψ 0.1, 0.09; the (2, 5, 1) network with b = 1 on raw inputs. The adaptation constants
         the thesis leaves out are NNFOBC's."""
         return cls.backstepping(
             c=[0.05, 0.05, 0.01, 0.07, 0.07, 0.1],
             c_check=[0.02, 0.02, 0.09, 0.09, 0.09, 0.09],
+            vehicle=vehicle,
             input_scale=1.0,
             normalised_basis=False,
         )
 
     @classmethod
-    def tuned(cls) -> Gains:
-        """Ours: BC's tuned C, Č (``bc.Gains.tuned``) with NNFOBC's tuned adaptation."""
+    def tuned(cls, vehicle: NominalVehicle | None = None) -> Gains:
+        """Ours: BC's tuned C, Č (``bc.Gains.tuned``) with NNFOBC's tuned adaptation for `vehicle`."""
         bc_gains = bc.Gains.tuned()
-        return cls.backstepping(c=bc_gains.c, c_check=bc_gains.c_check)
+        return cls.backstepping(c=bc_gains.c, c_check=bc_gains.c_check, vehicle=vehicle)

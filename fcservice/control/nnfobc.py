@@ -53,7 +53,7 @@ from fcservice.control.kernel_arrays import flat, flat_rows, gain_layout, gain_s
 from fcservice.control.laws import GainError, gain_array, select_axes
 from fcservice.control.rbf import RbfLayer, gaussians_into, network_output
 from fcservice.control.sosmc import smooth_sign
-from fcservice.control.subsystems import SubsystemInputs, axis_indices, nominal_model
+from fcservice.control.subsystems import SubsystemInputs, authority_ratio, axis_indices, hover_input_gains
 from fcservice.control.types import LawDiagnostics, _readable_repr, trusted_record
 from fcservice.control.vehicle import NominalVehicle
 
@@ -67,7 +67,7 @@ _CENTRES, _WIDTH = NETWORK.centres, float(NETWORK.width)
 
 
 #: The per-subsystem gains the kernels read, by name (``kernel_arrays.gain_layout``): the one list.
-_GAINS = gain_layout("c", "c_check", "eta1", "eta2", "epsilon", "alpha", "rho", "sign_width", "gamma_f", "gamma_g", "sigma_f", "sigma_g", "rho_f", "rho_g", "g_floor_factor", "weight_bound", "robust_bound", "scale_x1", "scale_x2")
+_GAINS = gain_layout("c", "c_check", "eta1", "eta2", "epsilon", "alpha", "rho", "sign_width", "gamma_f", "gamma_g", "sigma_f", "sigma_g", "rho_f", "rho_g", "g_floor_factor", "weight_bound", "g_weight_bound", "robust_bound", "scale_x1", "scale_x2")
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -77,8 +77,13 @@ class Gains:
     c, c_check, eta1, eta2, q, r, x_term, epsilon: the FOBC part (see ``fobc.Gains``).
     rho (ϱ), alpha (α > 0 in Ĝ/(Ĝ² + α)), gamma_f, gamma_g (learning rates), sigma_f, sigma_g
     (leakage), rho_f, rho_g (robust-gain rates). g0_factor, g_min_factor: prior on G.
-    sign_width φ [same unit as e2] of tanh(e2/φ). weight_bound on ‖π̂‖, robust_bound on ε̂.
+    sign_width φ [same unit as e2] of tanh(e2/φ). weight_bound on ‖π̂_F‖ [units of F],
+    g_weight_bound on ‖π̂_G‖ [units of G] (None: weight_bound), robust_bound on ε̂.
     input_scale (n, 2): χ is divided by it before the network. normalised_basis: H/ΣH.
+
+    The presets (`from_fractional`) derive from the vehicle what is bound to its input gain G
+    (``subsystems.authority_ratio``): α ∝ G², γ_G and ρ_G ∝ G² (Ĝ learns at the same relative
+    rate), g_weight_bound ∝ G; what is in units of F (accelerations) is the same on any vehicle.
     """
 
     fractional: fobc.Gains
@@ -97,8 +102,12 @@ class Gains:
     robust_bound: np.ndarray
     input_scale: np.ndarray
     normalised_basis: bool = True
+    g_weight_bound: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        if self.g_weight_bound is None:
+            object.__setattr__(self, "g_weight_bound", self.weight_bound)
+        object.__setattr__(self, "g_weight_bound", gain_array("g_weight_bound", self.g_weight_bound, finite=False))
         for name in ("alpha", "g0_factor", "g_min_factor"):
             object.__setattr__(self, name, gain_array(name, getattr(self, name)))
         for name in ("rho", "gamma_f", "gamma_g", "sigma_f", "sigma_g", "rho_f", "rho_g", "sign_width"):
@@ -114,17 +123,21 @@ class Gains:
         object.__setattr__(self, "input_scale", scale)
 
     @classmethod
-    def from_fractional(cls, fractional: fobc.Gains, **overrides: object) -> Gains:
-        """The backstepping part ``fractional`` with our adaptation constants (``overrides``
-        replace any of them; how they were chosen: ``docs/tuning.md``, NNFOBC)."""
-        # α relative to the nominal G² of the thesis vehicle (hover): Ĝ/(Ĝ² + α) ≈ 0.99/Ĝ.
-        _, g_nominal = nominal_model(NominalVehicle(), np.zeros(6), np.zeros(6))
+    def from_fractional(cls, fractional: fobc.Gains, vehicle: NominalVehicle | None = None,
+                        **overrides: object) -> Gains:
+        """The backstepping part ``fractional`` with our adaptation constants for `vehicle` (the
+        thesis one when None; ``overrides`` replace any of them; how they were chosen:
+        ``docs/tuning.md``, NNFOBC). The numbers below are the thesis vehicle's; those bound to
+        G move with the vehicle's authority r = G/G_thesis (``subsystems.authority_ratio``)."""
+        vehicle = vehicle if vehicle is not None else NominalVehicle()
+        ratio = authority_ratio(vehicle)
+        weight_bound = np.array([50.0, 50.0, 50.0, 500.0, 500.0, 500.0])
         base = dict(
             fractional=fractional,
             rho=[1.0, 1.0, 1.0, 2.0, 2.0, 2.0],
-            alpha=0.01 * g_nominal**2,
+            alpha=0.01 * hover_input_gains(vehicle) ** 2,  # Ĝ/(Ĝ² + α) ≈ 0.99/Ĝ at the nominal G
             gamma_f=[10.0, 10.0, 20.0, 100.0, 100.0, 50.0],
-            gamma_g=[0.05, 0.05, 0.5, 20.0, 20.0, 50.0],
+            gamma_g=np.array([0.05, 0.05, 0.5, 20.0, 20.0, 50.0]) * ratio**2,
             sigma_f=0.01,
             sigma_g=0.01,
             rho_f=0.05,
@@ -132,7 +145,8 @@ class Gains:
             g0_factor=1.0,
             g_min_factor=0.3,
             sign_width=[0.05, 0.05, 0.05, 0.05, 0.05, 0.05],
-            weight_bound=[50.0, 50.0, 50.0, 500.0, 500.0, 500.0],
+            weight_bound=weight_bound,
+            g_weight_bound=weight_bound * ratio,
             robust_bound=[2.0, 2.0, 2.0, 10.0, 10.0, 5.0],
             input_scale=[[5.0, 3.0], [5.0, 3.0], [5.0, 3.0], [0.5, 3.0], [0.5, 3.0], [1.0, 3.0]],
             normalised_basis=True,
@@ -141,18 +155,18 @@ class Gains:
         return cls(**base)  # type: ignore[arg-type]
 
     @classmethod
-    def thesis(cls) -> Gains:
+    def thesis(cls, vehicle: NominalVehicle | None = None) -> Gains:
         """Table IV.1 for NNFOBC verbatim (C = 1.5, Č = 4, η1 = 4.5, η2 = 3.5 on every
         subsystem, q = 0.3, r = 0.1, the (2, 5, 1) network with b = 1 on raw inputs). The thesis
         gives none of ϱ, α, γ, σ, ρ, ε: ours, as in `tuned`."""
         fractional = fobc.Gains(c=1.5, c_check=4.0, eta1=4.5, eta2=3.5)
-        return cls.from_fractional(fractional, input_scale=1.0, normalised_basis=False)
+        return cls.from_fractional(fractional, vehicle, input_scale=1.0, normalised_basis=False)
 
     @classmethod
-    def tuned(cls) -> Gains:
+    def tuned(cls, vehicle: NominalVehicle | None = None) -> Gains:
         """Ours: FOBC's tuned backstepping gains, the normalised basis and the adaptation
-        constants of `from_fractional` (``docs/tuning.md``, NNFOBC)."""
-        return cls.from_fractional(fobc.Gains.tuned())
+        constants of `from_fractional` for `vehicle` (``docs/tuning.md``, NNFOBC)."""
+        return cls.from_fractional(fobc.Gains.tuned(), vehicle)
 
     # Constants of every step, derived once per gains (the fields are frozen).
     @cached_property
@@ -168,7 +182,7 @@ class Gains:
             c=fractional.c, c_check=fractional.c_check, eta1=fractional.eta1, eta2=fractional.eta2,
             epsilon=fractional.epsilon, alpha=self.alpha, rho=self.rho, sign_width=self.sign_width,
             gamma_f=self.gamma_f, gamma_g=self.gamma_g, sigma_f=self.sigma_f, sigma_g=self.sigma_g,
-            rho_f=self.rho_f, rho_g=self.rho_g, g_floor_factor=self.g_floor_factor, weight_bound=self.weight_bound,
+            rho_f=self.rho_f, rho_g=self.rho_g, g_floor_factor=self.g_floor_factor, weight_bound=self.weight_bound, g_weight_bound=self.g_weight_bound,
             robust_bound=self.robust_bound, scale_x1=self.input_scale[..., 0], scale_x2=self.input_scale[..., 1],
         )
 
@@ -414,7 +428,7 @@ def _step_kernel(
         project_above(new_g, h, g_min)
         # the norm bound has the last word (where H is tiny the projection's step is large);
         # Ĝ is floored at G_min where it is used anyway
-        norm2 = bounded_norm(new_f, p[_GAINS.weight_bound], weights[0, k]) + bounded_norm(new_g, p[_GAINS.weight_bound], weights[1, k])
+        norm2 = bounded_norm(new_f, p[_GAINS.weight_bound], weights[0, k]) + bounded_norm(new_g, p[_GAINS.g_weight_bound], weights[1, k])
         new_eps_f = adapted_robust_gain(eps_f[k], dt * p[_GAINS.rho_f], e2, p[_GAINS.robust_bound])  # IV.28
         new_eps_g = adapted_robust_gain(eps_g[k], dt * p[_GAINS.rho_g], e2 * u_nn, p[_GAINS.robust_bound])  # IV.29
 

@@ -88,8 +88,10 @@ class Gains(AxisGains):
         )
 
     @classmethod
-    def thesis(cls) -> Gains:
-        """The thesis has no PID: this is PX4's defaults, scaled to this vehicle.
+    def thesis(cls, vehicle: NominalVehicle | None = None) -> Gains:
+        """The thesis has no PID: this is PX4's defaults, scaled to `vehicle` as PX4 scales
+        them (its rate gains are in normalised torque: ours are times `vehicle`'s τ_max/I, which
+        is what PX4 with default parameters would command on that airframe).
 
         x, y: MPC_XY_P 0.95, MPC_XY_VEL_P/I/D_ACC 1.8/0.4/0.2, MPC_XY_VEL_MAX 12 m/s;
         z: MPC_Z_P 1, MPC_Z_VEL_P/I/D_ACC 4/2/0, MPC_Z_VEL_MAX_UP 3 m/s;
@@ -107,12 +109,16 @@ class Gains(AxisGains):
             k_i=[0.4, 0.4, 2.0, 0.2, 0.2, 0.1],
             k_d=[0.2, 0.2, 0.0, 0.003, 0.003, 0.0],
             attitude_integral_limit=0.3,
+            vehicle=vehicle,
+            rate_vehicle=vehicle,
         )
 
     @classmethod
-    def tuned(cls) -> Gains:
+    def tuned(cls, vehicle: NominalVehicle | None = None) -> Gains:
         """Ours, for this plant at 250 Hz: PX4's structure with the rate loop raised to the
-        bandwidth this small airframe affords (the numbers: ``docs/tuning.md``, PID)."""
+        bandwidth this small airframe affords (the numbers: ``docs/tuning.md``, PID). On any
+        `vehicle` the rate gains are these times the thesis vehicle's τ_max/I, so the loops keep
+        their bandwidths [1/s]; the limits (acceleration, integrators) are `vehicle`'s."""
         return cls._scaled(
             k_outer=[1.2, 1.2, 1.5, 8.0, 8.0, 3.5],
             inner_limit=[12.0, 12.0, 3.0, np.radians(220.0), np.radians(220.0), np.radians(200.0)],
@@ -120,6 +126,8 @@ class Gains(AxisGains):
             k_i=[0.6, 0.6, 2.0, 0.3, 0.3, 0.2],
             k_d=[0.1, 0.1, 0.0, 0.003, 0.003, 0.0],
             attitude_integral_limit=0.3,
+            vehicle=vehicle,
+            rate_vehicle=None,
         )
 
     @classmethod
@@ -131,11 +139,15 @@ class Gains(AxisGains):
         k_i: list[float],
         k_d: list[float],
         attitude_integral_limit: float,
+        vehicle: NominalVehicle | None,
+        rate_vehicle: NominalVehicle | None,
     ) -> Gains:
         """Gains from PX4-unit values: position ones as they are (m/s² already), attitude rate
-        ones times τ_max/I of the nominal vehicle."""
-        vehicle = NominalVehicle()
-        scale = np.concatenate([np.ones(3), px4_rate_scale(vehicle)])
+        ones times τ_max/I of `rate_vehicle`; the limits from `vehicle`'s tilt and τ_max/I (None:
+        the thesis vehicle)."""
+        vehicle = vehicle if vehicle is not None else NominalVehicle()
+        rate_vehicle = rate_vehicle if rate_vehicle is not None else NominalVehicle()
+        scale = np.concatenate([np.ones(3), px4_rate_scale(rate_vehicle)])
         position_accel = np.array([vehicle.gravity * np.tan(vehicle.tilt_max)] * 2 + [6.0])
         output_limit = np.concatenate([position_accel, px4_rate_scale(vehicle)])
         integral_limit = np.concatenate([position_accel, attitude_integral_limit * px4_rate_scale(vehicle)])

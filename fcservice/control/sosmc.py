@@ -110,23 +110,25 @@ class Gains(AxisGains):
                             boundary_layer=self.boundary_layer, u_lower=-self.u_max, u_upper=self.u_max)
 
     @classmethod
-    def thesis(cls) -> Gains:
+    def thesis(cls, vehicle: NominalVehicle | None = None) -> Gains:
         """III.3.3 verbatim for φ, θ, ψ: β = 0.1, k_P = 0.1, k_D = 0.1, k_I = 3, k1 = 2, sgn.
 
         The thesis gives no fixed k2 (only AFCN-CSOSMC's adaptive one) and nothing for x, y, z.
         Ours: k2 = 1 for all six (the reaching condition k2 > k_D·L* with chapter III's largest
         disturbance L* = 6 rad/s², with margin); x, y, z use the attitude's surface gains (the
         law divides by k_D G). In the six-subsystem cascade on the plant it diverges
-        (``test_thesis_presets.py``; ``docs/tuning.md``).
+        (``test_thesis_presets.py``; ``docs/tuning.md``). The same on any `vehicle`: the law
+        divides by k_D G, so every gain is in units of the error dynamics.
         """
         return cls(beta=0.1, k_p=0.1, k_d=0.1, k_i=3.0, k1=2.0, k2=1.0, boundary_layer=0.0)
 
     @classmethod
-    def tuned(cls) -> Gains:
+    def tuned(cls, vehicle: NominalVehicle | None = None) -> Gains:
         """Ours, for this plant at 250 Hz: after sliding the error obeys k_D ë + k_P ė + k_I e = 0,
         placed at ω = 8 rad/s, ζ ≈ 0.8 on φ, θ (ω = 4 on ψ) with k_D = 1; the boundary layer keeps
         the rate gain k2/φ within what the motor lag allows; the command limits are
-        ``hover_allocation_limits``. How each number was chosen: ``docs/tuning.md``, SOSMC."""
+        ``hover_allocation_limits`` of `vehicle` (the only vehicle-bound numbers: the law
+        divides by k_D G). How each number was chosen: ``docs/tuning.md``, SOSMC."""
         return cls(
             beta=[1.0, 1.0, 1.0, 1.0, 1.0, 1.0],
             k_p=[3.5, 3.5, 3.5, 13.0, 13.0, 6.4],
@@ -135,7 +137,7 @@ class Gains(AxisGains):
             k1=[1.0, 1.0, 4.0, 4.0, 4.0, 4.0],
             k2=[3.0, 3.0, 6.0, 10.0, 10.0, 10.0],
             boundary_layer=[1.2, 1.2, 2.4, 1.0, 1.0, 1.0],
-            u_max=hover_allocation_limits(NominalVehicle()),
+            u_max=hover_allocation_limits(vehicle if vehicle is not None else NominalVehicle()),
         )
 
 

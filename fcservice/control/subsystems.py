@@ -24,6 +24,8 @@ __all__ = [
     "SubsystemShapeError",
     "SubsystemInputs",
     "axis_indices",
+    "authority_ratio",
+    "hover_input_gains",
     "nominal_model",
 ]
 
@@ -97,6 +99,25 @@ def nominal_model(
         model_parameters(vehicle), np.ascontiguousarray(x1).reshape(-1, 6),
         np.ascontiguousarray(x2).reshape(-1, 6), np.ascontiguousarray(omega_r).reshape(-1))
     return f.reshape(x1.shape), g.reshape(x1.shape)
+
+
+def hover_input_gains(vehicle: NominalVehicle) -> np.ndarray:
+    """G_i at hover (level, at rest), (6,) in AXES order: [1/m, 1/m, 1/m, l/I_x, l/I_y, 1/I_z]
+    [1/kg, 1/kg, 1/kg, 1/(kg m), 1/(kg m), 1/(kg m²)] — the acceleration one unit of U gives."""
+    return nominal_model(vehicle, np.zeros(6), np.zeros(6))[1]
+
+
+def authority_ratio(vehicle: NominalVehicle) -> np.ndarray:
+    """G_i(vehicle) / G_i(thesis vehicle) at hover, (6,) in AXES order: how much more
+    acceleration a unit of U gives on this vehicle than on the one the presets were chosen on.
+
+    The presets scale with it so that the closed loop keeps its bandwidths on any vehicle: a
+    gain in U per unit of error (AFNN-DBC's λ2) is divided by it, a learning rate of Ĝ
+    (NNFOBC's γ_G) multiplied by its square, a bound on Ĝ's weights multiplied by it
+    (``docs/tuning.md``, presets from the vehicle). Exactly 1.0 on the thesis vehicle, so the
+    presets keep their numbers there bit for bit.
+    """
+    return hover_input_gains(vehicle) / hover_input_gains(NominalVehicle())
 
 
 def model_parameters(vehicle: NominalVehicle) -> np.ndarray:

@@ -31,6 +31,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from fcservice.control.divergence import GuardLimits
 from fcservice.control.laws import LAWS, PRESETS
+from fcservice.control.vehicle import NominalVehicle
 from fcservice.setpoint import OUTPUTS, THRUST_LIMITS
 
 ParamType = Literal["INT32", "REAL32"]
@@ -365,7 +366,7 @@ class ParamStore:
         changed = dict(self.values)
         changed[name] = checked
         if name == "FC_PRESET":
-            changed.update(preset_gain_values(PRESETS[int(checked)]))
+            changed.update(preset_gain_values(PRESETS[int(checked)], service_vehicle(changed)))
         return ParamStore(MappingProxyType(changed))
 
     def with_values(self, values: Mapping[str, Value]) -> ParamStore:
@@ -401,11 +402,17 @@ def gain_values(store: ParamStore, law: str) -> tuple[float, ...]:
     return tuple(float(store[p.name]) for p in parameters() if p.law == law)
 
 
-def preset_gain_values(preset: str) -> dict[str, float]:
-    """The gain parameters' values for a named preset."""
+def service_vehicle(values: Mapping[str, Value] | ParamStore) -> NominalVehicle:
+    """The vehicle the service flies, as its laws may know it: the thesis quad with the tilt
+    limit FC_TILT_MAX of `values` (a store or its mapping). Its presets are built from it."""
+    return dataclasses.replace(NominalVehicle(), tilt_max=math.radians(float(values["FC_TILT_MAX"])))
+
+
+def preset_gain_values(preset: str, vehicle: NominalVehicle | None = None) -> dict[str, float]:
+    """The gain parameters' values for a named preset on `vehicle` (the thesis one when None)."""
     values: dict[str, float] = {}
     for law, gains_cls in _law_gains_classes():
-        gains = getattr(gains_cls, preset)()
+        gains = getattr(gains_cls, preset)(vehicle)
         for p in parameters():
             if p.law == law and p.field is not None:
                 value = _gain_value(_leaf(gains, tuple(p.field.split("."))))

@@ -25,7 +25,6 @@ guard's state. `ControlInputError` from the law goes to the caller (the tick is 
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -35,8 +34,7 @@ from fcservice.control.cascade import CascadeConfig, FlightController
 from fcservice.control.divergence import Bounds, GuardLimits, GuardState, Verdict, bounds_for, check
 from fcservice.control.laws import PRESETS, law_id, law_name, preset_gains
 from fcservice.control.types import Command, Reference, VehicleState
-from fcservice.control.vehicle import NominalVehicle
-from fcservice.service.params import ParamStore, gain_values, guard_limits
+from fcservice.service.params import ParamStore, gain_values, guard_limits, service_vehicle
 from fcservice.setpoint import OUTPUTS
 
 __all__ = ["FALLBACK_LAW", "Supervisor", "LawSwitched", "GainsRefused", "GuardTookOver", "Event"]
@@ -88,7 +86,7 @@ def _build_key(store: ParamStore) -> _BuildKey:
 
 
 def _gains(store: ParamStore, law: str) -> Any:
-    return store.gains(law, preset_gains(law, PRESETS[int(store["FC_PRESET"])]))
+    return store.gains(law, preset_gains(law, PRESETS[int(store["FC_PRESET"])], service_vehicle(store)))
 
 
 @dataclass
@@ -106,7 +104,7 @@ class Supervisor:
     def __init__(self, store: ParamStore, gimbal: bool = False) -> None:
         output = "torque" if gimbal else OUTPUTS[int(store["FC_OUTPUT"])]
         law = law_name(int(store["FC_CTRL"]))
-        self.vehicle = dataclasses.replace(NominalVehicle(), tilt_max=math.radians(float(store["FC_TILT_MAX"])))
+        self.vehicle = service_vehicle(store)
         self.controller = FlightController(law=law, output=output, rate_hz=float(store["FC_RATE_HZ"]),
                                            vehicle=self.vehicle, gains=_gains(store, law))
         self._built_from = _build_key(store)

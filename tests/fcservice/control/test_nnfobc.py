@@ -86,7 +86,7 @@ def guarded():
 
 @pytest.fixture(scope="module")
 def unguarded():
-    return noisy_run(replace(nnfobc.Gains.tuned(), robust_bound=np.inf, weight_bound=np.inf, sigma_f=0.0, sigma_g=0.0))
+    return noisy_run(replace(nnfobc.Gains.tuned(), robust_bound=np.inf, weight_bound=np.inf, g_weight_bound=np.inf, sigma_f=0.0, sigma_g=0.0))
 
 
 def test_adaptive_parameters_stay_bounded_over_a_long_noisy_run(guarded):
