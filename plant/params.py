@@ -7,12 +7,17 @@ Every number the physics uses lives here, with its unit and where it comes from
 from __future__ import annotations
 
 import math
+import tomllib
 from dataclasses import dataclass, fields, replace
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
-__all__ = ["ParameterError", "VehicleParams"]
+__all__ = ["VEHICLES", "ParameterError", "VehicleParams", "load_vehicle", "vehicle_names"]
+
+#: The vehicle catalogue: one TOML file per airframe, its name the file's stem.
+VEHICLES = Path(__file__).with_name("vehicles")
 
 
 class ParameterError(ValueError):
@@ -117,3 +122,57 @@ class VehicleParams:
             izz=self.izz * izz,
             rotor_efficiency=tuple(e * f for e, f in zip(self.rotor_efficiency, factors)),
         )
+
+
+#: Keys of a vehicle file besides the `VehicleParams` fields (rotor_efficiency is a fault, not
+#: the airframe's: scenarios change it).
+_DESCRIPTION_KEYS = {"title", "source", "geometry"}
+_GEOMETRIES = ("+",)  # rotors on the body axes: the only layout `plant.mixer` mixes
+_REQUIRED = ("mass", "ixx", "iyy", "izz", "arm_length", "thrust_coefficient", "torque_coefficient",
+             "rotor_speed_max")
+
+
+def vehicle_names() -> list[str]:
+    """The vehicle catalogue, sorted (``plant/vehicles/*.toml``)."""
+    return sorted(path.stem for path in VEHICLES.glob("*.toml"))
+
+
+def load_vehicle(name_or_path: str | Path) -> VehicleParams:
+    """A vehicle by catalogue name (``crazyflie``) or path to a TOML file of `VehicleParams`
+    fields (SI units; the file's comments give them). A wrong file raises ParameterError naming
+    the file and the field."""
+    path = Path(name_or_path)
+    if path.suffix != ".toml":
+        path = VEHICLES / f"{name_or_path}.toml"
+        if not path.is_file():
+            raise ParameterError(f"unknown vehicle {str(name_or_path)!r}; choose one of "
+                                 f"{', '.join(vehicle_names())} or give a .toml path")
+    try:
+        with path.open("rb") as handle:
+            data = tomllib.load(handle)
+    except OSError as exc:
+        raise ParameterError(f"{path}: cannot read the vehicle file: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{path}: not valid TOML: {exc}") from None
+    allowed = {f.name for f in fields(VehicleParams)} - {"rotor_efficiency"}
+    unknown = sorted(set(data) - allowed - _DESCRIPTION_KEYS)
+    if unknown:
+        raise ParameterError(f"{path}: unknown field {unknown[0]!r}; a vehicle has "
+                             f"{', '.join(sorted(allowed | _DESCRIPTION_KEYS))}")
+    missing = [name for name in _REQUIRED if name not in data]
+    if missing:
+        raise ParameterError(f"{path}: field {missing[0]!r} is missing")
+    geometry = data.get("geometry", "+")
+    if geometry not in _GEOMETRIES:
+        raise ParameterError(f"{path}: field 'geometry' is {geometry!r}; the plant mixes "
+                             f"{', '.join(repr(g) for g in _GEOMETRIES)} only")
+    values = {}
+    for name in sorted(set(data) & allowed):
+        value = data[name]
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParameterError(f"{path}: field {name!r} must be a number, got {value!r}")
+        values[name] = float(value)
+    try:
+        return VehicleParams(**values)
+    except ParameterError as exc:
+        raise ParameterError(f"{path}: {exc}") from None

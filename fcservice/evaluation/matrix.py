@@ -54,6 +54,7 @@ from fcservice.evaluation.sim import (
     scenario_sha256,
     simulate_settings,
 )
+from plant.params import ParameterError, load_vehicle, vehicle_names
 from plant.scenario import Scenario, ScenarioError, load_scenario, scenario_names
 
 __all__ = [
@@ -132,8 +133,9 @@ def claim_metric(metrics: Mapping[str, float], metric: str) -> float:
 
 def evaluate_claims(records: Sequence[Mapping[str, Any]],
                     claims: Iterable[Claim] = CLAIMS) -> list[ClaimResult]:
-    """Check each claim whose scenario was run against the measured metrics."""
-    by_cell = {(r["scenario"], r["law"]): r for r in records}
+    """Check each claim whose scenario was run against the measured metrics (the runs of the
+    thesis vehicle with the plant's own attitude loop: the claims are about that vehicle)."""
+    by_cell = {(r["scenario"], r["law"]): r for r in records if _group_suffix(r) == ""}
     results = []
     for claim in claims:
         if not any(scenario == claim.scenario for scenario, _ in by_cell):
@@ -219,7 +221,7 @@ def run_matrix(cells: Sequence[RunSettings], out: Path, jobs: int | None = None,
     """
     out.mkdir(parents=True, exist_ok=True)
     runs = out / "runs" if runs is None else runs
-    run_dirs = [_relative(runs / _scenario_key(c.scenario) / c.law, out) for c in cells]
+    run_dirs = [_relative(runs / _scenario_key(c.scenario) / _run_name(c), out) for c in cells]
     records: dict[int, dict[str, Any]] = {}
     if resume:
         for i, cell in enumerate(cells):
@@ -254,6 +256,21 @@ def _relative(path: Path, base: Path) -> str:
 
 def _scenario_key(name_or_path: str) -> str:
     return Path(name_or_path).stem if name_or_path.endswith(".toml") else name_or_path
+
+
+def _run_name(cell: RunSettings) -> str:
+    """A run's folder name: the law, then the vehicle and attitude bandwidth when not the defaults."""
+    return cell.law + _group_suffix(dataclasses.asdict(cell)).replace(" ", "_").replace("/", "_")
+
+
+def _group_suffix(record: Mapping[str, Any]) -> str:
+    """What sets a run apart besides scenario and law: '' for the thesis vehicle on the plant's
+    own attitude loop, else e.g. ' crazyflie att-bw 15'."""
+    vehicle = record.get("vehicle", "thesis")
+    bandwidth = record.get("attitude_bandwidth")
+    parts = ([] if vehicle == "thesis" else [_scenario_key(vehicle)]) + (
+        [] if bandwidth is None else [f"att-bw {bandwidth:g}"])
+    return "".join(f" {part}" for part in parts)
 
 
 # --- writing ----------------------------------------------------------------------------------
@@ -340,7 +357,7 @@ def _csv_rows(records: Sequence[Mapping[str, Any]], scenarios: Mapping[str, Scen
     for record in records:
         row = {k: v for k, v in record.items() if k not in ("metrics", "gains")}
         row.update({k: v for k, v in (record["metrics"] or {}).items()})
-        scenario = scenarios[record["scenario"]]
+        scenario = scenarios[record["scenario"] + _group_suffix(record)]
         row.update({f"thesis_{k}": v for k, v in _thesis(scenario, record["law"]).items()})
         rows.append(row)
     return rows
@@ -350,10 +367,11 @@ def write_results(records: Sequence[dict[str, Any]], out: Path, command: str,
                   figures: bool = True) -> Path:
     """Write results.md, results.csv, results.json and the figures; return results.md."""
     out.mkdir(parents=True, exist_ok=True)
-    scenarios = {r["scenario"]: load_scenario(r["scenario"]) for r in records}
+    # one group per scenario × vehicle × attitude bandwidth, named by the scenario and what differs
+    scenarios = {r["scenario"] + _group_suffix(r): load_scenario(r["scenario"]) for r in records}
     by_scenario: dict[str, list[dict[str, Any]]] = {}
     for record in records:
-        by_scenario.setdefault(record["scenario"], []).append(record)
+        by_scenario.setdefault(record["scenario"] + _group_suffix(record), []).append(record)
     first = records[0]
     claims = evaluate_claims(records)
 
@@ -411,7 +429,7 @@ def write_results(records: Sequence[dict[str, Any]], out: Path, command: str,
                     "values": None if c.values is None else list(c.values),
                     "source": c.claim.source} for c in claims],
         "runs": [{**r,
-                  "thesis": _thesis(scenarios[r["scenario"]], r["law"])} for r in records],
+                  "thesis": _thesis(scenarios[r["scenario"] + _group_suffix(r)], r["law"])} for r in records],
     })
     (out / "results.json").write_text(json.dumps(document, indent=2, allow_nan=False))
     return results_md
@@ -423,22 +441,45 @@ def _split(text: str | None) -> list[str] | None:
     return None if text is None else [part.strip() for part in text.split(",") if part.strip()]
 
 
+def _bandwidths(parts: list[str] | None) -> list[float] | None:
+    if parts is None:
+        return None
+    try:
+        return [float(part) for part in parts]
+    except ValueError:
+        raise UserError(f"--attitude-bandwidth takes numbers of rad/s, got {','.join(parts)!r}") from None
+
+
 def build_cells(scenarios: Sequence[str] | None, laws: Sequence[str] | None, preset: str,
-                output: str, rate_hz: float, duration: float | None) -> list[RunSettings]:
-    """The matrix: every scenario × (the given laws, or each scenario's default laws)."""
+                output: str, rate_hz: float, duration: float | None,
+                vehicles: Sequence[str] | None = None,
+                attitude_bandwidths: Sequence[float] | None = None) -> list[RunSettings]:
+    """The matrix: every scenario × vehicle (default: the thesis's) × attitude-loop bandwidth
+    (default: the plant's own) × (the given laws, or each scenario's default laws)."""
     names = scenarios or scenario_names()
     unknown = [law for law in laws or () if law not in LAWS]
     if unknown:
         raise UserError(f"unknown law(s) {', '.join(unknown)}; choose from {', '.join(LAWS)}")
+    for vehicle in vehicles or ():
+        try:
+            load_vehicle(vehicle)
+        except ParameterError as exc:
+            raise UserError(str(exc)) from None
+    bad = [b for b in attitude_bandwidths or () if not (math.isfinite(b) and b > 0)]
+    if bad:
+        raise UserError(f"attitude bandwidths must be positive numbers of rad/s, got {bad[0]:g}")
     cells = []
     for name in names:
         try:
             scenario = load_scenario(name)
         except ScenarioError as exc:
             raise UserError(str(exc)) from None
-        for law in laws or default_laws(scenario):
-            cells.append(RunSettings(scenario=name, law=law, preset=preset, output=output,
-                                     rate_hz=rate_hz, duration=duration))
+        for vehicle in vehicles or ("thesis",):
+            for bandwidth in attitude_bandwidths or (None,):
+                for law in laws or default_laws(scenario):
+                    cells.append(RunSettings(scenario=name, law=law, preset=preset, output=output,
+                                             rate_hz=rate_hz, duration=duration, vehicle=vehicle,
+                                             attitude_bandwidth=bandwidth))
     if not cells:
         raise UserError("nothing to run: no scenario or no law selected")
     return cells
@@ -455,6 +496,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=float, default=250.0, help="control rate [Hz]")
     parser.add_argument("--duration", type=float, default=None,
                         help="seconds per run (default: each scenario's own; shorter is a smoke test)")
+    parser.add_argument("--vehicle", default=None,
+                        help="comma-separated vehicles flown, each told to the laws (names of "
+                             f"plant/vehicles: {', '.join(vehicle_names())}, or .toml paths; default: thesis)")
+    parser.add_argument("--attitude-bandwidth", default=None, metavar="RAD_S,...",
+                        help="comma-separated bandwidths [rad/s] of the plant's attitude loop "
+                             "(attitude output; default: its own, ≈ 6.4)")
     parser.add_argument("--out", type=Path, default=Path("eval-results"), help="output folder")
     parser.add_argument("--runs", type=Path, default=None,
                         help="where the run folders go (default: OUT/runs)")
@@ -469,7 +516,8 @@ def run(args: argparse.Namespace) -> int:
     if args.jobs is not None and args.jobs < 1:
         raise UserError("--jobs must be at least 1")
     cells = build_cells(_split(args.scenarios), _split(args.laws), args.preset, args.output,
-                        args.rate, args.duration)
+                        args.rate, args.duration, _split(args.vehicle),
+                        _bandwidths(_split(args.attitude_bandwidth)))
     records = run_matrix(cells, args.out, args.jobs, runs=args.runs, resume=args.resume)
     command = "fcservice eval " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "fcservice eval"
     results = write_results(records, args.out, command, figures=not args.no_figures)

@@ -36,6 +36,7 @@ from fcservice.evaluation.metrics import (
     outside_envelope,
     wrapped_errors,
 )
+from fcservice.evaluation.vehicles import nominal_vehicle
 from fcservice.evaluation.report import (
     FLIGHT_FILE,
     RUN_FILE,
@@ -50,7 +51,8 @@ from fcservice.setpoint import THRUST_LIMITS, Setpoint, command_to_setpoint
 from plant.autopilot.core import AutopilotCore
 from plant.autopilot.setpoints import AttitudeSetpoint, TorqueSetpoint
 from plant.frames import quat_to_euler
-from plant.params import VehicleParams
+from plant.autopilot.attitude_loop import AttitudeLoopGains
+from plant.params import ParameterError, VehicleParams, load_vehicle, vehicle_names
 from plant.scenario import CATALOGUE, Scenario, ScenarioError, load_scenario
 from plant.simulator import PlantInputError, Simulator
 
@@ -73,6 +75,8 @@ class RunSettings:
     model: str = "newton-euler"
     duration: float | None = None  # None: the scenario's own
     seed: int | None = None  # the loop is deterministic; kept so every record has the field
+    vehicle: str = "thesis"  # a name of plant/vehicles or a .toml path: flown and told to the laws
+    attitude_bandwidth: float | None = None  # [rad/s] of fcplant's attitude loop; None: its default
 
 
 def plant_setpoint(setpoint: Setpoint) -> AttitudeSetpoint | TorqueSetpoint:
@@ -97,6 +101,17 @@ def _check(settings: RunSettings) -> None:
         raise UserError(f"rate must be between 1 Hz and the physics rate {1.0 / settings.physics_dt:g} Hz")
     if settings.duration is not None and not (settings.duration > 0 and math.isfinite(settings.duration)):
         raise UserError(f"duration must be a positive number of seconds, not {settings.duration}")
+    bandwidth = settings.attitude_bandwidth
+    if bandwidth is not None and not (math.isfinite(bandwidth) and bandwidth > 0):
+        raise UserError(f"attitude bandwidth must be a positive number of rad/s, not {bandwidth}")
+    _vehicle(settings.vehicle)
+
+
+def _vehicle(name_or_path: str) -> VehicleParams:
+    try:
+        return load_vehicle(name_or_path)
+    except ParameterError as exc:
+        raise UserError(str(exc)) from None
 
 
 _ENVELOPE_BLOCK = 250   # samples checked against the envelope at once (vectorised)
@@ -143,8 +158,14 @@ def _load(scenario: str | Scenario) -> Scenario:
 
 def simulate(scenario: str | Scenario, law: str, preset: str = "tuned", output: str = "torque",
              rate_hz: float = 250.0, physics_dt: float = 1e-3, model: str = "newton-euler",
-             duration: float | None = None, params: VehicleParams | None = None) -> FlightLog:
+             duration: float | None = None, params: VehicleParams | None = None,
+             attitude_bandwidth: float | None = None) -> FlightLog:
     """Fly `scenario` with `law` in process and return its `FlightLog` (control-rate samples).
+
+    `params`: the vehicle flown (the thesis's by default); the laws are given its nominal
+    parameters (`fcservice.evaluation.vehicles.nominal_vehicle`), so their presets are its.
+    `attitude_bandwidth` [rad/s]: the plant's attitude loop placed there
+    (`AttitudeLoopGains.with_bandwidth`; None: the plant's default, ≈ 6.4 rad/s).
 
     On the gimbal rig (chapter III) only the attitude laws run, in torque output; the position
     columns of ``y_ref`` and ``u`` are NaN there. The run stops early, with
@@ -157,16 +178,18 @@ def simulate(scenario: str | Scenario, law: str, preset: str = "tuned", output: 
                            rate_hz=rate_hz, physics_dt=physics_dt, model=model, duration=duration)
     _check(settings)
     gimbal = scenario.rig == "gimbal"
-    simulator = Simulator(params if params is not None else VehicleParams(), scenario,
-                          model=model, dt=physics_dt)
+    params = params if params is not None else VehicleParams()
+    simulator = Simulator(params, scenario, model=model, dt=physics_dt)
     # Rotors already at hover speed: the thesis's vehicle has no motor spin-up, and the law is
     # active from t = 0 (a start on the ground then lifts off as soon as thrust exceeds weight).
     simulator.reset(rotor_speeds=np.full(4, simulator.params.hover_rotor_speed))
-    core = AutopilotCore(simulator, control_period=1.0 / rate_hz)
+    inner_loop = AttitudeLoopGains() if attitude_bandwidth is None else AttitudeLoopGains().with_bandwidth(
+        attitude_bandwidth)
+    core = AutopilotCore(simulator, control_period=1.0 / rate_hz, gains=inner_loop)
     core.set_armed(True)
     simulator.start_scenario(0.0)
-    controller = FlightController(law=law, output=output, preset=preset, rate_hz=rate_hz)
-    vehicle = controller.config.vehicle
+    vehicle = nominal_vehicle(params)
+    controller = FlightController(law=law, output=output, preset=preset, rate_hz=rate_hz, vehicle=vehicle)
 
     n = int(round((duration if duration is not None else scenario.duration) * rate_hz))
     t = np.arange(n) / rate_hz
@@ -279,7 +302,8 @@ def run_settings_record(settings: RunSettings, wall_time: float) -> dict[str, An
             "wall_time_s": round(wall_time, 3), "deterministic": True,
             "python": platform.python_version(), "numpy": np.__version__,
             "fcservice": getattr(fcservice, "__version__", "0.1.0"),
-            "gains": _plain(preset_gains(settings.law, settings.preset))}
+            "gains": _plain(preset_gains(settings.law, settings.preset,
+                                         nominal_vehicle(_vehicle(settings.vehicle))))}
 
 
 def simulate_settings(settings: RunSettings) -> tuple[FlightLog, dict[str, Any]]:
@@ -287,7 +311,8 @@ def simulate_settings(settings: RunSettings) -> tuple[FlightLog, dict[str, Any]]
     started = time.perf_counter()
     try:
         log = simulate(settings.scenario, settings.law, settings.preset, settings.output,
-                       settings.rate_hz, settings.physics_dt, settings.model, settings.duration)
+                       settings.rate_hz, settings.physics_dt, settings.model, settings.duration,
+                       _vehicle(settings.vehicle), settings.attitude_bandwidth)
     except UnknownLawError as exc:
         raise UserError(str(exc)) from None
     return log, run_settings_record(settings, time.perf_counter() - started)
@@ -312,6 +337,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", default="newton-euler", choices=MODELS, help="plant model")
     parser.add_argument("--duration", type=float, default=None,
                         help="seconds to fly (default: the scenario's)")
+    parser.add_argument("--vehicle", default="thesis",
+                        help=f"vehicle flown and told to the laws: {', '.join(vehicle_names())} or a .toml path")
+    parser.add_argument("--attitude-bandwidth", type=float, default=None, metavar="RAD_S",
+                        help="the plant's attitude-loop bandwidth [rad/s] (attitude output; default ≈ 6.4)")
     parser.add_argument("--out", type=Path, default=None,
                         help="run folder to write (flight, run.json, metrics.json, report, plots)")
     parser.add_argument("--json", action="store_true",
@@ -321,7 +350,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     settings = RunSettings(scenario=args.scenario, law=args.law, preset=args.preset,
                            output=args.output, rate_hz=args.rate, model=args.model,
-                           duration=args.duration)
+                           duration=args.duration, vehicle=args.vehicle,
+                           attitude_bandwidth=args.attitude_bandwidth)
     _check(settings)
     log, record = simulate_settings(settings)
     metrics = compute_metrics(log)
