@@ -182,7 +182,8 @@ class Gains:
             c=fractional.c, c_check=fractional.c_check, eta1=fractional.eta1, eta2=fractional.eta2,
             epsilon=fractional.epsilon, alpha=self.alpha, rho=self.rho, sign_width=self.sign_width,
             gamma_f=self.gamma_f, gamma_g=self.gamma_g, sigma_f=self.sigma_f, sigma_g=self.sigma_g,
-            rho_f=self.rho_f, rho_g=self.rho_g, g_floor_factor=self.g_floor_factor, weight_bound=self.weight_bound, g_weight_bound=self.g_weight_bound,
+            rho_f=self.rho_f, rho_g=self.rho_g, g_floor_factor=self.g_floor_factor, weight_bound=self.weight_bound,
+            g_weight_bound=self.g_weight_bound,
             robust_bound=self.robust_bound, scale_x1=self.input_scale[..., 0], scale_x2=self.input_scale[..., 1],
         )
 
