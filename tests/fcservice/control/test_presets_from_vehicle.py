@@ -141,3 +141,12 @@ def test_a_controller_without_a_vehicle_says_it_assumes_the_thesis_vehicle():
         warnings.simplefilter("error", ThesisVehicleAssumed)
         controller = FlightController(law="bc", vehicle=CRAZYFLIE)
     assert controller.config.vehicle == CRAZYFLIE
+
+
+def test_the_service_loads_a_preset_for_the_vehicle_it_flies():
+    from fcservice.service.params import ParamStore
+
+    store = ParamStore.defaults().with_value("FC_TILT_MAX", 20.0).with_value("FC_PRESET", PRESETS.index("tuned"))
+    # PID's horizontal acceleration limit is g tan(tilt_max) of the service's vehicle
+    assert store["PID_OUTLIM_XY"] == pytest.approx(9.81 * np.tan(np.radians(20.0)), rel=1e-6)
+    assert ParamStore.defaults()["PID_OUTLIM_XY"] == pytest.approx(9.81 * np.tan(np.radians(35.0)), rel=1e-6)
