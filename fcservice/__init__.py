@@ -23,13 +23,25 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from fcservice.control.cascade import FlightController, warm_up
+    from fcservice.control.divergence import DivergenceGuard, GuardLimits
     from fcservice.control.types import Command, Reference, VehicleState
     from fcservice.control.vehicle import NominalVehicle
 
-__all__ = ["Command", "FlightController", "NominalVehicle", "Reference", "VehicleState", "warm_up"]
+__all__ = [
+    "Command",
+    "DivergenceGuard",
+    "FlightController",
+    "GuardLimits",
+    "NominalVehicle",
+    "Reference",
+    "VehicleState",
+    "warm_up",
+]
 
 _HOMES = {
     "Command": "fcservice.control.types",
+    "DivergenceGuard": "fcservice.control.divergence",
+    "GuardLimits": "fcservice.control.divergence",
     "FlightController": "fcservice.control.cascade",
     "NominalVehicle": "fcservice.control.vehicle",
     "Reference": "fcservice.control.types",

@@ -4,7 +4,8 @@ One module per law (``laws.LAWS``), the building blocks they share, and the casc
 `FlightController` is the public API (re-exported by ``fcservice``).
 """
 
-from fcservice.control.cascade import FlightController
+from fcservice.control.cascade import FlightController, warm_up
+from fcservice.control.divergence import DivergenceGuard, GuardLimits, Verdict
 from fcservice.control.laws import LAWS, PRESETS, UnknownLawError, law_id, law_module, law_name
 from fcservice.control.types import Command, ControlInputError, Diagnostics, Reference, VehicleState
 from fcservice.control.vehicle import NominalVehicle
@@ -15,12 +16,16 @@ __all__ = [
     "Command",
     "ControlInputError",
     "Diagnostics",
+    "DivergenceGuard",
     "FlightController",
+    "GuardLimits",
     "NominalVehicle",
     "Reference",
     "UnknownLawError",
     "VehicleState",
+    "Verdict",
     "law_id",
     "law_module",
     "law_name",
+    "warm_up",
 ]

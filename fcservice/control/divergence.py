@@ -30,10 +30,12 @@ from typing import Any
 import numpy as np
 
 from fcservice.control.subsystems import AXES
-from fcservice.control.types import Command, VehicleState
+from fcservice.control.types import Command, Reference, VehicleState
 from fcservice.control.vehicle import NominalVehicle
 
-__all__ = ["Bounds", "GuardLimits", "GuardLimitsError", "GuardState", "Verdict", "bounds_for", "check"]
+__all__ = [
+    "Bounds", "DivergenceGuard", "GuardLimits", "GuardLimitsError", "GuardState", "Verdict", "bounds_for", "check",
+]
 
 
 class GuardLimitsError(ValueError):
@@ -216,3 +218,37 @@ def check(limits: GuardLimits, bounds: Bounds, state: GuardState, t: float, vehi
                             error, limits.position_error, t)
     return new, None
 
+
+
+class DivergenceGuard:
+    """The detector beside one controller, for any loop that flies a `FlightController` (the
+    service's supervisor, a simulator adapter): `check` re-arms itself whenever the controller's
+    configuration changes (a switch, new gains) and keeps the last command it found good.
+
+    limits: the thresholds (None: the guard is off, `check` answers None).
+    """
+
+    def __init__(self, limits: GuardLimits | None = GuardLimits()) -> None:  # noqa: B008 (frozen)
+        self.limits = limits
+        self.state = GuardState()
+        #: The last command's U (AXES order) made while no condition held: where a take-over starts.
+        self.good_u: np.ndarray | None = None
+        self._config: Any = None
+        self._bounds: Bounds | None = None
+
+    def check(self, config: Any, t: float, vehicle_state: VehicleState, reference: Reference,
+              command: Command) -> Verdict | None:
+        """One tick for the controller whose ``config`` (``FlightController.config``: its
+        vehicle and gains) made `command` from `vehicle_state` and `reference`: a `Verdict`
+        when its law is diverging, else None."""
+        if self.limits is None:
+            return None
+        if config is not self._config:  # a switch, new gains: re-armed
+            self._config, self._bounds = config, bounds_for(config.vehicle, config.gains)
+            self.state, self.good_u = GuardState(), None
+        assert self._bounds is not None
+        self.state, verdict = check(self.limits, self._bounds, self.state, t, vehicle_state, command,
+                                    None if reference.is_attitude_only else reference.position)
+        if verdict is None and self.state.quiet:
+            self.good_u = command.u
+        return verdict

@@ -29,10 +29,8 @@ import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
-import numpy as np
-
-from fcservice.control.cascade import CascadeConfig, FlightController
-from fcservice.control.divergence import Bounds, GuardLimits, GuardState, Verdict, bounds_for, check
+from fcservice.control.cascade import FlightController
+from fcservice.control.divergence import DivergenceGuard, Verdict
 from fcservice.control.laws import PRESETS, law_id, law_name, preset_gains
 from fcservice.control.types import Command, Reference, VehicleState
 from fcservice.control.vehicle import NominalVehicle
@@ -91,15 +89,6 @@ def _gains(store: ParamStore, law: str) -> Any:
     return store.gains(law, preset_gains(law, PRESETS[int(store["FC_PRESET"])]))
 
 
-@dataclass
-class _Guard:
-    limits: GuardLimits | None
-    config: CascadeConfig | None = None
-    bounds: Bounds | None = None
-    state: GuardState = dataclasses.field(default_factory=GuardState)
-    good_u: np.ndarray | None = None
-
-
 class Supervisor:
     """One flight's controller and guard (built from the store when the flight needs a law)."""
 
@@ -111,7 +100,7 @@ class Supervisor:
                                            vehicle=self.vehicle, gains=_gains(store, law))
         self._built_from = _build_key(store)
         self._store = store
-        self._guard = _Guard(guard_limits(store))
+        self._guard = DivergenceGuard(guard_limits(store))
         self.fallbacks: list[GuardTookOver] = []
 
     @property
@@ -159,16 +148,6 @@ class Supervisor:
         return LawSwitched(law, previous, cause) if law != previous else None
 
     def _check(self, t: float, state: VehicleState, reference: Reference, command: Command) -> Verdict | None:
-        guard = self._guard
-        if guard.limits is None or self.controller.law == FALLBACK_LAW:
+        if self.controller.law == FALLBACK_LAW:  # nothing behind it to take over
             return None
-        if guard.config is not self.controller.config:  # a switch, new gains: re-armed
-            guard.config = self.controller.config
-            guard.bounds = bounds_for(guard.config.vehicle, guard.config.gains)
-            guard.state, guard.good_u = GuardState(), None
-        assert guard.bounds is not None
-        guard.state, verdict = check(guard.limits, guard.bounds, guard.state, t, state, command,
-                                     None if reference.is_attitude_only else reference.position)
-        if verdict is None and guard.state.quiet:
-            guard.good_u = command.u
-        return verdict
+        return self._guard.check(self.controller.config, t, state, reference, command)

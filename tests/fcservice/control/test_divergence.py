@@ -13,7 +13,7 @@ import pytest
 import fcservice.evaluation.sim as sim
 from fcservice.control import afcn_csosmc, afnn_dbc, nnfobc
 from fcservice.control.cascade import FlightController
-from fcservice.control.divergence import GuardLimits, GuardLimitsError, GuardState, bounds_for, check
+from fcservice.control.divergence import DivergenceGuard, GuardLimits, GuardLimitsError, GuardState, bounds_for, check
 from fcservice.control.laws import LAWS, preset_gains
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import Reference, VehicleState
@@ -215,3 +215,23 @@ def test_no_tuned_law_is_found_diverging_in_the_eight(monkeypatch, output):
         log = sim.simulate("iv-eight", law, output=output, duration=6.0)
         assert not log.meta["diverged"], law
     assert _Watched.verdicts == []
+
+
+def test_the_library_guard_rearms_on_a_switch_and_keeps_the_last_good_command():
+    # GIVEN a DivergenceGuard beside a controller (what the service's supervisor keeps)
+    fc, cmd = hover_command()
+    guard = DivergenceGuard()
+    reference = Reference(position=REFERENCE)
+    tilted = state_at(euler=(math.radians(80.0), 0.0, 0.0))
+    # WHEN the vehicle hovers, THEN no verdict and the hover command is the good one
+    assert guard.check(fc.config, 0.0, state_at(), reference, cmd) is None
+    assert np.array_equal(guard.good_u, cmd.u)
+    # WHEN it stays tilted beyond the limit for the window, THEN a tilt verdict
+    verdicts = [guard.check(fc.config, k * DT, tilted, reference, cmd) for k in range(1, ticks(0.3))]
+    assert verdicts[-1] is not None and verdicts[-1].kind == "tilt"
+    # WHEN the law is switched (again NNFOBC: a new configuration), THEN the guard starts again
+    fc.switch("nnfobc")
+    assert guard.check(fc.config, 1.0, tilted, reference, cmd) is None
+    assert guard.good_u is None
+    # and with its limits off it never answers
+    assert DivergenceGuard(None).check(fc.config, 0.0, tilted, reference, cmd) is None
