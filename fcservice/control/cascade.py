@@ -260,9 +260,10 @@ def switched(config: CascadeConfig, state: CascadeState, immediate: bool = False
     the old law moves into a `Transfer`, the new one starts at the next step.
 
     ``immediate``: a take-over from a law that is not to be trusted any more — no transfer,
-    the new law starts from ``previous_u`` (six U, AXES order; None: the hover command) and the
-    command filter starts again on the measured attitude; the last step may be taken again at
-    its own time (its t is forgotten: the step before it is the previous one)."""
+    the new law starts from ``previous_u`` (six U, AXES order; None: the command the
+    reference's acceleration asks for, hover at rest) and the command filter starts again on
+    the measured attitude; the last step may be taken again at its own time (its t is
+    forgotten: the step before it is the previous one)."""
     if immediate:
         u = None if previous_u is None else np.array(previous_u, dtype=float)
         return replace(state, position_law=None, attitude_law=None, attitude_filter=None, u=u, transfer=None,
@@ -568,9 +569,11 @@ def cascade_step(
     position, velocity, f_position, g_position, euler, euler_rates, f_attitude, g_attitude = signals
 
     previous_u = state.u
-    if previous_u is None:
+    if previous_u is None:  # the first step starts from the force the reference asks for: hover at rest
         previous_u = np.zeros((*batch_shape, len(AXES)))
         previous_u[..., 2] = vehicle.hover_thrust
+        if not reference.is_attitude_only:
+            previous_u[..., :3] += vehicle.mass * reference.acceleration
     transfer = state.transfer
     if transfer is not None and transfer.t_start is None:
         transfer = replace(transfer, t_start=float(t))
@@ -832,7 +835,8 @@ class FlightController:
 
         ``immediate=True`` is the take-over from a diverging law: the old law stops at once (no
         fade) and the new one starts from ``previous_u`` — the last command known to be good,
-        six U in AXES order; None: the hover command (see `switched`)."""
+        six U in AXES order; None: the command the reference's acceleration asks for, hover at
+        rest (see `switched`)."""
         if previous_u is not None:
             previous_u = np.asarray(previous_u, dtype=float)
             if previous_u.shape[-1:] != (len(AXES),) or not np.all(np.isfinite(previous_u)):
