@@ -20,14 +20,24 @@ largest roll moment, two rotors at d/√2), k_eta, k_m and rotor speed limits.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from fcservice.control import FlightController, NominalVehicle, Reference, VehicleState
+from fcservice.control import Command, FlightController, NominalVehicle, Reference, VehicleState
+from fcservice.control.divergence import DivergenceGuard, GuardLimits
 from plant.frames import quat_wxyz_to_xyzw, quat_xyzw_to_wxyz
 
-__all__ = ["ABSTRACTIONS", "RotorpyController", "hover_rotor_speed", "nominal_vehicle"]
+__all__ = [
+    "ABSTRACTIONS",
+    "CRASH_DISTANCE",
+    "Flight",
+    "RotorpyController",
+    "fly",
+    "hover_rotor_speed",
+    "nominal_vehicle",
+]
 
 #: rotorpy control abstraction → this library's output mode.
 ABSTRACTIONS: dict[str, str] = {"cmd_ctbm": "torque", "cmd_ctatt": "attitude"}
@@ -89,6 +99,10 @@ class RotorpyController:
         )
         self._last_t: float | None = None
         self._last: dict[str, Any] = {}
+        #: The last update's converted state and reference and the library's command (for a guard).
+        self.last_state: VehicleState | None = None
+        self.last_reference: Reference | None = None
+        self.last_command: Command | None = None
 
     def update(self, t: float, state: dict[str, Any], flat_output: dict[str, Any]) -> dict[str, Any]:
         """rotorpy's controller interface: the command for the state at time t [s].
@@ -109,6 +123,7 @@ class RotorpyController:
             yaw_acceleration=float(flat_output.get("yaw_ddot", 0.0)),
         )
         command = self.controller.update(t, vehicle_state, reference)
+        self.last_state, self.last_reference, self.last_command = vehicle_state, reference, command
         thrust = float(command.thrust)
         if command.torque is not None:
             self._last = {"cmd_thrust": thrust, "cmd_moment": np.array(command.torque, dtype=float)}
@@ -127,3 +142,64 @@ def hover_rotor_speed(quad_params: dict[str, Any]) -> float:
     """The rotor speed [rad/s] at which the four rotors carry the vehicle's weight (a start
     for rotorpy's ``initial_state['rotor_speeds']``)."""
     return math.sqrt(float(quad_params["mass"]) * 9.81 / (4.0 * float(quad_params["k_eta"])))
+
+
+@dataclass(frozen=True)
+class Flight:
+    """What `fly` recorded: t (n,) [s], position and reference (n, 3) [m] after each step;
+    crashed: why the flight was stopped early (a non-finite state, or the position error beyond
+    `CRASH_DISTANCE`), None if it ran to the end; diverged: the library's divergence guard's
+    first verdict on the command (`fcservice.control.divergence`; None for a controller that is
+    not a `RotorpyController`, or when it never fired)."""
+
+    t: np.ndarray
+    position: np.ndarray
+    reference: np.ndarray
+    crashed: str | None
+    diverged: str | None
+
+    @property
+    def rmse(self) -> float:
+        """Root-mean-square position error [m] over the flight (nan when it crashed)."""
+        if self.crashed is not None:
+            return math.nan
+        return float(np.sqrt(np.mean(np.sum((self.position - self.reference) ** 2, axis=1))))
+
+
+#: A position error beyond this [m] ends a flight as a crash (the guard's position limit).
+CRASH_DISTANCE = GuardLimits().position_error
+
+
+def fly(vehicle: Any, controller: Any, trajectory: Any, wind: Any, duration: float, t_step: float) -> Flight:
+    """Fly a rotorpy ``Multirotor`` with `controller` (any rotorpy controller) along a rotorpy
+    trajectory in a rotorpy wind for `duration` [s], one control update per ``t_step``, the
+    way rotorpy's ``simulate`` steps (the wind set on the state, then ``vehicle.step``), without
+    its world, sensors and estimator."""
+    state = dict(vehicle.initial_state)
+    guard = DivergenceGuard() if isinstance(controller, RotorpyController) else None
+    steps = round(duration / t_step)
+    times, positions, references = np.empty(steps), np.empty((steps, 3)), np.empty((steps, 3))
+    crashed = diverged = None
+    for k in range(steps):
+        t = k * t_step
+        state["wind"] = wind.update(t, state["x"])
+        flat_output = trajectory.update(t)
+        control = controller.update(t, state, flat_output)
+        if guard is not None and diverged is None:
+            verdict = guard.check(
+                controller.controller.config,
+                t,
+                controller.last_state,
+                controller.last_reference,
+                controller.last_command,
+            )
+            diverged = None if verdict is None else f"{verdict.reason} at {t:.2f} s"
+        state = vehicle.step(state, control, t_step)
+        times[k], positions[k], references[k] = t + t_step, state["x"], trajectory.update(t + t_step)["x"]
+        if not all(np.all(np.isfinite(state[key])) for key in ("x", "v", "q", "w")):
+            crashed = f"non-finite state at {t:.2f} s"
+        elif np.linalg.norm(positions[k] - references[k]) > CRASH_DISTANCE:
+            crashed = f"position error > {CRASH_DISTANCE:g} m at {t:.2f} s"
+        if crashed is not None:
+            return Flight(times[: k + 1], positions[: k + 1], references[: k + 1], crashed, diverged)
+    return Flight(times, positions, references, None, diverged)
