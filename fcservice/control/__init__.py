@@ -4,7 +4,7 @@ One module per law (``laws.LAWS``), the building blocks they share, and the casc
 `FlightController` is the public API (re-exported by ``fcservice``).
 """
 
-from fcservice.control.cascade import FlightController, warm_up
+from fcservice.control.cascade import FlightController, ThesisVehicleAssumed, warm_up
 from fcservice.control.divergence import DivergenceGuard, GuardLimits, Verdict
 from fcservice.control.laws import LAWS, PRESETS, UnknownLawError, law_id, law_module, law_name
 from fcservice.control.types import Command, ControlInputError, Diagnostics, Reference, VehicleState
@@ -21,6 +21,7 @@ __all__ = [
     "GuardLimits",
     "NominalVehicle",
     "Reference",
+    "ThesisVehicleAssumed",
     "UnknownLawError",
     "VehicleState",
     "Verdict",
