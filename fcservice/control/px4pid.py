@@ -179,7 +179,7 @@ class Gains(pid.Gains):
                 [MPC_XY_VEL_I_ACC, MPC_Z_VEL_I_ACC],
                 [MPC_XY_VEL_D_ACC, MPC_Z_VEL_D_ACC],
             ),
-            attitude=pid.Gains.thesis(),
+            attitude=pid.Gains.thesis(vehicle),
             vehicle=vehicle,
         )
 
@@ -188,7 +188,7 @@ class Gains(pid.Gains):
         """Ours: PX4's structure and limits as in `thesis`, with the position and velocity gains
         and the attitude cascade of ``pid``'s tuned preset (what PX4's defaults become when
         tuned up for this small airframe, ``docs/tuning.md``, PID)."""
-        tuned = pid.Gains.tuned()
+        tuned = pid.Gains.tuned(vehicle)
         return cls._px4(
             position=tuple(
                 [float(getattr(tuned, name)[0]), float(getattr(tuned, name)[2])]
