@@ -37,8 +37,9 @@ result is a markdown table, or with ``--json`` one JSON object whose top-level k
     rss_growth_mb            {in_process_sim, service_realtime}: service_realtime from after start-up to
                              the end of the 250 Hz real-time flight (--memory-minutes, 10 by default)
     peers                    rotorpy's SE3Control.update and simulate, and our ratios to them
-    campaign                 {run_step_us {law: µs}, workers {wall_s_1, wall_s_2, speedup},
-                             projection {runs, wall_s, realtime_factor, projected_8000_runs_min}}:
+    campaign                 {run_step_us, cpu_step_us, run_step_load {law: {runs: µs | load}},
+                             workers {wall_s_1, wall_s_2, speedup, load_1, load_2},
+                             projection {runs, wall_s, realtime_factor, projected_8000_runs_min, load}}:
                              the batched campaign path (`fcservice.campaign.bench`); needs the
                              [campaign] extra; ``--section campaign`` runs it alone
     targets                  {figure: target}; unavailable {figure: reason}; meta (machine, run)
@@ -103,7 +104,7 @@ TARGETS: dict[str, tuple[str, float]] = {
     "latency_ms.*.p99": ("<=", 2.0),
     "startup_s.fcservice_help": ("<=", 0.5),
     "startup_s.fcplant_help": ("<=", 0.5),
-    "campaign.run_step_us.*": ("<=", 1.0),                       # issue 18
+    "campaign.run_step_us.*.10000": ("<=", 1.0),                 # issue 18
     "campaign.projection.projected_8000_runs_min": ("<=", 10.0),
 }
 

@@ -3,7 +3,8 @@
 The loop is `fcservice.evaluation.sim.simulate`'s with a leading batch axis: each control period
 the R states go through the sensors (`plant.batch_sensors`) into one `FlightController` (the
 library takes the batch axis), its commands become setpoints as the service normalises them
-(`fcservice.setpoint.commands_to_setpoints`, the vectorised `command_to_setpoint`) and `plant.batch.BatchPlant` flies them for one period.
+(`fcservice.setpoint.commands_to_setpoints`, the vectorised `command_to_setpoint`) and
+`plant.batch.BatchPlant` flies them for one period.
 A run is recorded as diverged and frozen, while the chunk goes on, when its tracking error stays
 outside the envelope of `fcservice.evaluation.metrics` for its hold time (the rule of
 `fcservice sim` and `fcservice eval`), when a numeric guard of `fcservice.control.divergence`
@@ -29,9 +30,9 @@ from fcservice.control.cascade import FlightController
 from fcservice.control.laws import law_id
 from fcservice.control.types import VehicleState
 from fcservice.evaluation.metrics import AXES, DIVERGED_HOLD_TIME, outside_envelope, wrapped_errors
-from fcservice.setpoint import THRUST_LIMITS, commands_to_setpoints
 from fcservice.flightlog import FlightLog
 from fcservice.guidance import reference_series
+from fcservice.setpoint import THRUST_LIMITS, commands_to_setpoints
 from plant.batch import ATTITUDE_MODE, COMMAND_WIDTH, TORQUE_MODE, BatchPlant, RunWorld
 from plant.batch_sensors import BatchSensors, SensorSpec
 from plant.frames import quat_to_euler
@@ -66,13 +67,15 @@ class RunSpec:
 class ChunkResult:
     """Per run (arrays over the chunk): the metrics of `METRIC_KEYS`, why and when [s] it
     diverged (`DIVERGENCE_KINDS`, NaN: it did not), and with ``record`` the flights; and the
-    wall time [s] and control steps of the loop itself (the chunk's set-up left out)."""
+    wall and process CPU time [s] and control steps of the loop itself (the chunk's set-up
+    left out; the CPU time is the figure less sensitive to a shared machine's load)."""
 
     metrics: dict[str, np.ndarray]
     divergence: np.ndarray
     diverged_at: np.ndarray
     loop_wall_s: float = math.nan
     loop_steps: int = 0
+    loop_cpu_s: float = math.nan
     logs: list[FlightLog] = field(default_factory=list)
 
 
@@ -180,7 +183,7 @@ def fly_chunk(scenario: Scenario, law: str, runs: list[RunSpec], output: str = "
     delays = np.zeros((count, 0), dtype=np.int64)
     trace = {key: np.full((n, count, 6), np.nan) for key in ("y", "y_ref", "u")} if record else {}
     clipped_trace = np.zeros((n, count), dtype=bool)
-    started, steps = time.perf_counter(), 0
+    started, started_cpu, steps = time.perf_counter(), time.process_time(), 0
     for k, reference in enumerate(reference_series(scenario, t)):
         steps = k + 1
         alive = plant.active.copy()
@@ -235,9 +238,9 @@ def fly_chunk(scenario: Scenario, law: str, runs: list[RunSpec], output: str = "
             diverged |= newly_failed
         if not plant.active.any():
             break
-    loop_wall_s = time.perf_counter() - started
-    result = ChunkResult(metrics.finish(rate_hz, diverged),
-                         np.array(DIVERGENCE_KINDS, dtype=object)[why], diverged_at, loop_wall_s, steps)
+    loop_wall_s, loop_cpu_s = time.perf_counter() - started, time.process_time() - started_cpu
+    result = ChunkResult(metrics.finish(rate_hz, diverged), np.array(DIVERGENCE_KINDS, dtype=object)[why],
+                         diverged_at, loop_wall_s, steps, loop_cpu_s)
     if record:
         for r in range(count):
             samples = int(metrics.samples[r])

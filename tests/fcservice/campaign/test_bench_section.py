@@ -18,5 +18,7 @@ def test_the_campaign_section_runs_alone_and_reports_every_law() -> None:
     assert done.returncode == 0, done.stderr[-2000:]
     figures = json.loads(done.stdout)["campaign"]
     assert set(figures["run_step_us"]) == set(LAWS)
-    assert all(value > 0 for value in figures["run_step_us"].values())
+    for law, per_size in figures["run_step_us"].items():
+        assert set(per_size) == set(figures["cpu_step_us"][law]) == {"20", "100"}
+        assert all(value > 0 for value in per_size.values()), law
     assert figures["workers"]["wall_s_1"] > 0 and figures["workers"]["wall_s_2"] > 0
