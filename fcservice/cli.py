@@ -19,7 +19,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("fcservice.evaluation.matrix", "the scenario x law evaluation matrix"),
     "report": ("fcservice.evaluation.report", "metrics and plots from a run folder or a .tlog"),
     "bench": ("fcservice.bench", "benchmarks of the control step, simulator and MAVLink loop"),
-    "fly-table": ("fcservice.evaluation.flights", "laws x scenarios flown against real vehicles, beside their autopilot"),
+    "fly-table": ("fcservice.evaluation.flights", "laws x scenarios flown on real vehicles beside their autopilot"),
     "campaign": ("fcservice.campaign.command", "a Monte Carlo robustness campaign on Dask (extra [campaign])"),
 }
 
