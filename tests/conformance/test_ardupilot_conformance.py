@@ -26,6 +26,9 @@ CLIMB = 0.8  # a climb-rate demand: (0.8 - 0.5) * 2 * WP_SPD_UP (2.5 m/s) = 1.5 
 DESCEND = 0.3  # (0.3 - 0.5) * 2 * WP_SPD_DN (1.5 m/s) = -0.6 m/s
 # fcplant's refusal text is its own ("Arm: EKF not ready"); ArduCopter names its failing check
 FCPLANT_TEXTS = {"fcplant": True, "ardupilot": False}
+# how long the first ack may take: a real-time vehicle on a loaded 2-core machine can lag seconds
+# (an ack is asserted once; later duplicates would still be caught 0.5 s after the first)
+ACK_WAIT_S = 5.0
 
 
 def _wait(condition, timeout: float, period: float = 0.1) -> float | None:
@@ -42,7 +45,11 @@ def _mode(v: Vehicle) -> int:
 
 
 def _set_mode(v: Vehicle, number: int) -> list[int]:
-    return v.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number)[0]
+    return v.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number, wait=ACK_WAIT_S)[0]
+
+
+def _arm(v: Vehicle, arm: bool) -> tuple[list[int], float]:
+    return v.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if arm else 0.0, wait=ACK_WAIT_S)
 
 
 def _climb_rate(v: Vehicle, seconds: float = 1.0) -> float:
@@ -71,7 +78,7 @@ def test_boots_disarmed_in_stabilize_and_streams_nothing_unasked(copter: Vehicle
 
 def test_arming_is_refused_until_the_ekf_is_ready(copter: Vehicle) -> None:
     assert _set_mode(copter, GUIDED_NOGPS) == [ACCEPTED]
-    acks, sent = copter.arm(True)
+    acks, sent = _arm(copter, True)
     assert acks == [FAILED]
     if FCPLANT_TEXTS[copter.name]:
         assert "Arm: EKF not ready" in copter.texts(sent)
@@ -79,7 +86,9 @@ def test_arming_is_refused_until_the_ekf_is_ready(copter: Vehicle) -> None:
 
 
 def test_autopilot_version_says_ardupilot_c_cast_parameters(copter: Vehicle) -> None:
-    acks, sent = copter.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    acks, sent = copter.command(
+        mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, wait=ACK_WAIT_S
+    )
     assert acks == [ACCEPTED]
     version = copter.wait_for("AUTOPILOT_VERSION", since=sent, timeout=3.0)
     assert version is not None and version.flight_sw_version >> 24 == 4
@@ -93,11 +102,13 @@ def test_autopilot_version_says_ardupilot_c_cast_parameters(copter: Vehicle) -> 
 
 @pytest.mark.parametrize("command", [mavlink.MAV_CMD_USER_1, mavlink.MAV_CMD_USER_5])
 def test_unknown_command_is_unsupported(copter: Vehicle, command: int) -> None:
-    assert copter.command(command)[0] == [UNSUPPORTED]
+    assert copter.command(command, wait=ACK_WAIT_S)[0] == [UNSUPPORTED]
 
 
 def test_an_unknown_mode_fails_once_and_says_so(copter: Vehicle) -> None:
-    acks, sent = copter.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 99)
+    acks, sent = copter.command(
+        mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 99, wait=ACK_WAIT_S
+    )
     assert acks == [FAILED]
     assert "No such mode 99" in copter.texts(sent)
     assert _set_mode(copter, GUIDED_NOGPS) == [ACCEPTED]  # one ack, not PX4's two
@@ -105,7 +116,9 @@ def test_an_unknown_mode_fails_once_and_says_so(copter: Vehicle) -> None:
 
 
 def test_odometry_does_not_exist_and_streams_come_at_the_rate_asked(copter: Vehicle) -> None:
-    acks, sent = copter.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ODOMETRY, 1e4)
+    acks, sent = copter.command(
+        mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ODOMETRY, 1e4, wait=ACK_WAIT_S
+    )
     assert acks == [DENIED]
     assert "No ap_message for mavlink id (331)" in copter.texts(sent)
     assert copter.set_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 100.0) == [ACCEPTED]
@@ -128,10 +141,10 @@ def test_parameters_are_c_cast_with_their_types(copter: Vehicle) -> None:
 
 def test_arming_skipping_every_check_is_accepted(copter: Vehicle) -> None:
     assert copter.set_param("ARMING_SKIPCHK", -1.0, INT32).param_value == -1.0
-    armed = _wait(lambda: copter.arm(True)[0] == [ACCEPTED], timeout=20.0, period=1.0)
+    armed = _wait(lambda: _arm(copter, True)[0] == [ACCEPTED], timeout=20.0, period=1.0)
     assert armed is not None, "arming still refused 20 s after skipping every check"
     assert _wait(copter.armed, 3.0) is not None
-    assert copter.arm(False)[0] == [ACCEPTED]
+    assert _arm(copter, False)[0] == [ACCEPTED]
     assert _wait(lambda: not copter.armed(), 3.0) is not None
 
 
@@ -154,7 +167,7 @@ def test_guided_nogps_flight_climb_rate_timeout_and_land(copter: Vehicle) -> Non
     v.start_stream(40.0)
     try:
         assert _set_mode(v, GUIDED_NOGPS) == [ACCEPTED]
-        assert v.arm(True)[0] == [ACCEPTED]
+        assert _arm(v, True)[0] == [ACCEPTED]
         thrust["value"] = CLIMB
         assert _wait(lambda: v.landed_state() == IN_AIR, timeout=8.0) is not None  # after the spool-up
         time.sleep(1.0)
@@ -164,7 +177,7 @@ def test_guided_nogps_flight_climb_rate_timeout_and_land(copter: Vehicle) -> Non
         time.sleep(2.0)
         assert abs(_climb_rate(v)) < 0.2, "thrust 0.5 does not hold the height"
         assert v.heartbeat().system_status == mavlink.MAV_STATE_ACTIVE
-        assert v.arm(False)[0] == [FAILED] and v.armed()  # not in the air
+        assert _arm(v, False)[0] == [FAILED] and v.armed()  # not in the air
 
         thrust["value"] = DESCEND
         time.sleep(1.5)
