@@ -40,8 +40,6 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fcservice",
         description="Adaptive and robust quadrotor flight control over MAVLink.",
-        # every command's name and help on one line, the longest (fly-table) too
-        formatter_class=lambda prog: argparse.HelpFormatter(prog, max_help_position=30),
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module_name, help_text) in SUBCOMMANDS.items():

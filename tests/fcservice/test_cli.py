@@ -35,7 +35,8 @@ def test_only_the_named_command_has_its_options(capsys: pytest.CaptureFixture[st
 def test_no_command_prints_the_list_and_exits_2_and_an_unknown_one_is_one_line(capsys):
     assert main([]) == 2
     listing = capsys.readouterr().out
-    assert all(f"    {name} " in listing for name in SUBCOMMANDS)
+    listed = {line.split()[0] for line in listing.splitlines() if line.startswith("    ") and line[4] != " "}
+    assert listed == set(SUBCOMMANDS)  # a long name has its help on the next line, as argparse wraps it
     with pytest.raises(SystemExit) as done:
         main(["nosuch"])
     assert done.value.code == 2
