@@ -14,8 +14,10 @@ prebuilt ArduCopter SITL (`../shared/ardupilot-sitl/README.md`, docs/ardupilot.m
   normalised thrust is scaled to the vehicle by its own hover thrust, MOT_THST_HOVER, against the
   laws' model's hover fraction, so the laws' feed-forward hovers the vehicle (measured SITL: 0.39
   against the model's 0.32).
-- Setpoint loss: after GUID_TIMEOUT seconds without a target ArduCopter levels and holds a zero
-  climb rate (its own failsafe, read and reported, never changed).
+- Setpoint loss: for GUID_TIMEOUT seconds without a target ArduCopter keeps flying the last one
+  (attitude and thrust), then levels and holds a zero climb rate: its own failsafe, read and
+  reported, never changed (measured: the service paused at a 35° tilt, the SITL copter hit the
+  ground at 2.7 m/s 2.3 s later, before the failsafe levelled it).
 - Landing: LAND mode (9); ArduCopter's land detector disarms it by itself 2–4 s after touchdown.
 - Arming: refused (COMMAND_ACK FAILED) until its pre-arm checks pass — with the default checks
   until the EKF has an origin — so a refusal is asked again for a while before it counts.
@@ -151,8 +153,8 @@ class ArduPilot:
         options = int(params["GUID_OPTIONS"])
         changes: dict[str, float] = {}
         notes = [
-            f"setpoint loss: ArduCopter levels and holds a zero climb rate after GUID_TIMEOUT = "
-            f"{params['GUID_TIMEOUT']:g} s without a target"
+            f"setpoint loss: ArduCopter keeps flying the last target for GUID_TIMEOUT = {params['GUID_TIMEOUT']:g} s, "
+            "then levels and holds a zero climb rate"
         ]
         if not options & RAW_THRUST_BIT:
             if not consent:
