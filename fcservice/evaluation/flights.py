@@ -117,10 +117,15 @@ class FlightResult:
 
 def landed_by(run: dict[str, Any] | None) -> str:
     """Who landed and disarmed the vehicle, from run.json: "service" (its own sequence),
-    "autopilot (NAV_LAND)" (the landing handed over), else what is known."""
+    "autopilot (NAV_LAND)" (the landing handed over), "autopilot (Failsafe: …)" when the vehicle
+    said its failsafe took over (the service's own sequence then proves nothing), else what is
+    known."""
     if run is None:
         return "no run folder"
     result, events = str(run.get("result", "")), [str(e.get("event", "")) for e in run.get("events", [])]
+    failsafe = next((e for e in events if e.startswith("vehicle: Failsafe")), None)
+    if failsafe is not None:  # the vehicle said so (fcplant does; PX4 SITL sends no STATUSTEXT)
+        return f"autopilot ({failsafe.removeprefix('vehicle: ')})"
     if result == "landed" and events and events[-1] == "disarmed":
         return "service"
     if "landing handed to the autopilot" in result:

@@ -49,7 +49,14 @@ def test_who_landed_comes_from_run_json() -> None:
         "events": [],
     }
     refused = {"result": "refused: torque output ...", "flown": False, "events": []}
-    assert [landed_by(r) for r in (ours, handed, stuck, refused, None)] == [
+    # the vehicle's failsafe landed it in the take-off; the service's disarm at the end proves nothing
+    failsafe = {
+        "result": "landed",
+        "flown": True,
+        "events": [{"event": "vehicle: Failsafe: offboard lost, switching to Return"}, {"event": "disarmed"}],
+    }
+    assert [landed_by(r) for r in (failsafe, ours, handed, stuck, refused, None)] == [
+        "autopilot (Failsafe: offboard lost, switching to Return)",
         "service",
         "autopilot (NAV_LAND)",
         "nobody: still armed",
