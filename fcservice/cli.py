@@ -19,10 +19,9 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("fcservice.evaluation.matrix", "the scenario x law evaluation matrix"),
     "report": ("fcservice.evaluation.report", "metrics and plots from a run folder or a .tlog"),
     "bench": ("fcservice.bench", "benchmarks of the control step, simulator and MAVLink loop"),
-    "fly-table": (
+    "flights": (
         "fcservice.evaluation.flights",
-        "laws x scenarios through the service against real vehicles "
-        "(PX4 SITL, fcplant) beside the autopilot's own controller: a table",
+        "laws x scenarios flown against PX4 SITL and fcplant, beside the autopilot's own controller: a table",
     ),
     "campaign": ("fcservice.campaign.command", "a Monte Carlo robustness campaign on Dask (extra [campaign])"),
 }

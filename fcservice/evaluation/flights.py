@@ -1,4 +1,4 @@
-"""`fcservice fly-table`: laws × scenarios flown through the real service against real vehicles,
+"""`fcservice flights`: laws × scenarios flown through the real service against real vehicles,
 as one markdown table and a CSV.
 
 Each flight is ``fcservice run`` as a user runs it (its own process, its own run folder, the
@@ -49,7 +49,7 @@ __all__ = [
     "FlightResult",
     "configure",
     "run",
-    "fly_table",
+    "fly_flights",
     "landed_by",
     "with_ratios",
     "format_table",
@@ -294,7 +294,7 @@ def write_csv(results: Sequence[FlightResult], path: Path) -> None:
     path.write_text(buffer.getvalue())
 
 
-def fly_table(
+def fly_flights(
     flights: Sequence[Flight],
     launchers: dict[str, Launcher],
     out: Path,
@@ -418,9 +418,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--out",
         type=Path,
-        default=Path("runs/fly-table"),
+        default=Path("runs/flights"),
         metavar="DIR",
-        help="where the table, the CSV and every flight's run folder go (default runs/fly-table)",
+        help="where the table, the CSV and every flight's run folder go (default runs/flights)",
     )
     parser.add_argument("--again", action="store_true", help="fly again the flights already in --out")
     parser.add_argument(
@@ -471,11 +471,11 @@ def run(args: argparse.Namespace) -> int:
     speed = os.environ.get("PX4_SIM_SPEED_FACTOR")
     if speed and args.px4_speed_factor is None and "px4-sitl" in vehicles:
         print(
-            f"fcservice fly-table: PX4_SIM_SPEED_FACTOR={speed} in the environment is not passed on "
+            f"fcservice flights: PX4_SIM_SPEED_FACTOR={speed} in the environment is not passed on "
             "(--px4-speed-factor N does)",
             file=sys.stderr,
         )
-    results = fly_table(
+    results = fly_flights(
         flights,
         launchers,
         args.out,

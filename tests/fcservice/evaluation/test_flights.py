@@ -1,4 +1,4 @@
-"""`fcservice fly-table`: its pure pieces (who landed, ratios, the table) and its command line.
+"""`fcservice flights`: its pure pieces (who landed, ratios, the table) and its command line.
 
 The flights themselves are real `fcservice run` processes against real vehicles: the end-to-end
 test flies one against fcplant (`test_a_short_table_against_fcplant`).
@@ -106,7 +106,7 @@ def test_ratios_are_to_the_baseline_on_the_same_vehicle_and_to_the_other_vehicle
 def test_bad_input_is_one_line_exit_2(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, args: list[str], message: str
 ) -> None:
-    assert main(["fly-table", "--out", str(tmp_path / "table"), *args]) == 2
+    assert main(["flights", "--out", str(tmp_path / "table"), *args]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err, err
     assert not (tmp_path / "table").exists()
@@ -116,7 +116,7 @@ def test_bad_input_is_one_line_exit_2(
 def test_a_short_table_against_fcplant(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     # GIVEN one law for 3 s of iv-hover against fcplant (PX4 fidelity, lockstep)
     args = [
-        "fly-table",
+        "flights",
         "--vehicles",
         "fcplant",
         "--laws",
