@@ -7,6 +7,7 @@ test flies one against fcplant (`test_a_short_table_against_fcplant`).
 from __future__ import annotations
 
 import csv
+import json
 import math
 from pathlib import Path
 
@@ -114,14 +115,15 @@ def test_bad_input_is_one_line_exit_2(
 
 @pytest.mark.e2e
 def test_a_short_table_against_fcplant(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    # GIVEN one law for 3 s of iv-hover against fcplant (PX4 fidelity, lockstep)
+    # GIVEN the baseline alone, 3 s of iv-hover against fcplant (PX4 fidelity, lockstep): fcplant's
+    # own position controller follows the position targets in OFFBOARD (a law's flight through
+    # `fcservice run` is tested in tests/fcservice/service)
     args = [
         "flights",
         "--vehicles",
         "fcplant",
         "--laws",
-        "pid",
-        "--no-baseline",
+        "none",
         "--scenarios",
         "iv-hover",
         "--duration",
@@ -132,11 +134,13 @@ def test_a_short_table_against_fcplant(tmp_path: Path, capsys: pytest.CaptureFix
     assert main(args) == 0
     out, err = capsys.readouterr()
     # THEN a progress line for the flight, the table on stdout, the same in table.md, one CSV row
-    assert "[1/1] fcplant iv-hover pid: exit 0, landed by service, RMSE Σ" in err
-    assert out == (tmp_path / "table.md").read_text() and "| iv-hover | pid | 0 | service |" in out
+    assert "[1/1] fcplant iv-hover autopilot: exit 0, landed by service, RMSE Σ" in err
+    assert out == (tmp_path / "table.md").read_text() and "| iv-hover | autopilot | 0 | service |" in out
     (row,) = csv.DictReader((tmp_path / "flights.csv").open())
     assert row["exit_code"] == "0" and float(row["rmse_position"]) > 0
-    assert (Path(row["run_dir"]) / "report.md").is_file()
+    run = json.loads((Path(row["run_dir"]) / "run.json").read_text())
+    assert run["baseline"] == "autopilot" and run["result"] == "landed"
+    assert "autopilot" in (Path(row["run_dir"]) / "report.md").read_text()
     # WHEN asked again, the flight is read back, not flown again
     assert main(args) == 0
     assert "(already flown)" in capsys.readouterr().err
