@@ -1,4 +1,4 @@
-"""`fcservice fly-table`: its pure pieces (who landed, ratios, the table) and its command line.
+"""`fcservice flights`: its pure pieces (who landed, ratios, the table) and its command line.
 
 The flights themselves are real `fcservice run` processes against real vehicles: the end-to-end
 test flies one against fcplant (`test_a_short_table_against_fcplant`).
@@ -7,6 +7,7 @@ test flies one against fcplant (`test_a_short_table_against_fcplant`).
 from __future__ import annotations
 
 import csv
+import json
 import math
 from pathlib import Path
 
@@ -49,7 +50,14 @@ def test_who_landed_comes_from_run_json() -> None:
         "events": [],
     }
     refused = {"result": "refused: torque output ...", "flown": False, "events": []}
-    assert [landed_by(r) for r in (ours, handed, stuck, refused, None)] == [
+    # the vehicle's failsafe landed it in the take-off; the service's disarm at the end proves nothing
+    failsafe = {
+        "result": "landed",
+        "flown": True,
+        "events": [{"event": "vehicle: Failsafe: offboard lost, switching to Return"}, {"event": "disarmed"}],
+    }
+    assert [landed_by(r) for r in (failsafe, ours, handed, stuck, refused, None)] == [
+        "autopilot (Failsafe: offboard lost, switching to Return)",
         "service",
         "autopilot (NAV_LAND)",
         "nobody: still armed",
@@ -99,7 +107,7 @@ def test_ratios_are_to_the_baseline_on_the_same_vehicle_and_to_the_other_vehicle
 def test_bad_input_is_one_line_exit_2(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, args: list[str], message: str
 ) -> None:
-    assert main(["fly-table", "--out", str(tmp_path / "table"), *args]) == 2
+    assert main(["flights", "--out", str(tmp_path / "table"), *args]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err, err
     assert not (tmp_path / "table").exists()
@@ -107,14 +115,15 @@ def test_bad_input_is_one_line_exit_2(
 
 @pytest.mark.e2e
 def test_a_short_table_against_fcplant(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    # GIVEN one law for 3 s of iv-hover against fcplant (PX4 fidelity, lockstep)
+    # GIVEN the baseline alone, 3 s of iv-hover against fcplant (PX4 fidelity, lockstep): fcplant's
+    # own position controller follows the position targets in OFFBOARD (a law's flight through
+    # `fcservice run` is tested in tests/fcservice/service)
     args = [
-        "fly-table",
+        "flights",
         "--vehicles",
         "fcplant",
         "--laws",
-        "pid",
-        "--no-baseline",
+        "none",
         "--scenarios",
         "iv-hover",
         "--duration",
@@ -125,11 +134,13 @@ def test_a_short_table_against_fcplant(tmp_path: Path, capsys: pytest.CaptureFix
     assert main(args) == 0
     out, err = capsys.readouterr()
     # THEN a progress line for the flight, the table on stdout, the same in table.md, one CSV row
-    assert "[1/1] fcplant iv-hover pid: exit 0, landed by service, RMSE Σ" in err
-    assert out == (tmp_path / "table.md").read_text() and "| iv-hover | pid | 0 | service |" in out
+    assert "[1/1] fcplant iv-hover autopilot: exit 0, landed by service, RMSE Σ" in err
+    assert out == (tmp_path / "table.md").read_text() and "| iv-hover | autopilot | 0 | service |" in out
     (row,) = csv.DictReader((tmp_path / "flights.csv").open())
     assert row["exit_code"] == "0" and float(row["rmse_position"]) > 0
-    assert (Path(row["run_dir"]) / "report.md").is_file()
+    run = json.loads((Path(row["run_dir"]) / "run.json").read_text())
+    assert run["baseline"] == "autopilot" and run["result"] == "landed"
+    assert "autopilot" in (Path(row["run_dir"]) / "report.md").read_text()
     # WHEN asked again, the flight is read back, not flown again
     assert main(args) == 0
     assert "(already flown)" in capsys.readouterr().err
