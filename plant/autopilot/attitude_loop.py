@@ -55,7 +55,9 @@ class AttitudeLoopGains:
         """These gains with the roll/pitch attitude loop placed at `bandwidth` [rad/s]: attitude
         P = bandwidth, the rate loop at least 3 times faster (rate P = max(this P, 3·bandwidth),
         rate I = 0.8·rate P, the default's ratio), yaw untouched. Measured 1/t₆₃ of a 0.05 rad
-        roll step on the thesis vehicle: 7.6, 14, 25 rad/s for 8, 15, 30 (the default: 6.4)."""
+        roll step on the thesis vehicle: 7.6, 14, 25 rad/s for 8, 15, 30 (the default: 6.4).
+        The motor lag is not taken into account: on a vehicle with slow motors a fast setting
+        is itself unstable (sih-1kg, τ_m = 50 ms, at 30: a 0.05 rad step overshoots 870 %)."""
         if not (math.isfinite(bandwidth) and bandwidth > 0.0):
             raise ValueError(f"attitude bandwidth must be a positive number of rad/s, got {bandwidth!r}")
         rate_p = max(self.rate_p[0], 3.0 * bandwidth)
