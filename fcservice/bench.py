@@ -75,7 +75,7 @@ import numpy as np
 from fcservice.control import fractional
 from fcservice.control.cascade import FlightController
 from fcservice.control.laws import LAWS
-from fcservice.control.types import Reference, VehicleState
+from fcservice.control.types import NominalVehicle, Reference, VehicleState
 from fcservice.errors import UserError
 from fcservice.guidance import reference_series
 from plant.params import VehicleParams
@@ -165,7 +165,7 @@ def control_step(settings: BenchSettings) -> dict[str, dict[str, float]]:
     inputs = _flight_inputs(settings.control_samples)
     result = {}
     for law in LAWS:
-        controller = FlightController(law=law, output="torque", rate_hz=RATE_HZ)
+        controller = FlightController(law=law, output="torque", rate_hz=RATE_HZ, vehicle=NominalVehicle())
         times, cpu_times = [], []
         for t, state, reference in inputs:
             started, cpu_started = time.perf_counter(), time.process_time()
@@ -185,7 +185,7 @@ def batch_step(settings: BenchSettings) -> dict[str, dict[str, float]]:
     for n in BATCH_SIZES:
         inputs = _flight_inputs(settings.batch_repeats + _SETTLING_STEPS, batch=n)
         for law in LAWS:
-            controller = FlightController(law=law, output="torque", rate_hz=RATE_HZ)
+            controller = FlightController(law=law, output="torque", rate_hz=RATE_HZ, vehicle=NominalVehicle())
             for t, state, reference in inputs[:_SETTLING_STEPS]:
                 controller.update(t, state, reference)
             times = []

@@ -28,7 +28,7 @@ import numpy as np
 from fcservice.campaign.guard import KINDS, BatchGuard
 from fcservice.control.cascade import FlightController
 from fcservice.control.laws import law_id
-from fcservice.control.types import VehicleState
+from fcservice.control.types import NominalVehicle, VehicleState
 from fcservice.evaluation.metrics import AXES, DIVERGED_HOLD_TIME, outside_envelope, wrapped_errors
 from fcservice.flightlog import FlightLog
 from fcservice.guidance import reference_series
@@ -167,7 +167,8 @@ def fly_chunk(scenario: Scenario, law: str, runs: list[RunSpec], output: str = "
     latency = np.array([spec.latency for spec in runs])
     jitter = np.array([spec.jitter for spec in runs])
     delayed = bool((latency > 0).any() or (jitter > 0).any())
-    controller = FlightController(law=law, output=output, preset=preset, rate_hz=rate_hz)
+    # the laws know the nominal (thesis) vehicle; each run flies its own sampled one
+    controller = FlightController(law=law, output=output, preset=preset, rate_hz=rate_hz, vehicle=NominalVehicle())
     vehicle = controller.config.vehicle
     mode = TORQUE_MODE if output == "torque" else ATTITUDE_MODE
 

@@ -712,7 +712,8 @@ def _thesis_vehicle_assumed() -> NominalVehicle:
 class FlightController:
     """The controller library's public entry point::
 
-        fc = FlightController(law="nnfobc", output="torque", preset="tuned", rate_hz=250)
+        fc = FlightController(law="nnfobc", output="torque", preset="tuned", rate_hz=250,
+                              vehicle=NominalVehicle())
         cmd = fc.update(t, VehicleState(position=p, velocity=v, quaternion=q, body_rates=w),
                         Reference(position=pd, velocity=vd, acceleration=ad, yaw=psi_d))
 
