@@ -75,7 +75,8 @@ import numpy as np
 from fcservice.control import fractional
 from fcservice.control.cascade import FlightController
 from fcservice.control.laws import LAWS
-from fcservice.control.types import NominalVehicle, Reference, VehicleState
+from fcservice.control.types import Reference, VehicleState
+from fcservice.control.vehicle import NominalVehicle
 from fcservice.errors import UserError
 from fcservice.guidance import reference_series
 from plant.params import VehicleParams

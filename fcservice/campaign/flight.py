@@ -28,7 +28,8 @@ import numpy as np
 from fcservice.campaign.guard import KINDS, BatchGuard
 from fcservice.control.cascade import FlightController
 from fcservice.control.laws import law_id
-from fcservice.control.types import NominalVehicle, VehicleState
+from fcservice.control.types import VehicleState
+from fcservice.control.vehicle import NominalVehicle
 from fcservice.evaluation.metrics import AXES, DIVERGED_HOLD_TIME, outside_envelope, wrapped_errors
 from fcservice.flightlog import FlightLog
 from fcservice.guidance import reference_series
