@@ -13,8 +13,9 @@ FLU body, so positions, velocities, rates and moments pass unchanged; only its q
 scalar-last (x, y, z, w), converted by ``plant.frames``. Yaw is measured from world x in both.
 
 `nominal_vehicle` turns a rotorpy ``quad_params`` dict into the `NominalVehicle` the laws
-assume: its mass, inertia, rotor distance (as the arm: for an X frame l·k_f·Ω² is then the
-largest roll moment, two rotors at d/√2), k_eta, k_m and rotor speed limits.
+assume: its mass, inertia, k_eta, k_m, rotor speed limits, and as the arm l twice the rotors'
+mean |y|, so that l·k_f·Ω² is the vehicle's largest roll moment (X frame: two rotors at
+|y| = d/√2 on one side, l = √2 d; + frame: one rotor at d, l = d).
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ def nominal_vehicle(quad_params: dict[str, Any], **overrides: float) -> NominalV
         "iyy": float(quad_params["Iyy"]),
         "izz": float(quad_params["Izz"]),
         "rotor_inertia": 0.0,  # rotorpy models no rotor gyroscopic torque
-        "arm": float(np.mean(np.linalg.norm(rotors[:, :2], axis=1))),
+        "arm": 2.0 * float(np.mean(np.abs(rotors[:, 1]))),
         "k_f": float(quad_params["k_eta"]),
         "k_m": float(quad_params["k_m"]),
         "rotor_speed_max": float(quad_params["rotor_speed_max"]),

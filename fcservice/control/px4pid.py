@@ -65,7 +65,7 @@ MPC_XY_P, MPC_XY_VEL_P_ACC, MPC_XY_VEL_I_ACC, MPC_XY_VEL_D_ACC = 0.95, 1.8, 0.4,
 MPC_Z_P, MPC_Z_VEL_P_ACC, MPC_Z_VEL_I_ACC, MPC_Z_VEL_D_ACC = 1.0, 4.0, 2.0, 0.0
 MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP, MPC_Z_VEL_MAX_DN = 12.0, 3.0, 1.5
 MPC_TILTMAX_AIR = math.radians(45.0)
-MPC_THR_MIN, MPC_THR_MAX, MPC_THR_XY_MARG = 0.12, 1.0, 0.3
+MPC_THR_MIN, MPC_THR_MAX, MPC_THR_XY_MARG, MPC_THR_HOVER = 0.12, 1.0, 0.3, 0.5
 MPC_VELD_LP = 5.0  # Hz
 
 
@@ -169,9 +169,9 @@ class Gains(pid.Gains):
     def thesis(cls, vehicle: NominalVehicle | None = None) -> Gains:
         """PX4's defaults: MPC_XY_P 0.95, MPC_XY_VEL_P/I/D_ACC 1.8/0.4/0.2, MPC_Z_P 1,
         MPC_Z_VEL_P/I/D_ACC 4/2/0, MPC_XY_VEL_MAX 12, MPC_Z_VEL_MAX_UP/DN 3/1.5 m/s,
-        MPC_VELD_LP 5 Hz, MPC_TILTMAX_AIR 45°, MPC_THR_MIN/MAX/XY_MARG 0.12/1/0.3, the hover
-        thrust m g / T_max of `vehicle` (the thesis vehicle by default); φ, θ, ψ: ``pid``'s
-        thesis preset (PX4's MC_* defaults, scaled to that vehicle)."""
+        MPC_VELD_LP 5 Hz, MPC_TILTMAX_AIR 45°, MPC_THR_MAX/XY_MARG 1/0.3, the hover thrust
+        m g / T_max of `vehicle` (the thesis vehicle by default) and MPC_THR_MIN at 0.12/0.5 of
+        it; φ, θ, ψ: ``pid``'s thesis preset (PX4's MC_* defaults, scaled to that vehicle)."""
         return cls._px4(
             position=(
                 [MPC_XY_P, MPC_Z_P],
@@ -219,6 +219,10 @@ class Gains(pid.Gains):
             output_limit=axes(gravity, attitude.output_limit),
             d_cutoff_hz=axes([MPC_VELD_LP, MPC_VELD_LP], attitude.d_cutoff_hz),
             hover_thrust=vehicle.hover_thrust / vehicle.thrust_max,
+            # MPC_THR_MIN is 0.24 of PX4's default hover thrust (0.5): kept as that share of
+            # this vehicle's hover, so a vehicle hovering below 0.12 (rotorpy's Hummingbird:
+            # 0.098) still has T_min < hover
+            thrust_min=MPC_THR_MIN * vehicle.hover_thrust / vehicle.thrust_max / MPC_THR_HOVER,
         )
 
 
@@ -261,18 +265,20 @@ def _split(gains: Gains, inputs: SubsystemInputs) -> tuple[np.ndarray, np.ndarra
 
 
 def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray) -> State:
-    """Bumpless start: the velocity integrator takes the part of the acceleration the held
-    command gives (F + G u_prev) that P and the feed-forward do not (|I_z| ≤ g); the D filter
-    starts at rest on the measured velocity; φ, θ, ψ as ``pid.initial_state``."""
+    """The velocity integrator starts on the part of the held command's acceleration
+    (F + G u_prev) that the feed-forward does not give (|I_z| ≤ g) — the disturbance the old
+    command was holding — and P acts at once: absorbing P too (``pid``'s bumpless start) would
+    cancel a start's position offset into the integrator and leave it to unwind at K_i/K_p
+    (≈ 4 s with these gains); after a switch the cascade's cross-fade already makes the command
+    continuous. The D filter starts at rest on the measured velocity; φ, θ, ψ as
+    ``pid.initial_state``."""
     previous_u = np.broadcast_to(np.asarray(previous_u, dtype=float), inputs.shape)
     position, others = _split(gains, inputs)
     integral = previous_velocity = acceleration = None
     if position.size:
         x = inputs.select(position)
-        k_outer, k_p = gains.k_outer[position], gains.k_p[position]
         held = x.f_nominal + x.g_nominal * previous_u[..., position]
-        velocity_setpoint = k_outer * x.e1 + x.yd_dot
-        integral = held - k_p * (velocity_setpoint - x.x2) - x.yd_ddot
+        integral = held - x.yd_ddot
         gravity = -x.f_nominal[..., 2]
         integral[..., 2] = np.clip(integral[..., 2], -gravity, gravity)
         previous_velocity, acceleration = x.x2.copy(), np.zeros(x.shape)
