@@ -61,7 +61,8 @@ async def test_gcs_position_target_is_followed_and_sigint_leaves_the_vehicle_lan
     folder = run_folder_of(out)
     summary = run_summary(folder)
     assert summary["result"] == "stopped"
-    assert any("autopilot is landing" in e["event"] for e in summary["events"])
+    assert any(e["event"].startswith("stop requested: landing handed to the autopilot (NAV_LAND")
+               for e in summary["events"])
     log = read_flight_log(folder / "flight.tlog")
     assert log.meta["scenario"] is None
     target_nwu = [1.0, 0.5, 2.5]  # NED (1, −0.5, −2.5)
