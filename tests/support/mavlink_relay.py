@@ -97,8 +97,12 @@ class InFlight:
         kind = msg.get_type()
         if kind == "ODOMETRY":
             self.now = msg.time_usec * 1e-6
-        elif kind == "EXTENDED_SYS_STATE" and msg.landed_state == mavlink.MAV_LANDED_STATE_IN_AIR \
-                and self.took_off is None and self.now is not None:
+        elif (
+            kind == "EXTENDED_SYS_STATE"
+            and msg.landed_state == mavlink.MAV_LANDED_STATE_IN_AIR
+            and self.took_off is None
+            and self.now is not None
+        ):
             self.took_off = self.now
         return None if self.took_off is None or self.now is None else self.now - self.took_off
 
@@ -110,8 +114,10 @@ def never_landed() -> Keep:
 
     def keep(msg: Any) -> bool:
         flown = flight.see(msg) is not None
-        return not (flown and msg.get_type() == "EXTENDED_SYS_STATE"
-                    and msg.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND)
+        return not (
+            flown and msg.get_type() == "EXTENDED_SYS_STATE" and msg.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+        )
+
     return keep
 
 
@@ -128,4 +134,5 @@ def odometry_thinned(after_s: float, keep_one_in: int) -> Keep:
             return True
         count += 1
         return keep_one_in > 0 and count % keep_one_in == 0
+
     return keep
