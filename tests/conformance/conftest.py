@@ -24,6 +24,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from support.px4_sitl import runnable_sitl
+from support.sitl_script import sitl_run_script
 from support.vehicle_probe import Vehicle
 
 from plant.link import free_local_port
@@ -63,11 +64,7 @@ def fcplant_vehicle(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Vehicl
 
 @pytest.fixture(scope="module")
 def px4_vehicle(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Vehicle]:
-    run = os.environ.get("FCS_PX4_SITL")
-    if not run:
-        pytest.skip("FCS_PX4_SITL is not set (the path of a PX4 SITL run script, e.g. ../shared/px4-sitl/run)")
-    if not os.access(run, os.X_OK):
-        pytest.skip(f"FCS_PX4_SITL={run} is not an executable run script")
+    run = str(sitl_run_script("FCS_PX4_SITL"))
     instance = int(os.environ.get("FCS_PX4_INSTANCE", "0"))
     workdir = tmp_path_factory.mktemp("px4")
     log = workdir / "console.log"
@@ -131,12 +128,7 @@ def fcplant_copter(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Vehicle
 @pytest.fixture(scope="module")
 def ardupilot_sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Vehicle]:
     """Real ArduCopter SITL from its defaults (WIPE=1), instance ``FCS_ARDUPILOT_INSTANCE`` (default 1)."""
-    run = os.environ.get("FCS_ARDUPILOT_SITL")
-    if not run:
-        pytest.skip("FCS_ARDUPILOT_SITL is not set (the path of an ArduCopter SITL run script, "
-                    "e.g. ../shared/ardupilot-sitl/run)")
-    if not os.access(run, os.X_OK):
-        pytest.skip(f"FCS_ARDUPILOT_SITL={run} is not an executable run script")
+    run = str(sitl_run_script("FCS_ARDUPILOT_SITL"))
     instance = int(os.environ.get("FCS_ARDUPILOT_INSTANCE", "1"))
     port = free_local_port()
     workdir = tmp_path_factory.mktemp("ardupilot")

@@ -29,6 +29,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from fcservice.control.laws import law_id
 from support.ardupilot_sitl import free_udp_port, start_ardupilot_sitl
 from support.ground_station import Sender, signer
+from support.sitl_script import sitl_run_script
 
 pytestmark = pytest.mark.e2e
 
@@ -36,14 +37,10 @@ pytestmark = pytest.mark.e2e
 @pytest.fixture(scope="session")
 def ardupilot_sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[int]:
     """A started ArduCopter SITL; the UDP port the service listens on for it."""
-    script = os.environ.get("FCS_ARDUPILOT_SITL")
-    if not script:
-        pytest.skip("FCS_ARDUPILOT_SITL is not set (an ArduCopter SITL run script, e.g. ../shared/ardupilot-sitl/run)")
-    if not Path(script).is_file():
-        pytest.skip(f"FCS_ARDUPILOT_SITL={script}: no such run script")
+    script = sitl_run_script("FCS_ARDUPILOT_SITL")
     port = free_udp_port()
     sitl = start_ardupilot_sitl(
-        Path(script),
+        script,
         tmp_path_factory.mktemp("ardupilot"),
         int(os.environ.get("FCS_ARDUPILOT_INSTANCE", "6")),
         port,

@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 from fcservice.launchers import LaunchError, PX4Sitl
+from support.sitl_script import sitl_run_script
 
 pytestmark = pytest.mark.e2e
 
@@ -27,12 +28,8 @@ pytestmark = pytest.mark.e2e
 @pytest.fixture(scope="session")
 def px4_sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     """A booted PX4 SITL; the service's --vehicle URL for it."""
-    script = os.environ.get("FCS_PX4_SITL")
-    if not script:
-        pytest.skip("FCS_PX4_SITL is not set (a PX4 SITL run script, e.g. ../shared/px4-sitl/run)")
-    if not Path(script).is_file():
-        pytest.skip(f"FCS_PX4_SITL={script}: no such run script")
-    px4 = PX4Sitl(Path(script), tmp_path_factory.mktemp("px4"), int(os.environ.get("FCS_PX4_INSTANCE", "0")))
+    instance = int(os.environ.get("FCS_PX4_INSTANCE", "0"))
+    px4 = PX4Sitl(sitl_run_script("FCS_PX4_SITL"), tmp_path_factory.mktemp("px4"), instance)
     try:
         url = px4.start()
     except LaunchError as exc:
