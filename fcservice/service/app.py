@@ -545,6 +545,7 @@ class FlightService:
         self.timing = record_tick(self.timing, t, time.monotonic(), compute_time)
         if self.supervisor is not None:
             self._check_state_rate(self.supervisor.controller)
+        sample = None
         flown = setpoint is not None or (self.options.baseline is not None and reference is not None
                                          and self.supervisor is not None)
         if flown and self.scenario_time is not None \
@@ -557,7 +558,7 @@ class FlightService:
                                  setpoint is not None and setpoint.clipped, compute_time)
             self.tlog.write(encode_tick(self.link.mav, sample).pack(self.link.mav))
         if self.telemetry is not None:
-            self.telemetry.tick(self, state, reference, command)
+            self.telemetry.tick(self, state, reference, command, sample)
         if events:
             self._on_supervisor_events(events)
 

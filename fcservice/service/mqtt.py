@@ -44,6 +44,7 @@ import numpy as np
 from aiomqtt.exceptions import MqttConnectError  # a refused CONNECT (not exported at the top)
 
 from fcservice.control.laws import PRESETS
+from fcservice.flightlog import TickSample
 from plant.frames import quat_to_euler, wrap_angle
 
 STREAMS = ("state", "setpoint", "tracking", "controller")
@@ -241,21 +242,22 @@ class Telemetry:
 
     # ----------------------------------------------------- called from the service (cheap)
 
-    def tick(self, service: Any, state: Any, reference: Any, command: Any) -> None:
-        """Keep the latest tick (no copying, no JSON); count a drop when offline."""
+    def tick(self, service: Any, state: Any, reference: Any, command: Any, sample: TickSample | None) -> None:
+        """Keep the latest tick (no copying, no JSON); count a drop when offline. `sample` is the
+        flight log's record of the tick (None outside scenario time): the tracking error and its
+        RMSE come from it, so telemetry, the .tlog and the metrics agree."""
         if self._fresh or not self.connected:
             for topic in STREAMS:
                 self.dropped[topic] += 1
-        self._latest = (service.status.state_time, service.scenario_time, service.phase, state,
-                        reference, command, service.timing, service.store)
-        self._fresh = True
-        if command is not None and reference is not None and service.scenario_time is not None \
-                and not reference.is_attitude_only:
-            error = np.empty(6)
-            error[:3] = reference.position - state.position
-            error[3:] = wrap_angle(command.attitude_reference - quat_to_euler(state.quaternion))
+        error = None
+        if sample is not None and not reference.is_attitude_only:
+            error = sample.y_ref - sample.y
+            error[3:] = wrap_angle(error[3:])
             self._sq_sum += error * error
             self._sq_count += 1
+        self._latest = (service.status.state_time, service.scenario_time, service.phase, state,
+                        reference, command, error, service.timing, service.store)
+        self._fresh = True
 
     def status(self, event: str) -> None:
         self._status = {"state": "online", "event": event, "wall_time": time.time()}
@@ -335,7 +337,7 @@ class Telemetry:
             await asyncio.sleep(1.0 / self.rate_hz)
 
     def _payloads(self, latest: tuple[Any, ...]) -> dict[str, Any]:
-        t, t_scenario, phase, state, reference, command, timing, store = latest
+        t, t_scenario, phase, state, reference, command, error, timing, store = latest
         euler = quat_to_euler(state.quaternion)
         payloads: dict[str, Any] = {
             "state": {"t": t, "position": _floats(state.position), "velocity": _floats(state.velocity),
@@ -352,9 +354,7 @@ class Telemetry:
             }
             payloads["controller"].update(law=diag.law, adaptive_norm=_floats(diag.adaptive_norm),
                                           switch_offset=_floats(diag.switch_offset))
-        if reference is not None and command is not None and not reference.is_attitude_only:
-            error = np.concatenate((reference.position - state.position,
-                                    wrap_angle(command.attitude_reference - euler)))
+        if error is not None:
             rmse = np.sqrt(self._sq_sum / self._sq_count) if self._sq_count else np.full(6, np.nan)
             payloads["tracking"] = {
                 "t": t, "scenario_time": t_scenario, "reference": _floats(reference.position),

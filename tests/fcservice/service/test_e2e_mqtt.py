@@ -19,7 +19,7 @@ import pytest
 from fcservice.flightlog import read_flight_log
 from plant.link import free_local_port, read_tlog
 
-from .conftest import assert_steady_ticks, run_folder_of, run_summary, start_service
+from .conftest import TRUE_STATE, assert_steady_ticks, run_folder_of, run_summary, start_service
 from .test_mqtt_schema import validate
 
 pytestmark = pytest.mark.e2e
@@ -59,7 +59,9 @@ async def _until(condition, timeout: float) -> None:
 async def test_telemetry_reaches_a_subscriber_and_survives_the_broker_dying(plant_factory, tmp_path):
     port = free_local_port("tcp")
     broker = _start_broker(port, tmp_path / "broker.log")
-    plant = plant_factory("iv-hover")
+    # on the exact state: the RMSE bound at the end says the flight was normal tracking, which
+    # the PX4-like estimate's decimetres of drift would decide instead
+    plant = plant_factory("iv-hover", TRUE_STATE)
     out = tmp_path / "runs"
     service = start_service(plant, out, "--scenario", "iv-hover", "--law", "pid", "--duration", "8",
                             "--mqtt", f"mqtt://127.0.0.1:{port}", "--quiet")

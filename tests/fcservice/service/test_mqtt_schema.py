@@ -13,11 +13,14 @@ import jsonschema
 import numpy as np
 import pytest
 
-from fcservice import FlightController, Reference, VehicleState
+from fcservice import FlightController, NominalVehicle, Reference, VehicleState
+from fcservice.control.laws import law_id
+from fcservice.flightlog import tick_sample
 from fcservice.guidance import phases
 from fcservice.service.loop_timing import LoopTiming, record_tick
 from fcservice.service.mqtt import LAST_WILL, TOPICS, BrokerConfig, Telemetry, parse_broker_url, topic_schema
 from fcservice.service.params import ParamStore
+from plant.frames import quat_to_euler
 from plant.scenario import load_scenario
 
 
@@ -46,7 +49,7 @@ class _Service:
 
 
 def _telemetry_of_one_step(output: str) -> dict[str, object]:
-    fc = FlightController(law="nnfobc", output=output, preset="tuned", rate_hz=250)
+    fc = FlightController(law="nnfobc", output=output, preset="tuned", rate_hz=250, vehicle=NominalVehicle())
     state = VehicleState(position=np.array([0.1, -0.2, 1.9]), velocity=np.zeros(3),
                          quaternion=np.array([1.0, 0.0, 0.0, 0.0]), body_rates=np.zeros(3))
     reference = Reference(position=np.array([0.0, 0.0, 2.0]), velocity=np.zeros(3), acceleration=np.zeros(3),
@@ -54,7 +57,9 @@ def _telemetry_of_one_step(output: str) -> dict[str, object]:
     command = fc.update(0.004, state, reference)
     telemetry = Telemetry(BrokerConfig(parse_broker_url("mqtt://localhost")), "1")
     service = _Service(0.004)
-    telemetry.tick(service, state, reference, command)
+    sample = tick_sample(service.scenario_time, law_id("nnfobc"), state.position, quat_to_euler(state.quaternion),
+                         reference, command, False, 1e-4)
+    telemetry.tick(service, state, reference, command, sample)
     # the payloads as a subscriber decodes them
     return json.loads(json.dumps(telemetry._payloads(telemetry._latest)))
 
