@@ -388,7 +388,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--laws",
         default=",".join(LAWS),
         metavar="LIST",
-        help="comma-separated laws, flown in attitude output (default: all eight; none: only the baseline)",
+        help="comma-separated laws, flown in attitude output (default: every law; none: only the baseline)",
     )
     parser.add_argument(
         "--scenarios",
