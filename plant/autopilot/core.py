@@ -125,9 +125,6 @@ class AutopilotCore:
         self._rate_memory = np.zeros(7)   # the rate PID's state (`rate_loop_kernel`)
         self._command = np.zeros(11)      # the held setpoint as `_inner_loop` takes it
         self._packed_gains: AttitudeLoopGains | None = None
-        # PX4's second rate setpoint (AttitudeSetpoint.rate_window_s): whose window, how much is left
-        self._window_owner: AttitudeSetpoint | None = None
-        self._window_steps = 0
         self._gain_vector = gain_vector(gains)
         # The nominal vehicle's constants, read once: the inner loop runs at the physics rate.
         params = simulator.params
@@ -192,20 +189,11 @@ class AutopilotCore:
             command[3:7] = setpoint.q_nwu_flu
             command[7:10] = setpoint.body_rates_ff
             command[10] = setpoint.thrust_norm
-            if setpoint.rate_window_s > 0.0:
-                if setpoint is not self._window_owner:   # it has just arrived: its window opens
-                    self._window_owner, self._window_steps = setpoint, max(1, round(setpoint.rate_window_s / dt))
-                if self._window_steps > 0:
-                    mode = _RATES
-                else:                                     # the attitude loop's rates alone
-                    command[7:10] = 0.0
         else:
             mode = _IDLE
             command[0] = command[1] = command[2] = command[10] = 0.0
         while steps > 0:
-            window = self._window_steps if mode == _RATES and isinstance(setpoint, AttitudeSetpoint) \
-                and setpoint.rate_window_s > 0.0 else 0
-            rows, n = simulator._physics_block(min(steps, window) if window else steps)
+            rows, n = simulator._physics_block(steps)
             landed, done, saturated, last, finite = _inner_loop(
                 simulator._kind, simulator._x, simulator.landed, simulator._gimbal,
                 simulator.armed, rows, n, self._constants, mode, command, self._gain_vector,
@@ -215,11 +203,6 @@ class AutopilotCore:
             if not finite:
                 raise PlantInputError(f"U4 must be finite, from setpoint {setpoint!r}")
             steps -= n
-            if window:
-                self._window_steps -= n
-            if window and self._window_steps == 0:   # the window closed: the attitude loop takes over
-                mode = _ATTITUDE
-                command[7:10] = 0.0
         return simulator.state
 
     def _hold(self, setpoint: PositionSetpoint) -> AttitudeSetpoint:

@@ -65,9 +65,6 @@ class Fidelity:
     offboard_needs_stream_disarmed
         DO_SET_MODE OFFBOARD refused without a setpoint stream while disarmed (PX4 accepts it
         and refuses the arming instead).
-    rates_as_setpoint
-        SET_ATTITUDE_TARGET body rates (not ignored) are a second rate setpoint beside the
-        attitude loop's, as PX4 publishes them; otherwise a feed-forward on the attitude loop.
     odometry_velocity_ned
         ODOMETRY velocity in the local NED frame (child_frame_id LOCAL_NED), as PX4 sends it;
         otherwise body FRD.
@@ -90,7 +87,6 @@ class Fidelity:
     mode_acks: int
     refused_result: int
     offboard_needs_stream_disarmed: bool
-    rates_as_setpoint: bool
     odometry_velocity_ned: bool
     extensions_builtin: bool
     no_rc: bool
@@ -106,18 +102,18 @@ class Fidelity:
 FIDELITIES = {
     "ideal": Fidelity("ideal", Mode.POSCTL, estimator_timing=False, land_detector=False, mode_acks=1,
                       refused_result=mavlink.MAV_RESULT_DENIED, offboard_needs_stream_disarmed=True,
-                      rates_as_setpoint=False, odometry_velocity_ned=False, extensions_builtin=True, no_rc=False,
+                      odometry_velocity_ned=False, extensions_builtin=True, no_rc=False,
                       version=(1 << 24) | (15 << 16) | 255, capabilities=_IDEAL_CAPABILITIES),
     "px4": Fidelity("px4", Mode.AUTO_LOITER, estimator_timing=True, land_detector=True, mode_acks=2,
                     refused_result=mavlink.MAV_RESULT_TEMPORARILY_REJECTED, offboard_needs_stream_disarmed=False,
-                    rates_as_setpoint=True, odometry_velocity_ned=True, extensions_builtin=False, no_rc=True,
+                    odometry_velocity_ned=True, extensions_builtin=False, no_rc=True,
                     version=_PX4_VERSION, capabilities=_PX4_CAPABILITIES),
 }
 
 # ArduCopter as measured on its SITL (docs/ardupilot.md): 4.8.0-dev, capabilities 64495
 ARDUCOPTER = Fidelity("ardupilot", Mode.STABILIZE, estimator_timing=False, land_detector=False, mode_acks=1,
                       refused_result=mavlink.MAV_RESULT_FAILED, offboard_needs_stream_disarmed=False,
-                      rates_as_setpoint=False, odometry_velocity_ned=True, extensions_builtin=False, no_rc=True,
+                      odometry_velocity_ned=True, extensions_builtin=False, no_rc=True,
                       version=0x04080000, capabilities=64495, ardupilot=True)
 
 

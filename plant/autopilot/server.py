@@ -633,11 +633,7 @@ class PlantServer:
                     msg, SYSTEM_ID, COMPONENT_ID, state.position.tolist(), float(state.euler[2]))
             elif msg.get_type() == "SET_ATTITUDE_TARGET":
                 previous = self._offboard_setpoint if isinstance(self._offboard_setpoint, AttitudeSetpoint) else None
-                # PX4's attitude loop publishes its rate setpoint once per attitude estimate (per
-                # estimator cycle): the offboard rates rule the rate loop until then
-                window = self.estimator_params.output_period_s if self.fidelity.rates_as_setpoint else 0.0
-                setpoint = attitude_setpoint_from_mavlink(
-                    msg, SYSTEM_ID, COMPONENT_ID, previous, rate_window_s=window)
+                setpoint = attitude_setpoint_from_mavlink(msg, SYSTEM_ID, COMPONENT_ID, previous)
             else:
                 setpoint = torque_setpoint_from_mavlink(msg, SYSTEM_ID, COMPONENT_ID)
         except InvalidSetpoint as why:

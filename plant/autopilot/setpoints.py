@@ -71,18 +71,12 @@ class AttitudeSetpoint:
         or, when ``rates_only``, the rate setpoint itself.
     rates_only
         The attitude is ignored (type_mask bit 128): the rate loop tracks ``body_rates_ff``.
-    rate_window_s
-        PX4's semantics when > 0: the body rates are not a feed-forward but a second rate
-        setpoint, which PX4 publishes beside its attitude loop's; the rate loop tracks them for
-        this long after the setpoint arrives (until the attitude loop's next output), then the
-        attitude loop's rates alone. 0: feed-forward (or ``rates_only``).
     """
 
     q_nwu_flu: tuple[float, float, float, float]
     thrust_norm: float
     body_rates_ff: tuple[float, float, float] = (0.0, 0.0, 0.0)
     rates_only: bool = False
-    rate_window_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -183,14 +177,11 @@ def attitude_setpoint_from_mavlink(
     system: int,
     component: int,
     previous: AttitudeSetpoint | None,
-    rate_window_s: float = 0.0,
 ) -> AttitudeSetpoint:
     """Validate and convert a SET_ATTITUDE_TARGET into an :class:`AttitudeSetpoint`.
 
     ``previous`` supplies what type_mask says to ignore (attitude, thrust); with none, the
-    attitude falls back to level and the thrust to 0. Ignored rates are zero. With
-    ``rate_window_s`` > 0 rates that are not ignored are PX4's second rate setpoint
-    (:attr:`AttitudeSetpoint.rate_window_s`), not a feed-forward.
+    attitude falls back to level and the thrust to 0. Ignored rates are zero.
 
     Raises
     ------
@@ -224,7 +215,6 @@ def attitude_setpoint_from_mavlink(
         thrust_norm=thrust,
         body_rates_ff=tuple(frames.frd_to_flu(rates_frd).tolist()),  # type: ignore[arg-type]
         rates_only=rates_only,
-        rate_window_s=rate_window_s if not rates_only and not all(mask & bit for bit in RATE_IGNORE) else 0.0,
     )
 
 

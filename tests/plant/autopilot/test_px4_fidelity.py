@@ -6,20 +6,15 @@ deterministically, with the plant in process so the truth can be compared with t
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest
 from support.autopilot_client import Client, attitude_hover, start_plant, take_off
 from pymavlink.dialects.v20 import common as mavlink
 
-from plant.autopilot.core import AttitudeSetpoint, AutopilotCore
 from plant.autopilot.fidelity import EXTENSION_CAPABILITY
 from plant.autopilot.server import PlantConfig
 from plant.cli import build_parser, config_from_args
-from plant.params import VehicleParams
-from plant.scenario import InitialState
-from plant.simulator import Simulator
 
 HOVER = np.array([0.0, 0.0, 1.5])
 LEVEL = (1.0, 0.0, 0.0, 0.0)
@@ -113,28 +108,6 @@ async def test_px4_flight_estimate_cycle_and_landing_by_the_land_detector(client
         assert await _acks(client, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0) == [mavlink.MAV_RESULT_ACCEPTED]
     finally:
         await plant.close()
-
-
-def _yaw_after(setpoints_per_period: bool, seconds: float = 1.0) -> float:
-    """Yaw [rad] after hovering under a level setpoint carrying a 1 rad/s yaw rate as PX4 takes it
-    (a rate setpoint for one 8 ms window per arrival): a new setpoint every period, or one held."""
-    core = AutopilotCore(Simulator(VehicleParams()), control_period=0.008)
-    core.simulator.reset(InitialState(position=(0.0, 0.0, 5.0)))
-    core.set_armed(True)
-
-    def setpoint() -> AttitudeSetpoint:
-        return AttitudeSetpoint(LEVEL, core.hover_thrust_norm, (0.0, 0.0, 1.0), rate_window_s=0.008)
-
-    held = setpoint()
-    for _ in range(round(seconds / 0.008)):
-        core.step(setpoint() if setpoints_per_period else held)
-    return float(core.state.euler[2])
-
-
-def test_px4_body_rates_rule_the_rate_loop_for_a_window_after_each_setpoint() -> None:
-    streamed, held = _yaw_after(True), _yaw_after(False)
-    assert streamed > 0.6                # a fresh window every period: it turns at close to 1 rad/s
-    assert abs(held) < math.radians(3)   # one window, then the attitude loop holds yaw 0 again
 
 
 def test_cli_fidelity_extension_estimator_and_ports_follow_the_api_port() -> None:
