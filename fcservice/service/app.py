@@ -485,7 +485,8 @@ class FlightService:
         talking = max(self.status.heartbeat_wall, self.status.telemetry_wall)
         if talking - self._state_wall > STATE_LOSS_S:
             assert self.profile is not None
-            self.state_loss = (f"the vehicle's {self.profile.state_message} stream stopped at vehicle time "
+            streams = " + ".join(sorted(self.profile.state_messages))
+            self.state_loss = (f"the vehicle's {streams} stream stopped at vehicle time "
                                f"{self.status.state_time:.2f} s (nothing for {now - self._state_wall:.1f} s "
                                f"while the vehicle still talks)")
 

@@ -506,7 +506,8 @@ class Mission:
             command, params = service.profile.land_command() if service.profile else (mavlink.MAV_CMD_NAV_LAND, ())
             with contextlib.suppress(FlightAborted, VehicleLost):
                 result = await service.command(command, *params, retries=1)
-                service.event(f"{why}: landing handed to the autopilot (MAV_RESULT {result})")
+                asked = mavlink.enums["MAV_CMD"][command].name.removeprefix("MAV_CMD_")
+                service.event(f"{why}: landing handed to the autopilot ({asked}, MAV_RESULT {result})")
         service.output_enabled = False
 
     # ------------------------------------------------------------------ a ground station's target

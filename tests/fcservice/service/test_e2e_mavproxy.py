@@ -26,7 +26,7 @@ from fcservice.flightlog import read_flight_log
 from fcservice.service.params import PARAMETERS
 from plant.link import read_tlog
 
-from .conftest import run_folder_of, run_summary, start_service
+from .conftest import TORQUE, run_folder_of, run_summary, start_service
 
 pytestmark = [pytest.mark.e2e,
               pytest.mark.skipif(shutil.which("mavproxy.py") is None, reason="MAVProxy is not installed")]
@@ -88,7 +88,7 @@ class Terminal:
 
 
 def test_mavproxy_fetches_shows_and_switches_the_law_mid_flight(plant_factory, tmp_path):
-    plant = plant_factory("iv-eight")
+    plant = plant_factory("iv-eight", TORQUE)  # the scenario start (MAV_CMD_USER_1) is the torque extension's
     mavproxy = Terminal(["mavproxy.py", f"--master=udpin:127.0.0.1:{plant.gcs_port}", "--state-basedir",
                          str(tmp_path)], tmp_path, tmp_path / "mavproxy.txt")
     service = None
