@@ -36,7 +36,7 @@ from plant.scenario import ScenarioError, load_scenario
 DEFAULT_SCENARIO = "iv-eight"
 DEFAULT_LAW = "nnfobc"
 DEFAULT_SWITCH_TO = "fobc"
-DEMO_ESTIMATOR = "truth"  # what the demo's plant reports: the exact state (see _demo)
+DEMO_FIDELITY = "ideal"  # how closely the demo's plant copies PX4 (see _demo)
 #: When the ground station switches, as a share of the duration: iv-eight's t = 20 s, 10 s into
 #: the eight and 10 s before the wind starts (t = 30 s), so the switch's effect is not the wind's.
 SWITCH_AT_FRACTION = 1 / 3
@@ -45,17 +45,17 @@ _PLANT_STOP_TIMEOUT = 5.0
 
 def plant_command(api_port: int, gcs_port: int, scenario: str, rate_hz: int,
                   key_file: Path | None = None, extensions: tuple[str, ...] = (),
-                  estimator: str | None = None) -> list[str]:
+                  fidelity: str | None = None) -> list[str]:
     """The fcplant command line of a lockstep plant sending to the given local ports (signing
-    with the key in `key_file`, when given; with fcplant's non-PX4 `extensions`; the state it
-    reports from `estimator`, one of `plant.catalogue.ESTIMATORS`, when given)."""
+    with the key in `key_file`, when given; with fcplant's non-PX4 `extensions`; at `fidelity`,
+    one of `plant.catalogue.FIDELITIES`, when given)."""
     signing = ["--signing-key", str(key_file)] if key_file is not None else []
-    estimator_args = ["--estimator", estimator] if estimator is not None else []
+    fidelity_args = ["--fidelity", fidelity] if fidelity is not None else []
     extension_args = [arg for extension in extensions for arg in ("--extension", extension)]
     return [sys.executable, "-m", "plant", "--lockstep", "--rate", str(rate_hz),
             "--api", f"127.0.0.1:{api_port}", "--api-bind", "127.0.0.1:0",
             "--gcs", f"127.0.0.1:{gcs_port}", "--gcs-bind", "127.0.0.1:0", "--scenario", scenario, *signing,
-            *extension_args, *estimator_args]
+            *extension_args, *fidelity_args]
 
 
 async def switch_law_as_gcs(gcs_port: int, service: FlightService, at_scenario_time: float,
@@ -97,12 +97,12 @@ async def _demo(args: argparse.Namespace, run_dir: Path, duration: float, signin
     run_dir.mkdir(parents=True, exist_ok=True)
     plant_log = (run_dir / "plant.log").open("wb")
     # The demo flies the thesis's scenario as written, its wind included: the plant's torque
-    # extension (not PX4) takes the scenario start, MAV_CMD_USER_1, and --output torque. It flies
-    # on the exact state, as the thesis does: on the PX4-like estimate (one 8 ms cycle late,
-    # drifting decimetres) NNFOBC diverges at iv-eight's start (README, "The demo's vehicle").
+    # extension (not PX4) takes the scenario start, MAV_CMD_USER_1, and --output torque. Its plant
+    # is the ideal one: at PX4 fidelity the same demo is not yet repeatable (README, "The demo's
+    # vehicle").
     plant = subprocess.Popen(plant_command(api_port, gcs_port, args.scenario, args.rate,
                                            args.signing_key if signing_key is not None else None,
-                                           extensions=(TORQUE_EXTENSION,), estimator=DEMO_ESTIMATOR),
+                                           extensions=(TORQUE_EXTENSION,), fidelity=DEMO_FIDELITY),
                              stdout=plant_log, stderr=subprocess.STDOUT)
     switch_note: list[str] = []
     switch_task: list[asyncio.Task[str]] = []
