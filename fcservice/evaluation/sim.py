@@ -29,6 +29,7 @@ import numpy as np
 from fcservice.control.cascade import OUTPUTS, FlightController
 from fcservice.control.laws import LAWS, PRESETS, UnknownLawError, law_id, law_module, preset_gains
 from fcservice.control.types import ControlInputError, VehicleState
+from fcservice.control.vehicle import NominalVehicle
 from fcservice.errors import UserError
 from fcservice.evaluation.metrics import (
     DIVERGED_HOLD_TIME,
@@ -159,11 +160,13 @@ def _load(scenario: str | Scenario) -> Scenario:
 def simulate(scenario: str | Scenario, law: str, preset: str = "tuned", output: str = "torque",
              rate_hz: float = 250.0, physics_dt: float = 1e-3, model: str = "newton-euler",
              duration: float | None = None, params: VehicleParams | None = None,
-             attitude_bandwidth: float | None = None) -> FlightLog:
+             attitude_bandwidth: float | None = None, told: NominalVehicle | None = None) -> FlightLog:
     """Fly `scenario` with `law` in process and return its `FlightLog` (control-rate samples).
 
     `params`: the vehicle flown (the thesis's by default); the laws are given its nominal
-    parameters (`fcservice.evaluation.vehicles.nominal_vehicle`), so their presets are its.
+    parameters (`fcservice.evaluation.vehicles.nominal_vehicle`), so their presets are its —
+    or `told`, the vehicle the laws believe they fly (a campaign's nominal vehicle, when
+    `params` is one of its uncertain samples).
     `attitude_bandwidth` [rad/s]: the plant's attitude loop placed there
     (`AttitudeLoopGains.with_bandwidth`; None: the plant's default, ≈ 6.4 rad/s).
 
@@ -188,7 +191,7 @@ def simulate(scenario: str | Scenario, law: str, preset: str = "tuned", output: 
     core = AutopilotCore(simulator, control_period=1.0 / rate_hz, gains=inner_loop)
     core.set_armed(True)
     simulator.start_scenario(0.0)
-    vehicle = nominal_vehicle(params)
+    vehicle = told if told is not None else nominal_vehicle(params)
     controller = FlightController(law=law, output=output, preset=preset, rate_hz=rate_hz, vehicle=vehicle)
 
     n = int(round((duration if duration is not None else scenario.duration) * rate_hz))

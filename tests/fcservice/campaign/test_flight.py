@@ -7,6 +7,7 @@ import pytest
 
 from fcservice.campaign.flight import RunSpec, fly_chunk
 from fcservice.evaluation.metrics import compute_metrics
+from fcservice.control.vehicle import NominalVehicle
 from fcservice.evaluation.sim import simulate
 from plant.batch import RunWorld, loss_of_effectiveness
 from plant.batch_sensors import SensorSpec
@@ -24,7 +25,9 @@ def test_each_run_of_a_chunk_is_fcservice_sim_with_its_parameters(law: str, outp
     worlds = [RunWorld(VehicleParams(), scenario), RunWorld(VARIED, loss_of_effectiveness(scenario, 2, 0.3, 1.0))]
     result = fly_chunk(scenario, law, [RunSpec(w) for w in worlds], output=output, duration=DURATION, record=True)
     for r, (world, batched) in enumerate(zip(worlds, result.logs)):
-        log = simulate(world.scenario, law, output=output, duration=DURATION, params=world.params)
+        # the campaign's laws are told the nominal vehicle, whatever each run's sample flies
+        log = simulate(world.scenario, law, output=output, duration=DURATION, params=world.params,
+                       told=NominalVehicle())
         assert len(batched) == len(log)
         np.testing.assert_allclose(batched.y, log.y, rtol=0, atol=1e-9)
         np.testing.assert_allclose(batched.u, log.u, rtol=0, atol=1e-9)
