@@ -449,6 +449,7 @@ class Mission:
         service, status = self.service, self._status
         command, params = service.profile.land_command()
         service.event("landing: handed to the autopilot's landing mode, which disarms after touchdown")
+        service.offboard_held = False  # the mode change is ours: not the vehicle leaving offboard by itself
         await service.command_ok("landing mode", command, *params)
         service.output_enabled = False
         service.supervisor = None
