@@ -36,6 +36,6 @@ def test_the_readme_snippet_runs_and_commands_hover_thrust_and_torques():
 
 
 def test_the_package_exports_the_public_api():
-    assert fcservice.__all__ == ["Command", "FlightController", "NominalVehicle", "Reference", "VehicleState",
-                                 "warm_up"]
+    assert fcservice.__all__ == ["Command", "DivergenceGuard", "FlightController", "GuardLimits", "NominalVehicle",
+                                 "Reference", "VehicleState", "warm_up"]
     assert fcservice.FlightController.__module__ == "fcservice.control.cascade"
