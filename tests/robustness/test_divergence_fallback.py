@@ -37,7 +37,7 @@ from fcservice.service.params import ParamStore, guard_limits
 from plant.frames import euler_to_quat
 from plant.link import MavlinkLink, free_local_port
 
-from ..fcservice.service.conftest import plant_factory, run_folder_of, run_summary, start_service  # noqa: F401
+from ..fcservice.service.conftest import TRUE_STATE, plant_factory, run_folder_of, run_summary, start_service  # noqa: F401
 from ..fcservice.service.test_e2e_mqtt import _start_broker, _subscribe, _until
 from ..fcservice.service.test_e2e_params import Gcs
 
@@ -134,7 +134,9 @@ async def test_an_unstable_law_in_flight_falls_back_to_pid_and_the_vehicle_recov
         plant_factory, tmp_path):  # noqa: F811
     port = free_local_port("tcp")
     broker = _start_broker(port, tmp_path / "broker.log")
-    plant = plant_factory("iv-hover")
+    # on the exact state: SOSMC's thesis preset must fly into scenario time before it diverges
+    # (on the PX4-like estimate it diverged during the take-off, and the log held PID alone)
+    plant = plant_factory("iv-hover", TRUE_STATE)
     out = tmp_path / "runs"
     service = start_service(plant, out, "--scenario", "iv-hover", "--law", "sosmc", "--preset", "thesis",
                             "--duration", "12", "--mqtt", f"mqtt://127.0.0.1:{port}", "--quiet")
