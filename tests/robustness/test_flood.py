@@ -31,7 +31,8 @@ TARGET = np.array([0.0, 0.0, 1.0])
 @pytest.mark.realtime
 async def test_a_gcs_flood_while_flying_is_limited_counted_and_harmless() -> None:
     client = await Client.open()
-    config = PlantConfig(api=client.url_for_plant, gcs="udpin:127.0.0.1:0", lockstep=False)
+    # the exact state: "harmless" is judged by the hover error, which the PX4-like estimate's drift would decide
+    config = PlantConfig(api=client.url_for_plant, gcs="udpin:127.0.0.1:0", lockstep=False, estimator="truth")
     plant = PlantServer(config)
     await plant.__aenter__()
     try:
