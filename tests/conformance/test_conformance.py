@@ -27,6 +27,8 @@ EXTENSION_CAPABILITY = 1024   # MAVLink's former SET_ACTUATOR_TARGET bit: fcplan
 # which a ground station shows — a deliberate, harmless difference, so the text is asserted
 # on fcplant only.
 STATUSTEXT_ON_LINKS = {"fcplant": True, "px4": False}
+#: the heading offset [deg] 1 rad/s of body yaw rate leaves (PX4 measured ~25; fcplant ~47: see test_flight_rules)
+RATE_OFFSET_BOUND_DEG = {"fcplant": 60.0, "px4": 40.0}
 
 LEVEL = (1.0, 0.0, 0.0, 0.0)
 
@@ -211,15 +213,17 @@ def test_flight_rules(hop, vehicle: Vehicle) -> None:
     assert position.vy > 0.5, f"not flying east: {position.vy:.2f} m/s"
     assert abs(odometry.vx - position.vx) < 0.25 and abs(odometry.vy - position.vy) < 0.25
 
-    # body rates not ignored are obeyed: PX4 publishes them as a second rate setpoint beside its
-    # attitude loop's, and the heading settles off the one asked, by ~25 deg per rad/s (measured)
+    # body rates not ignored are obeyed: the heading settles off the one asked. On PX4 by ~25 deg
+    # per rad/s (measured), on fcplant (the rates as the attitude loop's feed-forward) by ~47. A
+    # known difference: fcplant's earlier model (a second rate setpoint for one estimator cycle)
+    # gave PX4's 25 here but never tracked a yaw step, which PX4 does (docs/px4.md)
     attitude["q"] = _yaw_pitch(east, 0.0)
     time.sleep(3.0)
     held = _mean_yaw_offset(v, east)
     attitude["rates"], attitude["rates_ignored"] = (0.0, 0.0, 1.0), False
     time.sleep(2.0)
     turned = _mean_yaw_offset(v, east)
-    assert 12.0 < turned < 40.0, f"heading {turned:.1f} deg off with 1 rad/s asked (PX4: 25)"
+    assert 12.0 < turned < RATE_OFFSET_BOUND_DEG[v.name], f"heading {turned:.1f} deg off with 1 rad/s asked (PX4: 25)"
     attitude["rates"], attitude["rates_ignored"] = (0.0, 0.0, 0.0), True
     time.sleep(3.0)
     back = _mean_yaw_offset(v, east)
