@@ -571,11 +571,9 @@ def cascade_step(
     position, velocity, f_position, g_position, euler, euler_rates, f_attitude, g_attitude = signals
 
     previous_u = state.u
-    if previous_u is None:  # the first step starts from the force the reference asks for: hover at rest
+    if previous_u is None:
         previous_u = np.zeros((*batch_shape, len(AXES)))
         previous_u[..., 2] = vehicle.hover_thrust
-        if not reference.is_attitude_only:
-            previous_u[..., :3] += vehicle.mass * reference.acceleration
     transfer = state.transfer
     if transfer is not None and transfer.t_start is None:
         transfer = replace(transfer, t_start=float(t))
