@@ -56,6 +56,9 @@ services:
     <<: *app
     command:
       - fcplant
+      # the ideal plant, as `fcservice demo`: at PX4 fidelity the demo flight is not yet repeatable (README)
+      - --fidelity
+      - ideal
       - --api
       - fcservice:14540
       - --api-bind
