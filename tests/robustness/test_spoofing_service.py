@@ -168,7 +168,8 @@ def test_a_long_statustext_is_sent_in_chunks_a_ground_station_reassembles(length
 @pytest.mark.realtime
 async def test_a_spoofer_on_another_port_does_not_disturb_the_take_off(tmp_path) -> None:
     port = free_local_port()
-    plant = PlantServer(PlantConfig(api=f"udpout:127.0.0.1:{port}?bind=127.0.0.1:0", gcs=None))
+    # the exact state: the bound below is about the spoofer, not the estimator's drift (0.48 m once in CI)
+    plant = PlantServer(PlantConfig(api=f"udpout:127.0.0.1:{port}?bind=127.0.0.1:0", gcs=None, estimator="truth"))
     await plant.__aenter__()
     service = start_service(port, tmp_path)
     spoofer = await MavlinkLink.open(f"udpout:127.0.0.1:{port}", system=1, component=1)

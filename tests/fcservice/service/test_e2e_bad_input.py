@@ -78,7 +78,9 @@ def test_a_vehicle_that_never_reports_landed_gets_its_landing_handed_over(tmp_pa
     why = f"the vehicle did not report landed within {rules.landed_timeout:g} s"
     assert summary["result"] == f"aborted: {why}; landing handed to the autopilot, the autopilot disarmed"
     waited = event_time(summary, why) - event_time(summary, "touchdown")
-    assert waited == pytest.approx(rules.landed_timeout, abs=2 * STATE_PERIOD)  # bounded, on vehicle time
+    # bounded, on vehicle time; a loaded machine may handle the state that crosses the bound a few
+    # periods late (CI once measured 15.024 s), so the tolerance is a quarter second, not a period
+    assert waited == pytest.approx(rules.landed_timeout, abs=0.25)
     assert not modes[-1][1] & 128, modes  # MAV_MODE_FLAG_SAFETY_ARMED: disarmed by the autopilot
 
 

@@ -21,7 +21,7 @@ from fcservice.service.param_server import decode_int32, encode_int32
 from fcservice.service.params import PARAMETERS
 from plant.link import MavlinkLink, read_tlog
 
-from .conftest import TORQUE, run_folder_of, run_summary, start_service
+from .conftest import TORQUE, TRUE_STATE, run_folder_of, run_summary, start_service
 
 pytestmark = pytest.mark.e2e
 INT32 = mavlink.MAV_PARAM_TYPE_INT32
@@ -92,7 +92,10 @@ async def _refused(gcs: Gcs, name: bytes, value: float, ptype: int, error: int) 
 
 
 async def test_gcs_lists_reads_refuses_and_switches_law_mid_flight(plant_factory, tmp_path):
-    plant = plant_factory("iv-eight", TORQUE)  # the scenario start (MAV_CMD_USER_1) is the torque extension's
+    # the scenario start (MAV_CMD_USER_1) is the torque extension's; the exact state, because the
+    # no-jump bound is about the switch, and the estimate's noise alone moved thrust's second
+    # difference to 0.34 N in CI
+    plant = plant_factory("iv-eight", (*TORQUE, *TRUE_STATE))
     out = tmp_path / "runs"
     service = start_service(plant, out, "--scenario", "iv-eight", "--law", "nnfobc", "--duration", "12", "--quiet")
     gcs = Gcs(await MavlinkLink.open(f"udpin:127.0.0.1:{plant.gcs_port}", system=255, component=190))
