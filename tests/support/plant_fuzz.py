@@ -255,7 +255,7 @@ def check_invariants(plant: PlantServer) -> None:
     for name in ("position", "velocity", "quaternion", "body_rates", "rotor_speeds"):
         assert np.all(np.isfinite(getattr(state, name))), f"non-finite {name}: {getattr(state, name)}"
     assert math.isfinite(state.t)
-    assert _finite_setpoint(plant._offboard_setpoint) and _finite_setpoint(plant._hold_target), "non-finite setpoint"
+    assert _finite_setpoint(plant.vehicle.offboard_setpoint) and _finite_setpoint(plant.vehicle.hold_target), "non-finite setpoint"
     assert all(math.isfinite(v) for v in plant.values.values()), "non-finite parameter"
     assert plant.stats.internal_errors == 0, "a frame made a plant handler raise"
     for channel in plant.channels:
