@@ -4,30 +4,14 @@ The shell both processes share (the plant's two SITL links, the service's link t
 pymavlink is used only to encode and decode frames (``MAVLink.parse_buffer``); sockets are
 asyncio datagram protocols or streams, so nothing here polls and nothing blocks the event loop.
 
-URLs::
-
-    udpin:HOST:PORT                 bind HOST:PORT, reply to every peer heard
-    udpout:HOST:PORT[?bind=H:P]     send to HOST:PORT (and reply to every peer heard); the
-                                    local side is H:P, or an ephemeral port
-    tcp:HOST:PORT                   TCP client, reconnects when the server goes away
-
-Example::
-
-    link = await MavlinkLink.open("udpin:127.0.0.1:14540", system=1, component=191)
-    link.send(link.mav.heartbeat_encode(18, 8, 0, 0, 4))
-    async for rx in link.messages():
-        print(rx.msg.get_type(), rx.addr)
+URLs: :mod:`plant.link.urls`.
 
 Received frames go into a bounded queue; when the consumer falls behind, the oldest frame is
 dropped and counted (``stats.rx_dropped``) — the freshest state is what a controller needs.
 
-Signing (MAVLink 2): with ``signing_key`` set, every frame sent is signed and a received frame
-is accepted only when its signature is good and its timestamp is newer than the last one of
-its stream (link id, system, component) — or, for a stream not seen yet, at most a minute
-older than our clock. Unsigned frames are accepted only for :data:`UNSIGNED_ALLOWED`
-(HEARTBEAT, RADIO_STATUS — as PX4 allows), and MAVLink 1 frames not at all, so nobody can
-downgrade the link to skip the check. One signing state (key, clock, stream timestamps) is
-shared by the codec and every per-peer parser, so a replay from a new source port is as old
+Signing (MAVLink 2): with ``signing_key`` set, every frame sent is signed and every frame
+received checked (:mod:`plant.link.signing`). One signing state (key, clock, stream timestamps)
+is shared by the codec and every per-peer parser, so a replay from a new source port is as old
 as it was from the first. What is refused is counted in :class:`LinkStats`.
 
 Rate limit: with ``rx_rate_limit`` set, each peer may send at most that many frames per
@@ -38,37 +22,20 @@ counted (``stats.rx_rate_limited``), so a flood costs little and reaches nobody 
 from __future__ import annotations
 
 import asyncio
-import hashlib
-import hmac
 import math
 import socket
-import struct
 import time
 from collections import Counter
-from collections.abc import AsyncIterator, Iterator
+from collections.abc import AsyncIterator, Coroutine
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Literal
-from urllib.parse import parse_qs
 
 from pymavlink.dialects.v20 import common as mavlink
 
-__all__ = [
-    "LinkAddress",
-    "LinkStats",
-    "LinkUrlError",
-    "MavlinkLink",
-    "Received",
-    "SigningKeyError",
-    "TlogWriter",
-    "UNSIGNED_ALLOWED",
-    "load_signing_key",
-    "parse_url",
-    "read_tlog",
-]
+from plant.link.signing import Codec, SigningKeyError, signing_clock
+from plant.link.tlog import TlogWriter
+from plant.link.urls import Address, LinkAddress, LinkUrlError, parse_url
 
-Address = tuple[str, int]
-LinkKind = Literal["udpin", "udpout", "tcp"]
+__all__ = ["LinkStats", "MavlinkLink", "Received"]
 
 _MAX_PEERS = 16  # a udpin link replies to at most this many recent peers
 _READ_BUDGET = 256  # datagrams read per wake-up of the event loop
@@ -76,67 +43,6 @@ _MAX_BUCKETS = 256  # rate-limit state kept for at most this many recent senders
 _TCP_RETRY_S = 1.0
 _RESOLVE_RETRY_S = 1.0
 
-
-UNSIGNED_ALLOWED = frozenset({mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_RADIO_STATUS})
-_SIGNING_EPOCH = 1420070400.0  # 2015-01-01 00:00 UTC, the MAVLink signing clock's zero
-_NEW_STREAM_WINDOW = 60 * 100_000  # a stream first heard may be this far (10 µs units) behind us
-
-
-class LinkUrlError(ValueError):
-    """A link URL that cannot be used; the message says what a valid one looks like."""
-
-
-class SigningKeyError(ValueError):
-    """A signing key file that does not hold a 32-byte key as 64 hexadecimal characters."""
-
-
-def load_signing_key(path: str | Path) -> bytes:
-    """The 32-byte MAVLink 2 signing secret from a file holding it as 64 hex characters.
-
-    Surrounding whitespace (a trailing newline) is ignored.
-
-    Raises
-    ------
-    SigningKeyError
-        When the file cannot be read or does not hold exactly 64 hexadecimal characters.
-    """
-    try:
-        text = Path(path).read_text(encoding="ascii").strip()
-    except (OSError, UnicodeDecodeError) as err:
-        reason = err.strerror if isinstance(err, OSError) and err.strerror else "not a text file"
-        raise SigningKeyError(f"signing key {str(path)!r}: cannot read it ({reason})") from None
-    if len(text) != 64:
-        raise SigningKeyError(f"signing key {str(path)!r}: expected 64 hexadecimal characters (32 bytes), "
-                              f"found {len(text)}")
-    try:
-        key = bytes.fromhex(text)
-    except ValueError:
-        key = b""
-    if len(key) != 32:  # fromhex also skips inner spaces
-        raise SigningKeyError(f"signing key {str(path)!r}: holds characters that are not hexadecimal")
-    return key
-
-
-def _signing_clock(wall_time: float) -> int:
-    """The MAVLink signing timestamp for a UNIX time: 10 µs units since 2015-01-01."""
-    return int((wall_time - _SIGNING_EPOCH) * 100_000)
-
-
-@dataclass(frozen=True)
-class LinkAddress:
-    """A parsed link URL: ``kind`` with the remote (udpout, tcp) or local (udpin) host and port."""
-
-    kind: LinkKind
-    host: str
-    port: int
-    bind_host: str | None = None
-    bind_port: int | None = None
-
-    def __str__(self) -> str:
-        text = f"{self.kind}:{self.host}:{self.port}"
-        if self.kind == "udpout" and self.bind_host is not None:
-            text += f"?bind={self.bind_host}:{self.bind_port}"
-        return text
 
 
 @dataclass(frozen=True)
@@ -164,177 +70,6 @@ class LinkStats:
     rx_replayed: int = 0        # signing on: good signature, timestamp not newer than its stream's
     rx_mavlink1: int = 0        # signing on: MAVLink 1 frames refused
     rx_rate_limited: int = 0    # frames over a peer's rate limit, dropped undecoded
-
-
-_URL_HELP = "expected udpin:HOST:PORT, udpout:HOST:PORT[?bind=HOST:PORT] or tcp:HOST:PORT"
-
-
-def _parse_host_port(text: str, url: str) -> tuple[str, int]:
-    host, sep, port_text = text.rpartition(":")
-    if not sep or not host:
-        raise LinkUrlError(f"link {url!r}: {text!r} is not HOST:PORT; {_URL_HELP}")
-    try:
-        port = int(port_text)
-    except ValueError:
-        raise LinkUrlError(f"link {url!r}: port {port_text!r} is not a number; {_URL_HELP}") from None
-    if not 0 <= port <= 65535:
-        raise LinkUrlError(f"link {url!r}: port {port} is outside 0..65535")
-    return host, port
-
-
-def free_local_port(transport: Literal["udp", "tcp"] = "udp", host: str = "127.0.0.1") -> int:
-    """A port on `host` that nothing is bound to right now (bound, read, released).
-
-    For starting child processes on ports of their own (the demo, tests, benchmarks); another
-    program may still take it before the child binds it, so callers bind promptly.
-    """
-    kind = socket.SOCK_DGRAM if transport == "udp" else socket.SOCK_STREAM
-    with socket.socket(socket.AF_INET, kind) as probe:
-        probe.bind((host, 0))
-        return int(probe.getsockname()[1])
-
-
-def parse_url(url: str) -> LinkAddress:
-    """Parse a link URL (see the module docstring); ``udp:`` is accepted as ``udpin:``.
-
-    Raises
-    ------
-    LinkUrlError
-        With a message that names the bad part and shows the accepted forms.
-    """
-    scheme, sep, rest = url.partition(":")
-    rest = rest.removeprefix("//")  # MAVSDK spells it udpin://HOST:PORT
-    if not sep:
-        raise LinkUrlError(f"link {url!r} has no scheme; {_URL_HELP}")
-    scheme = {"udp": "udpin"}.get(scheme, scheme)
-    if scheme not in ("udpin", "udpout", "tcp"):
-        raise LinkUrlError(f"link {url!r}: unknown scheme {scheme!r}; {_URL_HELP}")
-    target, _, query = rest.partition("?")
-    host, port = _parse_host_port(target, url)
-    bind_host: str | None = None
-    bind_port: int | None = None
-    if query:
-        options = parse_qs(query, strict_parsing=False)
-        unknown = set(options) - {"bind"}
-        if unknown or scheme != "udpout":
-            raise LinkUrlError(f"link {url!r}: only udpout takes an option, and only ?bind=HOST:PORT")
-        bind_host, bind_port = _parse_host_port(options["bind"][-1], url)
-    if scheme in ("udpout", "tcp") and port == 0:
-        raise LinkUrlError(f"link {url!r}: a remote port cannot be 0")
-    return LinkAddress(scheme, host, port, bind_host, bind_port)  # type: ignore[arg-type]
-
-
-class TlogWriter:
-    """Writes the standard ``.tlog`` framing: 8-byte big-endian µs UNIX timestamp + raw frame.
-
-    Flushed on every write, so a flight that is killed is readable up to the kill.
-    """
-
-    def __init__(self, path: str | Path) -> None:
-        self.path = Path(path)
-        self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-
-    def write(self, frame: bytes, wall_time: float | None = None) -> None:
-        stamp = time.time() if wall_time is None else wall_time
-        self._file.write(struct.pack(">Q", int(stamp * 1e6)) + bytes(frame))
-        self._file.flush()
-
-    def close(self) -> None:
-        self._file.close()
-
-    def __enter__(self) -> TlogWriter:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-
-def _frame_length(header: bytes) -> int | None:
-    """Length of the frame that starts with ``header`` (≥ 3 bytes), or None when not a frame."""
-    if header[0] == mavlink.PROTOCOL_MARKER_V2:
-        signed = header[2] & mavlink.MAVLINK_IFLAG_SIGNED
-        return mavlink.HEADER_LEN_V2 + header[1] + 2 + (mavlink.MAVLINK_SIGNATURE_BLOCK_LEN if signed else 0)
-    if header[0] == mavlink.PROTOCOL_MARKER_V1:
-        return mavlink.HEADER_LEN_V1 + header[1] + 2
-    return None
-
-
-def read_tlog(path: str | Path) -> Iterator[tuple[float, mavlink.MAVLink_message]]:
-    """Yield ``(timestamp_s, msg)`` for each frame of a ``.tlog``; stops at a truncated tail.
-
-    Frames that do not decode (bad CRC, garbage) are skipped.
-    """
-    decoder = mavlink.MAVLink(None)
-    data = Path(path).read_bytes()
-    offset = 0
-    while offset + 8 + 3 <= len(data):
-        (stamp_us,) = struct.unpack_from(">Q", data, offset)
-        length = _frame_length(data[offset + 8 : offset + 11])
-        if length is None or offset + 8 + length > len(data):
-            return
-        frame = bytearray(data[offset + 8 : offset + 8 + length])
-        offset += 8 + length
-        try:
-            msg = decoder.decode(frame)
-        except mavlink.MAVError:
-            continue
-        yield stamp_us * 1e-6, msg
-
-
-class _Codec(mavlink.MAVLink):
-    """pymavlink's codec, with the signing checks made strict once a key is set.
-
-    pymavlink records a stream's timestamp before it compares the signature, so one forged
-    frame with a far-future timestamp would lock the real sender out; here the signature is
-    checked first. Frames pymavlink does not know (``MAVLink_unknown``) and MAVLink 1 frames
-    would skip its check altogether; here they are refused like any other unsigned frame.
-    Each refusal is counted in ``refusals`` (shared by every codec of a link).
-    """
-
-    def __init__(self, file: object, system: int, component: int,
-                 signing: mavlink.MAVLinkSigning, refusals: Counter[str]) -> None:
-        super().__init__(file, srcSystem=system, srcComponent=component)
-        self.signing = signing
-        self._refusals = refusals
-
-    def allow_unsigned(self, message_id: int) -> bool:
-        """pymavlink's ``allow_unsigned_callback`` (called with the codec): only what radios cannot sign."""
-        allowed = message_id in UNSIGNED_ALLOWED
-        if not allowed:
-            self._refusals["unsigned"] += 1
-        return allowed
-
-    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:  # noqa: N803
-        key = self.signing.secret_key
-        assert key is not None
-        expected = hashlib.sha256(key + bytes(msgbuf[:-6])).digest()[:6]
-        if not hmac.compare_digest(expected, bytes(msgbuf[-6:])):
-            self._refusals["bad_signature"] += 1
-            raise mavlink.MAVError("bad signature")
-        timestamp = int.from_bytes(msgbuf[-12:-6], "little")
-        stream = (msgbuf[-13], srcSystem, srcComponent)
-        last = self.signing.stream_timestamps.get(stream)
-        if timestamp <= (last if last is not None else self.signing.timestamp - _NEW_STREAM_WINDOW):
-            self._refusals["replayed"] += 1
-            raise mavlink.MAVError("signed frame replayed or too old")
-        self.signing.stream_timestamps[stream] = timestamp
-        self.signing.timestamp = max(self.signing.timestamp, timestamp)
-        return True
-
-    def decode(self, msgbuf: bytearray) -> mavlink.MAVLink_message:
-        if self.signing.secret_key is None:
-            return super().decode(msgbuf)
-        if msgbuf[0] == mavlink.PROTOCOL_MARKER_V1:
-            self._refusals["mavlink1"] += 1
-            raise mavlink.MAVError("MAVLink 1 frame refused: signing needs MAVLink 2")
-        msg = super().decode(msgbuf)
-        if isinstance(msg, mavlink.MAVLink_unknown):
-            # decode() has checked the length, so a signed frame does hold its signature block.
-            if not msgbuf[2] & mavlink.MAVLINK_IFLAG_SIGNED:
-                self.allow_unsigned(msg.get_msgId())
-                raise mavlink.MAVError("unsigned frame refused")
-            self.check_signature(msgbuf, msgbuf[5], msgbuf[6])
-        return msg
 
 
 class _TokenBucket:
@@ -393,18 +128,18 @@ class MavlinkLink:
             self._signing.secret_key = bytes(signing_key)
             self._signing.sign_outgoing = True
             self._signing.link_id = signing_link_id
-            self._signing.timestamp = _signing_clock(time.time())
-            self._signing.allow_unsigned_callback = _Codec.allow_unsigned
+            self._signing.timestamp = signing_clock(time.time())
+            self._signing.allow_unsigned_callback = Codec.allow_unsigned
             if signing_streams is not None:
                 self._signing.stream_timestamps = signing_streams
         self._refusals: Counter[str] = Counter()
-        self.mav = _Codec(_Transmitter(self), system, component, self._signing, self._refusals)
+        self.mav = Codec(_Transmitter(self), system, component, self._signing, self._refusals)
         self._rx_rate_limit = rx_rate_limit
         self._buckets: dict[Address, _TokenBucket] = {}
         self._rx_rate_limited = 0
         self._tlog = tlog
         self._queue: asyncio.Queue[Received | None] = asyncio.Queue(maxsize=queue_size)
-        self._parsers: dict[Address, _Codec] = {}
+        self._parsers: dict[Address, Codec] = {}
         self._peers: dict[Address, None] = {}  # insertion-ordered set
         self._remote: Address | None = None
         self._udp: socket.socket | None = None
@@ -522,7 +257,7 @@ class MavlinkLink:
         """Encode ``msg`` as MAVLink 2 with our ids and next sequence number (signed with a key), and send it."""
         if self._signing.sign_outgoing:
             # The signing clock follows the wall clock, so a restarted sender is newer than its past.
-            self._signing.timestamp = max(self._signing.timestamp, _signing_clock(time.time()))
+            self._signing.timestamp = max(self._signing.timestamp, signing_clock(time.time()))
         self.mav.send(msg)
 
     def send_raw(self, frame: bytes) -> None:
@@ -578,10 +313,10 @@ class MavlinkLink:
                 return
             yield item
 
-    def _parser_for(self, addr: Address) -> _Codec:
+    def _parser_for(self, addr: Address) -> Codec:
         parser = self._parsers.get(addr)
         if parser is None:
-            parser = _Codec(None, 0, 0, self._signing, self._refusals)
+            parser = Codec(None, 0, 0, self._signing, self._refusals)
             parser.robust_parsing = True  # bad bytes come back as MAVLink_bad_data, not exceptions
             self._parsers[addr] = parser
         return parser
@@ -614,7 +349,7 @@ class MavlinkLink:
             self._rx_rate_limited += 1  # at least one frame; not decoded, so not known how many
             return
         if self._signing.secret_key is not None:
-            self._signing.timestamp = max(self._signing.timestamp, _signing_clock(now))
+            self._signing.timestamp = max(self._signing.timestamp, signing_clock(now))
         parser = self._parser_for(addr)
         try:
             messages = parser.parse_buffer(data) or []
@@ -658,8 +393,8 @@ class MavlinkLink:
 
     # ---------------------------------------------------------------- background
 
-    def _spawn(self, coro: object, name: str) -> None:
-        task = asyncio.get_running_loop().create_task(coro, name=name)  # type: ignore[arg-type]
+    def _spawn(self, coro: Coroutine[None, None, None], name: str) -> None:
+        task = asyncio.get_running_loop().create_task(coro, name=name)
         self._tasks.add(task)
         task.add_done_callback(self._tasks.discard)
 
