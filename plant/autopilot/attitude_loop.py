@@ -21,9 +21,9 @@ period; the public functions here wrap them. The quaternion products are those o
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from functools import cached_property
-from typing import Sequence
 
 import numpy as np
 from numba import njit

@@ -211,7 +211,7 @@ class AutopilotCore:
         climbing = climb > 0.0 or setpoint.acceleration_nwu[2] > 0.0
         above = setpoint.held[2] and setpoint.position_nwu[2] > state.position[2] + _CLIMB_MARGIN_M
         if state.landed and not (climbing or above):
-            return AttitudeSetpoint(frames.euler_to_quat([0.0, 0.0, setpoint.yaw]).tolist(), 0.0)  # type: ignore[arg-type]
+            return AttitudeSetpoint(frames.euler_to_quat([0.0, 0.0, setpoint.yaw]).tolist(), 0.0)
         return position_hold_setpoint(state.position, state.velocity, setpoint, self.simulator.params, self.hold_gains)
 
 

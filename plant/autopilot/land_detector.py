@@ -82,7 +82,9 @@ class LandDetectorState:
     landed_since: float | None = None
 
 
-def _hysteresis(state: bool, condition: bool, since: float | None, now: float, delay: float) -> tuple[bool, float | None]:
+def _hysteresis(
+    state: bool, condition: bool, since: float | None, now: float, delay: float
+) -> tuple[bool, float | None]:
     """PX4's systemlib::Hysteresis with a delay on false → true only."""
     if not condition:
         return False, None

@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
-from typing import Literal, Mapping
+from typing import Any, Literal
 
 from plant.autopilot.attitude_loop import AttitudeLoopGains
 from plant.autopilot.modes import LossAction
@@ -90,7 +91,8 @@ _SIM = (
 _PX4 = (
     ParamSpec("COM_OF_LOSS_T", "REAL32", 1.0, 0.1, 60.0, "s", "Offboard loss timeout"),
     ParamSpec("COM_OBL_RC_ACT", "INT32", int(LossAction.POSITION), 0, 5, "",
-              "Offboard loss action: 0 position hold (px4 fidelity: return, as PX4 without RC), 3 return, 4 land, 5 hold",
+              "Offboard loss action: 0 position hold (px4 fidelity: return, as PX4 without RC), 3 return, "
+              "4 land, 5 hold",
               choices=tuple(int(a) for a in LossAction)),
     ParamSpec("EKF2_PREDICT_US", "INT32", 10_000, 1_000, 20_000, "us",
               "Estimator cycle asked for; taken in whole IMU samples (4 ms): 10000 gives 8 ms (px4 fidelity)"),
@@ -157,7 +159,7 @@ def default_values() -> dict[str, float]:
 def encode_param_value(spec: ParamSpec, value: float, bytewise: bool = True) -> float:
     """The float that carries ``value`` in PARAM_VALUE: INT32 bytewise (PX4), or C-cast (ArduPilot)."""
     if spec.kind == "INT32" and bytewise:
-        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        return float(struct.unpack("<f", struct.pack("<i", int(value)))[0])
     return float(value)
 
 
@@ -192,10 +194,15 @@ def set_value(values: Mapping[str, float], name: str, carried: float) -> dict[st
 
 def vehicle_params(values: Mapping[str, float]) -> VehicleParams:
     """The vehicle the VEH_* values describe (the rest as in Table III.1)."""
-    return VehicleParams(**{spec.vehicle_field: float(values[spec.name]) for spec in PARAMETERS if spec.vehicle_field})
+    # the fields are named by data (ParamSpec.vehicle_field), so only the dataclass can check them
+    fields: dict[str, Any] = {spec.vehicle_field: float(values[spec.name]) for spec in PARAMETERS if spec.vehicle_field}
+    return VehicleParams(**fields)
 
 
-def attitude_gains(values: Mapping[str, float], base: AttitudeLoopGains = AttitudeLoopGains()) -> AttitudeLoopGains:
+_DEFAULT_GAINS = AttitudeLoopGains()
+
+
+def attitude_gains(values: Mapping[str, float], base: AttitudeLoopGains = _DEFAULT_GAINS) -> AttitudeLoopGains:
     """Inner-loop gains with the MC_* values applied."""
     return replace(
         base,

@@ -19,8 +19,9 @@ functions are the only place where MAVLink's NED/FRD values come in, converted b
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol, Sequence
+from typing import Protocol
 
 from plant import frames
 
@@ -192,7 +193,7 @@ def attitude_setpoint_from_mavlink(
     _check_target(msg, system, component)
     mask = int(msg.type_mask)
     rates_frd = _finite((msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate), "body rate")
-    rates_frd = tuple(0.0 if mask & bit else rate for rate, bit in zip(rates_frd, RATE_IGNORE))
+    rates_frd = tuple(0.0 if mask & bit else rate for rate, bit in zip(rates_frd, RATE_IGNORE, strict=True))
     rates_only = bool(mask & ATTITUDE_IGNORE)
     if rates_only and all(mask & bit for bit in RATE_IGNORE):
         raise InvalidSetpoint("type_mask ignores both the attitude and every body rate")
@@ -211,9 +212,9 @@ def attitude_setpoint_from_mavlink(
             raise InvalidSetpoint(f"quaternion norm {norm:.4g} is not 1")
         q = tuple(frames.quat_normalize(frames.quat_ned_frd_to_nwu_flu(q_ned_frd)).tolist())
     return AttitudeSetpoint(
-        q_nwu_flu=q,  # type: ignore[arg-type]
+        q_nwu_flu=q,
         thrust_norm=thrust,
-        body_rates_ff=tuple(frames.frd_to_flu(rates_frd).tolist()),  # type: ignore[arg-type]
+        body_rates_ff=tuple(frames.frd_to_flu(rates_frd).tolist()),
         rates_only=rates_only,
     )
 
@@ -244,24 +245,25 @@ def position_setpoint_from_mavlink(
         raise InvalidSetpoint("position target with a force setpoint (type_mask bit 9) is not supported")
 
     def used(values: tuple[float, float, float], bits: tuple[int, int, int], what: str) -> tuple[float, ...]:
-        kept = tuple(0.0 if mask & bit else value for value, bit in zip(values, bits))
+        kept = tuple(0.0 if mask & bit else value for value, bit in zip(values, bits, strict=True))
         return _finite(kept, what)
 
-    held = tuple(not mask & bit for bit in POSITION_IGNORE)
+    x_held, y_held, z_held = (not mask & bit for bit in POSITION_IGNORE)
+    held = (x_held, y_held, z_held)
     moving = any(not mask & bit for bit in VELOCITY_IGNORE + ACCELERATION_IGNORE)
     if not any(held) and not moving:
         raise InvalidSetpoint("type_mask ignores the position, the velocity and the acceleration")
     position = frames.ned_to_nwu(used((msg.x, msg.y, msg.z), POSITION_IGNORE, "position")).tolist()
-    position = [p if keep else float(here) for p, keep, here in zip(position, held, position_nwu)]
+    position = [p if keep else float(here) for p, keep, here in zip(position, held, position_nwu, strict=True)]
     velocity = frames.ned_to_nwu(used((msg.vx, msg.vy, msg.vz), VELOCITY_IGNORE, "velocity")).tolist()
     acceleration = frames.ned_to_nwu(used((msg.afx, msg.afy, msg.afz), ACCELERATION_IGNORE, "acceleration")).tolist()
     heading = yaw if mask & YAW_IGNORE else float(frames.euler_ned_to_nwu([0.0, 0.0, _finite((msg.yaw,), "yaw")[0]])[2])
     return PositionSetpoint(
-        position_nwu=tuple(position),  # type: ignore[arg-type]
+        position_nwu=tuple(position),
         yaw=float(heading),
-        velocity_nwu=tuple(velocity),  # type: ignore[arg-type]
-        acceleration_nwu=tuple(acceleration),  # type: ignore[arg-type]
-        held=held,  # type: ignore[arg-type]
+        velocity_nwu=tuple(velocity),
+        acceleration_nwu=tuple(acceleration),
+        held=held,
     )
 
 
@@ -286,4 +288,4 @@ def torque_setpoint_from_mavlink(msg: _ActuatorControlFields, system: int, compo
     if not 0.0 <= thrust <= 1.0:
         raise InvalidSetpoint(f"thrust {thrust:g} outside 0..1")
     torque_flu = frames.frd_to_flu(torque_frd)
-    return TorqueSetpoint(torque_norm=tuple(torque_flu.tolist()), thrust_norm=thrust)  # type: ignore[arg-type]
+    return TorqueSetpoint(torque_norm=tuple(torque_flu.tolist()), thrust_norm=thrust)

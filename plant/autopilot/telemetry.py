@@ -7,9 +7,10 @@ MAV_FRAME_LOCAL_NED, velocity and body rates in MAV_FRAME_BODY_FRD (its ``child_
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Callable
+from typing import cast
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -56,29 +57,34 @@ class Snapshot:
 
     @cached_property
     def position_ned(self) -> list[float]:
-        return frames.nwu_to_ned(self.reported.position).tolist()
+        return _listed(frames.nwu_to_ned(self.reported.position))
 
     @cached_property
     def velocity_ned(self) -> list[float]:
-        return frames.nwu_to_ned(self.reported.velocity).tolist()
+        return _listed(frames.nwu_to_ned(self.reported.velocity))
 
     @cached_property
     def velocity_body_frd(self) -> list[float]:
         """Velocity in the body frame FRD (ODOMETRY's child_frame_id BODY_FRD at ideal fidelity)."""
         body = frames.quat_to_rotation(self.reported.quaternion).T @ self.reported.velocity
-        return frames.flu_to_frd(body).tolist()
+        return _listed(frames.flu_to_frd(body))
 
     @cached_property
     def quaternion_ned_frd(self) -> list[float]:
-        return frames.quat_nwu_flu_to_ned_frd(self.reported.quaternion).tolist()
+        return _listed(frames.quat_nwu_flu_to_ned_frd(self.reported.quaternion))
 
     @cached_property
     def body_rates_frd(self) -> list[float]:
-        return frames.flu_to_frd(self.reported.body_rates).tolist()
+        return _listed(frames.flu_to_frd(self.reported.body_rates))
 
     @cached_property
     def euler_ned(self) -> list[float]:
-        return frames.euler_nwu_to_ned(frames.quat_to_euler(self.reported.quaternion)).tolist()
+        return _listed(frames.euler_nwu_to_ned(frames.quat_to_euler(self.reported.quaternion)))
+
+
+def _listed(vector: np.ndarray) -> list[float]:
+    """A float vector as the list pymavlink's encoders take (``tolist`` is typed ``Any``)."""
+    return cast(list[float], vector.tolist())
 
 
 def _ms(t: float) -> int:
@@ -91,12 +97,12 @@ def _us(t: float) -> int:
 
 def _landed_state(snapshot: Snapshot) -> int:
     if snapshot.state.landed if snapshot.landed is None else snapshot.landed:
-        return mavlink.MAV_LANDED_STATE_ON_GROUND
+        return int(mavlink.MAV_LANDED_STATE_ON_GROUND)
     if snapshot.modes.mode is Mode.AUTO_TAKEOFF:
-        return mavlink.MAV_LANDED_STATE_TAKEOFF
+        return int(mavlink.MAV_LANDED_STATE_TAKEOFF)
     if snapshot.modes.mode is Mode.AUTO_LAND:
-        return mavlink.MAV_LANDED_STATE_LANDING
-    return mavlink.MAV_LANDED_STATE_IN_AIR
+        return int(mavlink.MAV_LANDED_STATE_LANDING)
+    return int(mavlink.MAV_LANDED_STATE_IN_AIR)
 
 
 def heartbeat(mav: mavlink.MAVLink, modes: ModeState, mode_flags: bool = False) -> mavlink.MAVLink_message:
@@ -126,7 +132,8 @@ def autopilot_version(mav: mavlink.MAVLink, version: int, capabilities: int) -> 
 
 
 def _odometry(mav: mavlink.MAVLink, s: Snapshot) -> mavlink.MAVLink_message:
-    if s.odometry_velocity_ned:   # PX4: child_frame_id LOCAL_NED, the velocity of LOCAL_POSITION_NED, from its estimator
+    # PX4: child_frame_id LOCAL_NED, the velocity of LOCAL_POSITION_NED, from its estimator
+    if s.odometry_velocity_ned:
         child, velocity, kind, quality = (mavlink.MAV_FRAME_LOCAL_NED, s.velocity_ned,
                                           mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT, 0)
     else:
