@@ -56,15 +56,20 @@ def requested_message(msg: mavlink.MAVLink_message) -> int | None:
 def mode_from_set_mode(vehicle: Vehicle, msg: mavlink.MAVLink_message) -> None:
     """SET_MODE (never acked, on either autopilot): its custom mode requested."""
     if msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-        _request_mode(vehicle, ardupilot.copter_mode(msg.custom_mode)[0] if vehicle.fidelity.ardupilot
-                      else mode_rules.decode_custom_mode(msg.custom_mode))
+        _request_mode(
+            vehicle,
+            ardupilot.copter_mode(msg.custom_mode)[0]
+            if vehicle.fidelity.ardupilot
+            else mode_rules.decode_custom_mode(msg.custom_mode),
+        )
 
 
 def _request_mode(vehicle: Vehicle, mode: Mode | None) -> int:
     if mode is None:
         return Result.DENIED  # a mode the plant does not fly
-    new, outcome = mode_rules.request_mode(vehicle.modes, mode, vehicle.core.state.t,
-                                           vehicle.fidelity.offboard_needs_stream_disarmed)
+    new, outcome = mode_rules.request_mode(
+        vehicle.modes, mode, vehicle.core.state.t, vehicle.fidelity.offboard_needs_stream_disarmed
+    )
     return Result.ACCEPTED if vehicle.apply(new, outcome) else Result.TEMPORARILY_REJECTED
 
 
@@ -77,12 +82,17 @@ def _copter_command_result(vehicle: Vehicle, msg: mavlink.MAVLink_message) -> in
             vehicle.say(mavlink.MAV_SEVERITY_WARNING, text)
             return Result.FAILED
         return _request_mode(vehicle, mode)
-    if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and whole(msg.param1) == 1 and not vehicle.modes.armed \
-            and not ardupilot.arming_ready(now, int(vehicle.values["ARMING_SKIPCHK"]) == -1,
-                                           float(vehicle.values["SIM_EKF_READY_S"])):
+    if (
+        command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+        and whole(msg.param1) == 1
+        and not vehicle.modes.armed
+        and not ardupilot.arming_ready(
+            now, int(vehicle.values["ARMING_SKIPCHK"]) == -1, float(vehicle.values["SIM_EKF_READY_S"])
+        )
+    ):
         vehicle.say(mavlink.MAV_SEVERITY_CRITICAL, ardupilot.ARM_NOT_READY_TEXT)
         return Result.FAILED
-    if command == mavlink.MAV_CMD_NAV_TAKEOFF:   # GUIDED, armed, on the ground: climb by param7
+    if command == mavlink.MAV_CMD_NAV_TAKEOFF:  # GUIDED, armed, on the ground: climb by param7
         if vehicle.modes.mode is not Mode.GUIDED or not vehicle.modes.armed or not vehicle.landed:
             return Result.FAILED
         vehicle.take_off_to(max(msg.param7, 0.5))
@@ -99,8 +109,13 @@ def _command_result(vehicle: Vehicle, channel: Channel, msg: mavlink.MAVLink_mes
     if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
         px4 = vehicle.fidelity.name == "px4"
         new, outcome = mode_rules.request_arm(
-            vehicle.modes, whole(msg.param1) == 1, whole(msg.param2) == mode_rules.FORCE_DISARM_MAGIC,
-            vehicle.landed, now, mode_rules.ARM_DENIED_PX4 if px4 else mode_rules.ARM_DENIED_NO_STREAM)
+            vehicle.modes,
+            whole(msg.param1) == 1,
+            whole(msg.param2) == mode_rules.FORCE_DISARM_MAGIC,
+            vehicle.landed,
+            now,
+            mode_rules.ARM_DENIED_PX4 if px4 else mode_rules.ARM_DENIED_NO_STREAM,
+        )
         return Result.ACCEPTED if vehicle.apply(new, outcome) else vehicle.fidelity.refused_result
     if command == mavlink.MAV_CMD_DO_SET_MODE:
         if not whole(msg.param1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
@@ -121,7 +136,9 @@ def _command_result(vehicle: Vehicle, channel: Channel, msg: mavlink.MAVLink_mes
     if command == mavlink.MAV_CMD_REQUEST_MESSAGE:
         wanted = whole(msg.param1, -1)
         known = wanted in telemetry.ENCODERS or wanted in (
-            mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, mavlink.MAVLINK_MSG_ID_HEARTBEAT)
+            mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+            mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+        )
         return Result.ACCEPTED if known else Result.DENIED
     if command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
         return Result.ACCEPTED

@@ -69,22 +69,22 @@ class PlantConfig:
     api: str | None = API_DEFAULT
     gcs: str | None = GCS_DEFAULT
     lockstep: bool = False
-    rate_hz: float = 250.0           # control period = 1 / rate_hz
-    lockstep_wait_s: float = 0.2     # wall time without a setpoint before real time takes over
-    scenario: str | None = None      # catalogue name or a .toml path
+    rate_hz: float = 250.0  # control period = 1 / rate_hz
+    lockstep_wait_s: float = 0.2  # wall time without a setpoint before real time takes over
+    scenario: str | None = None  # catalogue name or a .toml path
     model: str = "newton-euler"
-    rig: str | None = None           # default: the scenario's rig, else free
+    rig: str | None = None  # default: the scenario's rig, else free
     dt: float = 1e-3
     disturbances: bool = True
     tlog: str | None = None
     signing_key: bytes | None = None  # MAVLink 2 signing on both links (plant.link.load_signing_key)
     api_rx_limit_hz: float | None = 20_000.0  # frames/s per peer; above a lockstep service's pace
-    gcs_rx_limit_hz: float | None = 1_000.0   # frames/s per peer; a ground station sends far less
-    fidelity: str = DEFAULT_FIDELITY          # "px4": as measured on PX4 SITL; "ideal" (plant.autopilot.fidelity)
-    extensions: tuple[str, ...] = ()          # non-PX4 extensions at px4 fidelity ("torque")
-    estimator: str | None = None              # "model" or "truth"; None: model at px4 fidelity, else truth
+    gcs_rx_limit_hz: float | None = 1_000.0  # frames/s per peer; a ground station sends far less
+    fidelity: str = DEFAULT_FIDELITY  # "px4": as measured on PX4 SITL; "ideal" (plant.autopilot.fidelity)
+    extensions: tuple[str, ...] = ()  # non-PX4 extensions at px4 fidelity ("torque")
+    estimator: str | None = None  # "model" or "truth"; None: model at px4 fidelity, else truth
     estimator_seed: int = 0
-    autopilot: str = "px4"                    # the dialect: "px4" (at `fidelity`) or "ardupilot" (ArduCopter)
+    autopilot: str = "px4"  # the dialect: "px4" (at `fidelity`) or "ardupilot" (ArduCopter)
 
     def __post_init__(self) -> None:
         if self.autopilot not in AUTOPILOTS:

@@ -22,8 +22,16 @@ from pymavlink.dialects.v20 import common as mavlink
 from plant.autopilot.modes import Mode
 from plant.catalogue import DEFAULT_FIDELITY, EXTENSIONS, TORQUE_EXTENSION
 
-__all__ = ["ARDUCOPTER", "DEFAULT_FIDELITY", "EXTENSION_CAPABILITY", "EXTENSIONS", "FIDELITIES", "Fidelity",
-           "TORQUE_EXTENSION", "fidelity_of"]
+__all__ = [
+    "ARDUCOPTER",
+    "DEFAULT_FIDELITY",
+    "EXTENSION_CAPABILITY",
+    "EXTENSIONS",
+    "FIDELITIES",
+    "Fidelity",
+    "TORQUE_EXTENSION",
+    "fidelity_of",
+]
 
 # AUTOPILOT_VERSION.capabilities bit that says "torque setpoints taken": MAVLink's former
 # MAV_PROTOCOL_CAPABILITY_SET_ACTUATOR_TARGET, value 1024 (bit 10, RESERVED3 in today's
@@ -32,16 +40,27 @@ EXTENSION_CAPABILITY = mavlink.MAV_PROTOCOL_CAPABILITY_RESERVED3
 
 # AUTOPILOT_VERSION as PX4 SITL answers it (measured): 1.18.0, version type 0 (development).
 _PX4_VERSION = (1 << 24) | (18 << 16)
-_PX4_CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                     | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                     | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | mavlink.MAV_PROTOCOL_CAPABILITY_FTP
-                     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-                     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                     | mavlink.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                     | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
-_IDEAL_CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-                       | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-                       | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | EXTENSION_CAPABILITY)
+_PX4_CAPABILITIES = (
+    mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    | mavlink.MAV_PROTOCOL_CAPABILITY_FTP
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | mavlink.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+)
+_IDEAL_CAPABILITIES = (
+    mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | EXTENSION_CAPABILITY
+)
 
 
 @dataclass(frozen=True)
@@ -100,21 +119,52 @@ class Fidelity:
 
 
 FIDELITIES = {
-    "ideal": Fidelity("ideal", Mode.POSCTL, estimator_timing=False, land_detector=False, mode_acks=1,
-                      refused_result=mavlink.MAV_RESULT_DENIED, offboard_needs_stream_disarmed=True,
-                      odometry_velocity_ned=False, extensions_builtin=True, no_rc=False,
-                      version=(1 << 24) | (15 << 16) | 255, capabilities=_IDEAL_CAPABILITIES),
-    "px4": Fidelity("px4", Mode.AUTO_LOITER, estimator_timing=True, land_detector=True, mode_acks=2,
-                    refused_result=mavlink.MAV_RESULT_TEMPORARILY_REJECTED, offboard_needs_stream_disarmed=False,
-                    odometry_velocity_ned=True, extensions_builtin=False, no_rc=True,
-                    version=_PX4_VERSION, capabilities=_PX4_CAPABILITIES),
+    "ideal": Fidelity(
+        "ideal",
+        Mode.POSCTL,
+        estimator_timing=False,
+        land_detector=False,
+        mode_acks=1,
+        refused_result=mavlink.MAV_RESULT_DENIED,
+        offboard_needs_stream_disarmed=True,
+        odometry_velocity_ned=False,
+        extensions_builtin=True,
+        no_rc=False,
+        version=(1 << 24) | (15 << 16) | 255,
+        capabilities=_IDEAL_CAPABILITIES,
+    ),
+    "px4": Fidelity(
+        "px4",
+        Mode.AUTO_LOITER,
+        estimator_timing=True,
+        land_detector=True,
+        mode_acks=2,
+        refused_result=mavlink.MAV_RESULT_TEMPORARILY_REJECTED,
+        offboard_needs_stream_disarmed=False,
+        odometry_velocity_ned=True,
+        extensions_builtin=False,
+        no_rc=True,
+        version=_PX4_VERSION,
+        capabilities=_PX4_CAPABILITIES,
+    ),
 }
 
 # ArduCopter as measured on its SITL (docs/ardupilot.md): 4.8.0-dev, capabilities 64495
-ARDUCOPTER = Fidelity("ardupilot", Mode.STABILIZE, estimator_timing=False, land_detector=False, mode_acks=1,
-                      refused_result=mavlink.MAV_RESULT_FAILED, offboard_needs_stream_disarmed=False,
-                      odometry_velocity_ned=True, extensions_builtin=False, no_rc=True,
-                      version=0x04080000, capabilities=64495, ardupilot=True)
+ARDUCOPTER = Fidelity(
+    "ardupilot",
+    Mode.STABILIZE,
+    estimator_timing=False,
+    land_detector=False,
+    mode_acks=1,
+    refused_result=mavlink.MAV_RESULT_FAILED,
+    offboard_needs_stream_disarmed=False,
+    odometry_velocity_ned=True,
+    extensions_builtin=False,
+    no_rc=True,
+    version=0x04080000,
+    capabilities=64495,
+    ardupilot=True,
+)
 
 
 def fidelity_of(autopilot: str, fidelity: str) -> Fidelity:

@@ -38,13 +38,13 @@ __all__ = ["LandDetectorInputs", "LandDetectorParams", "LandDetectorState", "lan
 class LandDetectorParams:
     """PX4's parameters of the detector, their defaults (hover thrust: SIH's measured 0.49)."""
 
-    trigger_time_s: float = 1.0          # LNDMC_TRIG_TIME: the three stages take a third each
-    z_velocity_max: float = 0.5          # LNDMC_Z_VEL_MAX [m/s]
-    xy_velocity_max: float = 1.5         # LNDMC_XY_VEL_MAX [m/s]
-    rotation_max_deg: float = 20.0       # LNDMC_ROT_MAX [deg/s]
-    thrust_min: float = 0.05             # MPC_THR_MIN
-    manual_thrust_min: float = 0.08      # MPC_MANTHR_MIN
-    hover_thrust: float = 0.49           # MPC_THR_HOVER (SIH's vehicle hovers at 0.49)
+    trigger_time_s: float = 1.0  # LNDMC_TRIG_TIME: the three stages take a third each
+    z_velocity_max: float = 0.5  # LNDMC_Z_VEL_MAX [m/s]
+    xy_velocity_max: float = 1.5  # LNDMC_XY_VEL_MAX [m/s]
+    rotation_max_deg: float = 20.0  # LNDMC_ROT_MAX [deg/s]
+    thrust_min: float = 0.05  # MPC_THR_MIN
+    manual_thrust_min: float = 0.08  # MPC_MANTHR_MIN
+    hover_thrust: float = 0.49  # MPC_THR_HOVER (SIH's vehicle hovers at 0.49)
     # PX4 triples every stage while a distance sensor makes the height above ground observable
     # (``_set_hysteresis_factor(3)``); SIH's vehicle has one: landed 2.2 s after the thrust cut, measured
     hysteresis_factor: int = 3
@@ -92,23 +92,32 @@ def _hysteresis(
     return state or now - since >= delay, since
 
 
-def land_detector_step(state: LandDetectorState, inputs: LandDetectorInputs,
-                       params: LandDetectorParams = LandDetectorParams()) -> LandDetectorState:
+def land_detector_step(
+    state: LandDetectorState, inputs: LandDetectorInputs, params: LandDetectorParams = LandDetectorParams()
+) -> LandDetectorState:
     """The detector after one sample (call it at the estimator's rate)."""
     if not inputs.armed:
         return LandDetectorState()
     vx, vy, vz = inputs.velocity_ned
     z_limit = params.z_velocity_max * (2.5 if state.maybe_landed else 1.0)
-    contact = (inputs.thrust <= params.low_thrust and abs(vz) <= z_limit
-               and math.hypot(vx, vy) <= params.xy_velocity_max)
+    contact = inputs.thrust <= params.low_thrust and abs(vz) <= z_limit and math.hypot(vx, vy) <= params.xy_velocity_max
     rotation_limit = math.radians(params.rotation_max_deg) * (2.5 if state.maybe_landed else 1.0)
     stage = params.trigger_time_s / 3.0 * params.hysteresis_factor
     now = inputs.t
     ground_contact, contact_since = _hysteresis(state.ground_contact, contact, state.contact_since, now, stage)
-    maybe = (inputs.thrust <= params.minimal_thrust
-             and math.hypot(inputs.body_rates[0], inputs.body_rates[1]) <= rotation_limit
-             and ground_contact)
+    maybe = (
+        inputs.thrust <= params.minimal_thrust
+        and math.hypot(inputs.body_rates[0], inputs.body_rates[1]) <= rotation_limit
+        and ground_contact
+    )
     maybe_landed, maybe_since = _hysteresis(state.maybe_landed, maybe, state.maybe_since, now, stage)
     landed, landed_since = _hysteresis(state.landed, maybe_landed, state.landed_since, now, stage)
-    return replace(state, ground_contact=ground_contact, maybe_landed=maybe_landed, landed=landed,
-                   contact_since=contact_since, maybe_since=maybe_since, landed_since=landed_since)
+    return replace(
+        state,
+        ground_contact=ground_contact,
+        maybe_landed=maybe_landed,
+        landed=landed,
+        contact_since=contact_since,
+        maybe_since=maybe_since,
+        landed_since=landed_since,
+    )

@@ -58,8 +58,8 @@ class Mode(enum.Enum):
     AUTO_RTL = "Return"
     AUTO_LAND = "Land"
     OFFBOARD = "Offboard"
-    STABILIZE = "Stabilize"        # ArduCopter: the pilot's throttle, which without a radio is none
-    GUIDED = "Guided"              # ArduCopter: attitude and position targets
+    STABILIZE = "Stabilize"  # ArduCopter: the pilot's throttle, which without a radio is none
+    GUIDED = "Guided"  # ArduCopter: attitude and position targets
     GUIDED_NOGPS = "Guided NoGPS"  # ArduCopter: attitude targets only
 
     @property
@@ -70,7 +70,7 @@ class Mode(enum.Enum):
     def base_mode_flags(self) -> int:
         """PX4's HEARTBEAT.base_mode flags of the mode, besides CUSTOM_MODE_ENABLED and SAFETY_ARMED
         (measured: AUTO.LOITER 28, OFFBOARD 16; POSCTL as PX4's commander sets it)."""
-        stabilize, guided, auto, manual = 16, 8, 4, 64   # MAV_MODE_FLAG_*_ENABLED
+        stabilize, guided, auto, manual = 16, 8, 4, 64  # MAV_MODE_FLAG_*_ENABLED
         if self is Mode.OFFBOARD:
             return stabilize
         if self is Mode.POSCTL:
@@ -84,8 +84,14 @@ class Mode(enum.Enum):
 
 
 # PX4's (main mode, sub mode) of each mode it has (`px4_custom_mode.h`)
-PX4_MODES = {Mode.POSCTL: (3, 0), Mode.AUTO_TAKEOFF: (4, 2), Mode.AUTO_LOITER: (4, 3), Mode.AUTO_RTL: (4, 5),
-             Mode.AUTO_LAND: (4, 6), Mode.OFFBOARD: (6, 0)}
+PX4_MODES = {
+    Mode.POSCTL: (3, 0),
+    Mode.AUTO_TAKEOFF: (4, 2),
+    Mode.AUTO_LOITER: (4, 3),
+    Mode.AUTO_RTL: (4, 5),
+    Mode.AUTO_LAND: (4, 6),
+    Mode.OFFBOARD: (6, 0),
+}
 
 
 class LossAction(enum.IntEnum):
@@ -98,8 +104,12 @@ class LossAction(enum.IntEnum):
 
     @property
     def mode(self) -> Mode:
-        return {LossAction.POSITION: Mode.POSCTL, LossAction.RTL: Mode.AUTO_RTL, LossAction.LAND: Mode.AUTO_LAND,
-                LossAction.HOLD: Mode.AUTO_LOITER}[self]
+        return {
+            LossAction.POSITION: Mode.POSCTL,
+            LossAction.RTL: Mode.AUTO_RTL,
+            LossAction.LAND: Mode.AUTO_LAND,
+            LossAction.HOLD: Mode.AUTO_LOITER,
+        }[self]
 
 
 class SystemStatus(enum.IntEnum):
@@ -154,11 +164,7 @@ class Outcome:
 
 def stream_alive(state: ModeState, now: float) -> bool:
     """True while setpoints arrive at ≥ 2 Hz: at least two, none more than 0.5 s apart."""
-    return (
-        state.last_setpoint is not None
-        and now - state.last_setpoint <= STREAM_MAX_GAP_S
-        and state.stream_count >= 2
-    )
+    return state.last_setpoint is not None and now - state.last_setpoint <= STREAM_MAX_GAP_S and state.stream_count >= 2
 
 
 def on_setpoint(state: ModeState, now: float) -> ModeState:
@@ -168,8 +174,9 @@ def on_setpoint(state: ModeState, now: float) -> ModeState:
     return replace(state, last_setpoint=now, stream_count=state.stream_count + 1)
 
 
-def request_mode(state: ModeState, mode: Mode, now: float,
-                 stream_needed_disarmed: bool = True) -> tuple[ModeState, Outcome]:
+def request_mode(
+    state: ModeState, mode: Mode, now: float, stream_needed_disarmed: bool = True
+) -> tuple[ModeState, Outcome]:
     """A mode change asked for (DO_SET_MODE, SET_MODE, NAV_LAND, NAV_TAKEOFF).
 
     OFFBOARD needs a setpoint stream; PX4 (``stream_needed_disarmed`` False) asks for it only
@@ -186,8 +193,9 @@ ARM_DENIED_NO_STREAM = "Arming denied: Offboard without a setpoint stream"
 ARM_DENIED_PX4 = "Arming denied: Resolve system health failures first"  # PX4's words for it
 
 
-def request_arm(state: ModeState, arm: bool, force: bool, landed: bool, now: float,
-                denied_text: str = ARM_DENIED_NO_STREAM) -> tuple[ModeState, Outcome]:
+def request_arm(
+    state: ModeState, arm: bool, force: bool, landed: bool, now: float, denied_text: str = ARM_DENIED_NO_STREAM
+) -> tuple[ModeState, Outcome]:
     """COMPONENT_ARM_DISARM. Disarming in the air needs ``force``; arming in OFFBOARD a stream."""
     if arm:
         if state.armed:
@@ -202,8 +210,9 @@ def request_arm(state: ModeState, arm: bool, force: bool, landed: bool, now: flo
     return replace(state, armed=False, failsafe=False), Outcome(True, "Disarmed")
 
 
-def on_tick(state: ModeState, now: float, offboard_loss_timeout: float, loss_action: LossAction,
-            disarmed_too: bool = True) -> tuple[ModeState, str]:
+def on_tick(
+    state: ModeState, now: float, offboard_loss_timeout: float, loss_action: LossAction, disarmed_too: bool = True
+) -> tuple[ModeState, str]:
     """Run the offboard-loss failsafe; returns the new state and a STATUSTEXT ('' if none).
 
     PX4 (``disarmed_too`` False) stays in OFFBOARD while disarmed, stream or not.

@@ -23,8 +23,9 @@ def _send_value(link: MavlinkLink, vehicle: Vehicle, index: int) -> None:
 
 
 def _send_error(link: MavlinkLink, msg: mavlink.MAVLink_message, name: str, index: int, error: int) -> None:
-    link.send(link.mav.param_error_encode(msg.get_srcSystem(), msg.get_srcComponent(), name.encode()[:16], index,
-                                          error))
+    link.send(
+        link.mav.param_error_encode(msg.get_srcSystem(), msg.get_srcComponent(), name.encode()[:16], index, error)
+    )
 
 
 def _name(raw: bytes | str) -> str:
@@ -59,8 +60,11 @@ def on_param_set(link: MavlinkLink, vehicle: Vehicle, msg: mavlink.MAVLink_messa
         vehicle.set_parameter(name, msg.param_value)
     except ValueError as why:  # ParamError, or a vehicle the physics refuses
         rebuild = vehicle.parameters[index].applies == "rebuild"
-        error = (mavlink.MAV_PARAM_ERROR_PERMISSION_DENIED if vehicle.modes.armed and rebuild
-                 else mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE)
+        error = (
+            mavlink.MAV_PARAM_ERROR_PERMISSION_DENIED
+            if vehicle.modes.armed and rebuild
+            else mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE
+        )
         _send_value(link, vehicle, index)
         _send_error(link, msg, name, index, error)
         vehicle.say(mavlink.MAV_SEVERITY_WARNING, str(why))

@@ -46,7 +46,7 @@ __all__ = [
 MAV_PARAM_TYPE_INT32 = 6
 MAV_PARAM_TYPE_REAL32 = 9
 MODELS = ("newton-euler", "thesis")  # SIM_MODEL values
-RIGS = ("free", "gimbal")            # SIM_RIG values
+RIGS = ("free", "gimbal")  # SIM_RIG values
 
 
 class ParamError(ValueError):
@@ -81,8 +81,16 @@ def _vehicle(name: str, field_name: str, unit: str, description: str, low: float
 _GAINS = AttitudeLoopGains()
 
 _SIM = (
-    ParamSpec("SIM_SCENARIO", "INT32", -1, -1, len(scenario_names()) - 1, "",
-              "Scenario index in the catalogue (-1: none); its world applies from MAV_CMD_USER_1", "rebuild"),
+    ParamSpec(
+        "SIM_SCENARIO",
+        "INT32",
+        -1,
+        -1,
+        len(scenario_names()) - 1,
+        "",
+        "Scenario index in the catalogue (-1: none); its world applies from MAV_CMD_USER_1",
+        "rebuild",
+    ),
     ParamSpec("SIM_DIST_EN", "INT32", 1, 0, 1, "", "Apply the scenario's disturbances and changes (1) or not (0)"),
     ParamSpec("SIM_MODEL", "INT32", 0, 0, 1, "", "Dynamics model: 0 newton-euler, 1 thesis (II.25-II.27)", "rebuild"),
     ParamSpec("SIM_RIG", "INT32", 0, 0, 1, "", "Rig: 0 free flight, 1 gimbal (attitude only)", "rebuild"),
@@ -90,12 +98,25 @@ _SIM = (
 )
 _PX4 = (
     ParamSpec("COM_OF_LOSS_T", "REAL32", 1.0, 0.1, 60.0, "s", "Offboard loss timeout"),
-    ParamSpec("COM_OBL_RC_ACT", "INT32", int(LossAction.POSITION), 0, 5, "",
-              "Offboard loss action: 0 position hold (px4 fidelity: return, as PX4 without RC), 3 return, "
-              "4 land, 5 hold",
-              choices=tuple(int(a) for a in LossAction)),
-    ParamSpec("EKF2_PREDICT_US", "INT32", 10_000, 1_000, 20_000, "us",
-              "Estimator cycle asked for; taken in whole IMU samples (4 ms): 10000 gives 8 ms (px4 fidelity)"),
+    ParamSpec(
+        "COM_OBL_RC_ACT",
+        "INT32",
+        int(LossAction.POSITION),
+        0,
+        5,
+        "",
+        "Offboard loss action: 0 position hold (px4 fidelity: return, as PX4 without RC), 3 return, 4 land, 5 hold",
+        choices=tuple(int(a) for a in LossAction),
+    ),
+    ParamSpec(
+        "EKF2_PREDICT_US",
+        "INT32",
+        10_000,
+        1_000,
+        20_000,
+        "us",
+        "Estimator cycle asked for; taken in whole IMU samples (4 ms): 10000 gives 8 ms (px4 fidelity)",
+    ),
     ParamSpec("MIS_TAKEOFF_ALT", "REAL32", 2.5, 0.5, 50.0, "m", "Takeoff height above the ground"),
     ParamSpec("MPC_LAND_SPEED", "REAL32", 0.7, 0.1, 2.0, "m/s", "Descent speed when landing"),
 )
@@ -103,15 +124,44 @@ _VEHICLE = VehicleParams()
 # ArduCopter's names and defaults as measured on its SITL (GUID_OPTIONS 0, GUID_TIMEOUT 3, ...);
 # MOT_THST_HOVER is fcplant's vehicle's hover thrust (ArduCopter learns its own: 0.39 on the SITL)
 _ARDUPILOT = (
-    ParamSpec("SIM_EKF_READY_S", "REAL32", 29.0, 0.0, 120.0, "s",
-              "fcplant: boot time until the EKF passes the arming checks (measured: arming accepted at 29 s)"),
-    ParamSpec("GUID_OPTIONS", "INT32", 0, 0, 2047, "", "Guided options; bit 3 (8): SET_ATTITUDE_TARGET thrust is "
-              "raw thrust 0..1, else a climb-rate demand (0.5 holds the height)"),
+    ParamSpec(
+        "SIM_EKF_READY_S",
+        "REAL32",
+        29.0,
+        0.0,
+        120.0,
+        "s",
+        "fcplant: boot time until the EKF passes the arming checks (measured: arming accepted at 29 s)",
+    ),
+    ParamSpec(
+        "GUID_OPTIONS",
+        "INT32",
+        0,
+        0,
+        2047,
+        "",
+        "Guided options; bit 3 (8): SET_ATTITUDE_TARGET thrust is "
+        "raw thrust 0..1, else a climb-rate demand (0.5 holds the height)",
+    ),
     ParamSpec("GUID_TIMEOUT", "REAL32", 3.0, 0.1, 5.0, "s", "Without a new target this long: level, climb rate 0"),
-    ParamSpec("MOT_THST_HOVER", "REAL32", _VEHICLE.weight / _VEHICLE.thrust_max, 0.125, 0.6875, "",
-              "Hover thrust, the climb-rate loop's feed-forward"),
-    ParamSpec("ARMING_SKIPCHK", "INT32", 0, -1, 2**31 - 1, "",
-              "Arming checks skipped (-1: all, arming without waiting for the EKF)"),
+    ParamSpec(
+        "MOT_THST_HOVER",
+        "REAL32",
+        _VEHICLE.weight / _VEHICLE.thrust_max,
+        0.125,
+        0.6875,
+        "",
+        "Hover thrust, the climb-rate loop's feed-forward",
+    ),
+    ParamSpec(
+        "ARMING_SKIPCHK",
+        "INT32",
+        0,
+        -1,
+        2**31 - 1,
+        "",
+        "Arming checks skipped (-1: all, arming without waiting for the EKF)",
+    ),
     ParamSpec("WP_SPD_UP", "REAL32", 2.5, 0.1, 10.0, "m/s", "Climb rate at GUIDED thrust 1 (climb-rate demand)"),
     ParamSpec("WP_SPD_DN", "REAL32", 1.5, 0.1, 5.0, "m/s", "Descent rate at GUIDED thrust 0 (climb-rate demand)"),
     ParamSpec("LAND_SPD_MS", "REAL32", 0.5, 0.3, 2.0, "m/s", "Descent speed in LAND"),
@@ -207,6 +257,8 @@ def attitude_gains(values: Mapping[str, float], base: AttitudeLoopGains = _DEFAU
     return replace(
         base,
         attitude_p=(float(values["MC_ROLL_P"]), float(values["MC_PITCH_P"]), float(values["MC_YAW_P"])),
-        rate_max=tuple(math.radians(float(values[name]))  # type: ignore[arg-type]
-                       for name in ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX")),
+        rate_max=tuple(
+            math.radians(float(values[name]))  # type: ignore[arg-type]
+            for name in ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX")
+        ),
     )

@@ -33,13 +33,13 @@ __all__ = ["PositionHoldGains", "position_hold_setpoint"]
 class PositionHoldGains:
     """Gains and limits (PX4 parameter names in comments)."""
 
-    position_p_xy: float = 0.95      # MPC_XY_P [1/s]
-    position_p_z: float = 1.0        # MPC_Z_P [1/s]
-    velocity_p_xy: float = 1.8       # MPC_XY_VEL_P_ACC [1/s]
-    velocity_p_z: float = 4.0        # MPC_Z_VEL_P_ACC [1/s]
-    speed_max_xy: float = 2.0        # [m/s]
-    climb_speed_max: float = 1.5     # MPC_Z_VEL_MAX_UP [m/s]
-    descent_speed_max: float = 1.0   # MPC_Z_VEL_MAX_DN [m/s]
+    position_p_xy: float = 0.95  # MPC_XY_P [1/s]
+    position_p_z: float = 1.0  # MPC_Z_P [1/s]
+    velocity_p_xy: float = 1.8  # MPC_XY_VEL_P_ACC [1/s]
+    velocity_p_z: float = 4.0  # MPC_Z_VEL_P_ACC [1/s]
+    speed_max_xy: float = 2.0  # [m/s]
+    climb_speed_max: float = 1.5  # MPC_Z_VEL_MAX_UP [m/s]
+    descent_speed_max: float = 1.0  # MPC_Z_VEL_MAX_DN [m/s]
     tilt_max: float = math.radians(35.0)  # MPC_TILTMAX_AIR [rad]
 
 
@@ -65,11 +65,13 @@ def position_hold_setpoint(
     else:
         velocity_sp_z = gains.position_p_z * error[2] + feed_forward[2]
     velocity_sp_z = float(np.clip(velocity_sp_z, -gains.descent_speed_max, gains.climb_speed_max))
-    acceleration = np.asarray(setpoint.acceleration_nwu, dtype=float) + np.array([
-        gains.velocity_p_xy * (velocity_sp_xy[0] - velocity[0]),
-        gains.velocity_p_xy * (velocity_sp_xy[1] - velocity[1]),
-        gains.velocity_p_z * (velocity_sp_z - velocity[2]),
-    ])
+    acceleration = np.asarray(setpoint.acceleration_nwu, dtype=float) + np.array(
+        [
+            gains.velocity_p_xy * (velocity_sp_xy[0] - velocity[0]),
+            gains.velocity_p_xy * (velocity_sp_xy[1] - velocity[1]),
+            gains.velocity_p_z * (velocity_sp_z - velocity[2]),
+        ]
+    )
     # Keep the vertical component (the vehicle must not fall) and shorten the horizontal one
     # until the tilt is within the limit.
     vertical = max(acceleration[2] + params.gravity, 0.1 * params.gravity)

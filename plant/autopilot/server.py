@@ -87,7 +87,8 @@ class PlantServer:
     def __init__(self, config: PlantConfig = _DEFAULTS, print_line: Callable[[str], None] | None = None) -> None:
         if not (math.isfinite(config.rate_hz) and 1.0 <= config.rate_hz <= 1.0 / config.dt):
             raise ValueError(
-                f"control rate must be 1..{1.0 / config.dt:g} Hz (the physics rate), got {config.rate_hz:g}")
+                f"control rate must be 1..{1.0 / config.dt:g} Hz (the physics rate), got {config.rate_hz:g}"
+            )
         self.config = config
         self._print = print_line or (lambda line: None)
         self.vehicle = Vehicle(config, self._statustext)
@@ -136,8 +137,15 @@ class PlantServer:
 
     @property
     def stats(self) -> PlantStats:
-        return PlantStats(self._rejected, self._accepted, self._stale, self._forwarded, self._last_rejection,
-                          self._internal_errors, self._ignored)
+        return PlantStats(
+            self._rejected,
+            self._accepted,
+            self._stale,
+            self._forwarded,
+            self._last_rejection,
+            self._internal_errors,
+            self._ignored,
+        )
 
     @property
     def api_link(self) -> MavlinkLink | None:
@@ -238,7 +246,7 @@ class PlantServer:
             self._next_heartbeat = max(self._next_heartbeat + _HEARTBEAT_PERIOD_S, now)
             for channel in self.channels:
                 channel.link.send(streams.heartbeat(channel.link.mav, self.vehicle))
-        every_step = None   # lockstep: ODOMETRY answers each setpoint on the link it came on
+        every_step = None  # lockstep: ODOMETRY answers each setpoint on the link it came on
         if self.config.lockstep:
             every_step = self._setpoint_channel or next((c for c in self.channels if c.name == "api"), None)
         streams.send_due(self.channels, self.vehicle, every_step, self._snapshot)
@@ -272,7 +280,7 @@ class PlantServer:
             self._forward(channel, rx)
         kind = msg.get_type()
         if kind == "SET_ACTUATOR_CONTROL_TARGET" and TORQUE_EXTENSION not in self.extensions:
-            self._ignored += 1   # PX4 >= 1.14 has no handler for it: dropped, silently, as there
+            self._ignored += 1  # PX4 >= 1.14 has no handler for it: dropped, silently, as there
             return
         if kind in _SETPOINT_KINDS:
             self._on_setpoint(channel, msg)  # a wrong target is counted as a rejection there
@@ -304,7 +312,8 @@ class PlantServer:
             if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
                 state = vehicle.core.state
                 setpoint: Setpoint = position_setpoint_from_mavlink(
-                    msg, SYSTEM_ID, COMPONENT_ID, state.position.tolist(), float(state.euler[2]))
+                    msg, SYSTEM_ID, COMPONENT_ID, state.position.tolist(), float(state.euler[2])
+                )
             elif msg.get_type() == "SET_ATTITUDE_TARGET":
                 held = vehicle.offboard_setpoint
                 previous = held if isinstance(held, AttitudeSetpoint) else None
@@ -350,8 +359,9 @@ class PlantServer:
     # ------------------------------------------------------------------ commands and parameters
 
     def _ack(self, channel: Channel, msg: mavlink.MAVLink_message, result: int) -> None:
-        channel.link.send(channel.link.mav.command_ack_encode(
-            msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+        channel.link.send(
+            channel.link.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        )
 
     def _on_command(self, channel: Channel, msg: mavlink.MAVLink_message) -> None:
         result = commands.command_result(self.vehicle, channel, msg)

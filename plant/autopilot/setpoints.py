@@ -158,11 +158,11 @@ class _ActuatorControlFields(Protocol):
     controls: Sequence[float]
 
 
-def _check_target(msg: _AttitudeTargetFields | _ActuatorControlFields | _PositionTargetFields,
-                  system: int, component: int) -> None:
+def _check_target(
+    msg: _AttitudeTargetFields | _ActuatorControlFields | _PositionTargetFields, system: int, component: int
+) -> None:
     if msg.target_system != system or msg.target_component not in (component, 0):
-        raise InvalidSetpoint(
-            f"setpoint for {msg.target_system}/{msg.target_component}, this is {system}/{component}")
+        raise InvalidSetpoint(f"setpoint for {msg.target_system}/{msg.target_component}, this is {system}/{component}")
 
 
 def _finite(values: Sequence[float], what: str) -> tuple[float, ...]:
@@ -238,7 +238,7 @@ def position_setpoint_from_mavlink(
         Wrong target or frame, a force setpoint, NaN/Inf in a field used, or everything ignored.
     """
     _check_target(msg, system, component)
-    if msg.coordinate_frame != 1:   # MAV_FRAME_LOCAL_NED; offsets and body frames are not flown
+    if msg.coordinate_frame != 1:  # MAV_FRAME_LOCAL_NED; offsets and body frames are not flown
         raise InvalidSetpoint(f"position target frame {msg.coordinate_frame} is not supported (only LOCAL_NED, 1)")
     mask = int(msg.type_mask)
     if mask & FORCE_SETPOINT:

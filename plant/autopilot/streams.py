@@ -26,16 +26,16 @@ __all__ = ["Channel", "heartbeat", "open_channels", "send_due", "send_requested"
 class Channel:
     """One link with its own telemetry intervals."""
 
-    name: str                                # "api" or "gcs"
+    name: str  # "api" or "gcs"
     link: MavlinkLink
-    intervals: dict[int, float]              # message id → period [s, simulation time]
+    intervals: dict[int, float]  # message id → period [s, simulation time]
     next_due: dict[int, float] = field(default_factory=dict)
 
     def set_interval(self, message_id: int, interval_us: float, vehicle: Vehicle) -> bool:
         """SET_MESSAGE_INTERVAL: 0 the default rate, < 0 off, else the period [µs]; whether taken."""
         if message_id not in telemetry.ENCODERS or not math.isfinite(interval_us):
             return False
-        if interval_us == 0:   # the default rate: none on ArduCopter
+        if interval_us == 0:  # the default rate: none on ArduCopter
             defaults = default_rates(vehicle.fidelity, self.name)
             self.intervals[message_id] = 1.0 / defaults[message_id] if message_id in defaults else 0.0
         elif interval_us < 0:
@@ -54,9 +54,16 @@ async def open_channels(config: PlantConfig, vehicle: Vehicle, tlog: TlogWriter 
     for link_id, (name, url, limit) in enumerate(links):  # the link id signs: API 0, GCS 1
         if url is None:
             continue
-        link = await MavlinkLink.open(url, system=SYSTEM_ID, component=COMPONENT_ID, tlog=tlog,
-                                      signing_key=config.signing_key, signing_link_id=link_id,
-                                      signing_streams=streams, rx_rate_limit=limit)
+        link = await MavlinkLink.open(
+            url,
+            system=SYSTEM_ID,
+            component=COMPONENT_ID,
+            tlog=tlog,
+            signing_key=config.signing_key,
+            signing_link_id=link_id,
+            signing_streams=streams,
+            rx_rate_limit=limit,
+        )
         rates = default_rates(vehicle.fidelity, name)
         channels.append(Channel(name, link, {k: 1.0 / hz for k, hz in rates.items()}))
     return channels
@@ -66,7 +73,10 @@ def snapshot(vehicle: Vehicle, channels: list[Channel], rejected_setpoints: int)
     """What telemetry reports now."""
     stats = [c.link.stats for c in channels]
     return telemetry.Snapshot(
-        state=vehicle.core.state, inner=vehicle.core.status, modes=vehicle.modes, landed=vehicle.landed,
+        state=vehicle.core.state,
+        inner=vehicle.core.status,
+        modes=vehicle.modes,
+        landed=vehicle.landed,
         estimate=vehicle.estimate or vehicle.core.state,
         odometry_velocity_ned=vehicle.fidelity.odometry_velocity_ned,
         rejected_setpoints=rejected_setpoints,
@@ -83,8 +93,9 @@ def heartbeat(mav: mavlink.MAVLink, vehicle: Vehicle) -> mavlink.MAVLink_message
     return telemetry.heartbeat(mav, vehicle.modes, vehicle.fidelity.no_rc)
 
 
-def send_due(channels: list[Channel], vehicle: Vehicle, every_step: Channel | None,
-             current: Callable[[], telemetry.Snapshot]) -> None:
+def send_due(
+    channels: list[Channel], vehicle: Vehicle, every_step: Channel | None, current: Callable[[], telemetry.Snapshot]
+) -> None:
     """Send each channel's streams that are due at the vehicle's time; ``every_step`` sends ODOMETRY
     with every new estimate, whatever its interval (lockstep: it answers the setpoints)."""
     now = vehicle.core.state.t
@@ -94,10 +105,13 @@ def send_due(channels: list[Channel], vehicle: Vehicle, every_step: Channel | No
             due = channel.next_due.get(message_id, 0.0)
             odometry = message_id == mavlink.MAVLINK_MSG_ID_ODOMETRY
             if odometry and not vehicle.new_estimate:
-                continue   # PX4 sends ODOMETRY only with a new estimate
-            if message_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED and vehicle.fidelity.ardupilot \
-                    and now < float(vehicle.values["SIM_EKF_READY_S"]):
-                continue   # ArduCopter: no local position before the EKF has one
+                continue  # PX4 sends ODOMETRY only with a new estimate
+            if (
+                message_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+                and vehicle.fidelity.ardupilot
+                and now < float(vehicle.values["SIM_EKF_READY_S"])
+            ):
+                continue  # ArduCopter: no local position before the EKF has one
             odometry_now = channel is every_step and odometry
             if not odometry_now and (interval <= 0.0 or now + 1e-9 < due):
                 continue
@@ -107,8 +121,9 @@ def send_due(channels: list[Channel], vehicle: Vehicle, every_step: Channel | No
             channel.link.send(telemetry.ENCODERS[message_id](channel.link.mav, shot))
 
 
-def send_requested(channel: Channel, vehicle: Vehicle, message_id: int,
-                   current: Callable[[], telemetry.Snapshot]) -> None:
+def send_requested(
+    channel: Channel, vehicle: Vehicle, message_id: int, current: Callable[[], telemetry.Snapshot]
+) -> None:
     """REQUEST_MESSAGE's answer (or AUTOPILOT_VERSION for REQUEST_AUTOPILOT_CAPABILITIES)."""
     mav = channel.link.mav
     if message_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:

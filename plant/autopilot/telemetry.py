@@ -24,12 +24,15 @@ from plant.simulator import PlantState
 __all__ = ["ENCODERS", "Snapshot", "autopilot_version", "copter_heartbeat", "heartbeat", "statustext"]
 
 _UNKNOWN_COVARIANCE = [float("nan")] + [0.0] * 20
-_SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-            | mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-            | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-            | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
-            | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
-            | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+_SENSORS = (
+    mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+)
 _STATUSTEXT_LENGTH = 50
 
 
@@ -47,7 +50,7 @@ class Snapshot:
     saturated_steps: int
     rx_bad_bytes: int
     rx_dropped: int
-    landed: bool | None = None         # the autopilot's judgement (None: the physics' resting)
+    landed: bool | None = None  # the autopilot's judgement (None: the physics' resting)
     estimate: PlantState | None = None  # what the estimator says (None: the truth); the pose messages report it
     odometry_velocity_ned: bool = False  # ODOMETRY velocity in LOCAL_NED (PX4) rather than BODY_FRD
 
@@ -110,15 +113,20 @@ def heartbeat(mav: mavlink.MAVLink, modes: ModeState, mode_flags: bool = False) 
     base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if modes.armed else 0)
     if mode_flags:
         base |= modes.mode.base_mode_flags
-    return mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base,
-                                custom_mode(modes.mode), int(modes.system_status))
+    return mav.heartbeat_encode(
+        mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base, custom_mode(modes.mode), int(modes.system_status)
+    )
 
 
 def copter_heartbeat(mav: mavlink.MAVLink, modes: ModeState, landed: bool) -> mavlink.MAVLink_message:
     """ArduCopter's HEARTBEAT: autopilot 3, base_mode 81 (+128 armed), the Copter mode number."""
-    return mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                                ardupilot.base_mode(modes.armed), ardupilot.COPTER_MODE_NUMBERS[modes.mode],
-                                int(ardupilot.system_status(modes, landed)))
+    return mav.heartbeat_encode(
+        mavlink.MAV_TYPE_QUADROTOR,
+        mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+        ardupilot.base_mode(modes.armed),
+        ardupilot.COPTER_MODE_NUMBERS[modes.mode],
+        int(ardupilot.system_status(modes, landed)),
+    )
 
 
 def statustext(mav: mavlink.MAVLink, severity: int, text: str) -> mavlink.MAVLink_message:
@@ -127,22 +135,39 @@ def statustext(mav: mavlink.MAVLink, severity: int, text: str) -> mavlink.MAVLin
 
 def autopilot_version(mav: mavlink.MAVLink, version: int, capabilities: int) -> mavlink.MAVLink_message:
     """AUTOPILOT_VERSION with the fidelity's version and capabilities (`plant.autopilot.fidelity`)."""
-    return mav.autopilot_version_encode(capabilities, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
-                                        0, 0, 1)
+    return mav.autopilot_version_encode(capabilities, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1)
 
 
 def _odometry(mav: mavlink.MAVLink, s: Snapshot) -> mavlink.MAVLink_message:
     # PX4: child_frame_id LOCAL_NED, the velocity of LOCAL_POSITION_NED, from its estimator
     if s.odometry_velocity_ned:
-        child, velocity, kind, quality = (mavlink.MAV_FRAME_LOCAL_NED, s.velocity_ned,
-                                          mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT, 0)
+        child, velocity, kind, quality = (
+            mavlink.MAV_FRAME_LOCAL_NED,
+            s.velocity_ned,
+            mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT,
+            0,
+        )
     else:
-        child, velocity, kind, quality = (mavlink.MAV_FRAME_BODY_FRD, s.velocity_body_frd,
-                                          mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100)
+        child, velocity, kind, quality = (
+            mavlink.MAV_FRAME_BODY_FRD,
+            s.velocity_body_frd,
+            mavlink.MAV_ESTIMATOR_TYPE_MOCAP,
+            100,
+        )
     return mav.odometry_encode(
-        _us(s.state.t), mavlink.MAV_FRAME_LOCAL_NED, child,
-        *s.position_ned, s.quaternion_ned_frd, *velocity, *s.body_rates_frd,
-        _UNKNOWN_COVARIANCE, _UNKNOWN_COVARIANCE, 0, kind, quality)
+        _us(s.state.t),
+        mavlink.MAV_FRAME_LOCAL_NED,
+        child,
+        *s.position_ned,
+        s.quaternion_ned_frd,
+        *velocity,
+        *s.body_rates_frd,
+        _UNKNOWN_COVARIANCE,
+        _UNKNOWN_COVARIANCE,
+        0,
+        kind,
+        quality,
+    )
 
 
 def _attitude(mav: mavlink.MAVLink, s: Snapshot) -> mavlink.MAVLink_message:
@@ -174,8 +199,20 @@ def _sys_status(mav: mavlink.MAVLink, s: Snapshot) -> mavlink.MAVLink_message:
     # errors_count1..3 are "autopilot-specific": rejected setpoints, saturated physics steps,
     # received frames dropped because the plant fell behind.
     return mav.sys_status_encode(
-        _SENSORS, _SENSORS, _SENSORS, 0, 65535, -1, -1, 0, min(s.rx_bad_bytes, cap),
-        min(s.rejected_setpoints, cap), min(s.saturated_steps, cap), min(s.rx_dropped, cap), 0)
+        _SENSORS,
+        _SENSORS,
+        _SENSORS,
+        0,
+        65535,
+        -1,
+        -1,
+        0,
+        min(s.rx_bad_bytes, cap),
+        min(s.rejected_setpoints, cap),
+        min(s.saturated_steps, cap),
+        min(s.rx_dropped, cap),
+        0,
+    )
 
 
 def _extended_sys_state(mav: mavlink.MAVLink, s: Snapshot) -> mavlink.MAVLink_message:

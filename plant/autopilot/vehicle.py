@@ -54,7 +54,8 @@ class Vehicle:
         self.config = config
         self.say = say
         self._configured_scenario: Scenario | None = (
-            load_scenario(config.scenario) if config.scenario is not None else None)
+            load_scenario(config.scenario) if config.scenario is not None else None
+        )
         self.values = initial_values(config)
         if config.rig is None and self._configured_scenario is not None:
             self.values["SIM_RIG"] = plant_params.RIGS.index(self._configured_scenario.rig)
@@ -65,15 +66,15 @@ class Vehicle:
         self.core = self._build_core()
         self._estimator_rng = np.random.default_rng(config.estimator_seed)
         self._estimator: estimation.EstimatorState | None = None
-        self.estimate: PlantState | None = None   # the latest estimate (None: the truth is reported)
+        self.estimate: PlantState | None = None  # the latest estimate (None: the truth is reported)
         self._next_estimate = 0.0
-        self.new_estimate = True                  # whether the last control period ended an estimator cycle
+        self.new_estimate = True  # whether the last control period ended an estimator cycle
         self._land = LandDetectorState()
-        self._home = (0.0, 0.0)   # where the vehicle armed (north, west): AUTO_RTL returns there
+        self._home = (0.0, 0.0)  # where the vehicle armed (north, west): AUTO_RTL returns there
         self.offboard_setpoint: Setpoint | None = None
         self.hold_target: PositionSetpoint | None = None
-        self._last_target_t = -math.inf    # ArduCopter's GUID_TIMEOUT: when the last target came [sim s]
-        self._resting_since: float | None = None   # ArduCopter's land detector: on the ground since
+        self._last_target_t = -math.inf  # ArduCopter's GUID_TIMEOUT: when the last target came [sim s]
+        self._resting_since: float | None = None  # ArduCopter's land detector: on the ground since
 
     # ------------------------------------------------------------------ the simulated vehicle
 
@@ -92,8 +93,9 @@ class Vehicle:
             disturbances=bool(self.values["SIM_DIST_EN"]),
         )
         simulator.reset(on_ground=True)
-        return AutopilotCore(simulator, control_period=1.0 / self.config.rate_hz,
-                             gains=plant_params.attitude_gains(self.values))
+        return AutopilotCore(
+            simulator, control_period=1.0 / self.config.rate_hz, gains=plant_params.attitude_gains(self.values)
+        )
 
     @property
     def landed(self) -> bool:
@@ -131,7 +133,7 @@ class Vehicle:
         if self.modes.mode.flies_targets:
             return self.offboard_setpoint
         if self.modes.mode is Mode.STABILIZE:
-            return None   # the pilot's throttle: without a radio, none
+            return None  # the pilot's throttle: without a radio, none
         return self.hold_target
 
     def _guided_setpoint(self) -> Setpoint:
@@ -139,7 +141,7 @@ class Vehicle:
         climb-rate demand; after GUID_TIMEOUT without a target (or before the first) level, climb rate 0."""
         state, target = self.core.state, self.offboard_setpoint
         if isinstance(target, PositionSetpoint):
-            return target   # a position target is held, timeout or not
+            return target  # a position target is held, timeout or not
         expired = state.t - self._last_target_t > float(self.values["GUID_TIMEOUT"])
         if not isinstance(target, AttitudeSetpoint) or expired:
             level = tuple(frames.euler_to_quat([0.0, 0.0, float(state.euler[2])]).tolist())
@@ -147,11 +149,13 @@ class Vehicle:
         elif int(self.values["GUID_OPTIONS"]) & ardupilot.RAW_THRUST_OPTION:
             return target
         else:
-            climb = ardupilot.climb_rate_demand(target.thrust_norm, float(self.values["WP_SPD_UP"]),
-                                                float(self.values["WP_SPD_DN"]))
+            climb = ardupilot.climb_rate_demand(
+                target.thrust_norm, float(self.values["WP_SPD_UP"]), float(self.values["WP_SPD_DN"])
+            )
         w, x, y, _ = state.quaternion
-        thrust = ardupilot.climb_rate_thrust(climb, float(state.velocity[2]), 1.0 - 2.0 * (x * x + y * y),
-                                             float(self.values["MOT_THST_HOVER"]))
+        thrust = ardupilot.climb_rate_thrust(
+            climb, float(state.velocity[2]), 1.0 - 2.0 * (x * x + y * y), float(self.values["MOT_THST_HOVER"])
+        )
         return replace(target, thrust_norm=thrust)
 
     def _estimate_now(self, state: PlantState) -> None:
@@ -167,27 +171,34 @@ class Vehicle:
             truth = np.concatenate([state.position, state.velocity, state.quaternion, state.body_rates])[None, :]
             self._estimator, rows = estimation.estimator_step(params, self._estimator, truth, self._estimator_rng)
             row = rows[0]
-            self.estimate = PlantState(state.t, row[0:3], row[3:6], row[6:10], row[10:13], state.rotor_speeds,
-                                       state.landed)
+            self.estimate = PlantState(
+                state.t, row[0:3], row[3:6], row[6:10], row[10:13], state.rotor_speeds, state.landed
+            )
         estimate = self.estimate or state
         if self.fidelity.ardupilot:
-            self._resting_since = (self._resting_since if self._resting_since is not None else state.t) \
-                if state.landed else None
+            self._resting_since = (
+                (self._resting_since if self._resting_since is not None else state.t) if state.landed else None
+            )
         if self.fidelity.land_detector:
             thrust = self.core.status.thrust_norm if self.modes.armed else 0.0
             velocity_ned = tuple(frames.nwu_to_ned(estimate.velocity).tolist())
-            rates = tuple(estimate.body_rates.tolist())   # FLU: only the roll/pitch norm counts
+            rates = tuple(estimate.body_rates.tolist())  # FLU: only the roll/pitch norm counts
             self._land = land_detector_step(
-                self._land, LandDetectorInputs(state.t, self.modes.armed, thrust, velocity_ned, rates),
-                LandDetectorParams(hover_thrust=self.core.hover_thrust_norm))
+                self._land,
+                LandDetectorInputs(state.t, self.modes.armed, thrust, velocity_ned, rates),
+                LandDetectorParams(hover_thrust=self.core.hover_thrust_norm),
+            )
 
     # ------------------------------------------------------------------ setpoints from outside
 
     def takes(self, setpoint: Setpoint) -> bool:
         """Whether the dialect flies this kind of target now (ArduCopter: position targets in GUIDED
         only, and not while landed)."""
-        return not (self.fidelity.ardupilot and isinstance(setpoint, PositionSetpoint)
-                    and (self.modes.mode is not Mode.GUIDED or self.landed))
+        return not (
+            self.fidelity.ardupilot
+            and isinstance(setpoint, PositionSetpoint)
+            and (self.modes.mode is not Mode.GUIDED or self.landed)
+        )
 
     def heard_target(self) -> None:
         """A valid target came: the stream the modes watch, and ArduCopter's GUID_TIMEOUT, are fed."""
@@ -208,7 +219,8 @@ class Vehicle:
         state = self.core.state
         self.offboard_setpoint = PositionSetpoint(
             (float(state.position[0]), float(state.position[1]), float(state.position[2]) + climb_m),
-            float(state.euler[2]))
+            float(state.euler[2]),
+        )
 
     # ------------------------------------------------------------------ modes
 
@@ -231,7 +243,7 @@ class Vehicle:
             self.hold_target = PositionSetpoint((x, y, z), yaw, -self._land_speed)
         elif mode in (Mode.POSCTL, Mode.AUTO_LOITER):
             self.hold_target = PositionSetpoint((x, y, z), yaw)
-        elif mode is Mode.AUTO_RTL:   # back over the arming point at the current height, then down
+        elif mode is Mode.AUTO_RTL:  # back over the arming point at the current height, then down
             self.hold_target = PositionSetpoint((self._home[0], self._home[1], z), yaw)
 
     @property
@@ -248,22 +260,30 @@ class Vehicle:
         if new.mode is not old.mode or (new.armed and not old.armed):
             self._enter_mode(new.mode)
         if new.mode is not old.mode and self.fidelity.ardupilot and new.mode.flies_targets:
-            self.offboard_setpoint = None   # GUIDED starts afresh: level, climb rate 0 until a target
+            self.offboard_setpoint = None  # GUIDED starts afresh: level, climb rate 0 until a target
 
     def _update_modes(self, now: float) -> None:
         if self.fidelity.ardupilot:
             # ArduCopter has no offboard-loss mode change (GUID_TIMEOUT levels instead); its LAND
             # (an RTL's too) disarms a while after touchdown and stays in its mode
-            if (self.modes.armed and self.modes.mode in (Mode.AUTO_LAND, Mode.AUTO_RTL)
-                    and self._resting_for() >= ardupilot.LAND_DISARM_S):
+            if (
+                self.modes.armed
+                and self.modes.mode in (Mode.AUTO_LAND, Mode.AUTO_RTL)
+                and self._resting_for() >= ardupilot.LAND_DISARM_S
+            ):
                 self._set_modes(replace(self.modes, armed=False, failsafe=False))
                 self.say(mavlink.MAV_SEVERITY_INFO, "Disarming motors")
         else:
             loss_action = LossAction(int(self.values["COM_OBL_RC_ACT"]))
             if self.fidelity.no_rc and loss_action is LossAction.POSITION:
-                loss_action = LossAction.RTL   # position mode needs sticks: PX4 returns instead
-            new, text = mode_rules.on_tick(self.modes, now, float(self.values["COM_OF_LOSS_T"]), loss_action,
-                                           disarmed_too=self.fidelity.offboard_needs_stream_disarmed)
+                loss_action = LossAction.RTL  # position mode needs sticks: PX4 returns instead
+            new, text = mode_rules.on_tick(
+                self.modes,
+                now,
+                float(self.values["COM_OF_LOSS_T"]),
+                loss_action,
+                disarmed_too=self.fidelity.offboard_needs_stream_disarmed,
+            )
             self._set_modes(new)
             if text:
                 self.say(mavlink.MAV_SEVERITY_CRITICAL, text)
@@ -274,12 +294,19 @@ class Vehicle:
             if text:
                 self.say(mavlink.MAV_SEVERITY_INFO, text)
         target = self.hold_target
-        if (self.modes.mode is Mode.AUTO_RTL and target is not None and target.vertical_speed is None
-                and math.hypot(state.position[0] - target.position_nwu[0], state.position[1] - target.position_nwu[1])
-                < _RTL_ARRIVED_M):
+        if (
+            self.modes.mode is Mode.AUTO_RTL
+            and target is not None
+            and target.vertical_speed is None
+            and math.hypot(state.position[0] - target.position_nwu[0], state.position[1] - target.position_nwu[1])
+            < _RTL_ARRIVED_M
+        ):
             self.hold_target = PositionSetpoint(target.position_nwu, target.yaw, -self._land_speed)
-        if (self.modes.mode is Mode.AUTO_TAKEOFF and self.hold_target is not None
-                and state.position[2] >= self.hold_target.position_nwu[2] - _TAKEOFF_REACHED_M):
+        if (
+            self.modes.mode is Mode.AUTO_TAKEOFF
+            and self.hold_target is not None
+            and state.position[2] >= self.hold_target.position_nwu[2] - _TAKEOFF_REACHED_M
+        ):
             target = self.hold_target
             new, text = mode_rules.on_takeoff_height(self.modes)
             self._set_modes(new)

@@ -44,7 +44,6 @@ _TCP_RETRY_S = 1.0
 _RESOLVE_RETRY_S = 1.0
 
 
-
 @dataclass(frozen=True)
 class Received:
     """One frame received: the decoded message, its exact bytes, who sent it, and when (UNIX s)."""
@@ -60,16 +59,16 @@ class LinkStats:
     """Counters of one link, a snapshot."""
 
     rx_messages: int
-    rx_bad_bytes: int      # bytes that were not a frame we accept (garbage, bad CRC, refused below)
+    rx_bad_bytes: int  # bytes that were not a frame we accept (garbage, bad CRC, refused below)
     rx_dropped: int
     tx_messages: int
     tx_errors: int
     peers: tuple[Address, ...]
-    rx_unsigned: int = 0        # signing on: unsigned frames refused (not in UNSIGNED_ALLOWED)
-    rx_bad_signature: int = 0   # signing on: signature wrong (wrong key, altered frame)
-    rx_replayed: int = 0        # signing on: good signature, timestamp not newer than its stream's
-    rx_mavlink1: int = 0        # signing on: MAVLink 1 frames refused
-    rx_rate_limited: int = 0    # frames over a peer's rate limit, dropped undecoded
+    rx_unsigned: int = 0  # signing on: unsigned frames refused (not in UNSIGNED_ALLOWED)
+    rx_bad_signature: int = 0  # signing on: signature wrong (wrong key, altered frame)
+    rx_replayed: int = 0  # signing on: good signature, timestamp not newer than its stream's
+    rx_mavlink1: int = 0  # signing on: MAVLink 1 frames refused
+    rx_rate_limited: int = 0  # frames over a peer's rate limit, dropped undecoded
 
 
 class _TokenBucket:
@@ -185,8 +184,9 @@ class MavlinkLink:
             raise ValueError(f"a receive rate limit must be at least 1 frame/s, got {rx_rate_limit:g}")
         if not 0 <= signing_link_id <= 255:
             raise ValueError(f"a signing link id is 0..255, got {signing_link_id}")
-        link = cls(address, system, component, tlog, queue_size, signing_key, signing_link_id, signing_streams,
-                   rx_rate_limit)
+        link = cls(
+            address, system, component, tlog, queue_size, signing_key, signing_link_id, signing_streams, rx_rate_limit
+        )
         loop = asyncio.get_running_loop()
         if address.kind == "tcp":
             link._spawn(link._tcp_loop(), f"link-tcp-{address.host}:{address.port}")

@@ -43,8 +43,9 @@ def load_signing_key(path: str | Path) -> bytes:
         reason = err.strerror if isinstance(err, OSError) and err.strerror else "not a text file"
         raise SigningKeyError(f"signing key {str(path)!r}: cannot read it ({reason})") from None
     if len(text) != 64:
-        raise SigningKeyError(f"signing key {str(path)!r}: expected 64 hexadecimal characters (32 bytes), "
-                              f"found {len(text)}")
+        raise SigningKeyError(
+            f"signing key {str(path)!r}: expected 64 hexadecimal characters (32 bytes), found {len(text)}"
+        )
     try:
         key = bytes.fromhex(text)
     except ValueError:
@@ -69,8 +70,9 @@ class Codec(mavlink.MAVLink):  # type: ignore[misc]  # pymavlink ships no types:
     Each refusal is counted in ``refusals`` (shared by every codec of a link).
     """
 
-    def __init__(self, file: object, system: int, component: int,
-                 signing: mavlink.MAVLinkSigning, refusals: Counter[str]) -> None:
+    def __init__(
+        self, file: object, system: int, component: int, signing: mavlink.MAVLinkSigning, refusals: Counter[str]
+    ) -> None:
         super().__init__(file, srcSystem=system, srcComponent=component)
         self.signing = signing
         self._refusals = refusals
