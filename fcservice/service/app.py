@@ -36,16 +36,9 @@ from fcservice.flightlog import AUTOPILOT_BASELINE_ID, encode_meta, encode_tick,
 from fcservice.guidance import phases
 from fcservice.service.commands import OUR_IDS, Commander
 from fcservice.service.loop_timing import LoopTiming, record_tick
-from fcservice.service.mission import (
-    FlightAborted,
-    Mission,
-    NoVehicle,
-    OffboardLeft,
-    OutputRefused,
-    StateLost,
-    VehicleLost,
-)
+from fcservice.service.mission import Mission
 from fcservice.service.options import ServiceOptions, initial_store, scenario_of
+from fcservice.service.outcome import FlightAborted, OffboardLeft, StateLost, VehicleLost, ending_of, exit_code
 from fcservice.service.param_server import ParamReply, handle_param_message, param_value_message
 from fcservice.service.params import lookup, parameters, save_params
 from fcservice.service.runfiles import RunFiles, run_summary
@@ -162,11 +155,8 @@ class FlightService:
 
     @property
     def exit_code(self) -> int:
-        """0: landed, or stopped on request after flying and left safe; 2: the vehicle cannot
-        take what the user asked for; 1: anything else (aborted, nothing flown)."""
-        if self.result in ("landed", "stopped"):
-            return 0
-        return 2 if self.result.startswith("refused:") else 1
+        """`outcome.exit_code` of the result."""
+        return exit_code(self.result)
 
     # ------------------------------------------------------------------ main
 
@@ -267,16 +257,13 @@ class FlightService:
                     return
                 self.event("vehicle link back: resuming with a fresh setpoint stream")
             except (FlightAborted, TimeoutError) as exc:
-                reason = str(exc) or "a step of the flow timed out"
-                kind = "refused" if isinstance(exc, OutputRefused) else \
-                    "no vehicle" if isinstance(exc, NoVehicle) else "aborted"
-                self.event(f"flight {'refused' if kind == 'refused' else 'aborted'}: {reason}",
-                           mavlink.MAV_SEVERITY_CRITICAL)
-                self.result = f"{kind}: {reason}"
-                if isinstance(exc, OffboardLeft):
-                    self.output_enabled = False  # a failsafe or a pilot flies it: no command over theirs
-                else:
+                ending = ending_of(exc)
+                self.event(ending.said, mavlink.MAV_SEVERITY_CRITICAL)
+                self.result = ending.result
+                if ending.leave_safely:
                     await self.mission.leave_safely("flight aborted")
+                else:
+                    self.output_enabled = False  # a failsafe or a pilot flies it: no command over theirs
                 return
 
     def summary(self) -> dict[str, Any]:

@@ -9,7 +9,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from fcservice.service.mission import FlightAborted
+from fcservice.service.outcome import FlightAborted
 from fcservice.service.vehicle.status import VehicleStatus
 
 __all__ = ["Commander", "OUR_IDS"]

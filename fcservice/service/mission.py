@@ -37,6 +37,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from fcservice.control.vehicle import NominalVehicle
 from fcservice.guidance import phases
+from fcservice.service.outcome import FlightAborted, NoVehicle, OffboardLeft, OutputRefused, StateLost, VehicleLost
 from fcservice.service.supervisor import Supervisor
 from plant.frames import euler_ned_to_nwu, ned_to_nwu, quat_to_euler
 from plant.scenario import scenario_index, scenario_names
@@ -56,32 +57,6 @@ _WAIT_NOTE_EVERY = 5.0
 _DESCENDING = 0.2  # m/s: slower than this, the vehicle has stopped descending
 _SPOOL_UP = 10.0  # s of vehicle time for the motors' spool-up (ArduCopter: ~2 s measured)
 NO_DISTURBANCES = "this vehicle cannot apply the scenario's disturbances"
-
-
-class VehicleLost(Exception):
-    """The vehicle's heartbeat stopped; the mission restarts when it is back."""
-
-
-class FlightAborted(Exception):
-    """The vehicle refused a step of the flow (a command NACKed or never acknowledged)."""
-
-
-class NoVehicle(FlightAborted):
-    """No heartbeat within the connect time-out."""
-
-
-class OutputRefused(FlightAborted):
-    """The vehicle cannot take the setpoint type asked for (a user's choice: exit 2)."""
-
-
-class OffboardLeft(FlightAborted):
-    """The autopilot left offboard by itself mid-flight (its failsafe, a pilot): the vehicle is
-    the autopilot's now, so the service stops its output and asks nothing more of it."""
-
-
-class StateLost(FlightAborted):
-    """The vehicle's state stream stopped while it still talks: the laws fly blind, so the
-    flight ends and the autopilot, which still has its estimate, lands the vehicle."""
 
 
 class Mission:
