@@ -4,9 +4,11 @@ wait for the vehicle's heartbeat (saying so, within --connect-timeout) → its p
 autopilot) → message intervals → its first state (the profile's bound: ArduPilot's needs its
 EKF's origin) → AUTOPILOT_VERSION → the vehicle's parameters the profile checks (ArduPilot's
 thrust semantics: refused before arming, or set with the user's consent) → stream setpoints →
-offboard, confirmed by HEARTBEAT → arm (a refusal asked again while the profile is patient) → take off to the scenario's start → hold 2 s → scenario time 0 (MAV_CMD_USER_1:
-the vehicle's disturbances) → fly the scenario (or hold, following a ground station's
-SET_POSITION_TARGET_LOCAL_NED) → land → disarm.
+offboard, confirmed by HEARTBEAT → arm (a refusal asked again while the profile is patient) →
+spool up (the profile's) → take off to the scenario's start → hold 2 s → scenario time 0
+(MAV_CMD_USER_1: the vehicle's disturbances) → fly the scenario (or hold, following a ground
+station's SET_POSITION_TARGET_LOCAL_NED) → land → disarm. The decisions on the way are
+`mission_rules`' (pure); this module waits, asks and acts on them.
 
 The references of each phase come from `fcservice.guidance.phases`; what to send and how to
 tell what the vehicle did from `fcservice.service.vehicle` (the profile). The flow restarts from
@@ -37,9 +39,17 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from fcservice.control.vehicle import NominalVehicle
 from fcservice.guidance import phases
+from fcservice.service.mission_rules import (
+    FIRST_WAIT_NOTE,
+    Touchdown,
+    ground_station_target,
+    next_wait_note,
+    resume_from,
+    start_pose,
+)
 from fcservice.service.outcome import FlightAborted, NoVehicle, OffboardLeft, OutputRefused, StateLost, VehicleLost
 from fcservice.service.supervisor import Supervisor
-from plant.frames import euler_ned_to_nwu, ned_to_nwu, quat_to_euler
+from plant.frames import quat_to_euler
 from plant.scenario import scenario_index, scenario_names
 
 if TYPE_CHECKING:
@@ -52,9 +62,6 @@ log = logging.getLogger(__name__)
 _STREAM_BEFORE_OFFBOARD = 1.0  # s of setpoints before offboard (PX4 wants a live stream)
 _SETTLE_BEFORE_SCENARIO = 2.0  # s at the start state before t = 0 (scenarios.md)
 _OFFBOARD_CONFIRM = 3.0  # s of vehicle time for HEARTBEAT to show the offboard mode
-_FIRST_WAIT_NOTE = 1.0  # s before saying what the service waits for, then every _WAIT_NOTE_EVERY
-_WAIT_NOTE_EVERY = 5.0
-_DESCENDING = 0.2  # m/s: slower than this, the vehicle has stopped descending
 _SPOOL_UP = 10.0  # s of vehicle time for the motors' spool-up (ArduCopter: ~2 s measured)
 NO_DISTURBANCES = "this vehicle cannot apply the scenario's disturbances"
 
@@ -101,7 +108,7 @@ class Mission:
         seconds; NoVehicle after --connect-timeout (0: no limit)."""
         service, started = self.service, time.monotonic()
         timeout = service.options.connect_timeout
-        next_note = _FIRST_WAIT_NOTE
+        next_note = FIRST_WAIT_NOTE
         while self._status.system is None:
             waited = time.monotonic() - started
             if timeout and waited >= timeout:
@@ -110,7 +117,7 @@ class Mission:
             if waited >= next_note:
                 service.event(f"waiting for the vehicle's heartbeat on {service.options.vehicle_url} "
                               f"({waited:.0f} s)")
-                next_note = math.floor(waited / _WAIT_NOTE_EVERY + 1) * _WAIT_NOTE_EVERY
+                next_note = next_wait_note(waited)
             await asyncio.sleep(0.05)
 
     async def run(self) -> None:
@@ -130,10 +137,11 @@ class Mission:
         await self._prepare()
         service.restart_timing()
 
-        if self.flown and (self.gimbal or self.on_ground()) and not status.armed:
+        resume = resume_from(self.flown, self.gimbal, self.on_ground(), status.armed)
+        if resume == "done":
             service.finish("landed")  # the loss came after the flight: nothing is left to do
             return
-        if self.on_ground() and not self.gimbal:
+        if resume == "ground":
             service.phase = phases.Idle(self._yaw())
         else:  # still flying after a link loss (or on the rig): hold where it is
             service.supervisor = Supervisor(service.store, self.gimbal)
@@ -176,7 +184,7 @@ class Mission:
         position needs its EKF's origin), saying so every few seconds; FlightAborted after the
         profile's bound."""
         service, profile = self.service, self.service.profile
-        started, next_note = time.monotonic(), _FIRST_WAIT_NOTE
+        started, next_note = time.monotonic(), FIRST_WAIT_NOTE
         while self._status.state is None:
             service.check_link()
             waited = time.monotonic() - started
@@ -185,7 +193,7 @@ class Mission:
                                     f"within {profile.ready_timeout:g} s")
             if waited >= next_note:
                 service.event(f"waiting for {profile.ready_what} ({waited:.0f} s)")
-                next_note = math.floor(waited / _WAIT_NOTE_EVERY + 1) * _WAIT_NOTE_EVERY
+                next_note = next_wait_note(waited)
             await asyncio.sleep(0.05)
 
     async def _prepare(self) -> None:
@@ -315,13 +323,7 @@ class Mission:
 
     async def _go_to_start(self) -> None:
         service = self.service
-        if self.service.scenario is None:
-            start = self._position()
-            start[2] = float(service.store["FC_HOLD_ALT"])
-            yaw = self._yaw()
-        else:
-            start = np.asarray(service.scenario.initial.position, dtype=float)
-            yaw = float(service.scenario.initial.euler[2])
+        start, yaw = start_pose(service.scenario, self._position(), self._yaw(), float(service.store["FC_HOLD_ALT"]))
         if service.supervisor is None:
             service.supervisor = Supervisor(service.store, self.gimbal)
         service.phase = phases.transit(self._position(), start, yaw, self._status.state_time)
@@ -387,22 +389,13 @@ class Mission:
             return
         service.event("landing")
         service.phase = phases.Descend(tuple(self._position()), self._yaw(), status.state_time)
-        slow_since: list[float] = []
+        touchdown = Touchdown(rules.touchdown_hold)
 
         def touched_down() -> bool:
-            if service.profile.landed(status.landed_state):
-                return True
-            # on an estimated state (z on the ground wanders by decimetres): the descent
-            # reference is below the ground and the vehicle has stopped descending
-            reference = phases.phase_reference(service.phase, status.state_time)
             state = status.state
-            below = reference is not None and state is not None \
-                and float(reference.position[2]) <= -phases.LAND_BELOW_GROUND + 1e-9
-            if not below or abs(float(state.velocity[2])) >= _DESCENDING:
-                slow_since.clear()
-                return False
-            slow_since.append(status.state_time)
-            return slow_since[-1] - slow_since[0] >= rules.touchdown_hold
+            return touchdown.update(status.state_time, service.profile.landed(status.landed_state),
+                                    phases.phase_reference(service.phase, status.state_time),
+                                    None if state is None else float(state.velocity[2]))
         await service.until(touched_down, timeout=120.0)
         service.phase = phases.Idle(self._yaw())  # minimum thrust: the land detector's condition
         service.supervisor = None
@@ -494,24 +487,15 @@ class Mission:
         service = self.service
         holding = service.scenario is None and service.scenario_time is not None \
             and isinstance(service.phase, (phases.Hold, phases.Transit))
-        if not holding or msg.target_component not in (0, 191) or msg.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
+        if not holding:
             return
         now = self._status.state_time
         current = phases.phase_reference(service.phase, now)
-        assert current is not None
-        position = np.asarray(current.position, dtype=float)
-        if not msg.type_mask & 0b111:  # position not ignored
-            position = ned_to_nwu([msg.x, msg.y, msg.z])
-        yaw = float(current.yaw)
-        if not msg.type_mask & mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE:
-            if not math.isfinite(msg.yaw):
-                return
-            yaw = float(euler_ned_to_nwu([0.0, 0.0, msg.yaw])[2])
-        if np.all(np.isfinite(position)) and math.isfinite(yaw):
-            position[2] = max(position[2], 0.3)  # never a target in the ground
-            target = phases.Hold(tuple(map(float, position)), yaw)
-            if target == self.follow_target:
-                return  # a ground station streams its target: the same one changes nothing
-            service.phase = phases.transit(current.position, position, yaw, now)
-            self.follow_target = target
+        assert current is not None and current.position is not None
+        target = ground_station_target(msg, current)
+        if target is None or target == self.follow_target:
+            return  # a ground station streams its target: the same one changes nothing
+        assert target.position is not None
+        service.phase = phases.transit(current.position, np.asarray(target.position), target.yaw, now)
+        self.follow_target = target
 
