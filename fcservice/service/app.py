@@ -39,36 +39,31 @@ from fcservice.service.loop_timing import LoopTiming, record_tick
 from fcservice.service.mission import Mission
 from fcservice.service.options import ServiceOptions, initial_store, scenario_of
 from fcservice.service.outcome import FlightAborted, OffboardLeft, StateLost, VehicleLost, ending_of, exit_code
-from fcservice.service.param_server import ParamReply, handle_param_message, param_value_message
+from fcservice.service.param_server import ParamReply, param_value_message
 from fcservice.service.params import lookup, parameters, save_params
+from fcservice.service.receiver import Receiver
 from fcservice.service.runfiles import RunFiles, run_summary
 from fcservice.service.statustext import printable, statustext_messages
 from fcservice.service.supervisor import Event, GainsRefused, GuardTookOver, LawSwitched, Supervisor
-from fcservice.service.vehicle import trust
-from fcservice.service.vehicle.profile import AutopilotProfile, NoProfileError, profile_for, profile_named
+from fcservice.service.vehicle import watchdog
+from fcservice.service.vehicle.profile import AutopilotProfile
 from fcservice.service.vehicle.status import VehicleStatus
+from fcservice.service.vehicle.watchdog import HEARTBEAT_LOSS_S, STATE_LOSS_S
 from fcservice.setpoint import command_to_setpoint
 from plant.frames import quat_to_euler
-from plant.link import LinkUrlError, MavlinkLink, Received
+from plant.link import LinkUrlError, MavlinkLink
 from plant.scenario import Scenario, load_scenario
 
 if TYPE_CHECKING:
     from fcservice.service.mqtt import BrokerConfig
 
-__all__ = ["FlightService", "printable", "statustext_messages", "HEARTBEAT_LOSS_S"]
+__all__ = ["FlightService", "printable", "statustext_messages", "HEARTBEAT_LOSS_S", "STATE_LOSS_S"]
 
 log = logging.getLogger(__name__)
 
-HEARTBEAT_LOSS_S = 3.0
 # s wall without a new state: send the last setpoint again, so offboard (≥ 2 Hz) survives a
 # slow stream; longer than a lockstep plant's own fallback (0.2 s), so lockstep stays 1:1.
 _RESEND_AFTER = 0.3
-_MAX_SPOOFERS = 1024  # spoofing addresses remembered (the oldest forgotten first)
-#: s of wall time the vehicle may go on talking (heartbeat, other telemetry) without sending a
-#: new state while setpoints stream: then the state stream has stopped (`StateLost`). Wall
-#: time, as a stopped stream has no vehicle time of its own; measured against the vehicle's
-#: other messages, so a stall of the service's own loop (all messages late alike) is no loss.
-STATE_LOSS_S = 0.5
 _SEVERITY_LEVEL = {mavlink.MAV_SEVERITY_CRITICAL: logging.CRITICAL, mavlink.MAV_SEVERITY_WARNING: logging.WARNING}
 
 
@@ -121,7 +116,8 @@ class FlightService:
         self.state_loss: str | None = None  # why the state stream counts as stopped (StateLost)
         self.offboard_held = False  # the mission confirmed offboard and flies in it
         self.offboard_left: str | None = None  # how the autopilot left offboard by itself (OffboardLeft)
-        self._spoofers: dict[trust.Address, None] = {}  # addresses caught spoofing (insertion-ordered set)
+        self.receiver = Receiver(self)
+        self._dispatch = self.receiver.dispatch  # one frame heard (the robustness tests feed it frames)
         self._statustext_id = 0
 
     @property
@@ -277,116 +273,10 @@ class FlightService:
         async for rx in self.link.messages():
             self._dispatch(rx)
 
-    def _signed_enough(self, rx: Received) -> bool:
-        """Signed, when we sign (the link lets unsigned heartbeats through, as PX4 does)."""
-        return self.link is None or not self.link.signing or bool(rx.raw[2] & mavlink.MAVLINK_IFLAG_SIGNED)
-
-    def _refuse(self, what: str, rx: Received) -> None:
-        """Count a frame not obeyed; say so on the 1st, 10th, 100th, … of each kind (bounded output)."""
-        self.refused[what] += 1
-        count = self.refused[what]
-        if count == 10 ** int(math.log10(count)):
-            self.event(f"ignored {what} from {rx.addr[0]}:{rx.addr[1]} ({count} so far)")
-
-    def _dispatch(self, rx: Received) -> None:
-        msg, kind, now = rx.msg, rx.msg.get_type(), time.monotonic()
-        header = msg.get_header()
-        ids = (header.srcSystem, header.srcComponent)
-        if kind == "HEARTBEAT" and trust.is_autopilot_heartbeat(msg.autopilot, msg.type) and self._signed_enough(rx):
-            identity = trust.adopted(self.status.identity, trust.Identity(*ids, rx.addr), self.lost, self._spoofers)
-            if identity is not None:
-                if self.status.address is not None:
-                    self.event(f"vehicle heard from {rx.addr[0]}:{rx.addr[1]} now")
-                self.status.adopt(identity)
-                self._choose_profile(msg.autopilot)
-        known = self.status.identity
-        from_vehicle = trust.is_vehicle(known, *ids, rx.addr, self._signed_enough(rx))
-        if kind in trust.VEHICLE_MESSAGES and not from_vehicle:
-            if trust.claims(known, *ids):
-                self._refuse(f"spoofed {kind}", rx)
-                if now - max(self.status.heartbeat_wall, self.status.telemetry_wall) < trust.HEARD_RECENTLY_S:
-                    self._spoofers[rx.addr] = None  # heard from the vehicle meanwhile: a spoofer
-                    if len(self._spoofers) > _MAX_SPOOFERS:
-                        del self._spoofers[next(iter(self._spoofers))]
-            return
-        if kind == "HEARTBEAT":
-            self.status.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-            self.status.custom_mode = msg.custom_mode
-            if self.offboard_held and self.offboard_left is None and self.profile is not None \
-                    and not self.profile.in_offboard(msg.custom_mode):
-                self.offboard_left = (f"the vehicle left offboard by itself (custom mode 0x{msg.custom_mode:08x}, "
-                                      f"vehicle time {self.status.state_time:.2f} s): the autopilot has it")
-            self.status.heartbeat_wall, self.status.heartbeat_sim = now, self.status.state_time
-            self.lost = False
-            return
-        if from_vehicle:
-            self.status.telemetry_wall = now
-        if self.profile is not None and kind in self.profile.state_messages:
-            self._on_state(msg)
-            return
-        handler = getattr(self, f"_on_{kind.lower()}", None)
-        if handler is not None:
-            handler(msg, rx)
-            return
-        reply = handle_param_message(self.store, msg, flying=self.supervisor is not None,
-                                     vehicle_encoding=self.profile.param_encoding if self.profile else "bytewise")
-        if reply is not None:
-            self._apply_params(reply)
-
-    def _choose_profile(self, autopilot: int) -> None:
-        """The profile of the autopilot HEARTBEAT names (None, said once, when there is none)."""
-        if autopilot == self.status.autopilot and self.profile is not None:
-            return
-        self.status.autopilot = autopilot
-        try:
-            forced = self.options.autopilot
-            self.profile = profile_for(autopilot) if forced == "auto" else profile_named(forced)
-        except NoProfileError as exc:
-            self.profile, self.notes["autopilot"] = None, str(exc)
-            self.event(str(exc), mavlink.MAV_SEVERITY_CRITICAL)
-
-    def _on_state(self, msg: Any) -> None:
-        """One of the profile's state messages: a new state once the profile has a whole one."""
-        assert self.profile is not None
-        try:
-            joined = self.profile.state_from(msg)
-        except ValueError:
-            return  # an invalid state from the vehicle is not flown on
-        if joined is None:
-            return
-        t, state = joined
-        if t < self.status.state_time - 0.5:
-            # A restarted vehicle: treat it as a loss, so the flow restarts from the top.
-            self.event("vehicle clock restarted", sim_time=t)
-            self._declare_lost()
-            self.status.heartbeat_wall = -math.inf
-        if t != self.status.state_time:
-            self.status.state, self.status.state_time = state, t
-            self._state_wall = time.monotonic()
-            self._new_state.set()
-
-    def _on_extended_sys_state(self, msg: Any, rx: Received) -> None:
-        self.status.landed_state = msg.landed_state
-
-    def _on_param_value(self, msg: Any, rx: Received) -> None:
-        """One of the vehicle's own parameters (the profile reads some before arming)."""
-        if self.profile is not None:
-            name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
-            self.status.params[name.rstrip("\x00")] = self.profile.param_value(msg.param_value, msg.param_type)
-            self.status.param_types[name.rstrip("\x00")] = int(msg.param_type)
-
-    def _on_autopilot_version(self, msg: Any, rx: Received) -> None:
-        self.status.capabilities = int(msg.capabilities)
-
-    def _on_command_ack(self, msg: Any, rx: Received) -> None:
-        if not self.commander.on_ack(msg):
-            self._refuse("COMMAND_ACK answering no command of ours", rx)
-
-    def _on_statustext(self, msg: Any, rx: Received) -> None:
-        self.event(f"vehicle: {printable(msg.text)}")
-
-    def _on_set_position_target_local_ned(self, msg: Any, rx: Received) -> None:
-        self.mission.follow(msg)
+    def state_arrived(self) -> None:
+        """A new vehicle state is in `status`: the control loop ticks on it."""
+        self._state_wall = time.monotonic()
+        self._new_state.set()
 
     # ------------------------------------------------------------------ parameters
 
@@ -457,25 +347,13 @@ class FlightService:
             if self.status.system is None or self.lost:
                 continue
             now = time.monotonic()
-            # Silent for 3 s of wall time, or no heartbeat for 3 s of both vehicle and wall
-            # time: a lockstep vehicle slower than real time still beats every vehicle second.
-            silent = now - max(self.status.heartbeat_wall, self.status.telemetry_wall)
-            no_heartbeat = min(now - self.status.heartbeat_wall, self.status.state_time - self.status.heartbeat_sim)
-            if silent > HEARTBEAT_LOSS_S or no_heartbeat > HEARTBEAT_LOSS_S:
+            if watchdog.link_lost(self.status, now):
                 self._declare_lost()
-            self._watch_state(now)
-
-    def _watch_state(self, now: float) -> None:
-        """While setpoints stream: the vehicle talks on but its states have stopped."""
-        if not self.output_enabled or self.status.state is None or self.state_loss is not None:
-            return
-        talking = max(self.status.heartbeat_wall, self.status.telemetry_wall)
-        if talking - self._state_wall > STATE_LOSS_S:
-            assert self.profile is not None
-            streams = " + ".join(sorted(self.profile.state_messages))
-            self.state_loss = (f"the vehicle's {streams} stream stopped at vehicle time "
-                               f"{self.status.state_time:.2f} s (nothing for {now - self._state_wall:.1f} s "
-                               f"while the vehicle still talks)")
+            # while setpoints stream: the vehicle talks on but its states have stopped
+            if self.output_enabled and self.status.state is not None and self.state_loss is None:
+                assert self.profile is not None
+                self.state_loss = watchdog.state_stopped(self.status, self._state_wall, now,
+                                                         self.profile.state_messages)
 
     def _declare_lost(self) -> None:
         self.lost = True
