@@ -32,6 +32,7 @@ import contextlib
 import logging
 import math
 import time
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -49,7 +50,10 @@ from fcservice.service.mission_rules import (
 )
 from fcservice.service.outcome import FlightAborted, NoVehicle, OffboardLeft, OutputRefused, StateLost, VehicleLost
 from fcservice.service.supervisor import Supervisor
+from fcservice.service.vehicle.profile import AutopilotProfile, LandingRules
+from fcservice.service.vehicle.status import VehicleStatus
 from plant.frames import quat_to_euler
+from plant.link import MavlinkLink
 from plant.scenario import scenario_index, scenario_names
 
 if TYPE_CHECKING:
@@ -79,8 +83,22 @@ class Mission:
     # ------------------------------------------------------------------ helpers
 
     @property
-    def _status(self) -> Any:
+    def _status(self) -> VehicleStatus:
         return self.service.status
+
+    @property
+    def _profile(self) -> AutopilotProfile:
+        """The vehicle's profile (its heartbeat names it before the flow asks anything of it)."""
+        profile = self.service.profile
+        if profile is None:
+            raise FlightAborted(self.service.notes.get("autopilot", "the vehicle's autopilot has no profile"))
+        return profile
+
+    @property
+    def _link(self) -> MavlinkLink:
+        link = self.service.link
+        assert link is not None  # the shell opens it before the mission starts
+        return link
 
     def _position(self) -> np.ndarray:
         assert self._status.state is not None
@@ -126,11 +144,10 @@ class Mission:
         service.begin_attempt()
         await self.wait_for_vehicle()
         await service.until(lambda: not service.lost, timeout=None)
-        if service.profile is None:
-            raise FlightAborted(service.notes.get("autopilot", "the vehicle's autopilot has no profile"))
-        service.event(f"vehicle {status.system}/{status.component} found ({service.profile.name})")
+        profile = self._profile
+        service.event(f"vehicle {status.system}/{status.component} found ({profile.name})")
         rate = int(service.store["FC_RATE_HZ"])
-        for message_id, interval in service.profile.message_intervals(rate):
+        for message_id, interval in profile.message_intervals(rate):
             await service.command_ok("message interval", mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, interval)
         await self._wait_for_state()
         await self._ask_capabilities()
@@ -172,7 +189,7 @@ class Mission:
         if self.gimbal:
             # On the test stand the vehicle never "lands": disarm it as an operator would, forced.
             await service.command_ok("disarming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
-                                     *service.profile.disarm_params(forced=True))
+                                     *profile.disarm_params(forced=True))
             service.output_enabled = False
             service.event("disarmed")
             service.finish("landed")
@@ -183,7 +200,7 @@ class Mission:
         """Until the vehicle's first state (the profile says what it waits for: ArduPilot's
         position needs its EKF's origin), saying so every few seconds; FlightAborted after the
         profile's bound."""
-        service, profile = self.service, self.service.profile
+        service, profile = self.service, self._profile
         started, next_note = time.monotonic(), FIRST_WAIT_NOTE
         while self._status.state is None:
             service.check_link()
@@ -200,7 +217,7 @@ class Mission:
         """The vehicle's parameters the profile needs read (C-cast or bytewise, as the profile
         says), its decision on them: a refusal ends the flight before arming (exit 2); a change
         it names (only with the user's consent) is set and read back."""
-        service, profile, status = self.service, self.service.profile, self._status
+        service, profile, status = self.service, self._profile, self._status
         if not profile.vehicle_params:
             return
         for name in profile.vehicle_params:
@@ -211,7 +228,7 @@ class Mission:
         if preparation.refusal is not None:
             raise OutputRefused(preparation.refusal)
         for name, value in preparation.changes.items():
-            link = service.link
+            link = self._link
             link.send(link.mav.param_set_encode(*status.target, name.encode(),
                                                 profile.param_carried(value, status.param_types[name]),
                                                 status.param_types[name]))
@@ -230,7 +247,7 @@ class Mission:
         for _ in range(3):
             if name in status.params:
                 return
-            service.link.send(service.link.mav.param_request_read_encode(*status.target, name.encode(), -1))
+            self._link.send(self._link.mav.param_request_read_encode(*status.target, name.encode(), -1))
             with contextlib.suppress(TimeoutError):
                 await service.until(lambda: name in status.params, timeout=1.0)
         if name not in status.params:
@@ -247,7 +264,7 @@ class Mission:
             with contextlib.suppress(TimeoutError):
                 await service.until(lambda: self._status.capabilities is not None, timeout=1.0)
         if self.torque_output:
-            support = service.profile.torque_support(self._status.capabilities)
+            support = self._profile.torque_support(self._status.capabilities)
             if support.able is False:
                 raise OutputRefused(f"torque output: the vehicle cannot take torque setpoints ({support.why})")
 
@@ -258,7 +275,7 @@ class Mission:
     async def _enter_offboard(self) -> None:
         """Ask for offboard and wait for HEARTBEAT to show it: an ACCEPTED ack alone is no proof
         (PX4 accepts the mode, then stays out of it when it cannot take the stream)."""
-        service, status, profile = self.service, self._status, self.service.profile
+        service, status, profile = self.service, self._status, self._profile
         if self.torque_output and not status.armed and profile.in_offboard(status.custom_mode):
             # an offboard left over from an earlier flight proves nothing about our request:
             # leave it first, so the heartbeat's confirmation is of this one
@@ -287,7 +304,7 @@ class Mission:
         """Arm; in torque output a refusal means the autopilot does not fly torque setpoints
         (measured on PX4 SITL 1.18: it advertises SET_ACTUATOR_TARGET in AUTOPILOT_VERSION and
         enters offboard on a SET_ACTUATOR_CONTROL_TARGET stream, then refuses to arm)."""
-        service, patience = self.service, self.service.profile.arming_patience
+        service, patience = self.service, self._profile.arming_patience
         result = await service.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         since = self._status.state_time
         while result == mavlink.MAV_RESULT_FAILED and self._status.state_time - since < patience:
@@ -298,7 +315,7 @@ class Mission:
             result = await service.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         if result != mavlink.MAV_RESULT_ACCEPTED:
             if self.torque_output:
-                support = service.profile.torque_support(self._status.capabilities)
+                support = self._profile.torque_support(self._status.capabilities)
                 raise OutputRefused(f"torque output: the vehicle refused to arm with torque setpoints "
                                     f"(MAV_RESULT {result}): it does not fly SET_ACTUATOR_CONTROL_TARGET "
                                     f"(PX4 1.14 and later have no handler for it; {support.why})")
@@ -309,7 +326,7 @@ class Mission:
         """Landed, on an autopilot that spools its motors up before it takes off (the profile's
         `spool_thrust`): its small thrust until the autopilot reports in the air, so no law
         winds up against a vehicle that cannot move yet; bounded, then the law takes off anyway."""
-        service, profile = self.service, self.service.profile
+        service, profile = self.service, self._profile
         if not profile.spool_thrust or not self.on_ground():
             return
         profile.spooling = True
@@ -383,7 +400,8 @@ class Mission:
             await asyncio.sleep(0.01)
 
     async def _land(self) -> None:
-        service, status, rules = self.service, self._status, self.service.profile.landing
+        service, status, profile = self.service, self._status, self._profile
+        rules = profile.landing
         if rules.by_autopilot:
             await self._autopilot_lands(rules)
             return
@@ -393,14 +411,14 @@ class Mission:
 
         def touched_down() -> bool:
             state = status.state
-            return touchdown.update(status.state_time, service.profile.landed(status.landed_state),
+            return touchdown.update(status.state_time, profile.landed(status.landed_state),
                                     phases.phase_reference(service.phase, status.state_time),
                                     None if state is None else float(state.velocity[2]))
         await service.until(touched_down, timeout=120.0)
         service.phase = phases.Idle(self._yaw())  # minimum thrust: the land detector's condition
         service.supervisor = None
         service.event("touchdown: thrust at its minimum until the vehicle reports landed")
-        landed = await self._vehicle_time_until(lambda: service.profile.landed(status.landed_state) is not False,
+        landed = await self._vehicle_time_until(lambda: profile.landed(status.landed_state) is not False,
                                                 rules.landed_timeout)
         if landed and await self._disarm(rules):
             service.output_enabled = False
@@ -411,11 +429,11 @@ class Mission:
                else f"disarming refused {rules.disarm_attempts} times")
         await self._hand_over_landing(why, rules.handover_timeout)
 
-    async def _autopilot_lands(self, rules: Any) -> None:
+    async def _autopilot_lands(self, rules: LandingRules) -> None:
         """The autopilot's own landing (ArduCopter's LAND mode): its land detector and its
         auto-disarm end the flight; bounded by `handover_timeout` of vehicle time."""
         service, status = self.service, self._status
-        command, params = service.profile.land_command()
+        command, params = self._profile.land_command()
         service.event("landing: handed to the autopilot's landing mode, which disarms after touchdown")
         service.offboard_held = False  # the mode change is ours: not the vehicle leaving offboard by itself
         await service.command_ok("landing mode", command, *params)
@@ -428,7 +446,7 @@ class Mission:
             return
         raise FlightAborted(f"the autopilot's landing did not disarm within {rules.handover_timeout:g} s")
 
-    async def _vehicle_time_until(self, condition: Any, seconds: float) -> bool:
+    async def _vehicle_time_until(self, condition: Callable[[], bool], seconds: float) -> bool:
         """condition() within `seconds` of vehicle time. The wall bound (20× that, at least a
         minute) only catches a vehicle clock that all but stopped: a lockstep vehicle on a
         loaded machine ran at 0.2× real time, measured, and tripped a bound of 4×; a state
@@ -439,12 +457,12 @@ class Mission:
             return False
         return True
 
-    async def _disarm(self, rules: Any) -> bool:
+    async def _disarm(self, rules: LandingRules) -> bool:
         """Disarm, asking again every `disarm_retry` s while the vehicle refuses (bounded)."""
         service = self.service
         for attempt in range(1, rules.disarm_attempts + 1):
             result = await service.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
-                                           *service.profile.disarm_params(forced=False))
+                                           *self._profile.disarm_params(forced=False))
             if result == mavlink.MAV_RESULT_ACCEPTED:
                 return True
             if attempt == 1 or attempt == rules.disarm_attempts:
@@ -459,7 +477,7 @@ class Mission:
         service, status = self.service, self._status
         service.event(f"{why}: landing handed to the autopilot (NAV_LAND)", mavlink.MAV_SEVERITY_WARNING)
         service.output_enabled = service.offboard_held = False
-        command, params = service.profile.land_command()
+        command, params = self._profile.land_command()
         with contextlib.suppress(FlightAborted):
             await service.command(command, *params, retries=1)
         disarmed = await self._vehicle_time_until(lambda: not status.armed, timeout)

@@ -178,7 +178,8 @@ def broker_config(url: str, security: BrokerSecurity = BrokerSecurity(),
 def describe_failure(exc: BaseException, tls: bool = False) -> str:
     """Why a connection attempt failed, in a user's words (what follows the broker's address)."""
     if isinstance(exc, MqttConnectError):
-        code = getattr(exc.rc, "value", exc.rc)
+        rc: Any = exc.rc  # a paho ReasonCode or a number (None: 0)
+        code = int(getattr(rc, "value", rc) or 0)
         reason = {4: "bad user name or password", 5: "not authorised", 134: "bad user name or password",
                   135: "not authorised"}.get(code, str(exc))
         return f"refused the connection: {reason}"
@@ -202,7 +203,9 @@ def topic_schema(topic: str) -> dict[str, Any]:
     """The JSON Schema of one topic's payload (`TOPICS`)."""
     if topic not in TOPICS:
         raise ValueError(f"no MQTT topic {topic!r}; topics: {', '.join(TOPICS)}")
-    return json.loads(files("fcservice.service").joinpath("schemas", f"{topic}.schema.json").read_text())
+    text = files("fcservice.service").joinpath("schemas", f"{topic}.schema.json").read_text()
+    schema: dict[str, Any] = json.loads(text)
+    return schema
 
 
 def _floats(values: Any) -> list[float | None]:

@@ -82,7 +82,7 @@ def _param_id(msg: Any) -> str:
 def encode_int32(value: int, encoding: Encoding) -> float:
     """The float that carries an INT32 in PARAM_VALUE/PARAM_SET."""
     if encoding == "bytewise":
-        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        return float(struct.unpack("<f", struct.pack("<i", int(value)))[0])
     return float(value)
 
 

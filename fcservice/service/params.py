@@ -24,7 +24,7 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Literal
+from typing import Any, Literal, Protocol
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -259,7 +259,7 @@ def _from_param(param: Parameter, value: float) -> float:
     return math.inf if param.bound and value == 0.0 else value
 
 
-def gain_parameters(law: str, gains_cls: type) -> tuple[Parameter, ...]:
+def gain_parameters(law: str, gains_cls: GainsClass) -> tuple[Parameter, ...]:
     """One parameter per tunable field of ``gains_cls`` and subsystem group (default: tuned)."""
     tuned = gains_cls.tuned()
     thesis = gains_cls.thesis()
@@ -287,7 +287,15 @@ def gain_parameters(law: str, gains_cls: type) -> tuple[Parameter, ...]:
     return tuple(result)
 
 
-def _law_gains_classes() -> Iterator[tuple[str, type]]:
+class GainsClass(Protocol):
+    """A law's `Gains` class, as far as its parameters need it: its two presets."""
+
+    def tuned(self) -> Any: ...
+
+    def thesis(self) -> Any: ...
+
+
+def _law_gains_classes() -> Iterator[tuple[str, GainsClass]]:
     for law in LAWS:
         module_name = f"fcservice.control.{law}"
         try:

@@ -12,12 +12,12 @@ import dataclasses
 import json
 import logging
 import shutil
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from fcservice.service.params import ParamStore, save_params
 from fcservice.control.laws import PRESETS, law_name
+from fcservice.service.params import ParamStore, save_params
 from fcservice.setpoint import OUTPUTS
 from plant.link import TlogWriter
 
@@ -33,7 +33,7 @@ log = logging.getLogger(__name__)
 
 def run_folder(out_dir: Path, scenario: str | None, law: str) -> Path:
     """A new folder per flight: OUT/<UTC time>-<scenario|hold>-<law>."""
-    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ")
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S.%fZ")
     return Path(out_dir) / f"{stamp}-{scenario or 'hold'}-{law}"
 
 

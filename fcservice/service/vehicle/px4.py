@@ -91,7 +91,8 @@ class PX4(ProfileDefaults):
                      for message_id, hz in _MESSAGE_RATES.items())
 
     def offboard_command(self) -> tuple[int, tuple[float, ...]]:
-        return mavlink.MAV_CMD_DO_SET_MODE, (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(OFFBOARD_MAIN_MODE))
+        mode = (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(OFFBOARD_MAIN_MODE))
+        return mavlink.MAV_CMD_DO_SET_MODE, mode
 
     def hold_command(self) -> tuple[int, tuple[float, ...]]:
         return mavlink.MAV_CMD_DO_SET_MODE, (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(_AUTO_MAIN_MODE),
@@ -108,13 +109,15 @@ class PX4(ProfileDefaults):
             torque = flu_to_frd(setpoint.torque)
             controls = [*torque.tolist(), setpoint.thrust, 0.0, 0.0, 0.0, 0.0]
             return mav.set_actuator_control_target_encode(int(time_s * 1e6), 0, *target, controls)
+        assert setpoint.attitude is not None and setpoint.body_rates is not None  # attitude output
         q = quat_nwu_flu_to_ned_frd(setpoint.attitude)
         rates = flu_to_frd(setpoint.body_rates)
         # Body rates sent with the attitude (type_mask 0). fcplant takes them as the attitude
         # loop's feed-forward; PX4 as a rate setpoint beside its attitude loop for one estimator
         # cycle. Ignoring them measured worse on both (the demo on fcplant: NNFOBC's first 20 s
-        # 0.50 m against 0.27 m, the whole demo 0.44 m against 0.30 m; one loaded iv-hover on PX4 SITL: 0.81 m against 0.47 m), so they
-        # stay until a proper comparison on PX4 says otherwise.
+        # 0.50 m against 0.27 m, the whole demo 0.44 m against 0.30 m; one loaded iv-hover on
+        # PX4 SITL: 0.81 m against 0.47 m), so they stay until a proper comparison on PX4 says
+        # otherwise.
         return mav.set_attitude_target_encode(int(time_s * 1e3), *target, 0, q.tolist(),
                                               *rates.tolist(), setpoint.thrust)
 
