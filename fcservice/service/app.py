@@ -105,6 +105,7 @@ class FlightService:
         self.command, self.command_ok = self.commander.command, self.commander.command_ok
         self.until, self.sim_wait, self.sim_wait_for = (self.commander.until, self.commander.sim_wait,
                                                         self.commander.sim_wait_for)
+        self.vehicle_time_until = self.commander.vehicle_time_until
         self._param_queue = 2 * len(parameters())  # parameter replies waiting: two full lists
         self._param_out: deque[Any] = deque(maxlen=self._param_queue)
         self._param_ready = asyncio.Event()
@@ -236,7 +237,7 @@ class FlightService:
                 mission.cancel()
                 with contextlib.suppress(asyncio.CancelledError, VehicleLost, FlightAborted):
                     await mission
-                await self.mission.leave_safely("stop requested")
+                await self.mission.landing.leave_safely("stop requested")
                 if self.result == "not flown":
                     self.result = "stopped" if self.mission.armed else "stopped before anything was flown"
                 return
@@ -257,7 +258,7 @@ class FlightService:
                 self.event(ending.said, mavlink.MAV_SEVERITY_CRITICAL)
                 self.result = ending.result
                 if ending.leave_safely:
-                    await self.mission.leave_safely("flight aborted")
+                    await self.mission.landing.leave_safely("flight aborted")
                 else:
                     self.output_enabled = False  # a failsafe or a pilot flies it: no command over theirs
                 return

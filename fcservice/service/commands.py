@@ -89,3 +89,14 @@ class Commander:
         await self.until(lambda: condition() or self.status.state_time - start >= seconds, timeout)
         if not condition():
             raise TimeoutError(f"not within {seconds:g} s of vehicle time")
+
+    async def vehicle_time_until(self, condition: Callable[[], bool], seconds: float) -> bool:
+        """condition() within `seconds` of vehicle time. The wall bound (20× that, at least a
+        minute) only catches a vehicle clock that all but stopped: a lockstep vehicle on a
+        loaded machine ran at 0.2× real time, measured, and tripped a bound of 4×; a state
+        stream that stops is the state-loss watchdog's (`StateLost`)."""
+        try:
+            await self.sim_wait_for(condition, seconds, timeout=max(60.0, 20 * seconds))
+        except TimeoutError:
+            return False
+        return True

@@ -16,13 +16,7 @@ the top after a link loss (`VehicleLost`); a step the vehicle refuses ends it (`
 Every wait is on vehicle time (the state's timestamps, so a vehicle faster or slower than real
 time is flown the same), bounded by a wall-clock time-out.
 
-Landing (PX4's rules, `LandingRules`): descend below the ground; when the vehicle has stopped
-descending (or says it is landed) cut the thrust to its minimum; wait for the autopilot to
-report landed; disarm, asking again while it refuses. Should it never report landed, or keep
-refusing, the landing is handed to the autopilot (NAV_LAND), the service waits for it to
-disarm and the flight ends non-zero with the reason: the vehicle is safe, the sequence failed.
-An autopilot that lands by itself (`LandingRules.by_autopilot`: ArduCopter's LAND mode) is given
-the landing at once, and the flight ends when it has disarmed.
+The landing and disarm are `landing`'s.
 """
 
 from __future__ import annotations
@@ -32,7 +26,6 @@ import contextlib
 import logging
 import math
 import time
-from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -40,9 +33,9 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from fcservice.control.vehicle import NominalVehicle
 from fcservice.guidance import phases
+from fcservice.service.landing import Landing
 from fcservice.service.mission_rules import (
     FIRST_WAIT_NOTE,
-    Touchdown,
     ground_station_target,
     next_wait_note,
     resume_from,
@@ -50,7 +43,7 @@ from fcservice.service.mission_rules import (
 )
 from fcservice.service.outcome import FlightAborted, NoVehicle, OffboardLeft, OutputRefused, StateLost, VehicleLost
 from fcservice.service.supervisor import Supervisor
-from fcservice.service.vehicle.profile import AutopilotProfile, LandingRules
+from fcservice.service.vehicle.profile import AutopilotProfile
 from fcservice.service.vehicle.status import VehicleStatus
 from plant.frames import quat_to_euler
 from plant.link import MavlinkLink
@@ -79,6 +72,7 @@ class Mission:
         self.armed = False  # the vehicle was armed in offboard: something was flown
         self.follow_target: phases.Hold | None = None
         self._disturbances_said = False
+        self.landing = Landing(self)
 
     # ------------------------------------------------------------------ helpers
 
@@ -87,7 +81,7 @@ class Mission:
         return self.service.status
 
     @property
-    def _profile(self) -> AutopilotProfile:
+    def profile(self) -> AutopilotProfile:
         """The vehicle's profile (its heartbeat names it before the flow asks anything of it)."""
         profile = self.service.profile
         if profile is None:
@@ -100,11 +94,11 @@ class Mission:
         assert link is not None  # the shell opens it before the mission starts
         return link
 
-    def _position(self) -> np.ndarray:
+    def position(self) -> np.ndarray:
         assert self._status.state is not None
         return np.asarray(self._status.state.position, dtype=float)
 
-    def _yaw(self) -> float:
+    def yaw(self) -> float:
         assert self._status.state is not None
         return float(quat_to_euler(self._status.state.quaternion)[2])
 
@@ -144,7 +138,7 @@ class Mission:
         service.begin_attempt()
         await self.wait_for_vehicle()
         await service.until(lambda: not service.lost, timeout=None)
-        profile = self._profile
+        profile = self.profile
         service.event(f"vehicle {status.system}/{status.component} found ({profile.name})")
         rate = int(service.store["FC_RATE_HZ"])
         for message_id, interval in profile.message_intervals(rate):
@@ -159,11 +153,11 @@ class Mission:
             service.finish("landed")  # the loss came after the flight: nothing is left to do
             return
         if resume == "ground":
-            service.phase = phases.Idle(self._yaw())
+            service.phase = phases.Idle(self.yaw())
         else:  # still flying after a link loss (or on the rig): hold where it is
             service.supervisor = Supervisor(service.store, self.gimbal)
-            service.phase = phases.Hold(None if self.gimbal else tuple(self._position()),
-                                        0.0 if self.gimbal else self._yaw())
+            service.phase = phases.Hold(None if self.gimbal else tuple(self.position()),
+                                        0.0 if self.gimbal else self.yaw())
         service.output_enabled = True
         await service.sim_wait(_STREAM_BEFORE_OFFBOARD, timeout=10.0)
         await self._enter_offboard()
@@ -194,13 +188,13 @@ class Mission:
             service.event("disarmed")
             service.finish("landed")
             return
-        await self._land()
+        await self.landing.land()
 
     async def _wait_for_state(self) -> None:
         """Until the vehicle's first state (the profile says what it waits for: ArduPilot's
         position needs its EKF's origin), saying so every few seconds; FlightAborted after the
         profile's bound."""
-        service, profile = self.service, self._profile
+        service, profile = self.service, self.profile
         started, next_note = time.monotonic(), FIRST_WAIT_NOTE
         while self._status.state is None:
             service.check_link()
@@ -217,7 +211,7 @@ class Mission:
         """The vehicle's parameters the profile needs read (C-cast or bytewise, as the profile
         says), its decision on them: a refusal ends the flight before arming (exit 2); a change
         it names (only with the user's consent) is set and read back."""
-        service, profile, status = self.service, self._profile, self._status
+        service, profile, status = self.service, self.profile, self._status
         if not profile.vehicle_params:
             return
         for name in profile.vehicle_params:
@@ -264,7 +258,7 @@ class Mission:
             with contextlib.suppress(TimeoutError):
                 await service.until(lambda: self._status.capabilities is not None, timeout=1.0)
         if self.torque_output:
-            support = self._profile.torque_support(self._status.capabilities)
+            support = self.profile.torque_support(self._status.capabilities)
             if support.able is False:
                 raise OutputRefused(f"torque output: the vehicle cannot take torque setpoints ({support.why})")
 
@@ -275,7 +269,7 @@ class Mission:
     async def _enter_offboard(self) -> None:
         """Ask for offboard and wait for HEARTBEAT to show it: an ACCEPTED ack alone is no proof
         (PX4 accepts the mode, then stays out of it when it cannot take the stream)."""
-        service, status, profile = self.service, self._status, self._profile
+        service, status, profile = self.service, self._status, self.profile
         if self.torque_output and not status.armed and profile.in_offboard(status.custom_mode):
             # an offboard left over from an earlier flight proves nothing about our request:
             # leave it first, so the heartbeat's confirmation is of this one
@@ -304,7 +298,7 @@ class Mission:
         """Arm; in torque output a refusal means the autopilot does not fly torque setpoints
         (measured on PX4 SITL 1.18: it advertises SET_ACTUATOR_TARGET in AUTOPILOT_VERSION and
         enters offboard on a SET_ACTUATOR_CONTROL_TARGET stream, then refuses to arm)."""
-        service, patience = self.service, self._profile.arming_patience
+        service, patience = self.service, self.profile.arming_patience
         result = await service.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         since = self._status.state_time
         while result == mavlink.MAV_RESULT_FAILED and self._status.state_time - since < patience:
@@ -315,7 +309,7 @@ class Mission:
             result = await service.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         if result != mavlink.MAV_RESULT_ACCEPTED:
             if self.torque_output:
-                support = self._profile.torque_support(self._status.capabilities)
+                support = self.profile.torque_support(self._status.capabilities)
                 raise OutputRefused(f"torque output: the vehicle refused to arm with torque setpoints "
                                     f"(MAV_RESULT {result}): it does not fly SET_ACTUATOR_CONTROL_TARGET "
                                     f"(PX4 1.14 and later have no handler for it; {support.why})")
@@ -326,12 +320,12 @@ class Mission:
         """Landed, on an autopilot that spools its motors up before it takes off (the profile's
         `spool_thrust`): its small thrust until the autopilot reports in the air, so no law
         winds up against a vehicle that cannot move yet; bounded, then the law takes off anyway."""
-        service, profile = self.service, self._profile
+        service, profile = self.service, self.profile
         if not profile.spool_thrust or not self.on_ground():
             return
         profile.spooling = True
         try:
-            spun = await self._vehicle_time_until(lambda: profile.landed(self._status.landed_state) is False,
+            spun = await self.service.vehicle_time_until(lambda: profile.landed(self._status.landed_state) is False,
                                                   _SPOOL_UP)
         finally:
             profile.spooling = False
@@ -340,10 +334,10 @@ class Mission:
 
     async def _go_to_start(self) -> None:
         service = self.service
-        start, yaw = start_pose(service.scenario, self._position(), self._yaw(), float(service.store["FC_HOLD_ALT"]))
+        start, yaw = start_pose(service.scenario, self.position(), self.yaw(), float(service.store["FC_HOLD_ALT"]))
         if service.supervisor is None:
             service.supervisor = Supervisor(service.store, self.gimbal)
-        service.phase = phases.transit(self._position(), start, yaw, self._status.state_time)
+        service.phase = phases.transit(self.position(), start, yaw, self._status.state_time)
         service.event("taking off" if self.on_ground() else "going to the start")
         await service.until(lambda: not isinstance(service.phase, phases.Transit)
                             or phases.transit_done(service.phase, self._status.state_time), timeout=120.0)
@@ -398,104 +392,6 @@ class Mission:
                     and phases.transit_done(service.phase, self._status.state_time):
                 service.phase = self.follow_target
             await asyncio.sleep(0.01)
-
-    async def _land(self) -> None:
-        service, status, profile = self.service, self._status, self._profile
-        rules = profile.landing
-        if rules.by_autopilot:
-            await self._autopilot_lands(rules)
-            return
-        service.event("landing")
-        service.phase = phases.Descend(tuple(self._position()), self._yaw(), status.state_time)
-        touchdown = Touchdown(rules.touchdown_hold)
-
-        def touched_down() -> bool:
-            state = status.state
-            return touchdown.update(status.state_time, profile.landed(status.landed_state),
-                                    phases.phase_reference(service.phase, status.state_time),
-                                    None if state is None else float(state.velocity[2]))
-        await service.until(touched_down, timeout=120.0)
-        service.phase = phases.Idle(self._yaw())  # minimum thrust: the land detector's condition
-        service.supervisor = None
-        service.event("touchdown: thrust at its minimum until the vehicle reports landed")
-        landed = await self._vehicle_time_until(lambda: profile.landed(status.landed_state) is not False,
-                                                rules.landed_timeout)
-        if landed and await self._disarm(rules):
-            service.output_enabled = False
-            service.event("disarmed")
-            service.finish("landed")
-            return
-        why = (f"the vehicle did not report landed within {rules.landed_timeout:g} s" if not landed
-               else f"disarming refused {rules.disarm_attempts} times")
-        await self._hand_over_landing(why, rules.handover_timeout)
-
-    async def _autopilot_lands(self, rules: LandingRules) -> None:
-        """The autopilot's own landing (ArduCopter's LAND mode): its land detector and its
-        auto-disarm end the flight; bounded by `handover_timeout` of vehicle time."""
-        service, status = self.service, self._status
-        command, params = self._profile.land_command()
-        service.event("landing: handed to the autopilot's landing mode, which disarms after touchdown")
-        service.offboard_held = False  # the mode change is ours: not the vehicle leaving offboard by itself
-        await service.command_ok("landing mode", command, *params)
-        service.output_enabled = False
-        service.supervisor = None
-        since = status.state_time
-        if await self._vehicle_time_until(lambda: not status.armed, rules.handover_timeout):
-            service.event(f"disarmed by the autopilot {status.state_time - since:.1f} s after the landing began")
-            service.finish("landed")
-            return
-        raise FlightAborted(f"the autopilot's landing did not disarm within {rules.handover_timeout:g} s")
-
-    async def _vehicle_time_until(self, condition: Callable[[], bool], seconds: float) -> bool:
-        """condition() within `seconds` of vehicle time. The wall bound (20× that, at least a
-        minute) only catches a vehicle clock that all but stopped: a lockstep vehicle on a
-        loaded machine ran at 0.2× real time, measured, and tripped a bound of 4×; a state
-        stream that stops is the state-loss watchdog's (`StateLost`)."""
-        try:
-            await self.service.sim_wait_for(condition, seconds, timeout=max(60.0, 20 * seconds))
-        except TimeoutError:
-            return False
-        return True
-
-    async def _disarm(self, rules: LandingRules) -> bool:
-        """Disarm, asking again every `disarm_retry` s while the vehicle refuses (bounded)."""
-        service = self.service
-        for attempt in range(1, rules.disarm_attempts + 1):
-            result = await service.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
-                                           *self._profile.disarm_params(forced=False))
-            if result == mavlink.MAV_RESULT_ACCEPTED:
-                return True
-            if attempt == 1 or attempt == rules.disarm_attempts:
-                service.event(f"disarming refused (MAV_RESULT {result}); asking again "
-                              f"({attempt}/{rules.disarm_attempts})")
-            with contextlib.suppress(TimeoutError):
-                await service.sim_wait(rules.disarm_retry, timeout=max(5.0, 4 * rules.disarm_retry))
-        return False
-
-    async def _hand_over_landing(self, why: str, timeout: float) -> None:
-        """NAV_LAND: the autopilot lands and disarms by itself; the flight ends non-zero."""
-        service, status = self.service, self._status
-        service.event(f"{why}: landing handed to the autopilot (NAV_LAND)", mavlink.MAV_SEVERITY_WARNING)
-        service.output_enabled = service.offboard_held = False
-        command, params = self._profile.land_command()
-        with contextlib.suppress(FlightAborted):
-            await service.command(command, *params, retries=1)
-        disarmed = await self._vehicle_time_until(lambda: not status.armed, timeout)
-        ending = "the autopilot disarmed" if disarmed else f"still armed after {timeout:g} s"
-        raise FlightAborted(f"{why}; landing handed to the autopilot, {ending}")
-
-    async def leave_safely(self, why: str) -> None:
-        """Stopped mid-flight (`why`): ask the autopilot to land where it is; if it does not
-        answer, stopping the setpoint stream makes it run its offboard-loss failsafe (hold, or land)."""
-        service = self.service
-        service.offboard_held = False
-        if service.status.armed and not self.on_ground() and not service.lost:
-            command, params = service.profile.land_command() if service.profile else (mavlink.MAV_CMD_NAV_LAND, ())
-            with contextlib.suppress(FlightAborted, VehicleLost):
-                result = await service.command(command, *params, retries=1)
-                asked = mavlink.enums["MAV_CMD"][command].name.removeprefix("MAV_CMD_")
-                service.event(f"{why}: landing handed to the autopilot ({asked}, MAV_RESULT {result})")
-        service.output_enabled = False
 
     # ------------------------------------------------------------------ a ground station's target
 
