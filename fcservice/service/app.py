@@ -183,9 +183,7 @@ class FlightService:
         except LinkUrlError as exc:
             self.files.discard()
             raise UserError(str(exc)) from None
-        handler = logging.FileHandler(self.run_dir / "service.log")
-        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
-        logging.getLogger("fcservice").addHandler(handler)
+        self.files.open_log()
         signing = "; MAVLink 2 signing on" if self.options.signing_key is not None else ""
         self.event(f"control laws ready in {seconds:.1f} s; listening on {self.options.vehicle_url}{signing}; "
                    f"run folder {self.run_dir}")
@@ -210,8 +208,7 @@ class FlightService:
                     task.cancel()
         finally:
             await self.link.close()
-            logging.getLogger("fcservice").removeHandler(handler)
-            handler.close()
+            self.files.close_log()
             self.files.close_tlog()
             if self.status.system is None:
                 self.files.discard()  # the vehicle was never heard: nothing flown, no folder

@@ -24,10 +24,11 @@ from plant.link import TlogWriter
 if TYPE_CHECKING:
     from fcservice.service.app import FlightService
 
-__all__ = ["RUN_FILE", "TLOG_FILE", "run_folder", "run_summary", "RunFiles", "evaluate_run", "jsonable"]
+__all__ = ["RUN_FILE", "TLOG_FILE", "LOG_FILE", "run_folder", "run_summary", "RunFiles", "evaluate_run", "jsonable"]
 
 RUN_FILE = "run.json"
 TLOG_FILE = "flight.tlog"
+LOG_FILE = "service.log"
 log = logging.getLogger(__name__)
 
 
@@ -50,6 +51,19 @@ class RunFiles:
     def __init__(self, run_dir: Path) -> None:
         self.run_dir = run_dir
         self.tlog: TlogWriter | None = None
+        self._log: logging.Handler | None = None
+
+    def open_log(self) -> None:
+        """service.log: the service's log records (``fcservice.*``) of this run, beside the console."""
+        self._log = logging.FileHandler(self.run_dir / LOG_FILE)
+        self._log.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+        logging.getLogger("fcservice").addHandler(self._log)
+
+    def close_log(self) -> None:
+        if self._log is not None:
+            logging.getLogger("fcservice").removeHandler(self._log)
+            self._log.close()
+            self._log = None
 
     def open_tlog(self) -> TlogWriter:
         self.run_dir.mkdir(parents=True, exist_ok=True)
