@@ -5,7 +5,7 @@ switch path; `mission`: the flow, with `fcservice.guidance.phases`; `fcservice.s
 `runfiles`, `commands`, `cli`). docs/architecture.md has the map.
 
 Tasks, all named, under one TaskGroup: ``mavlink-rx``, ``control`` (one step per new vehicle
-state, so it ticks in the vehicle's time, lockstep or sped up; no state within `_RESEND_AFTER`:
+state, so it ticks in the vehicle's time, lockstep or sped up; no state within `control_loop.RESEND_AFTER`:
 the last setpoint again, which keeps a lockstep plant stepping and a real one in offboard),
 ``heartbeat``, ``params-out`` (paced lists), ``link-watchdog``, the mission (restarted after a
 link loss: 3 s of wall-clock silence, or no heartbeat for 3 s of vehicle and wall time, or the
@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import dataclasses
 import logging
 import math
 import time
@@ -29,18 +28,16 @@ from typing import TYPE_CHECKING, Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from fcservice.control.cascade import warm_up
-from fcservice.control.laws import law_id
-from fcservice.control.types import ControlInputError, VehicleState
 from fcservice.errors import UserError
-from fcservice.flightlog import AUTOPILOT_BASELINE_ID, encode_meta, encode_tick, tick_sample
 from fcservice.guidance import phases
 from fcservice.service.commands import OUR_IDS, Commander
-from fcservice.service.loop_timing import LoopTiming, record_tick
+from fcservice.service.control_loop import ControlLoop
+from fcservice.service.loop_timing import LoopTiming
 from fcservice.service.mission import Mission
 from fcservice.service.options import ServiceOptions, initial_store, scenario_of
 from fcservice.service.outcome import FlightAborted, OffboardLeft, StateLost, VehicleLost, ending_of, exit_code
 from fcservice.service.param_server import ParamReply, param_value_message
-from fcservice.service.params import lookup, parameters, save_params
+from fcservice.service.params import ParamStore, lookup, parameters, save_params
 from fcservice.service.receiver import Receiver
 from fcservice.service.runfiles import RunFiles, run_summary
 from fcservice.service.statustext import printable, statustext_messages
@@ -49,21 +46,16 @@ from fcservice.service.vehicle import watchdog
 from fcservice.service.vehicle.profile import AutopilotProfile
 from fcservice.service.vehicle.status import VehicleStatus
 from fcservice.service.vehicle.watchdog import HEARTBEAT_LOSS_S, STATE_LOSS_S
-from fcservice.setpoint import command_to_setpoint
-from plant.frames import quat_to_euler
 from plant.link import LinkUrlError, MavlinkLink
 from plant.scenario import Scenario, load_scenario
 
 if TYPE_CHECKING:
-    from fcservice.service.mqtt import BrokerConfig
+    from fcservice.service.mqtt import BrokerConfig, Telemetry
 
 __all__ = ["FlightService", "printable", "statustext_messages", "HEARTBEAT_LOSS_S", "STATE_LOSS_S"]
 
 log = logging.getLogger(__name__)
 
-# s wall without a new state: send the last setpoint again, so offboard (≥ 2 Hz) survives a
-# slow stream; longer than a lockstep plant's own fallback (0.2 s), so lockstep stays 1:1.
-_RESEND_AFTER = 0.3
 _SEVERITY_LEVEL = {mavlink.MAV_SEVERITY_CRITICAL: logging.CRITICAL, mavlink.MAV_SEVERITY_WARNING: logging.WARNING}
 
 
@@ -86,17 +78,14 @@ class FlightService:
         self.mission = Mission(self)
         self.output_enabled = False
         self.timing = LoopTiming(nominal_period=1.0 / int(self.store["FC_RATE_HZ"]))
-        self.last_setpoint: Any = None
         self.scenario_time: float | None = None
-        self.skipped_ticks = 0
         self.events: list[dict[str, Any]] = []
         self.notes: dict[str, str] = {}  # what the vehicle cannot do, for run.json and the report
         self.link: MavlinkLink | None = None
-        self.telemetry: Any = None
+        self.telemetry: Telemetry | None = None
         self.result: str = "not flown"
         self.lost = False
         self.refused: Counter[str] = Counter()  # frames not obeyed: spoofed, stray COMMAND_ACKs
-        self._new_state = asyncio.Event()
         self._losses = 0
         self._losses_seen = 0
         self.commander = Commander(self.status, self.check_link)
@@ -110,20 +99,15 @@ class FlightService:
         self._param_out: deque[Any] = deque(maxlen=self._param_queue)
         self._param_ready = asyncio.Event()
         self._stop = asyncio.Event()
-        self._t0 = 0.0  # vehicle time of scenario time 0
-        self._log_until = math.inf  # scenario time after which no FCTICK is written
-        self._rate_said = False
         self._state_wall = -math.inf  # wall time of the last new state
         self.state_loss: str | None = None  # why the state stream counts as stopped (StateLost)
         self.offboard_held = False  # the mission confirmed offboard and flies in it
         self.offboard_left: str | None = None  # how the autopilot left offboard by itself (OffboardLeft)
+        self.control = ControlLoop(self)
+        self._tick = self.control.tick  # one control step (the robustness tests step it)
         self.receiver = Receiver(self)
         self._dispatch = self.receiver.dispatch  # one frame heard (the robustness tests feed it frames)
         self._statustext_id = 0
-
-    @property
-    def tlog(self) -> Any:
-        return self.files.tlog
 
     # ------------------------------------------------------------------ telling the user
 
@@ -190,7 +174,7 @@ class FlightService:
         try:
             async with asyncio.TaskGroup() as group:
                 tasks = [group.create_task(self._receive(), name="mavlink-rx"),
-                         group.create_task(self._control_loop(), name="control"),
+                         group.create_task(self.control.run(), name="control"),
                          group.create_task(self._heartbeat(), name="heartbeat"),
                          group.create_task(self._send_params(), name="params-out"),
                          group.create_task(self._watch_link(), name="link-watchdog")]
@@ -274,7 +258,7 @@ class FlightService:
     def state_arrived(self) -> None:
         """A new vehicle state is in `status`: the control loop ticks on it."""
         self._state_wall = time.monotonic()
-        self._new_state.set()
+        self.control.wake()
 
     # ------------------------------------------------------------------ parameters
 
@@ -287,7 +271,7 @@ class FlightService:
                 log.warning("%s", printable(text))
         self._publish_params(reply.store, reply.messages, reply.changed)
 
-    def _publish_params(self, store: Any, messages: tuple[Any, ...], changed: tuple[str, ...]) -> None:
+    def _publish_params(self, store: ParamStore, messages: tuple[Any, ...], changed: tuple[str, ...]) -> None:
         """Make `store` current: PARAM_VALUEs out (paced), the file and MQTT kept up to date."""
         self.store = store
         overflow = len(self._param_out) + len(messages) - self._param_queue
@@ -303,7 +287,8 @@ class FlightService:
             if self.telemetry is not None:
                 self.telemetry.params(dict(self.store.values))
 
-    def _on_supervisor_events(self, events: tuple[Event, ...]) -> None:
+    def on_supervisor_events(self, events: tuple[Event, ...]) -> None:
+        """What the supervisor did this tick, told (and FC_CTRL made current after a take-over)."""
         for event in events:
             if isinstance(event, LawSwitched) and event.cause == "parameter":
                 self.event(f"law switched to {event.law.upper()}", law=event.law)
@@ -357,100 +342,7 @@ class FlightService:
         self.lost = True
         self._losses += 1  # the mission notices even when the vehicle is already back
         self.output_enabled = False
-        self._new_state.set()  # wake the control loop, which then sends nothing
-
-    # ------------------------------------------------------------------ control
-
-    async def _control_loop(self) -> None:
-        assert self.link is not None
-        while True:
-            try:
-                async with asyncio.timeout(_RESEND_AFTER):
-                    await self._new_state.wait()
-            except TimeoutError:
-                if self.output_enabled and self.last_setpoint is not None and not self.lost:
-                    self.link.send(self.last_setpoint)
-                continue
-            self._new_state.clear()
-            if not self.output_enabled or self.lost or self.status.state is None:
-                continue
-            self._tick(self.status.state, self.status.state_time)
-
-    def _tick(self, state: VehicleState, t: float) -> None:
-        assert self.link is not None
-        profile = self.profile
-        assert profile is not None  # output is enabled only once the vehicle's profile is known
-        reference = phases.phase_reference(self.phase, t)
-        target = self.status.target
-        started = time.perf_counter()
-        events: tuple[Event, ...] = ()
-        command = setpoint = None
-        if reference is None or self.supervisor is None:
-            yaw = self.phase.yaw if isinstance(self.phase, phases.Idle) else 0.0
-            message = profile.idle_message(self.link.mav, int(self.store["FC_OUTPUT"]) == 1, yaw, target, t)
-        elif self.options.baseline is not None:
-            # the autopilot's own position controller flies the reference (no law runs; the
-            # supervisor only marks that the vehicle is being flown)
-            message = profile.position_target_message(self.link.mav, reference, target, t)
-        else:
-            try:
-                command, events = self.supervisor.step(t, state, reference, self.store)
-            except ControlInputError as exc:
-                self.skipped_ticks += 1
-                if self.skipped_ticks == 1 or self.skipped_ticks % 1000 == 0:
-                    self.event(f"control step skipped ({self.skipped_ticks}): {exc}")
-                return
-            setpoint = command_to_setpoint(command, self.supervisor.vehicle,
-                                           (float(self.store["FC_THR_MIN"]), float(self.store["FC_THR_MAX"])))
-            message = profile.setpoint_message(self.link.mav, setpoint, target, t)
-        compute_time = time.perf_counter() - started
-        self.link.send(message)
-        self.last_setpoint = message
-        self.timing = record_tick(self.timing, t, time.monotonic(), compute_time)
-        if self.supervisor is not None:
-            self._check_state_rate(self.supervisor.controller)
-        sample = None
-        flown = setpoint is not None or (self.options.baseline is not None and reference is not None
-                                         and self.supervisor is not None)
-        if flown and self.scenario_time is not None \
-                and isinstance(self.phase, (phases.Flying, phases.Hold, phases.Transit)) \
-                and t - self._t0 < self._log_until - 1e-9:
-            assert self.tlog is not None and self.supervisor is not None and reference is not None
-            self.scenario_time = t - self._t0
-            sample = tick_sample(self.scenario_time, self.controller_id, state.position,
-                                 quat_to_euler(state.quaternion), reference, command,
-                                 setpoint is not None and setpoint.clipped, compute_time)
-            self.tlog.write(encode_tick(self.link.mav, sample).pack(self.link.mav))
-        if self.telemetry is not None:
-            self.telemetry.tick(self, state, reference, command, sample)
-        if events:
-            self._on_supervisor_events(events)
-
-    @property
-    def controller_id(self) -> int:
-        """The FCTICK id of what flies the vehicle now: the law's, or the autopilot's own."""
-        if self.options.baseline is not None:
-            return AUTOPILOT_BASELINE_ID
-        assert self.supervisor is not None
-        return law_id(self.supervisor.law)
-
-    @property
-    def controller_label(self) -> str:
-        """What flies the vehicle now, for the console: "law NNFOBC" or "baseline autopilot"."""
-        if self.options.baseline is not None:
-            return f"baseline {self.options.baseline} (its own position controller)"
-        assert self.supervisor is not None
-        return f"law {self.supervisor.law.upper()}"
-
-    def _check_state_rate(self, controller: Any) -> None:
-        """Say once per run when the laws' states come slower than FC_RATE_HZ (the controller's
-        own judgement, on the states' timestamps; the laws integrate the actual interval)."""
-        if self._rate_said or not controller.rate_below_nominal:
-            return
-        self._rate_said = True
-        self.event(f"the vehicle's state comes slower than FC_RATE_HZ = {int(self.store['FC_RATE_HZ'])} Hz "
-                   f"({controller.achieved_rate_hz:.0f} Hz, the mean of the latest intervals): the laws fly "
-                   f"on the actual interval, with less bandwidth than tuned for", mavlink.MAV_SEVERITY_WARNING)
+        self.control.wake()  # the control loop then sends nothing
 
     # ------------------------------------------------------------------ what the mission uses
 
@@ -461,19 +353,6 @@ class FlightService:
         self.supervisor = None
         self.scenario_time = None  # scenario time starts again, or not at all once flown
         self.offboard_held, self.offboard_left, self.state_loss = False, None, None
-
-    def restart_timing(self) -> None:
-        self.timing = dataclasses.replace(self.timing, nominal_period=1.0 / int(self.store["FC_RATE_HZ"]),
-                                          last_state_time=None)
-
-    def start_scenario_time(self, index: int, log_until: float) -> float:
-        """Scenario time 0 now (FCMETA into the tlog); returns its vehicle time."""
-        assert self.link is not None and self.tlog is not None
-        self._t0, self._log_until, self.scenario_time = self.status.state_time, log_until, 0.0
-        self.tlog.write(encode_meta(self.link.mav, index, int(self.store["FC_OUTPUT"]),
-                                    int(self.store["FC_PRESET"]), float(self.store["FC_RATE_HZ"]))
-                        .pack(self.link.mav))
-        return self._t0
 
     def check_link(self) -> None:
         """VehicleLost when the link was lost since this attempt of the flow began; StateLost

@@ -146,7 +146,7 @@ class Mission:
         await self._wait_for_state()
         await self._ask_capabilities()
         await self._prepare()
-        service.restart_timing()
+        service.control.restart_timing()
 
         resume = resume_from(self.flown, self.gimbal, self.on_ground(), status.armed)
         if resume == "done":
@@ -349,7 +349,7 @@ class Mission:
         assert scenario is not None and service.supervisor is not None
         index = scenario_index(service.scenario_name) if service.scenario_name in scenario_names() else -1
         duration = service.options.duration if service.options.duration is not None else scenario.duration
-        t0 = service.start_scenario_time(index, log_until=duration)
+        t0 = service.control.start_scenario_time(index, log_until=duration)
         service.phase = phases.Flying(scenario, t0)
         ack = asyncio.create_task(service.command(mavlink.MAV_CMD_USER_1, index, retries=1), name="scenario-start")
         # a flight restarted by a link loss never awaits it: its outcome is then of no interest
@@ -362,7 +362,7 @@ class Mission:
                 t = self._status.state_time - t0
                 if t - last_report >= 5.0:
                     last_report = t
-                    service.progress(f"  t = {t:5.1f} / {duration:g} s  {service.controller_label}")
+                    service.progress(f"  t = {t:5.1f} / {duration:g} s  {service.control.label}")
                 await asyncio.sleep(0.01)
         with contextlib.suppress(FlightAborted, VehicleLost):
             result = await ack
@@ -384,7 +384,7 @@ class Mission:
     async def _hold_until_stopped(self) -> None:
         service = self.service
         duration = service.options.duration if service.options.duration is not None else math.inf
-        t0 = service.start_scenario_time(-1, log_until=duration)
+        t0 = service.control.start_scenario_time(-1, log_until=duration)
         service.event("holding; a ground station may send SET_POSITION_TARGET_LOCAL_NED")
         while self._status.state_time - t0 < duration and not service.stop_requested:
             service.check_link()
