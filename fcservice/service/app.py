@@ -62,8 +62,7 @@ _SEVERITY_LEVEL = {mavlink.MAV_SEVERITY_CRITICAL: logging.CRITICAL, mavlink.MAV_
 class FlightService:
     """The service's shell: owns the link, the run files, the parameters and the tasks."""
 
-    def __init__(self, options: ServiceOptions, run_dir: Path,
-                 progress: Callable[[str], None] | None = None) -> None:
+    def __init__(self, options: ServiceOptions, run_dir: Path, progress: Callable[[str], None] | None = None) -> None:
         self.options = options
         self.run_dir = run_dir
         self.files = RunFiles(run_dir)
@@ -92,8 +91,11 @@ class FlightService:
         self._acks = self.commander.acks
         # what the mission asks of the vehicle
         self.command, self.command_ok = self.commander.command, self.commander.command_ok
-        self.until, self.sim_wait, self.sim_wait_for = (self.commander.until, self.commander.sim_wait,
-                                                        self.commander.sim_wait_for)
+        self.until, self.sim_wait, self.sim_wait_for = (
+            self.commander.until,
+            self.commander.sim_wait,
+            self.commander.sim_wait_for,
+        )
         self.vehicle_time_until = self.commander.vehicle_time_until
         self._param_queue = 2 * len(parameters())  # parameter replies waiting: two full lists
         self._param_out: deque[Any] = deque(maxlen=self._param_queue)
@@ -162,27 +164,33 @@ class FlightService:
         seconds = time.perf_counter() - started
         tlog = self.files.open_tlog()
         try:
-            self.link = self.commander.link = await MavlinkLink.open(self.options.vehicle_url, *OUR_IDS, tlog=tlog,
-                                               signing_key=self.options.signing_key)
+            self.link = self.commander.link = await MavlinkLink.open(
+                self.options.vehicle_url, *OUR_IDS, tlog=tlog, signing_key=self.options.signing_key
+            )
         except LinkUrlError as exc:
             self.files.discard()
             raise UserError(str(exc)) from None
         self.files.open_log()
         signing = "; MAVLink 2 signing on" if self.options.signing_key is not None else ""
-        self.event(f"control laws ready in {seconds:.1f} s; listening on {self.options.vehicle_url}{signing}; "
-                   f"run folder {self.run_dir}")
+        self.event(
+            f"control laws ready in {seconds:.1f} s; listening on {self.options.vehicle_url}{signing}; "
+            f"run folder {self.run_dir}"
+        )
         try:
             async with asyncio.TaskGroup() as group:
-                tasks = [group.create_task(self._receive(), name="mavlink-rx"),
-                         group.create_task(self.control.run(), name="control"),
-                         group.create_task(self._heartbeat(), name="heartbeat"),
-                         group.create_task(self._send_params(), name="params-out"),
-                         group.create_task(self._watch_link(), name="link-watchdog")]
+                tasks = [
+                    group.create_task(self._receive(), name="mavlink-rx"),
+                    group.create_task(self.control.run(), name="control"),
+                    group.create_task(self._heartbeat(), name="heartbeat"),
+                    group.create_task(self._send_params(), name="params-out"),
+                    group.create_task(self._watch_link(), name="link-watchdog"),
+                ]
                 if broker is not None:
                     from fcservice.service.mqtt import Telemetry
 
-                    self.telemetry = Telemetry(broker, self.options.vehicle_name,
-                                               rate_hz=float(self.store["FC_TEL_HZ"]), on_event=self.event)
+                    self.telemetry = Telemetry(
+                        broker, self.options.vehicle_name, rate_hz=float(self.store["FC_TEL_HZ"]), on_event=self.event
+                    )
                     tasks.append(group.create_task(self.telemetry.run(), name="mqtt"))
                     self.telemetry.params(dict(self.store.values))
                 await self._supervise()
@@ -280,8 +288,11 @@ class FlightService:
         self._param_out.extend(messages)
         self._param_ready.set()
         if changed:
-            self.event("parameters set: " + ", ".join(f"{n}={self.store[n]}" for n in changed[:4])
-                       + (" ..." if len(changed) > 4 else ""))
+            self.event(
+                "parameters set: "
+                + ", ".join(f"{n}={self.store[n]}" for n in changed[:4])
+                + (" ..." if len(changed) > 4 else "")
+            )
             if self.options.params_file is not None:
                 save_params(self.store, self.options.params_file)
             if self.telemetry is not None:
@@ -293,24 +304,30 @@ class FlightService:
             if isinstance(event, LawSwitched) and event.cause == "parameter":
                 self.event(f"law switched to {event.law.upper()}", law=event.law)
             elif isinstance(event, GainsRefused):
-                self.event(f"gains not applied, {event.law.upper()} flies on: {event.reason}",
-                           mavlink.MAV_SEVERITY_WARNING)
+                self.event(
+                    f"gains not applied, {event.law.upper()} flies on: {event.reason}", mavlink.MAV_SEVERITY_WARNING
+                )
             elif isinstance(event, GuardTookOver):
                 store = self.store.with_value("FC_CTRL", event.fc_ctrl)
-                self._publish_params(store, (param_value_message(lookup("FC_CTRL"), store["FC_CTRL"]),),
-                                     ("FC_CTRL",))
+                self._publish_params(store, (param_value_message(lookup("FC_CTRL"), store["FC_CTRL"]),), ("FC_CTRL",))
                 # the last event of the tick: MQTT's status topic holds the latest one
-                self.event(f"guard: {event.law.upper()} diverged ({event.verdict.reason}); "
-                           f"{event.fallback.upper()} in command", mavlink.MAV_SEVERITY_CRITICAL,
-                           guard=event.record())
+                self.event(
+                    f"guard: {event.law.upper()} diverged ({event.verdict.reason}); "
+                    f"{event.fallback.upper()} in command",
+                    mavlink.MAV_SEVERITY_CRITICAL,
+                    guard=event.record(),
+                )
 
     # ------------------------------------------------------------------ periodic tasks
 
     async def _heartbeat(self) -> None:
         assert self.link is not None
         while True:
-            self.link.send(self.link.mav.heartbeat_encode(
-                mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE))
+            self.link.send(
+                self.link.mav.heartbeat_encode(
+                    mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+                )
+            )
             await asyncio.sleep(1.0)
 
     async def _send_params(self) -> None:
@@ -335,8 +352,9 @@ class FlightService:
             # while setpoints stream: the vehicle talks on but its states have stopped
             if self.output_enabled and self.status.state is not None and self.state_loss is None:
                 assert self.profile is not None
-                self.state_loss = watchdog.state_stopped(self.status, self._state_wall, now,
-                                                         self.profile.state_messages)
+                self.state_loss = watchdog.state_stopped(
+                    self.status, self._state_wall, now, self.profile.state_messages
+                )
 
     def _declare_lost(self) -> None:
         self.lost = True

@@ -39,56 +39,104 @@ from plant.scenario import ScenarioError, load_scenario, scenario_names
 if TYPE_CHECKING:
     from fcservice.service.mqtt import BrokerSecurity
 
-__all__ = ["SIGNING_KEY_ENV", "configure", "run", "fly", "StopSignals", "options_from_args",
-           "signing_key_from_args", "mqtt_security_from_args"]
+__all__ = [
+    "SIGNING_KEY_ENV",
+    "configure",
+    "run",
+    "fly",
+    "StopSignals",
+    "options_from_args",
+    "signing_key_from_args",
+    "mqtt_security_from_args",
+]
 
 SIGNING_KEY_ENV = "FC_SIGNING_KEY_FILE"  # the --signing-key of fcservice run and fcplant when not given
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--vehicle", default=DEFAULT_VEHICLE_URL, metavar="URL",
-                        help="MAVLink link to the vehicle: udpin:HOST:PORT (default "
-                             f"{DEFAULT_VEHICLE_URL}), udpout:HOST:PORT or tcp:HOST:PORT")
+    parser.add_argument(
+        "--vehicle",
+        default=DEFAULT_VEHICLE_URL,
+        metavar="URL",
+        help="MAVLink link to the vehicle: udpin:HOST:PORT (default "
+        f"{DEFAULT_VEHICLE_URL}), udpout:HOST:PORT or tcp:HOST:PORT",
+    )
     what = parser.add_mutually_exclusive_group()
     what.add_argument("--scenario", metavar="S", help=f"scenario to fly: {', '.join(scenario_names())}")
-    what.add_argument("--hold", action="store_true",
-                      help="take off and hold (following SET_POSITION_TARGET_LOCAL_NED) until stopped")
+    what.add_argument(
+        "--hold", action="store_true", help="take off and hold (following SET_POSITION_TARGET_LOCAL_NED) until stopped"
+    )
     parser.add_argument("--law", type=str.lower, metavar="L", help=f"control law (FC_CTRL): {', '.join(LAWS)}")
     parser.add_argument("--output", choices=OUTPUTS, help="setpoint type (FC_OUTPUT)")
-    parser.add_argument("--baseline", choices=BASELINES,
-                        help="no thesis law: the autopilot's own position controller flies the same take-off, "
-                             "reference and landing (SET_POSITION_TARGET_LOCAL_NED with position, velocity, "
-                             "acceleration and yaw at the control rate), for comparison")
+    parser.add_argument(
+        "--baseline",
+        choices=BASELINES,
+        help="no thesis law: the autopilot's own position controller flies the same take-off, "
+        "reference and landing (SET_POSITION_TARGET_LOCAL_NED with position, velocity, "
+        "acceleration and yaw at the control rate), for comparison",
+    )
     parser.add_argument("--preset", choices=PRESETS, help="gain preset (FC_PRESET)")
     parser.add_argument("--rate", type=int, metavar="HZ", help="control rate (FC_RATE_HZ)")
-    parser.add_argument("--duration", type=float, metavar="S",
-                        help="scenario seconds to fly (default: the whole scenario; hold: until stopped)")
-    parser.add_argument("--mqtt", metavar="URL",
-                        help="MQTT broker for telemetry: mqtt://HOST[:PORT] (1883), mqtts://HOST[:PORT] (TLS, 8883)")
+    parser.add_argument(
+        "--duration",
+        type=float,
+        metavar="S",
+        help="scenario seconds to fly (default: the whole scenario; hold: until stopped)",
+    )
+    parser.add_argument(
+        "--mqtt",
+        metavar="URL",
+        help="MQTT broker for telemetry: mqtt://HOST[:PORT] (1883), mqtts://HOST[:PORT] (TLS, 8883)",
+    )
     parser.add_argument("--mqtt-user", metavar="NAME", help="MQTT user name")
-    parser.add_argument("--mqtt-password-file", type=Path, metavar="FILE",
-                        help="file holding the MQTT password (default: the FCS_MQTT_PASSWORD environment variable)")
-    parser.add_argument("--mqtt-ca", type=Path, metavar="FILE",
-                        help="mqtts: PEM CA certificate(s) to trust for the broker (default: the system's)")
+    parser.add_argument(
+        "--mqtt-password-file",
+        type=Path,
+        metavar="FILE",
+        help="file holding the MQTT password (default: the FCS_MQTT_PASSWORD environment variable)",
+    )
+    parser.add_argument(
+        "--mqtt-ca",
+        type=Path,
+        metavar="FILE",
+        help="mqtts: PEM CA certificate(s) to trust for the broker (default: the system's)",
+    )
     parser.add_argument("--mqtt-cert", type=Path, metavar="FILE", help="mqtts: client certificate (PEM)")
     parser.add_argument("--mqtt-key", type=Path, metavar="FILE", help="mqtts: the client certificate's key (PEM)")
     parser.add_argument("--name", default="1", help="vehicle name in the MQTT topics fcs/<name>/…")
     parser.add_argument("--params", type=Path, metavar="FILE", help="JSON parameter file, kept up to date")
     parser.add_argument("--out", type=Path, default=Path("runs"), metavar="DIR", help="where run folders go")
     parser.add_argument("--quiet", action="store_true", help="print only the result")
-    parser.add_argument("--connect-timeout", type=float, default=DEFAULT_CONNECT_TIMEOUT, metavar="S",
-                        help="seconds to wait for the vehicle's heartbeat before giving up "
-                             f"(default {DEFAULT_CONNECT_TIMEOUT:g}; 0: wait forever)")
-    parser.add_argument("--autopilot", choices=("auto", *PROFILE_NAMES), default="auto",
-                        help="the vehicle's autopilot profile (default auto: from its HEARTBEAT)")
-    parser.add_argument("--set-raw-thrust", action="store_true",
-                        help="ArduPilot: when the vehicle's GUID_OPTIONS reads SET_ATTITUDE_TARGET's thrust as a "
-                             "climb rate, set its bit 3 (raw thrust) on the vehicle; without this flag the flight "
-                             "is refused (the service changes no vehicle parameter unasked)")
-    parser.add_argument("--signing-key", type=Path, metavar="FILE", default=os.environ.get(SIGNING_KEY_ENV) or None,
-                        help="MAVLink 2 signing: the 32-byte secret as 64 hex characters; frames are then "
-                             "signed, and unsigned or badly signed ones (but heartbeats) refused "
-                             f"(default: ${SIGNING_KEY_ENV}, if set)")
+    parser.add_argument(
+        "--connect-timeout",
+        type=float,
+        default=DEFAULT_CONNECT_TIMEOUT,
+        metavar="S",
+        help="seconds to wait for the vehicle's heartbeat before giving up "
+        f"(default {DEFAULT_CONNECT_TIMEOUT:g}; 0: wait forever)",
+    )
+    parser.add_argument(
+        "--autopilot",
+        choices=("auto", *PROFILE_NAMES),
+        default="auto",
+        help="the vehicle's autopilot profile (default auto: from its HEARTBEAT)",
+    )
+    parser.add_argument(
+        "--set-raw-thrust",
+        action="store_true",
+        help="ArduPilot: when the vehicle's GUID_OPTIONS reads SET_ATTITUDE_TARGET's thrust as a "
+        "climb rate, set its bit 3 (raw thrust) on the vehicle; without this flag the flight "
+        "is refused (the service changes no vehicle parameter unasked)",
+    )
+    parser.add_argument(
+        "--signing-key",
+        type=Path,
+        metavar="FILE",
+        default=os.environ.get(SIGNING_KEY_ENV) or None,
+        help="MAVLink 2 signing: the 32-byte secret as 64 hex characters; frames are then "
+        "signed, and unsigned or badly signed ones (but heartbeats) refused "
+        f"(default: ${SIGNING_KEY_ENV}, if set)",
+    )
 
 
 def signing_key_from_args(args: argparse.Namespace) -> bytes | None:
@@ -103,8 +151,11 @@ def signing_key_from_args(args: argparse.Namespace) -> bytes | None:
 
 def mqtt_security_from_args(args: argparse.Namespace) -> BrokerSecurity | None:
     """The ``--mqtt-*`` options, checked against ``--mqtt`` (password read, TLS files loaded)."""
-    given = [f"--{name.replace('_', '-')}" for name in ("mqtt_user", "mqtt_password_file", "mqtt_ca", "mqtt_cert",
-                                                         "mqtt_key") if getattr(args, name) is not None]
+    given = [
+        f"--{name.replace('_', '-')}"
+        for name in ("mqtt_user", "mqtt_password_file", "mqtt_ca", "mqtt_cert", "mqtt_key")
+        if getattr(args, name) is not None
+    ]
     if args.mqtt is None:
         if given:
             raise UserError(f"{', '.join(given)}: needs a broker (--mqtt URL)")
@@ -139,21 +190,39 @@ def options_from_args(args: argparse.Namespace) -> ServiceOptions:
     if args.law is not None and args.law not in LAWS:
         raise UserError(f"unknown law {args.law!r}; choose one of {', '.join(LAWS)}")
     if args.baseline is not None:
-        given = [option for option, value in (("--law", args.law), ("--output", args.output),
-                                              ("--preset", args.preset))
-                 if value is not None]
+        given = [
+            option
+            for option, value in (("--law", args.law), ("--output", args.output), ("--preset", args.preset))
+            if value is not None
+        ]
         if given:
-            raise UserError(f"--baseline {args.baseline}: the autopilot flies the reference; "
-                            f"{', '.join(given)} would not be used")
+            raise UserError(
+                f"--baseline {args.baseline}: the autopilot flies the reference; {', '.join(given)} would not be used"
+            )
         if args.scenario is not None and load_scenario(args.scenario).rig == "gimbal":
-            raise UserError(f"--baseline {args.baseline}: {args.scenario} is flown on the attitude rig, "
-                            "where there is no position for the autopilot to fly")
+            raise UserError(
+                f"--baseline {args.baseline}: {args.scenario} is flown on the attitude rig, "
+                "where there is no position for the autopilot to fly"
+            )
     options = ServiceOptions(
-        vehicle_url=args.vehicle, scenario=args.scenario, law=args.law, output=args.output,
-        hold=args.hold, preset=args.preset, rate_hz=args.rate, duration=args.duration, mqtt_url=args.mqtt,
-        mqtt_security=mqtt_security, vehicle_name=args.name, params_file=args.params, out_dir=args.out,
-        quiet=args.quiet, signing_key=signing_key, connect_timeout=args.connect_timeout,
-        autopilot=args.autopilot, set_raw_thrust=args.set_raw_thrust,
+        vehicle_url=args.vehicle,
+        scenario=args.scenario,
+        law=args.law,
+        output=args.output,
+        hold=args.hold,
+        preset=args.preset,
+        rate_hz=args.rate,
+        duration=args.duration,
+        mqtt_url=args.mqtt,
+        mqtt_security=mqtt_security,
+        vehicle_name=args.name,
+        params_file=args.params,
+        out_dir=args.out,
+        quiet=args.quiet,
+        signing_key=signing_key,
+        connect_timeout=args.connect_timeout,
+        autopilot=args.autopilot,
+        set_raw_thrust=args.set_raw_thrust,
         baseline=args.baseline,
     )
     try:
@@ -204,9 +273,13 @@ class StopSignals:
         self._stop = None
 
 
-async def fly(options: ServiceOptions, run_dir: Path, progress: Callable[[str], None] | None = None,
-              on_start: Callable[[FlightService], None] | None = None,
-              signals: StopSignals | None = None) -> int:
+async def fly(
+    options: ServiceOptions,
+    run_dir: Path,
+    progress: Callable[[str], None] | None = None,
+    on_start: Callable[[FlightService], None] | None = None,
+    signals: StopSignals | None = None,
+) -> int:
     """Run one service until it has flown (or is stopped by SIGINT/SIGTERM).
 
     `signals`: the command's own :class:`StopSignals` (installed for its whole life); without,
@@ -232,8 +305,9 @@ def _run(args: argparse.Namespace, signals: StopSignals) -> int:
     options = options_from_args(args)
     store = initial_store(options)
     scenario = scenario_of(options, store)
-    run_dir = run_folder(options.out_dir, scenario and Path(scenario).stem,
-                         options.baseline or law_name(int(store["FC_CTRL"])))
+    run_dir = run_folder(
+        options.out_dir, scenario and Path(scenario).stem, options.baseline or law_name(int(store["FC_CTRL"]))
+    )
     progress = None if options.quiet else (lambda text: print(text, flush=True))
     code = asyncio.run(fly(options, run_dir, progress, signals=signals))
     if not (run_dir / RUN_FILE).is_file():
@@ -247,7 +321,13 @@ def _run(args: argparse.Namespace, signals: StopSignals) -> int:
         except ValueError as exc:
             print(f"no metrics: {exc}", file=sys.stderr)
         else:
-            print("  ".join(f"{key} {metrics[key]:.4f}" for key in ("rmse_position", "rmse_rotation")
-                            if isinstance(metrics.get(key), float)), flush=True)
+            print(
+                "  ".join(
+                    f"{key} {metrics[key]:.4f}"
+                    for key in ("rmse_position", "rmse_rotation")
+                    if isinstance(metrics.get(key), float)
+                ),
+                flush=True,
+            )
     print(f"{summary['result']}; run folder {run_dir}" + (f"; report {report}" if report else ""))
     return code

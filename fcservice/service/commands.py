@@ -33,8 +33,11 @@ class Commander:
     def on_ack(self, msg: Any) -> bool:
         """Take a COMMAND_ACK from the vehicle; False when it answers no command of ours."""
         future = self.acks.get(msg.command)
-        ours = msg.result in _MAV_RESULTS and msg.target_system in (0, OUR_IDS[0]) \
+        ours = (
+            msg.result in _MAV_RESULTS
+            and msg.target_system in (0, OUR_IDS[0])
             and msg.target_component in (0, OUR_IDS[1])
+        )
         if ours and future is not None and not future.done():
             future.set_result(msg.result)
             self._answered[msg.command] = msg.result

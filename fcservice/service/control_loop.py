@@ -75,8 +75,13 @@ class ControlLoop:
         """One control step on the vehicle's state at vehicle time `t`: the setpoint sent, the
         tick logged (FCTICK) and published, the supervisor's events told."""
         service = self.service
-        link, profile, supervisor, store, phase = (service.link, service.profile, service.supervisor, service.store,
-                                                   service.phase)
+        link, profile, supervisor, store, phase = (
+            service.link,
+            service.profile,
+            service.supervisor,
+            service.store,
+            service.phase,
+        )
         assert link is not None
         assert profile is not None  # output is enabled only once the vehicle's profile is known
         reference = phases.phase_reference(phase, t)
@@ -99,8 +104,9 @@ class ControlLoop:
                 if self.skipped_ticks == 1 or self.skipped_ticks % 1000 == 0:
                     service.event(f"control step skipped ({self.skipped_ticks}): {exc}")
                 return
-            setpoint = command_to_setpoint(command, supervisor.vehicle,
-                                           (float(store["FC_THR_MIN"]), float(store["FC_THR_MAX"])))
+            setpoint = command_to_setpoint(
+                command, supervisor.vehicle, (float(store["FC_THR_MIN"]), float(store["FC_THR_MAX"]))
+            )
             message = profile.setpoint_message(link.mav, setpoint, target, t)
         compute_time = time.perf_counter() - started
         link.send(message)
@@ -109,17 +115,28 @@ class ControlLoop:
         if supervisor is not None:
             self._check_state_rate(supervisor.controller)
         sample = None
-        flown = setpoint is not None or (service.options.baseline is not None and reference is not None
-                                         and supervisor is not None)
-        if flown and service.scenario_time is not None \
-                and isinstance(phase, (phases.Flying, phases.Hold, phases.Transit)) \
-                and t - self._t0 < self._log_until - 1e-9:
+        flown = setpoint is not None or (
+            service.options.baseline is not None and reference is not None and supervisor is not None
+        )
+        if (
+            flown
+            and service.scenario_time is not None
+            and isinstance(phase, (phases.Flying, phases.Hold, phases.Transit))
+            and t - self._t0 < self._log_until - 1e-9
+        ):
             tlog = service.files.tlog
             assert tlog is not None and supervisor is not None and reference is not None
             service.scenario_time = t - self._t0
-            sample = tick_sample(service.scenario_time, self.controller_id, state.position,
-                                 quat_to_euler(state.quaternion), reference, command,
-                                 setpoint is not None and setpoint.clipped, compute_time)
+            sample = tick_sample(
+                service.scenario_time,
+                self.controller_id,
+                state.position,
+                quat_to_euler(state.quaternion),
+                reference,
+                command,
+                setpoint is not None and setpoint.clipped,
+                compute_time,
+            )
             tlog.write(encode_tick(link.mav, sample).pack(link.mav))
         if service.telemetry is not None:
             service.telemetry.tick(service, state, reference, command, sample)
@@ -150,15 +167,19 @@ class ControlLoop:
             return
         self._rate_said = True
         rate = int(self.service.store["FC_RATE_HZ"])
-        self.service.event(f"the vehicle's state comes slower than FC_RATE_HZ = {rate} Hz "
-                           f"({controller.achieved_rate_hz:.0f} Hz, the mean of the latest intervals): the laws fly "
-                           f"on the actual interval, with less bandwidth than tuned for", mavlink.MAV_SEVERITY_WARNING)
+        self.service.event(
+            f"the vehicle's state comes slower than FC_RATE_HZ = {rate} Hz "
+            f"({controller.achieved_rate_hz:.0f} Hz, the mean of the latest intervals): the laws fly "
+            f"on the actual interval, with less bandwidth than tuned for",
+            mavlink.MAV_SEVERITY_WARNING,
+        )
 
     def restart_timing(self) -> None:
         """A fresh attempt of the flow: the loop's timing at FC_RATE_HZ, no state yet."""
         service = self.service
-        service.timing = dataclasses.replace(service.timing, nominal_period=1.0 / int(service.store["FC_RATE_HZ"]),
-                                             last_state_time=None)
+        service.timing = dataclasses.replace(
+            service.timing, nominal_period=1.0 / int(service.store["FC_RATE_HZ"]), last_state_time=None
+        )
 
     def start_scenario_time(self, index: int, log_until: float) -> float:
         """Scenario time 0 now (FCMETA into the tlog); returns its vehicle time."""
@@ -166,6 +187,9 @@ class ControlLoop:
         link, tlog, store = service.link, service.files.tlog, service.store
         assert link is not None and tlog is not None
         self._t0, self._log_until, service.scenario_time = service.status.state_time, log_until, 0.0
-        tlog.write(encode_meta(link.mav, index, int(store["FC_OUTPUT"]), int(store["FC_PRESET"]),
-                               float(store["FC_RATE_HZ"])).pack(link.mav))
+        tlog.write(
+            encode_meta(
+                link.mav, index, int(store["FC_OUTPUT"]), int(store["FC_PRESET"]), float(store["FC_RATE_HZ"])
+            ).pack(link.mav)
+        )
         return self._t0

@@ -52,22 +52,30 @@ class Landing:
 
         def touched_down() -> bool:
             state = status.state
-            return touchdown.update(status.state_time, profile.landed(status.landed_state),
-                                    phases.phase_reference(service.phase, status.state_time),
-                                    None if state is None else float(state.velocity[2]))
+            return touchdown.update(
+                status.state_time,
+                profile.landed(status.landed_state),
+                phases.phase_reference(service.phase, status.state_time),
+                None if state is None else float(state.velocity[2]),
+            )
+
         await service.until(touched_down, timeout=120.0)
         service.phase = phases.Idle(self.mission.yaw())  # minimum thrust: the land detector's condition
         service.supervisor = None
         service.event("touchdown: thrust at its minimum until the vehicle reports landed")
-        landed = await service.vehicle_time_until(lambda: profile.landed(status.landed_state) is not False,
-                                                  rules.landed_timeout)
+        landed = await service.vehicle_time_until(
+            lambda: profile.landed(status.landed_state) is not False, rules.landed_timeout
+        )
         if landed and await self._disarm(rules):
             service.output_enabled = False
             service.event("disarmed")
             service.finish("landed")
             return
-        why = (f"the vehicle did not report landed within {rules.landed_timeout:g} s" if not landed
-               else f"disarming refused {rules.disarm_attempts} times")
+        why = (
+            f"the vehicle did not report landed within {rules.landed_timeout:g} s"
+            if not landed
+            else f"disarming refused {rules.disarm_attempts} times"
+        )
         await self._hand_over_landing(why, rules.handover_timeout)
 
     async def _autopilot_lands(self, rules: LandingRules) -> None:
@@ -91,13 +99,15 @@ class Landing:
         """Disarm, asking again every `disarm_retry` s while the vehicle refuses (bounded)."""
         service = self.service
         for attempt in range(1, rules.disarm_attempts + 1):
-            result = await service.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
-                                           *self.mission.profile.disarm_params(forced=False))
+            result = await service.command(
+                mavlink.MAV_CMD_COMPONENT_ARM_DISARM, *self.mission.profile.disarm_params(forced=False)
+            )
             if result == mavlink.MAV_RESULT_ACCEPTED:
                 return True
             if attempt == 1 or attempt == rules.disarm_attempts:
-                service.event(f"disarming refused (MAV_RESULT {result}); asking again "
-                              f"({attempt}/{rules.disarm_attempts})")
+                service.event(
+                    f"disarming refused (MAV_RESULT {result}); asking again ({attempt}/{rules.disarm_attempts})"
+                )
             with contextlib.suppress(TimeoutError):
                 await service.sim_wait(rules.disarm_retry, timeout=max(5.0, 4 * rules.disarm_retry))
         return False

@@ -124,11 +124,12 @@ class Mission:
         while self._status.system is None:
             waited = time.monotonic() - started
             if timeout and waited >= timeout:
-                raise NoVehicle(f"no heartbeat from the vehicle on {service.options.vehicle_url} "
-                                f"within {timeout:g} s (--connect-timeout)")
+                raise NoVehicle(
+                    f"no heartbeat from the vehicle on {service.options.vehicle_url} "
+                    f"within {timeout:g} s (--connect-timeout)"
+                )
             if waited >= next_note:
-                service.event(f"waiting for the vehicle's heartbeat on {service.options.vehicle_url} "
-                              f"({waited:.0f} s)")
+                service.event(f"waiting for the vehicle's heartbeat on {service.options.vehicle_url} ({waited:.0f} s)")
                 next_note = next_wait_note(waited)
             await asyncio.sleep(0.05)
 
@@ -156,8 +157,9 @@ class Mission:
             service.phase = phases.Idle(self.yaw())
         else:  # still flying after a link loss (or on the rig): hold where it is
             service.supervisor = Supervisor(service.store, self.gimbal)
-            service.phase = phases.Hold(None if self.gimbal else tuple(self.position()),
-                                        0.0 if self.gimbal else self.yaw())
+            service.phase = phases.Hold(
+                None if self.gimbal else tuple(self.position()), 0.0 if self.gimbal else self.yaw()
+            )
         service.output_enabled = True
         await service.sim_wait(_STREAM_BEFORE_OFFBOARD, timeout=10.0)
         await self._enter_offboard()
@@ -182,8 +184,9 @@ class Mission:
             self.flown = True
         if self.gimbal:
             # On the test stand the vehicle never "lands": disarm it as an operator would, forced.
-            await service.command_ok("disarming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
-                                     *profile.disarm_params(forced=True))
+            await service.command_ok(
+                "disarming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, *profile.disarm_params(forced=True)
+            )
             service.output_enabled = False
             service.event("disarmed")
             service.finish("landed")
@@ -200,8 +203,9 @@ class Mission:
             service.check_link()
             waited = time.monotonic() - started
             if waited >= profile.ready_timeout:
-                raise FlightAborted(f"the vehicle never became ready: no {profile.ready_what} "
-                                    f"within {profile.ready_timeout:g} s")
+                raise FlightAborted(
+                    f"the vehicle never became ready: no {profile.ready_what} within {profile.ready_timeout:g} s"
+                )
             if waited >= next_note:
                 service.event(f"waiting for {profile.ready_what} ({waited:.0f} s)")
                 next_note = next_wait_note(waited)
@@ -217,15 +221,23 @@ class Mission:
         for name in profile.vehicle_params:
             await self._read_vehicle_param(name)
         model = NominalVehicle()
-        preparation = profile.prepare({name: status.params[name] for name in profile.vehicle_params},
-                                      model.mass * model.gravity / model.thrust_max, service.options.set_raw_thrust)
+        preparation = profile.prepare(
+            {name: status.params[name] for name in profile.vehicle_params},
+            model.mass * model.gravity / model.thrust_max,
+            service.options.set_raw_thrust,
+        )
         if preparation.refusal is not None:
             raise OutputRefused(preparation.refusal)
         for name, value in preparation.changes.items():
             link = self._link
-            link.send(link.mav.param_set_encode(*status.target, name.encode(),
-                                                profile.param_carried(value, status.param_types[name]),
-                                                status.param_types[name]))
+            link.send(
+                link.mav.param_set_encode(
+                    *status.target,
+                    name.encode(),
+                    profile.param_carried(value, status.param_types[name]),
+                    status.param_types[name],
+                )
+            )
             status.params.pop(name)
             await self._read_vehicle_param(name)
             if status.params[name] != value:
@@ -253,8 +265,9 @@ class Mission:
         service = self.service
         if self._status.capabilities is None:
             with contextlib.suppress(FlightAborted):
-                await service.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
-                                      retries=1)
+                await service.command(
+                    mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, retries=1
+                )
             with contextlib.suppress(TimeoutError):
                 await service.until(lambda: self._status.capabilities is not None, timeout=1.0)
         if self.torque_output:
@@ -277,19 +290,21 @@ class Mission:
             with contextlib.suppress(FlightAborted):
                 await service.command(hold, *hold_params)
             with contextlib.suppress(TimeoutError):
-                await service.sim_wait_for(lambda: not profile.in_offboard(status.custom_mode), _OFFBOARD_CONFIRM,
-                                           timeout=10.0)
+                await service.sim_wait_for(
+                    lambda: not profile.in_offboard(status.custom_mode), _OFFBOARD_CONFIRM, timeout=10.0
+                )
         command, params = profile.offboard_command()
         await service.command_ok("offboard", command, *params)
         try:
-            await service.sim_wait_for(lambda: profile.in_offboard(status.custom_mode), _OFFBOARD_CONFIRM,
-                                       timeout=10.0)
+            await service.sim_wait_for(lambda: profile.in_offboard(status.custom_mode), _OFFBOARD_CONFIRM, timeout=10.0)
         except TimeoutError:
             mode = f"custom mode 0x{status.custom_mode:08x}"
             if self.torque_output:
                 support = profile.torque_support(status.capabilities)
-                raise OutputRefused(f"torque output: the vehicle accepted offboard but never entered it "
-                                    f"({mode}): it does not take SET_ACTUATOR_CONTROL_TARGET; {support.why}") from None
+                raise OutputRefused(
+                    f"torque output: the vehicle accepted offboard but never entered it "
+                    f"({mode}): it does not take SET_ACTUATOR_CONTROL_TARGET; {support.why}"
+                ) from None
             raise FlightAborted(f"offboard accepted but the heartbeat never showed it ({mode})") from None
         service.event("offboard (confirmed by the heartbeat)")
         service.offboard_held = True
@@ -310,9 +325,11 @@ class Mission:
         if result != mavlink.MAV_RESULT_ACCEPTED:
             if self.torque_output:
                 support = self.profile.torque_support(self._status.capabilities)
-                raise OutputRefused(f"torque output: the vehicle refused to arm with torque setpoints "
-                                    f"(MAV_RESULT {result}): it does not fly SET_ACTUATOR_CONTROL_TARGET "
-                                    f"(PX4 1.14 and later have no handler for it; {support.why})")
+                raise OutputRefused(
+                    f"torque output: the vehicle refused to arm with torque setpoints "
+                    f"(MAV_RESULT {result}): it does not fly SET_ACTUATOR_CONTROL_TARGET "
+                    f"(PX4 1.14 and later have no handler for it; {support.why})"
+                )
             raise FlightAborted(f"arming refused by the vehicle (MAV_RESULT {result})")
         service.event("armed")
 
@@ -325,12 +342,16 @@ class Mission:
             return
         profile.spooling = True
         try:
-            spun = await self.service.vehicle_time_until(lambda: profile.landed(self._status.landed_state) is False,
-                                                  _SPOOL_UP)
+            spun = await self.service.vehicle_time_until(
+                lambda: profile.landed(self._status.landed_state) is False, _SPOOL_UP
+            )
         finally:
             profile.spooling = False
-        service.event("motors spooled up: the vehicle reports in the air" if spun else
-                      f"the vehicle did not report in the air within {_SPOOL_UP:g} s of spool-up thrust")
+        service.event(
+            "motors spooled up: the vehicle reports in the air"
+            if spun
+            else f"the vehicle did not report in the air within {_SPOOL_UP:g} s of spool-up thrust"
+        )
 
     async def _go_to_start(self) -> None:
         service = self.service
@@ -339,8 +360,13 @@ class Mission:
             service.supervisor = Supervisor(service.store, self.gimbal)
         service.phase = phases.transit(self.position(), start, yaw, self._status.state_time)
         service.event("taking off" if self.on_ground() else "going to the start")
-        await service.until(lambda: not isinstance(service.phase, phases.Transit)
-                            or phases.transit_done(service.phase, self._status.state_time), timeout=120.0)
+        await service.until(
+            lambda: (
+                not isinstance(service.phase, phases.Transit)
+                or phases.transit_done(service.phase, self._status.state_time)
+            ),
+            timeout=120.0,
+        )
         service.phase = phases.Hold(tuple(start), yaw)
 
     async def _fly_scenario(self) -> None:
@@ -378,8 +404,9 @@ class Mission:
             return
         self._disturbances_said = True
         self.service.notes["disturbances"] = NO_DISTURBANCES + " (MAV_CMD_USER_1 answered UNSUPPORTED)"
-        self.service.event(NO_DISTURBANCES + " (it answered the scenario start UNSUPPORTED)",
-                           mavlink.MAV_SEVERITY_WARNING)
+        self.service.event(
+            NO_DISTURBANCES + " (it answered the scenario start UNSUPPORTED)", mavlink.MAV_SEVERITY_WARNING
+        )
 
     async def _hold_until_stopped(self) -> None:
         service = self.service
@@ -388,8 +415,11 @@ class Mission:
         service.event("holding; a ground station may send SET_POSITION_TARGET_LOCAL_NED")
         while self._status.state_time - t0 < duration and not service.stop_requested:
             service.check_link()
-            if isinstance(service.phase, phases.Transit) and self.follow_target is not None \
-                    and phases.transit_done(service.phase, self._status.state_time):
+            if (
+                isinstance(service.phase, phases.Transit)
+                and self.follow_target is not None
+                and phases.transit_done(service.phase, self._status.state_time)
+            ):
                 service.phase = self.follow_target
             await asyncio.sleep(0.01)
 
@@ -399,8 +429,11 @@ class Mission:
         """A ground station's position target (LOCAL_NED) becomes the hold target: the vehicle
         moves there along a transit from the current reference (hold mode, once holding)."""
         service = self.service
-        holding = service.scenario is None and service.scenario_time is not None \
+        holding = (
+            service.scenario is None
+            and service.scenario_time is not None
             and isinstance(service.phase, (phases.Hold, phases.Transit))
+        )
         if not holding:
             return
         now = self._status.state_time
@@ -412,4 +445,3 @@ class Mission:
         assert target.position is not None
         service.phase = phases.transit(current.position, np.asarray(target.position), target.yaw, now)
         self.follow_target = target
-

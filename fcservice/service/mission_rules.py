@@ -45,8 +45,9 @@ def resume_from(flown: bool, gimbal: bool, on_ground: bool, armed: bool) -> Resu
     return "ground" if on_ground and not gimbal else "air"
 
 
-def start_pose(scenario: Scenario | None, position: np.ndarray, yaw: float,
-               hold_altitude: float) -> tuple[np.ndarray, float]:
+def start_pose(
+    scenario: Scenario | None, position: np.ndarray, yaw: float, hold_altitude: float
+) -> tuple[np.ndarray, float]:
     """Where the take-off goes: the scenario's initial state, or (holding) straight above the
     vehicle at FC_HOLD_ALT with its heading."""
     if scenario is None:
@@ -86,13 +87,15 @@ class Touchdown:
     hold: float
     _slow_since: float | None = field(default=None, init=False)
 
-    def update(self, t: float, landed: bool | None, reference: Reference | None,
-               vertical_speed: float | None) -> bool:
+    def update(self, t: float, landed: bool | None, reference: Reference | None, vertical_speed: float | None) -> bool:
         """Touched down at vehicle time `t` (`vertical_speed` None: no state yet)."""
         if landed:
             return True
-        below = reference is not None and reference.position is not None \
+        below = (
+            reference is not None
+            and reference.position is not None
             and float(reference.position[2]) <= -phases.LAND_BELOW_GROUND + 1e-9
+        )
         if not below or vertical_speed is None or abs(vertical_speed) >= _DESCENDING:
             self._slow_since = None
             return False

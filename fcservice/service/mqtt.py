@@ -82,8 +82,10 @@ def parse_broker_url(url: str) -> BrokerAddress:
     if parts.scheme not in DEFAULT_PORTS:
         raise BrokerUrlError(f"MQTT broker {url!r}: scheme must be mqtt:// or mqtts://, got {parts.scheme!r}")
     if "@" in parts.netloc:
-        raise BrokerUrlError(f"MQTT broker {url!r}: no user or password in the URL (ps shows it); use "
-                             f"--mqtt-user and --mqtt-password-file or {PASSWORD_ENV}")
+        raise BrokerUrlError(
+            f"MQTT broker {url!r}: no user or password in the URL (ps shows it); use "
+            f"--mqtt-user and --mqtt-password-file or {PASSWORD_ENV}"
+        )
     try:
         port = parts.port or DEFAULT_PORTS[parts.scheme]
     except ValueError:
@@ -143,15 +145,16 @@ def tls_context(address: BrokerAddress, security: BrokerSecurity) -> ssl.SSLCont
     try:
         context = ssl.create_default_context(cafile=None if security.ca_file is None else str(security.ca_file))
     except (ssl.SSLError, OSError) as exc:
-        raise BrokerConfigError(f"--mqtt-ca {security.ca_file}: not PEM CA certificates ({_ssl_reason(exc)})") \
-            from None
+        raise BrokerConfigError(f"--mqtt-ca {security.ca_file}: not PEM CA certificates ({_ssl_reason(exc)})") from None
     if security.cert_file is not None:
         try:
-            context.load_cert_chain(str(security.cert_file),
-                                    None if security.key_file is None else str(security.key_file))
+            context.load_cert_chain(
+                str(security.cert_file), None if security.key_file is None else str(security.key_file)
+            )
         except (ssl.SSLError, OSError) as exc:
-            raise BrokerConfigError(f"--mqtt-cert {security.cert_file}: not a PEM certificate with its key "
-                                    f"({_ssl_reason(exc)})") from None
+            raise BrokerConfigError(
+                f"--mqtt-cert {security.cert_file}: not a PEM certificate with its key ({_ssl_reason(exc)})"
+            ) from None
     return context
 
 
@@ -159,8 +162,9 @@ def _ssl_reason(exc: OSError) -> str:
     return str(getattr(exc, "reason", None) or exc.strerror or exc)
 
 
-def broker_config(url: str, security: BrokerSecurity = BrokerSecurity(),
-                  environ: Mapping[str, str] = os.environ) -> BrokerConfig:
+def broker_config(
+    url: str, security: BrokerSecurity = BrokerSecurity(), environ: Mapping[str, str] = os.environ
+) -> BrokerConfig:
     """Check the URL and the security options and read the password; BrokerConfigError (one
     line) for anything a user got wrong."""
     address = parse_broker_url(url)
@@ -180,8 +184,12 @@ def describe_failure(exc: BaseException, tls: bool = False) -> str:
     if isinstance(exc, MqttConnectError):
         rc: Any = exc.rc  # a paho ReasonCode or a number (None: 0)
         code = int(getattr(rc, "value", rc) or 0)
-        reason = {4: "bad user name or password", 5: "not authorised", 134: "bad user name or password",
-                  135: "not authorised"}.get(code, str(exc))
+        reason = {
+            4: "bad user name or password",
+            5: "not authorised",
+            134: "bad user name or password",
+            135: "not authorised",
+        }.get(code, str(exc))
         return f"refused the connection: {reason}"
     text = str(exc) or type(exc).__name__
     if "SSL" in text or "certificate" in text:
@@ -220,8 +228,14 @@ def _finite_or_none(values: Mapping[str, float | int]) -> dict[str, float | int 
 class Telemetry:
     """The MQTT side of the service: latest-value slots, running sums and the publisher task."""
 
-    def __init__(self, broker: BrokerConfig, vehicle: str, rate_hz: float = 10.0,
-                 rng: np.random.Generator | None = None, on_event: Callable[[str], None] | None = None) -> None:
+    def __init__(
+        self,
+        broker: BrokerConfig,
+        vehicle: str,
+        rate_hz: float = 10.0,
+        rng: np.random.Generator | None = None,
+        on_event: Callable[[str], None] | None = None,
+    ) -> None:
         self.broker = broker
         self.address = broker.address
         self.on_event = on_event if on_event is not None else self.status
@@ -258,8 +272,17 @@ class Telemetry:
             error[3:] = wrap_angle(error[3:])
             self._sq_sum += error * error
             self._sq_count += 1
-        self._latest = (service.status.state_time, service.scenario_time, service.phase, state,
-                        reference, command, error, service.timing, service.store)
+        self._latest = (
+            service.status.state_time,
+            service.scenario_time,
+            service.phase,
+            state,
+            reference,
+            command,
+            error,
+            service.timing,
+            service.store,
+        )
         self._fresh = True
 
     def status(self, event: str) -> None:
@@ -281,8 +304,13 @@ class Telemetry:
         while True:
             try:
                 async with aiomqtt.Client(
-                    self.address.host, self.address.port, timeout=2.0, keepalive=5,
-                    username=self.broker.user, password=self.broker.password, tls_context=self.broker.tls,
+                    self.address.host,
+                    self.address.port,
+                    timeout=2.0,
+                    keepalive=5,
+                    username=self.broker.user,
+                    password=self.broker.password,
+                    tls_context=self.broker.tls,
                     will=aiomqtt.Will(f"{self.prefix}/status", json.dumps(LAST_WILL), qos=1, retain=True),
                 ) as client:
                     self._client = client
@@ -313,16 +341,23 @@ class Telemetry:
         client = self._client
         if client is not None and self.connected:
             try:  # bounded: a broker that stopped answering must not hold the exit
-                await self._publish(client, "status", {"state": "offline", "event": "service stopped",
-                                                       "wall_time": time.time()}, retain=True, qos=1)
+                await self._publish(
+                    client,
+                    "status",
+                    {"state": "offline", "event": "service stopped", "wall_time": time.time()},
+                    retain=True,
+                    qos=1,
+                )
             except (aiomqtt.MqttError, OSError, TimeoutError):
                 pass
 
-    async def _publish(self, client: aiomqtt.Client, topic: str, payload: Any, retain: bool = False,
-                       qos: int = 0) -> None:
+    async def _publish(
+        self, client: aiomqtt.Client, topic: str, payload: Any, retain: bool = False, qos: int = 0
+    ) -> None:
         async with asyncio.timeout(_PUBLISH_TIMEOUT_S):
-            await client.publish(f"{self.prefix}/{topic}", json.dumps(payload), qos=qos, retain=retain,
-                                 timeout=_PUBLISH_TIMEOUT_S)
+            await client.publish(
+                f"{self.prefix}/{topic}", json.dumps(payload), qos=qos, retain=retain, timeout=_PUBLISH_TIMEOUT_S
+            )
         self.published[topic] += 1
 
     async def _publish_loop(self, client: aiomqtt.Client) -> None:
@@ -343,25 +378,41 @@ class Telemetry:
         t, t_scenario, phase, state, reference, command, error, timing, store = latest
         euler = quat_to_euler(state.quaternion)
         payloads: dict[str, Any] = {
-            "state": {"t": t, "position": _floats(state.position), "velocity": _floats(state.velocity),
-                      "euler": _floats(euler), "body_rates": _floats(state.body_rates)},
-            "controller": {"t": t, "phase": type(phase).__name__, "law": None,
-                           "preset": PRESETS[int(store["FC_PRESET"])], "timing": _finite_or_none(timing.summary())},
+            "state": {
+                "t": t,
+                "position": _floats(state.position),
+                "velocity": _floats(state.velocity),
+                "euler": _floats(euler),
+                "body_rates": _floats(state.body_rates),
+            },
+            "controller": {
+                "t": t,
+                "phase": type(phase).__name__,
+                "law": None,
+                "preset": PRESETS[int(store["FC_PRESET"])],
+                "timing": _finite_or_none(timing.summary()),
+            },
         }
         if command is not None:
             diag = command.diagnostics
             payloads["setpoint"] = {
-                "t": t, "thrust_n": float(command.thrust), "u": _floats(command.u),
+                "t": t,
+                "thrust_n": float(command.thrust),
+                "u": _floats(command.u),
                 "attitude": None if command.attitude is None else _floats(command.attitude),
                 "torque_nm": None if command.torque is None else _floats(command.torque),
             }
-            payloads["controller"].update(law=diag.law, adaptive_norm=_floats(diag.adaptive_norm),
-                                          switch_offset=_floats(diag.switch_offset))
+            payloads["controller"].update(
+                law=diag.law, adaptive_norm=_floats(diag.adaptive_norm), switch_offset=_floats(diag.switch_offset)
+            )
         if error is not None:
             rmse = np.sqrt(self._sq_sum / self._sq_count) if self._sq_count else np.full(6, np.nan)
             payloads["tracking"] = {
-                "t": t, "scenario_time": t_scenario, "reference": _floats(reference.position),
-                "error": _floats(error), "rmse": _floats(rmse),
+                "t": t,
+                "scenario_time": t_scenario,
+                "reference": _floats(reference.position),
+                "error": _floats(error),
+                "rmse": _floats(rmse),
                 "rmse_position": float(np.sum(rmse[:3])) if self._sq_count else None,
                 "rmse_rotation": float(np.sum(rmse[3:])) if self._sq_count else None,
             }

@@ -14,8 +14,14 @@ from plant.scenario import scenario_index, scenario_names
 if TYPE_CHECKING:
     from fcservice.service.mqtt import BrokerSecurity
 
-__all__ = ["DEFAULT_VEHICLE_URL", "DEFAULT_CONNECT_TIMEOUT", "BASELINES", "ServiceOptions", "initial_store",
-           "scenario_of"]
+__all__ = [
+    "DEFAULT_VEHICLE_URL",
+    "DEFAULT_CONNECT_TIMEOUT",
+    "BASELINES",
+    "ServiceOptions",
+    "initial_store",
+    "scenario_of",
+]
 
 DEFAULT_VEHICLE_URL = "udpin:0.0.0.0:14540"
 DEFAULT_CONNECT_TIMEOUT = 60.0  # s to wait for the vehicle's first heartbeat (0: forever)

@@ -88,8 +88,13 @@ def encode_int32(value: int, encoding: Encoding) -> float:
 
 def decode_int32(carried: float) -> tuple[int, Encoding] | None:
     """The INT32 a float field carries and how it was encoded; None when it carries none."""
-    if math.isfinite(carried) and carried.is_integer() and abs(carried) < 2**24 and (
-        carried == 0.0 or abs(carried) >= 1.1754943508222875e-38  # normal float32: C-cast
+    if (
+        math.isfinite(carried)
+        and carried.is_integer()
+        and abs(carried) < 2**24
+        and (
+            carried == 0.0 or abs(carried) >= 1.1754943508222875e-38  # normal float32: C-cast
+        )
     ):
         return int(carried), "ccast"
     try:
@@ -117,9 +122,7 @@ def _statustext(text: str, severity: int = mavlink.MAV_SEVERITY_WARNING) -> Any:
 
 def _param_error(msg: Any, name: str, index: int, error: int) -> Any:
     header = msg.get_header()
-    return mavlink.MAVLink_param_error_message(
-        header.srcSystem, header.srcComponent, name.encode()[:16], index, error
-    )
+    return mavlink.MAVLink_param_error_message(header.srcSystem, header.srcComponent, name.encode()[:16], index, error)
 
 
 def _addressed_to_us(msg: Any, system: int, component: int) -> bool:
@@ -135,8 +138,9 @@ def _read(store: ParamStore, msg: Any, vehicle_encoding: Encoding) -> ParamReply
     name = _param_id(msg)
     if msg.param_index >= 0:
         if msg.param_index >= len(PARAMETERS):
-            return ParamReply(store, (_param_error(
-                msg, name, msg.param_index, mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST),))
+            return ParamReply(
+                store, (_param_error(msg, name, msg.param_index, mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST),)
+            )
         param = PARAMETERS[msg.param_index]
     else:
         try:
@@ -169,10 +173,13 @@ def _set(store: ParamStore, msg: Any, flying: bool, vehicle_encoding: Encoding) 
     try:
         param = lookup(name)
     except ParamRejected as rejected:
-        return ParamReply(store, (
-            _param_error(msg, name, -1, rejected.error),
-            _statustext(f"param {name}: no such parameter"),
-        ))
+        return ParamReply(
+            store,
+            (
+                _param_error(msg, name, -1, rejected.error),
+                _statustext(f"param {name}: no such parameter"),
+            ),
+        )
     encoding = peer_encoding(msg, vehicle_encoding)
     try:
         value, encoding = _decode_set_value(param, msg, vehicle_encoding)
@@ -180,11 +187,14 @@ def _set(store: ParamStore, msg: Any, flying: bool, vehicle_encoding: Encoding) 
             raise ParamRejected(f"{param.name}: not while flying", mavlink.MAV_PARAM_ERROR_PERMISSION_DENIED)
         new_store = store.with_value(param.name, value)
     except ParamRejected as rejected:
-        return ParamReply(store, (
-            param_value_message(param, store[param.name], encoding),
-            _param_error(msg, param.name, INDEX[param.name], rejected.error),
-            _statustext(f"param refused: {rejected}"),
-        ))
+        return ParamReply(
+            store,
+            (
+                param_value_message(param, store[param.name], encoding),
+                _param_error(msg, param.name, INDEX[param.name], rejected.error),
+                _statustext(f"param refused: {rejected}"),
+            ),
+        )
     changed = tuple(p.name for p in PARAMETERS if new_store[p.name] != store[p.name])
     replies = [param_value_message(param, new_store[param.name], encoding)]
     # Other parameters a write changed (FC_PRESET loads gains): tell the ground station too.
@@ -192,8 +202,14 @@ def _set(store: ParamStore, msg: Any, flying: bool, vehicle_encoding: Encoding) 
     return ParamReply(new_store, tuple(replies), changed)
 
 
-def handle_param_message(store: ParamStore, msg: Any, system: int = 1, component: int = 191,
-                         flying: bool = False, vehicle_encoding: Encoding = "bytewise") -> ParamReply | None:
+def handle_param_message(
+    store: ParamStore,
+    msg: Any,
+    system: int = 1,
+    component: int = 191,
+    flying: bool = False,
+    vehicle_encoding: Encoding = "bytewise",
+) -> ParamReply | None:
     """Answer one parameter-protocol message; None when it is not one addressed to us.
 
     `flying` refuses writes that cannot take effect mid-flight (`NOT_IN_FLIGHT`);

@@ -48,18 +48,51 @@ GAIN_GROUPS: dict[str, tuple[int, ...]] = {"XY": (0, 1), "Z": (2,), "ATT": (3, 4
 
 #: Parameter-name prefix of each law's gains (names must fit in 16 characters).
 GAIN_PREFIX: dict[str, str] = {
-    "pid": "PID", "bc": "BC", "fobc": "FOBC", "nnbc": "NNBC", "nnfobc": "NN",
-    "afnn_dbc": "AF", "sosmc": "SMC", "afcn_csosmc": "CSMC", "px4pid": "PX4",
+    "pid": "PID",
+    "bc": "BC",
+    "fobc": "FOBC",
+    "nnbc": "NNBC",
+    "nnfobc": "NN",
+    "afnn_dbc": "AF",
+    "sosmc": "SMC",
+    "afcn_csosmc": "CSMC",
+    "px4pid": "PX4",
 }
 
 #: Short forms that keep gain names within 16 characters (PX4 style).
 _WORD_ABBREVIATIONS: dict[str, str] = {
-    "gamma": "GAM", "sigma": "SIG", "epsilon": "EPS", "lambda": "LAM", "alpha": "ALP",
-    "delta": "DEL", "beta": "BET", "rho": "RHO", "eta": "ETA", "tau": "TAU", "varrho": "VRHO",
-    "c_check": "CC", "boundary_layer": "BLAYER", "ccheck": "CC", "smooth": "SMO", "bound": "BND", "scale": "SCL",
-    "weight": "W", "width": "WID", "limit": "LIM", "integral": "INT", "gain": "K",
-    "velocity": "VEL", "position": "POS", "attitude": "ATT", "rate": "RT", "initial": "INI",
-    "minimum": "MIN", "maximum": "MAX", "order": "ORD", "filter": "FLT", "projection": "PRJ",
+    "gamma": "GAM",
+    "sigma": "SIG",
+    "epsilon": "EPS",
+    "lambda": "LAM",
+    "alpha": "ALP",
+    "delta": "DEL",
+    "beta": "BET",
+    "rho": "RHO",
+    "eta": "ETA",
+    "tau": "TAU",
+    "varrho": "VRHO",
+    "c_check": "CC",
+    "boundary_layer": "BLAYER",
+    "ccheck": "CC",
+    "smooth": "SMO",
+    "bound": "BND",
+    "scale": "SCL",
+    "weight": "W",
+    "width": "WID",
+    "limit": "LIM",
+    "integral": "INT",
+    "gain": "K",
+    "velocity": "VEL",
+    "position": "POS",
+    "attitude": "ATT",
+    "rate": "RT",
+    "initial": "INI",
+    "minimum": "MIN",
+    "maximum": "MAX",
+    "order": "ORD",
+    "filter": "FLT",
+    "projection": "PRJ",
 }
 
 
@@ -131,29 +164,77 @@ def _show(value: Value) -> str:
 
 def _core_parameters(scenario_count: int) -> tuple[Parameter, ...]:
     return (
-        Parameter("FC_CTRL", "INT32", LAWS.index("nnfobc"), 0, len(LAWS) - 1, "",
-                  "Active control law; switches live, bumplessly, at the next step",
-                  enum=tuple(name.upper() for name in LAWS)),
-        Parameter("FC_OUTPUT", "INT32", 0, 0, 1, "",
-                  "Setpoint sent to the vehicle: SET_ATTITUDE_TARGET or SET_ACTUATOR_CONTROL_TARGET",
-                  enum=tuple(name.upper() for name in OUTPUTS)),
-        Parameter("FC_PRESET", "INT32", PRESETS.index("tuned"), 0, len(PRESETS) - 1, "",
-                  "Gain preset; writing it loads that preset into every gain parameter",
-                  enum=tuple(name.upper() for name in PRESETS)),
-        Parameter("FC_SCENARIO", "INT32", -1, -1, scenario_count - 1, "",
-                  "Scenario flown (index in the catalogue; -1: hold); not changed in flight"),
-        Parameter("FC_RATE_HZ", "INT32", 250, 20, 1000, "Hz",
-                  "Control loop rate; not changed in flight"),
-        Parameter("FC_TILT_MAX", "REAL32", 35.0, 5.0, 80.0, "deg",
-                  "Largest tilt the cascade asks for (clip of the II.29 arcsin arguments); not in flight"),
-        Parameter("FC_THR_MIN", "REAL32", THRUST_LIMITS[0], 0.0, 0.5, "norm",
-                  "Smallest collective thrust, as a fraction of the vehicle's maximum"),
-        Parameter("FC_THR_MAX", "REAL32", THRUST_LIMITS[1], 0.5, 1.0, "norm",
-                  "Largest collective thrust, as a fraction of the vehicle's maximum"),
-        Parameter("FC_HOLD_ALT", "REAL32", 2.0, 0.5, 50.0, "m",
-                  "Altitude the service takes off to when holding (no scenario)"),
-        Parameter("FC_TEL_HZ", "REAL32", 10.0, 0.5, 100.0, "Hz",
-                  "Largest rate of each MQTT telemetry stream"),
+        Parameter(
+            "FC_CTRL",
+            "INT32",
+            LAWS.index("nnfobc"),
+            0,
+            len(LAWS) - 1,
+            "",
+            "Active control law; switches live, bumplessly, at the next step",
+            enum=tuple(name.upper() for name in LAWS),
+        ),
+        Parameter(
+            "FC_OUTPUT",
+            "INT32",
+            0,
+            0,
+            1,
+            "",
+            "Setpoint sent to the vehicle: SET_ATTITUDE_TARGET or SET_ACTUATOR_CONTROL_TARGET",
+            enum=tuple(name.upper() for name in OUTPUTS),
+        ),
+        Parameter(
+            "FC_PRESET",
+            "INT32",
+            PRESETS.index("tuned"),
+            0,
+            len(PRESETS) - 1,
+            "",
+            "Gain preset; writing it loads that preset into every gain parameter",
+            enum=tuple(name.upper() for name in PRESETS),
+        ),
+        Parameter(
+            "FC_SCENARIO",
+            "INT32",
+            -1,
+            -1,
+            scenario_count - 1,
+            "",
+            "Scenario flown (index in the catalogue; -1: hold); not changed in flight",
+        ),
+        Parameter("FC_RATE_HZ", "INT32", 250, 20, 1000, "Hz", "Control loop rate; not changed in flight"),
+        Parameter(
+            "FC_TILT_MAX",
+            "REAL32",
+            35.0,
+            5.0,
+            80.0,
+            "deg",
+            "Largest tilt the cascade asks for (clip of the II.29 arcsin arguments); not in flight",
+        ),
+        Parameter(
+            "FC_THR_MIN",
+            "REAL32",
+            THRUST_LIMITS[0],
+            0.0,
+            0.5,
+            "norm",
+            "Smallest collective thrust, as a fraction of the vehicle's maximum",
+        ),
+        Parameter(
+            "FC_THR_MAX",
+            "REAL32",
+            THRUST_LIMITS[1],
+            0.5,
+            1.0,
+            "norm",
+            "Largest collective thrust, as a fraction of the vehicle's maximum",
+        ),
+        Parameter(
+            "FC_HOLD_ALT", "REAL32", 2.0, 0.5, 50.0, "m", "Altitude the service takes off to when holding (no scenario)"
+        ),
+        Parameter("FC_TEL_HZ", "REAL32", 10.0, 0.5, 100.0, "Hz", "Largest rate of each MQTT telemetry stream"),
     )
 
 
@@ -161,21 +242,64 @@ def _guard_parameters() -> tuple[Parameter, ...]:
     """The divergence detector (`fcservice.control.divergence`); defaults from `GuardLimits`."""
     limits = GuardLimits()
     return (
-        Parameter("FC_GUARD_EN", "INT32", 1, 0, 1, "",
-                  "Divergence detector: a diverging law hands the vehicle to PID (FC_CTRL becomes PID)",
-                  enum=("OFF", "ON")),
-        Parameter("FC_GUARD_UFAC", "REAL32", limits.command_factor, 1.5, 1000.0, "",
-                  "Runaway command: |U| beyond this many times the vehicle's authority for FC_GUARD_WIN"),
-        Parameter("FC_GUARD_TILT", "REAL32", round(math.degrees(limits.tilt), 6), 10.0, 180.0, "deg",
-                  "Runaway attitude: tilt beyond this for FC_GUARD_WIN"),
-        Parameter("FC_GUARD_RATE", "REAL32", limits.body_rate, 1.0, 100.0, "rad/s",
-                  "Runaway rates: a body rate beyond this for FC_GUARD_WIN"),
-        Parameter("FC_GUARD_WIN", "REAL32", limits.window, 0.0, 5.0, "s",
-                  "How long a runaway command, tilt or rate must last"),
-        Parameter("FC_GUARD_POS", "REAL32", limits.position_error, 0.1, 1000.0, "m",
-                  "Runaway position: error beyond this for FC_GUARD_POSWIN"),
-        Parameter("FC_GUARD_POSWIN", "REAL32", limits.position_window, 0.0, 30.0, "s",
-                  "How long a runaway position error must last"),
+        Parameter(
+            "FC_GUARD_EN",
+            "INT32",
+            1,
+            0,
+            1,
+            "",
+            "Divergence detector: a diverging law hands the vehicle to PID (FC_CTRL becomes PID)",
+            enum=("OFF", "ON"),
+        ),
+        Parameter(
+            "FC_GUARD_UFAC",
+            "REAL32",
+            limits.command_factor,
+            1.5,
+            1000.0,
+            "",
+            "Runaway command: |U| beyond this many times the vehicle's authority for FC_GUARD_WIN",
+        ),
+        Parameter(
+            "FC_GUARD_TILT",
+            "REAL32",
+            round(math.degrees(limits.tilt), 6),
+            10.0,
+            180.0,
+            "deg",
+            "Runaway attitude: tilt beyond this for FC_GUARD_WIN",
+        ),
+        Parameter(
+            "FC_GUARD_RATE",
+            "REAL32",
+            limits.body_rate,
+            1.0,
+            100.0,
+            "rad/s",
+            "Runaway rates: a body rate beyond this for FC_GUARD_WIN",
+        ),
+        Parameter(
+            "FC_GUARD_WIN", "REAL32", limits.window, 0.0, 5.0, "s", "How long a runaway command, tilt or rate must last"
+        ),
+        Parameter(
+            "FC_GUARD_POS",
+            "REAL32",
+            limits.position_error,
+            0.1,
+            1000.0,
+            "m",
+            "Runaway position: error beyond this for FC_GUARD_POSWIN",
+        ),
+        Parameter(
+            "FC_GUARD_POSWIN",
+            "REAL32",
+            limits.position_window,
+            0.0,
+            30.0,
+            "s",
+            "How long a runaway position error must last",
+        ),
     )
 
 
@@ -184,9 +308,12 @@ def guard_limits(store: ParamStore) -> GuardLimits | None:
     if not int(store["FC_GUARD_EN"]):
         return None
     return GuardLimits(
-        command_factor=float(store["FC_GUARD_UFAC"]), tilt=math.radians(float(store["FC_GUARD_TILT"])),
-        body_rate=float(store["FC_GUARD_RATE"]), window=float(store["FC_GUARD_WIN"]),
-        position_error=float(store["FC_GUARD_POS"]), position_window=float(store["FC_GUARD_POSWIN"]),
+        command_factor=float(store["FC_GUARD_UFAC"]),
+        tilt=math.radians(float(store["FC_GUARD_TILT"])),
+        body_rate=float(store["FC_GUARD_RATE"]),
+        window=float(store["FC_GUARD_WIN"]),
+        position_error=float(store["FC_GUARD_POS"]),
+        position_window=float(store["FC_GUARD_POSWIN"]),
     )
 
 
@@ -278,12 +405,22 @@ def gain_parameters(law: str, gains_cls: GainsClass) -> tuple[Parameter, ...]:
             lo, hi = min(r[0] for r in ranges), max(r[1] for r in ranges)
             default = _group_value(value, axes)
             group_text = {"XY": "x, y", "Z": "z", "ATT": "roll, pitch", "YAW": "yaw"}.get(suffix, "all")
-            result.append(Parameter(
-                name, "REAL32", 0.0 if math.isinf(default) else default, lo, hi, "",
-                f"{law.upper()} gain {'.'.join(path)} ({group_text} subsystems)"
-                + (" (0: no bound)" if bound else ""),
-                law=law, field=".".join(path), axes=axes, bound=bound,
-            ))
+            result.append(
+                Parameter(
+                    name,
+                    "REAL32",
+                    0.0 if math.isinf(default) else default,
+                    lo,
+                    hi,
+                    "",
+                    f"{law.upper()} gain {'.'.join(path)} ({group_text} subsystems)"
+                    + (" (0: no bound)" if bound else ""),
+                    law=law,
+                    field=".".join(path),
+                    axes=axes,
+                    bound=bound,
+                )
+            )
     return tuple(result)
 
 
@@ -324,8 +461,11 @@ def declare_parameters() -> tuple[Parameter, ...]:
 @functools.cache
 def _declared() -> tuple[tuple[Parameter, ...], Mapping[str, Parameter], Mapping[str, int]]:
     params = declare_parameters()
-    return (params, MappingProxyType({p.name: p for p in params}),
-            MappingProxyType({p.name: i for i, p in enumerate(params)}))
+    return (
+        params,
+        MappingProxyType({p.name: p for p in params}),
+        MappingProxyType({p.name: i for i, p in enumerate(params)}),
+    )
 
 
 def __getattr__(name: str) -> Any:

@@ -72,8 +72,9 @@ class Receiver:
             status.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             status.custom_mode = msg.custom_mode
             if service.offboard_held and service.offboard_left is None and service.profile is not None:
-                service.offboard_left = watchdog.offboard_left(service.profile.in_offboard(msg.custom_mode),
-                                                               msg.custom_mode, status.state_time)
+                service.offboard_left = watchdog.offboard_left(
+                    service.profile.in_offboard(msg.custom_mode), msg.custom_mode, status.state_time
+                )
             status.heartbeat_wall, status.heartbeat_sim = now, status.state_time
             service.lost = False
             return
@@ -87,8 +88,12 @@ class Receiver:
         if handler is not None:
             handler(msg, rx)
             return
-        reply = handle_param_message(service.store, msg, flying=service.supervisor is not None,
-                                     vehicle_encoding=profile.param_encoding if profile else "bytewise")
+        reply = handle_param_message(
+            service.store,
+            msg,
+            flying=service.supervisor is not None,
+            vehicle_encoding=profile.param_encoding if profile else "bytewise",
+        )
         if reply is not None:
             service._apply_params(reply)
 

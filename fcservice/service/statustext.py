@@ -29,7 +29,7 @@ def statustext_messages(text: str, severity: int, chunk_id: int) -> list[Any]:
     data = text.encode("ascii", "replace")[: _STATUSTEXT_CHUNK * _STATUSTEXT_MAX_CHUNKS]
     if len(data) <= _STATUSTEXT_CHUNK:
         return [mavlink.MAVLink_statustext_message(severity, data, 0, 0)]
-    chunks = [data[k:k + _STATUSTEXT_CHUNK] for k in range(0, len(data), _STATUSTEXT_CHUNK)]
+    chunks = [data[k : k + _STATUSTEXT_CHUNK] for k in range(0, len(data), _STATUSTEXT_CHUNK)]
     if len(chunks[-1]) == _STATUSTEXT_CHUNK:
         chunks.append(b"")
     return [mavlink.MAVLink_statustext_message(severity, chunk, chunk_id, seq) for seq, chunk in enumerate(chunks)]

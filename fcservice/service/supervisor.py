@@ -94,8 +94,9 @@ class Supervisor:
         output = "torque" if gimbal else OUTPUTS[int(store["FC_OUTPUT"])]
         law = law_name(int(store["FC_CTRL"]))
         self.vehicle = service_vehicle(store)
-        self.controller = FlightController(law=law, output=output, rate_hz=float(store["FC_RATE_HZ"]),
-                                           vehicle=self.vehicle, gains=_gains(store, law))
+        self.controller = FlightController(
+            law=law, output=output, rate_hz=float(store["FC_RATE_HZ"]), vehicle=self.vehicle, gains=_gains(store, law)
+        )
         self._built_from = _build_key(store)
         self._store = store
         self._guard = DivergenceGuard(guard_limits(store))
@@ -105,8 +106,9 @@ class Supervisor:
     def law(self) -> str:
         return self.controller.law
 
-    def step(self, t: float, state: VehicleState, reference: Reference,
-             store: ParamStore) -> tuple[Command, tuple[Event, ...]]:
+    def step(
+        self, t: float, state: VehicleState, reference: Reference, store: ParamStore
+    ) -> tuple[Command, tuple[Event, ...]]:
         """The command for this tick and what happened (module docstring)."""
         events: list[Event] = []
         if store is not self._store:

@@ -22,8 +22,18 @@ from typing import Any, Literal, Protocol
 from fcservice.control.types import Reference, VehicleState
 from fcservice.setpoint import Setpoint
 
-__all__ = ["AutopilotProfile", "LandingRules", "Support", "Preparation", "ProfileDefaults", "PROFILES",
-           "PROFILE_NAMES", "profile_for", "profile_named", "NoProfileError"]
+__all__ = [
+    "AutopilotProfile",
+    "LandingRules",
+    "Support",
+    "Preparation",
+    "ProfileDefaults",
+    "PROFILES",
+    "PROFILE_NAMES",
+    "profile_for",
+    "profile_named",
+    "NoProfileError",
+]
 
 
 #: How an INT32 parameter travels in a float field: its bytes (PX4) or its number (ArduPilot).
@@ -125,13 +135,11 @@ class AutopilotProfile(Protocol):
     def setpoint_message(self, mav: Any, setpoint: Setpoint, target: tuple[int, int], time_s: float) -> Any:
         """The setpoint message of `setpoint` (frames converted, type_mask per autopilot)."""
 
-    def position_target_message(self, mav: Any, reference: Reference, target: tuple[int, int],
-                                time_s: float) -> Any:
+    def position_target_message(self, mav: Any, reference: Reference, target: tuple[int, int], time_s: float) -> Any:
         """The autopilot's own position controller asked to fly `reference` (NWU; position,
         velocity, acceleration, yaw): the baseline the laws are compared with."""
 
-    def idle_message(self, mav: Any, torque_output: bool, yaw: float, target: tuple[int, int],
-                     time_s: float) -> Any:
+    def idle_message(self, mav: Any, torque_output: bool, yaw: float, target: tuple[int, int], time_s: float) -> Any:
         """A level, minimum-thrust setpoint that keeps the offboard stream alive on the ground."""
 
     def torque_support(self, capabilities: int | None) -> Support:
@@ -212,5 +220,7 @@ def profile_for(autopilot: int) -> AutopilotProfile:
         from pymavlink.dialects.v20 import common as mavlink
 
         name = mavlink.enums["MAV_AUTOPILOT"].get(autopilot)
-        raise NoProfileError(f"the vehicle's autopilot is {name.name if name else autopilot}: "
-                             "the service has no profile for it (it flies PX4 and ArduPilot)") from None
+        raise NoProfileError(
+            f"the vehicle's autopilot is {name.name if name else autopilot}: "
+            "the service has no profile for it (it flies PX4 and ArduPilot)"
+        ) from None

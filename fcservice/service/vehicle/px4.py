@@ -49,9 +49,11 @@ _AUTO_MAIN_MODE, _LOITER_SUB_MODE = 4, 3  # AUTO.LOITER: PX4's hold
 #: extension does. Not 32: that is MAV_PROTOCOL_CAPABILITY_FTP, which PX4 sets.
 CAPABILITY_SET_ACTUATOR_TARGET = 1024
 _FORCE_DISARM = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even when not landed
-_IGNORE_BODY_RATES = (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
-                      | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
-                      | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
+_IGNORE_BODY_RATES = (
+    mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+    | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+    | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+)
 #: Streams asked of the vehicle [Hz]; 0: the control rate; −1: off (ODOMETRY carries the pose,
 #: so the duplicates only cost decoding time in the loop's process).
 _MESSAGE_RATES = {
@@ -62,8 +64,12 @@ _MESSAGE_RATES = {
     mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: -1,
     mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET: -1,
 }
-_LANDED = {mavlink.MAV_LANDED_STATE_ON_GROUND: True, mavlink.MAV_LANDED_STATE_IN_AIR: False,
-           mavlink.MAV_LANDED_STATE_TAKEOFF: False, mavlink.MAV_LANDED_STATE_LANDING: False}
+_LANDED = {
+    mavlink.MAV_LANDED_STATE_ON_GROUND: True,
+    mavlink.MAV_LANDED_STATE_IN_AIR: False,
+    mavlink.MAV_LANDED_STATE_TAKEOFF: False,
+    mavlink.MAV_LANDED_STATE_LANDING: False,
+}
 
 
 def odometry_to_state(msg: Any) -> VehicleState:
@@ -87,16 +93,20 @@ class PX4(ProfileDefaults):
     landing = LandingRules()
 
     def message_intervals(self, rate_hz: int) -> tuple[tuple[int, float], ...]:
-        return tuple((message_id, 1e6 / (hz or rate_hz) if hz >= 0 else -1.0)
-                     for message_id, hz in _MESSAGE_RATES.items())
+        return tuple(
+            (message_id, 1e6 / (hz or rate_hz) if hz >= 0 else -1.0) for message_id, hz in _MESSAGE_RATES.items()
+        )
 
     def offboard_command(self) -> tuple[int, tuple[float, ...]]:
         mode = (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(OFFBOARD_MAIN_MODE))
         return mavlink.MAV_CMD_DO_SET_MODE, mode
 
     def hold_command(self) -> tuple[int, tuple[float, ...]]:
-        return mavlink.MAV_CMD_DO_SET_MODE, (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(_AUTO_MAIN_MODE),
-                                             float(_LOITER_SUB_MODE))
+        return mavlink.MAV_CMD_DO_SET_MODE, (
+            float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
+            float(_AUTO_MAIN_MODE),
+            float(_LOITER_SUB_MODE),
+        )
 
     def in_offboard(self, custom_mode: int) -> bool:
         return (custom_mode >> 16) & 0xFF == OFFBOARD_MAIN_MODE
@@ -118,11 +128,11 @@ class PX4(ProfileDefaults):
         # 0.50 m against 0.27 m, the whole demo 0.44 m against 0.30 m; one loaded iv-hover on
         # PX4 SITL: 0.81 m against 0.47 m), so they stay until a proper comparison on PX4 says
         # otherwise.
-        return mav.set_attitude_target_encode(int(time_s * 1e3), *target, 0, q.tolist(),
-                                              *rates.tolist(), setpoint.thrust)
+        return mav.set_attitude_target_encode(
+            int(time_s * 1e3), *target, 0, q.tolist(), *rates.tolist(), setpoint.thrust
+        )
 
-    def position_target_message(self, mav: Any, reference: Reference, target: tuple[int, int],
-                                time_s: float) -> Any:
+    def position_target_message(self, mav: Any, reference: Reference, target: tuple[int, int], time_s: float) -> Any:
         assert reference.position is not None  # free flight: the gimbal rig has no position to fly
         zero = np.zeros(3)
         position = nwu_to_ned(reference.position)
@@ -130,26 +140,37 @@ class PX4(ProfileDefaults):
         acceleration = nwu_to_ned(zero if reference.acceleration is None else reference.acceleration)
         yaw = float(euler_nwu_to_ned([0.0, 0.0, float(reference.yaw)])[2])
         yaw_rate = -float(reference.yaw_rate)  # about up (NWU) → about down (NED)
-        return mav.set_position_target_local_ned_encode(int(time_s * 1e3), *target, mavlink.MAV_FRAME_LOCAL_NED, 0,
-                                                        *position.tolist(), *velocity.tolist(),
-                                                        *acceleration.tolist(), yaw, yaw_rate)
+        return mav.set_position_target_local_ned_encode(
+            int(time_s * 1e3),
+            *target,
+            mavlink.MAV_FRAME_LOCAL_NED,
+            0,
+            *position.tolist(),
+            *velocity.tolist(),
+            *acceleration.tolist(),
+            yaw,
+            yaw_rate,
+        )
 
-    def idle_message(self, mav: Any, torque_output: bool, yaw: float, target: tuple[int, int],
-                     time_s: float) -> Any:
+    def idle_message(self, mav: Any, torque_output: bool, yaw: float, target: tuple[int, int], time_s: float) -> Any:
         if torque_output:
             return mav.set_actuator_control_target_encode(int(time_s * 1e6), 0, *target, [0.0] * 8)
         q = quat_nwu_flu_to_ned_frd(euler_to_quat([0.0, 0.0, yaw]))
-        return mav.set_attitude_target_encode(int(time_s * 1e3), *target, _IGNORE_BODY_RATES, q.tolist(),
-                                              0.0, 0.0, 0.0, 0.0)
+        return mav.set_attitude_target_encode(
+            int(time_s * 1e3), *target, _IGNORE_BODY_RATES, q.tolist(), 0.0, 0.0, 0.0, 0.0
+        )
 
     def torque_support(self, capabilities: int | None) -> Support:
         if capabilities is None:
             return Support(None, "no AUTOPILOT_VERSION heard")
         if capabilities & CAPABILITY_SET_ACTUATOR_TARGET:
             return Support(True, "AUTOPILOT_VERSION advertises SET_ACTUATOR_TARGET")
-        return Support(False, "its AUTOPILOT_VERSION does not advertise SET_ACTUATOR_TARGET: PX4 1.14 and "
-                              "later have no SET_ACTUATOR_CONTROL_TARGET; fly --output attitude, or fcplant "
-                              "--extension torque")
+        return Support(
+            False,
+            "its AUTOPILOT_VERSION does not advertise SET_ACTUATOR_TARGET: PX4 1.14 and "
+            "later have no SET_ACTUATOR_CONTROL_TARGET; fly --output attitude, or fcplant "
+            "--extension torque",
+        )
 
     def landed(self, landed_state: int) -> bool | None:
         return _LANDED.get(landed_state)

@@ -14,14 +14,33 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-__all__ = ["Address", "Identity", "VEHICLE_MESSAGES", "is_autopilot_heartbeat", "claims", "is_vehicle",
-           "adopted", "HEARD_RECENTLY_S"]
+__all__ = [
+    "Address",
+    "Identity",
+    "VEHICLE_MESSAGES",
+    "is_autopilot_heartbeat",
+    "claims",
+    "is_vehicle",
+    "adopted",
+    "HEARD_RECENTLY_S",
+]
 
 Address = tuple[str, int]
 
 #: What only the vehicle may tell us (anything else may come from a ground station, forwarded).
-VEHICLE_MESSAGES = frozenset({"HEARTBEAT", "ODOMETRY", "COMMAND_ACK", "STATUSTEXT", "EXTENDED_SYS_STATE",
-                              "AUTOPILOT_VERSION", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "PARAM_VALUE"})
+VEHICLE_MESSAGES = frozenset(
+    {
+        "HEARTBEAT",
+        "ODOMETRY",
+        "COMMAND_ACK",
+        "STATUSTEXT",
+        "EXTENDED_SYS_STATE",
+        "AUTOPILOT_VERSION",
+        "ATTITUDE_QUATERNION",
+        "LOCAL_POSITION_NED",
+        "PARAM_VALUE",
+    }
+)
 #: s: a claim of the vehicle's ids this close to its own frames is a spoof, not a restart elsewhere.
 HEARD_RECENTLY_S = 0.5
 
@@ -38,7 +57,9 @@ class Identity:
 def is_autopilot_heartbeat(autopilot: int, mav_type: int) -> bool:
     """A heartbeat that may name a vehicle (not a ground station's or a companion's)."""
     return autopilot != mavlink.MAV_AUTOPILOT_INVALID and mav_type not in (
-        mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER)
+        mavlink.MAV_TYPE_GCS,
+        mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+    )
 
 
 def claims(known: Identity | None, system: int, component: int) -> bool:
@@ -57,7 +78,11 @@ def adopted(known: Identity | None, claimed: Identity, lost: bool, spoofers: Con
     spoofing."""
     if known is None:
         return claimed
-    if lost and claims(known, claimed.system, claimed.component) and claimed.address != known.address \
-            and claimed.address not in spoofers:
+    if (
+        lost
+        and claims(known, claimed.system, claimed.component)
+        and claimed.address != known.address
+        and claimed.address not in spoofers
+    ):
         return claimed
     return None

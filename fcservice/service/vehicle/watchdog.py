@@ -31,8 +31,10 @@ def state_stopped(status: VehicleStatus, state_wall: float, now: float, streams:
     talking = max(status.heartbeat_wall, status.telemetry_wall)
     if talking - state_wall <= STATE_LOSS_S:
         return None
-    return (f"the vehicle's {' + '.join(sorted(streams))} stream stopped at vehicle time "
-            f"{status.state_time:.2f} s (nothing for {now - state_wall:.1f} s while the vehicle still talks)")
+    return (
+        f"the vehicle's {' + '.join(sorted(streams))} stream stopped at vehicle time "
+        f"{status.state_time:.2f} s (nothing for {now - state_wall:.1f} s while the vehicle still talks)"
+    )
 
 
 def offboard_left(in_offboard: bool, custom_mode: int, state_time: float) -> str | None:
@@ -40,8 +42,10 @@ def offboard_left(in_offboard: bool, custom_mode: int, state_time: float) -> str
     offboard), or None."""
     if in_offboard:
         return None
-    return (f"the vehicle left offboard by itself (custom mode 0x{custom_mode:08x}, "
-            f"vehicle time {state_time:.2f} s): the autopilot has it")
+    return (
+        f"the vehicle left offboard by itself (custom mode 0x{custom_mode:08x}, "
+        f"vehicle time {state_time:.2f} s): the autopilot has it"
+    )
 
 
 def clock_restarted(t: float, last_state_time: float) -> bool:

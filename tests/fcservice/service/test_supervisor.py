@@ -16,15 +16,24 @@ from plant.frames import euler_to_quat
 
 DT = 1 / 250
 LEVEL = euler_to_quat([0.0, 0.0, 0.0])
-HOVER = VehicleState(position=(0.0, 0.0, 2.0), velocity=np.zeros(3), quaternion=LEVEL, body_rates=np.zeros(3))
-REFERENCE = Reference(position=(0.0, 0.0, 2.0))
+HOVER = VehicleState(position=np.array([0.0, 0.0, 2.0]), velocity=np.zeros(3), quaternion=LEVEL, body_rates=np.zeros(3))
+#: beyond the guard's body-rate limit about x
+SPINNING = VehicleState(
+    position=HOVER.position,
+    velocity=np.zeros(3),
+    quaternion=LEVEL,
+    body_rates=np.array([2 * GuardLimits().body_rate, 0.0, 0.0]),
+)
+REFERENCE = Reference(position=np.array([0.0, 0.0, 2.0]))
 
 
 def _param_set(store: ParamStore, name: str, value: float, mav_type: int = mavlink.MAV_PARAM_TYPE_INT32) -> ParamStore:
     """The store after a ground station's PARAM_SET, as the parameter server answers it."""
     encoded = encode_int32(int(value), "bytewise") if mav_type == mavlink.MAV_PARAM_TYPE_INT32 else value
     msg = mavlink.MAVLink_param_set_message(1, 191, name.encode(), encoded, mav_type)
-    return handle_param_message(store, msg, flying=True).store
+    reply = handle_param_message(store, msg, flying=True)
+    assert reply is not None
+    return reply.store
 
 
 def test_a_param_set_and_a_guard_take_over_switch_the_law_through_the_same_step():
@@ -44,14 +53,12 @@ def test_a_param_set_and_a_guard_take_over_switch_the_law_through_the_same_step(
     assert supervisor.step(2 * DT, HOVER, REFERENCE, store)[1] == ()
 
     # WHEN the vehicle spins beyond the guard's rate limit for the guard's window
-    spinning = VehicleState(position=(0.0, 0.0, 2.0), velocity=np.zeros(3), quaternion=LEVEL,
-                            body_rates=(2 * GuardLimits().body_rate, 0.0, 0.0))
     window_ticks = round(GuardLimits().window / DT)
     t = 3 * DT
     for _ in range(window_ticks):
-        assert supervisor.step(t, spinning, REFERENCE, store)[1] == ()
+        assert supervisor.step(t, SPINNING, REFERENCE, store)[1] == ()
         t += DT
-    command, events = supervisor.step(t, spinning, REFERENCE, store)
+    command, events = supervisor.step(t, SPINNING, REFERENCE, store)
     # THEN the guard hands the vehicle to PID this very tick, through the same switch
     (takeover,) = events
     assert isinstance(takeover, GuardTookOver) and takeover.law == "fobc" and takeover.fallback == FALLBACK_LAW
@@ -64,7 +71,7 @@ def test_a_param_set_and_a_guard_take_over_switch_the_law_through_the_same_step(
     # THEN nothing switches again, and PID itself is never guarded
     for _ in range(2 * window_ticks):
         t += DT
-        assert supervisor.step(t, spinning, REFERENCE, store)[1] == ()
+        assert supervisor.step(t, SPINNING, REFERENCE, store)[1] == ()
 
     # WHEN the ground station asks for FOBC again: switched back, and the guard is armed again
     store = _param_set(store, "FC_CTRL", law_id("fobc"))
@@ -72,7 +79,7 @@ def test_a_param_set_and_a_guard_take_over_switch_the_law_through_the_same_step(
     assert supervisor.step(t, HOVER, REFERENCE, store)[1] == (LawSwitched("fobc", FALLBACK_LAW, "parameter"),)
     for _ in range(window_ticks + 1):
         t += DT
-        _, events = supervisor.step(t, spinning, REFERENCE, store)
+        _, events = supervisor.step(t, SPINNING, REFERENCE, store)
     assert [type(e) for e in events] == [GuardTookOver] and len(supervisor.fallbacks) == 2
 
 
@@ -91,8 +98,6 @@ def test_gains_the_law_refuses_are_an_event_and_the_law_flies_on():
 def test_the_guard_switched_off_lets_a_law_fly_on():
     store = ParamStore.defaults().with_values({"FC_CTRL": law_id("sosmc"), "FC_GUARD_EN": 0})
     supervisor = Supervisor(store)
-    spinning = VehicleState(position=(0.0, 0.0, 2.0), velocity=np.zeros(3), quaternion=LEVEL,
-                            body_rates=(2 * GuardLimits().body_rate, 0.0, 0.0))
     for k in range(round(2 * GuardLimits().window / DT)):
-        assert supervisor.step(k * DT, spinning, REFERENCE, store)[1] == ()
+        assert supervisor.step(k * DT, SPINNING, REFERENCE, store)[1] == ()
     assert supervisor.law == "sosmc"
