@@ -9,7 +9,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from fcservice.service.mission import FlightAborted
+from fcservice.service.outcome import FlightAborted
 from fcservice.service.vehicle.status import VehicleStatus
 
 __all__ = ["Commander", "OUR_IDS"]
@@ -33,8 +33,11 @@ class Commander:
     def on_ack(self, msg: Any) -> bool:
         """Take a COMMAND_ACK from the vehicle; False when it answers no command of ours."""
         future = self.acks.get(msg.command)
-        ours = msg.result in _MAV_RESULTS and msg.target_system in (0, OUR_IDS[0]) \
+        ours = (
+            msg.result in _MAV_RESULTS
+            and msg.target_system in (0, OUR_IDS[0])
             and msg.target_component in (0, OUR_IDS[1])
+        )
         if ours and future is not None and not future.done():
             future.set_result(msg.result)
             self._answered[msg.command] = msg.result
@@ -89,3 +92,14 @@ class Commander:
         await self.until(lambda: condition() or self.status.state_time - start >= seconds, timeout)
         if not condition():
             raise TimeoutError(f"not within {seconds:g} s of vehicle time")
+
+    async def vehicle_time_until(self, condition: Callable[[], bool], seconds: float) -> bool:
+        """condition() within `seconds` of vehicle time. The wall bound (20× that, at least a
+        minute) only catches a vehicle clock that all but stopped: a lockstep vehicle on a
+        loaded machine ran at 0.2× real time, measured, and tripped a bound of 4×; a state
+        stream that stops is the state-loss watchdog's (`StateLost`)."""
+        try:
+            await self.sim_wait_for(condition, seconds, timeout=max(60.0, 20 * seconds))
+        except TimeoutError:
+            return False
+        return True

@@ -4,9 +4,11 @@ wait for the vehicle's heartbeat (saying so, within --connect-timeout) → its p
 autopilot) → message intervals → its first state (the profile's bound: ArduPilot's needs its
 EKF's origin) → AUTOPILOT_VERSION → the vehicle's parameters the profile checks (ArduPilot's
 thrust semantics: refused before arming, or set with the user's consent) → stream setpoints →
-offboard, confirmed by HEARTBEAT → arm (a refusal asked again while the profile is patient) → take off to the scenario's start → hold 2 s → scenario time 0 (MAV_CMD_USER_1:
-the vehicle's disturbances) → fly the scenario (or hold, following a ground station's
-SET_POSITION_TARGET_LOCAL_NED) → land → disarm.
+offboard, confirmed by HEARTBEAT → arm (a refusal asked again while the profile is patient) →
+spool up (the profile's) → take off to the scenario's start → hold 2 s → scenario time 0
+(MAV_CMD_USER_1: the vehicle's disturbances) → fly the scenario (or hold, following a ground
+station's SET_POSITION_TARGET_LOCAL_NED) → land → disarm. The decisions on the way are
+`mission_rules`' (pure); this module waits, asks and acts on them.
 
 The references of each phase come from `fcservice.guidance.phases`; what to send and how to
 tell what the vehicle did from `fcservice.service.vehicle` (the profile). The flow restarts from
@@ -14,13 +16,7 @@ the top after a link loss (`VehicleLost`); a step the vehicle refuses ends it (`
 Every wait is on vehicle time (the state's timestamps, so a vehicle faster or slower than real
 time is flown the same), bounded by a wall-clock time-out.
 
-Landing (PX4's rules, `LandingRules`): descend below the ground; when the vehicle has stopped
-descending (or says it is landed) cut the thrust to its minimum; wait for the autopilot to
-report landed; disarm, asking again while it refuses. Should it never report landed, or keep
-refusing, the landing is handed to the autopilot (NAV_LAND), the service waits for it to
-disarm and the flight ends non-zero with the reason: the vehicle is safe, the sequence failed.
-An autopilot that lands by itself (`LandingRules.by_autopilot`: ArduCopter's LAND mode) is given
-the landing at once, and the flight ends when it has disarmed.
+The landing and disarm are `landing`'s.
 """
 
 from __future__ import annotations
@@ -37,8 +33,20 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from fcservice.control.vehicle import NominalVehicle
 from fcservice.guidance import phases
+from fcservice.service.landing import Landing
+from fcservice.service.mission_rules import (
+    FIRST_WAIT_NOTE,
+    ground_station_target,
+    next_wait_note,
+    resume_from,
+    start_pose,
+)
+from fcservice.service.outcome import FlightAborted, NoVehicle, OffboardLeft, OutputRefused, StateLost, VehicleLost
 from fcservice.service.supervisor import Supervisor
-from plant.frames import euler_ned_to_nwu, ned_to_nwu, quat_to_euler
+from fcservice.service.vehicle.profile import AutopilotProfile
+from fcservice.service.vehicle.status import VehicleStatus
+from plant.frames import quat_to_euler
+from plant.link import MavlinkLink
 from plant.scenario import scenario_index, scenario_names
 
 if TYPE_CHECKING:
@@ -51,37 +59,8 @@ log = logging.getLogger(__name__)
 _STREAM_BEFORE_OFFBOARD = 1.0  # s of setpoints before offboard (PX4 wants a live stream)
 _SETTLE_BEFORE_SCENARIO = 2.0  # s at the start state before t = 0 (scenarios.md)
 _OFFBOARD_CONFIRM = 3.0  # s of vehicle time for HEARTBEAT to show the offboard mode
-_FIRST_WAIT_NOTE = 1.0  # s before saying what the service waits for, then every _WAIT_NOTE_EVERY
-_WAIT_NOTE_EVERY = 5.0
-_DESCENDING = 0.2  # m/s: slower than this, the vehicle has stopped descending
 _SPOOL_UP = 10.0  # s of vehicle time for the motors' spool-up (ArduCopter: ~2 s measured)
 NO_DISTURBANCES = "this vehicle cannot apply the scenario's disturbances"
-
-
-class VehicleLost(Exception):
-    """The vehicle's heartbeat stopped; the mission restarts when it is back."""
-
-
-class FlightAborted(Exception):
-    """The vehicle refused a step of the flow (a command NACKed or never acknowledged)."""
-
-
-class NoVehicle(FlightAborted):
-    """No heartbeat within the connect time-out."""
-
-
-class OutputRefused(FlightAborted):
-    """The vehicle cannot take the setpoint type asked for (a user's choice: exit 2)."""
-
-
-class OffboardLeft(FlightAborted):
-    """The autopilot left offboard by itself mid-flight (its failsafe, a pilot): the vehicle is
-    the autopilot's now, so the service stops its output and asks nothing more of it."""
-
-
-class StateLost(FlightAborted):
-    """The vehicle's state stream stopped while it still talks: the laws fly blind, so the
-    flight ends and the autopilot, which still has its estimate, lands the vehicle."""
 
 
 class Mission:
@@ -93,18 +72,33 @@ class Mission:
         self.armed = False  # the vehicle was armed in offboard: something was flown
         self.follow_target: phases.Hold | None = None
         self._disturbances_said = False
+        self.landing = Landing(self)
 
     # ------------------------------------------------------------------ helpers
 
     @property
-    def _status(self) -> Any:
+    def _status(self) -> VehicleStatus:
         return self.service.status
 
-    def _position(self) -> np.ndarray:
+    @property
+    def profile(self) -> AutopilotProfile:
+        """The vehicle's profile (its heartbeat names it before the flow asks anything of it)."""
+        profile = self.service.profile
+        if profile is None:
+            raise FlightAborted(self.service.notes.get("autopilot", "the vehicle's autopilot has no profile"))
+        return profile
+
+    @property
+    def _link(self) -> MavlinkLink:
+        link = self.service.link
+        assert link is not None  # the shell opens it before the mission starts
+        return link
+
+    def position(self) -> np.ndarray:
         assert self._status.state is not None
         return np.asarray(self._status.state.position, dtype=float)
 
-    def _yaw(self) -> float:
+    def yaw(self) -> float:
         assert self._status.state is not None
         return float(quat_to_euler(self._status.state.quaternion)[2])
 
@@ -126,16 +120,17 @@ class Mission:
         seconds; NoVehicle after --connect-timeout (0: no limit)."""
         service, started = self.service, time.monotonic()
         timeout = service.options.connect_timeout
-        next_note = _FIRST_WAIT_NOTE
+        next_note = FIRST_WAIT_NOTE
         while self._status.system is None:
             waited = time.monotonic() - started
             if timeout and waited >= timeout:
-                raise NoVehicle(f"no heartbeat from the vehicle on {service.options.vehicle_url} "
-                                f"within {timeout:g} s (--connect-timeout)")
+                raise NoVehicle(
+                    f"no heartbeat from the vehicle on {service.options.vehicle_url} "
+                    f"within {timeout:g} s (--connect-timeout)"
+                )
             if waited >= next_note:
-                service.event(f"waiting for the vehicle's heartbeat on {service.options.vehicle_url} "
-                              f"({waited:.0f} s)")
-                next_note = math.floor(waited / _WAIT_NOTE_EVERY + 1) * _WAIT_NOTE_EVERY
+                service.event(f"waiting for the vehicle's heartbeat on {service.options.vehicle_url} ({waited:.0f} s)")
+                next_note = next_wait_note(waited)
             await asyncio.sleep(0.05)
 
     async def run(self) -> None:
@@ -144,26 +139,27 @@ class Mission:
         service.begin_attempt()
         await self.wait_for_vehicle()
         await service.until(lambda: not service.lost, timeout=None)
-        if service.profile is None:
-            raise FlightAborted(service.notes.get("autopilot", "the vehicle's autopilot has no profile"))
-        service.event(f"vehicle {status.system}/{status.component} found ({service.profile.name})")
+        profile = self.profile
+        service.event(f"vehicle {status.system}/{status.component} found ({profile.name})")
         rate = int(service.store["FC_RATE_HZ"])
-        for message_id, interval in service.profile.message_intervals(rate):
+        for message_id, interval in profile.message_intervals(rate):
             await service.command_ok("message interval", mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, interval)
         await self._wait_for_state()
         await self._ask_capabilities()
         await self._prepare()
-        service.restart_timing()
+        service.control.restart_timing()
 
-        if self.flown and (self.gimbal or self.on_ground()) and not status.armed:
+        resume = resume_from(self.flown, self.gimbal, self.on_ground(), status.armed)
+        if resume == "done":
             service.finish("landed")  # the loss came after the flight: nothing is left to do
             return
-        if self.on_ground() and not self.gimbal:
-            service.phase = phases.Idle(self._yaw())
+        if resume == "ground":
+            service.phase = phases.Idle(self.yaw())
         else:  # still flying after a link loss (or on the rig): hold where it is
             service.supervisor = Supervisor(service.store, self.gimbal)
-            service.phase = phases.Hold(None if self.gimbal else tuple(self._position()),
-                                        0.0 if self.gimbal else self._yaw())
+            service.phase = phases.Hold(
+                None if self.gimbal else tuple(self.position()), 0.0 if self.gimbal else self.yaw()
+            )
         service.output_enabled = True
         await service.sim_wait(_STREAM_BEFORE_OFFBOARD, timeout=10.0)
         await self._enter_offboard()
@@ -188,50 +184,60 @@ class Mission:
             self.flown = True
         if self.gimbal:
             # On the test stand the vehicle never "lands": disarm it as an operator would, forced.
-            await service.command_ok("disarming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
-                                     *service.profile.disarm_params(forced=True))
+            await service.command_ok(
+                "disarming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, *profile.disarm_params(forced=True)
+            )
             service.output_enabled = False
             service.event("disarmed")
             service.finish("landed")
             return
-        await self._land()
+        await self.landing.land()
 
     async def _wait_for_state(self) -> None:
         """Until the vehicle's first state (the profile says what it waits for: ArduPilot's
         position needs its EKF's origin), saying so every few seconds; FlightAborted after the
         profile's bound."""
-        service, profile = self.service, self.service.profile
-        started, next_note = time.monotonic(), _FIRST_WAIT_NOTE
+        service, profile = self.service, self.profile
+        started, next_note = time.monotonic(), FIRST_WAIT_NOTE
         while self._status.state is None:
             service.check_link()
             waited = time.monotonic() - started
             if waited >= profile.ready_timeout:
-                raise FlightAborted(f"the vehicle never became ready: no {profile.ready_what} "
-                                    f"within {profile.ready_timeout:g} s")
+                raise FlightAborted(
+                    f"the vehicle never became ready: no {profile.ready_what} within {profile.ready_timeout:g} s"
+                )
             if waited >= next_note:
                 service.event(f"waiting for {profile.ready_what} ({waited:.0f} s)")
-                next_note = math.floor(waited / _WAIT_NOTE_EVERY + 1) * _WAIT_NOTE_EVERY
+                next_note = next_wait_note(waited)
             await asyncio.sleep(0.05)
 
     async def _prepare(self) -> None:
         """The vehicle's parameters the profile needs read (C-cast or bytewise, as the profile
         says), its decision on them: a refusal ends the flight before arming (exit 2); a change
         it names (only with the user's consent) is set and read back."""
-        service, profile, status = self.service, self.service.profile, self._status
+        service, profile, status = self.service, self.profile, self._status
         if not profile.vehicle_params:
             return
         for name in profile.vehicle_params:
             await self._read_vehicle_param(name)
         model = NominalVehicle()
-        preparation = profile.prepare({name: status.params[name] for name in profile.vehicle_params},
-                                      model.mass * model.gravity / model.thrust_max, service.options.set_raw_thrust)
+        preparation = profile.prepare(
+            {name: status.params[name] for name in profile.vehicle_params},
+            model.mass * model.gravity / model.thrust_max,
+            service.options.set_raw_thrust,
+        )
         if preparation.refusal is not None:
             raise OutputRefused(preparation.refusal)
         for name, value in preparation.changes.items():
-            link = service.link
-            link.send(link.mav.param_set_encode(*status.target, name.encode(),
-                                                profile.param_carried(value, status.param_types[name]),
-                                                status.param_types[name]))
+            link = self._link
+            link.send(
+                link.mav.param_set_encode(
+                    *status.target,
+                    name.encode(),
+                    profile.param_carried(value, status.param_types[name]),
+                    status.param_types[name],
+                )
+            )
             status.params.pop(name)
             await self._read_vehicle_param(name)
             if status.params[name] != value:
@@ -247,7 +253,7 @@ class Mission:
         for _ in range(3):
             if name in status.params:
                 return
-            service.link.send(service.link.mav.param_request_read_encode(*status.target, name.encode(), -1))
+            self._link.send(self._link.mav.param_request_read_encode(*status.target, name.encode(), -1))
             with contextlib.suppress(TimeoutError):
                 await service.until(lambda: name in status.params, timeout=1.0)
         if name not in status.params:
@@ -259,12 +265,13 @@ class Mission:
         service = self.service
         if self._status.capabilities is None:
             with contextlib.suppress(FlightAborted):
-                await service.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
-                                      retries=1)
+                await service.command(
+                    mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, retries=1
+                )
             with contextlib.suppress(TimeoutError):
                 await service.until(lambda: self._status.capabilities is not None, timeout=1.0)
         if self.torque_output:
-            support = service.profile.torque_support(self._status.capabilities)
+            support = self.profile.torque_support(self._status.capabilities)
             if support.able is False:
                 raise OutputRefused(f"torque output: the vehicle cannot take torque setpoints ({support.why})")
 
@@ -275,7 +282,7 @@ class Mission:
     async def _enter_offboard(self) -> None:
         """Ask for offboard and wait for HEARTBEAT to show it: an ACCEPTED ack alone is no proof
         (PX4 accepts the mode, then stays out of it when it cannot take the stream)."""
-        service, status, profile = self.service, self._status, self.service.profile
+        service, status, profile = self.service, self._status, self.profile
         if self.torque_output and not status.armed and profile.in_offboard(status.custom_mode):
             # an offboard left over from an earlier flight proves nothing about our request:
             # leave it first, so the heartbeat's confirmation is of this one
@@ -283,19 +290,21 @@ class Mission:
             with contextlib.suppress(FlightAborted):
                 await service.command(hold, *hold_params)
             with contextlib.suppress(TimeoutError):
-                await service.sim_wait_for(lambda: not profile.in_offboard(status.custom_mode), _OFFBOARD_CONFIRM,
-                                           timeout=10.0)
+                await service.sim_wait_for(
+                    lambda: not profile.in_offboard(status.custom_mode), _OFFBOARD_CONFIRM, timeout=10.0
+                )
         command, params = profile.offboard_command()
         await service.command_ok("offboard", command, *params)
         try:
-            await service.sim_wait_for(lambda: profile.in_offboard(status.custom_mode), _OFFBOARD_CONFIRM,
-                                       timeout=10.0)
+            await service.sim_wait_for(lambda: profile.in_offboard(status.custom_mode), _OFFBOARD_CONFIRM, timeout=10.0)
         except TimeoutError:
             mode = f"custom mode 0x{status.custom_mode:08x}"
             if self.torque_output:
                 support = profile.torque_support(status.capabilities)
-                raise OutputRefused(f"torque output: the vehicle accepted offboard but never entered it "
-                                    f"({mode}): it does not take SET_ACTUATOR_CONTROL_TARGET; {support.why}") from None
+                raise OutputRefused(
+                    f"torque output: the vehicle accepted offboard but never entered it "
+                    f"({mode}): it does not take SET_ACTUATOR_CONTROL_TARGET; {support.why}"
+                ) from None
             raise FlightAborted(f"offboard accepted but the heartbeat never showed it ({mode})") from None
         service.event("offboard (confirmed by the heartbeat)")
         service.offboard_held = True
@@ -304,7 +313,7 @@ class Mission:
         """Arm; in torque output a refusal means the autopilot does not fly torque setpoints
         (measured on PX4 SITL 1.18: it advertises SET_ACTUATOR_TARGET in AUTOPILOT_VERSION and
         enters offboard on a SET_ACTUATOR_CONTROL_TARGET stream, then refuses to arm)."""
-        service, patience = self.service, self.service.profile.arming_patience
+        service, patience = self.service, self.profile.arming_patience
         result = await service.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         since = self._status.state_time
         while result == mavlink.MAV_RESULT_FAILED and self._status.state_time - since < patience:
@@ -315,10 +324,12 @@ class Mission:
             result = await service.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         if result != mavlink.MAV_RESULT_ACCEPTED:
             if self.torque_output:
-                support = service.profile.torque_support(self._status.capabilities)
-                raise OutputRefused(f"torque output: the vehicle refused to arm with torque setpoints "
-                                    f"(MAV_RESULT {result}): it does not fly SET_ACTUATOR_CONTROL_TARGET "
-                                    f"(PX4 1.14 and later have no handler for it; {support.why})")
+                support = self.profile.torque_support(self._status.capabilities)
+                raise OutputRefused(
+                    f"torque output: the vehicle refused to arm with torque setpoints "
+                    f"(MAV_RESULT {result}): it does not fly SET_ACTUATOR_CONTROL_TARGET "
+                    f"(PX4 1.14 and later have no handler for it; {support.why})"
+                )
             raise FlightAborted(f"arming refused by the vehicle (MAV_RESULT {result})")
         service.event("armed")
 
@@ -326,33 +337,36 @@ class Mission:
         """Landed, on an autopilot that spools its motors up before it takes off (the profile's
         `spool_thrust`): its small thrust until the autopilot reports in the air, so no law
         winds up against a vehicle that cannot move yet; bounded, then the law takes off anyway."""
-        service, profile = self.service, self.service.profile
+        service, profile = self.service, self.profile
         if not profile.spool_thrust or not self.on_ground():
             return
         profile.spooling = True
         try:
-            spun = await self._vehicle_time_until(lambda: profile.landed(self._status.landed_state) is False,
-                                                  _SPOOL_UP)
+            spun = await self.service.vehicle_time_until(
+                lambda: profile.landed(self._status.landed_state) is False, _SPOOL_UP
+            )
         finally:
             profile.spooling = False
-        service.event("motors spooled up: the vehicle reports in the air" if spun else
-                      f"the vehicle did not report in the air within {_SPOOL_UP:g} s of spool-up thrust")
+        service.event(
+            "motors spooled up: the vehicle reports in the air"
+            if spun
+            else f"the vehicle did not report in the air within {_SPOOL_UP:g} s of spool-up thrust"
+        )
 
     async def _go_to_start(self) -> None:
         service = self.service
-        if self.service.scenario is None:
-            start = self._position()
-            start[2] = float(service.store["FC_HOLD_ALT"])
-            yaw = self._yaw()
-        else:
-            start = np.asarray(service.scenario.initial.position, dtype=float)
-            yaw = float(service.scenario.initial.euler[2])
+        start, yaw = start_pose(service.scenario, self.position(), self.yaw(), float(service.store["FC_HOLD_ALT"]))
         if service.supervisor is None:
             service.supervisor = Supervisor(service.store, self.gimbal)
-        service.phase = phases.transit(self._position(), start, yaw, self._status.state_time)
+        service.phase = phases.transit(self.position(), start, yaw, self._status.state_time)
         service.event("taking off" if self.on_ground() else "going to the start")
-        await service.until(lambda: not isinstance(service.phase, phases.Transit)
-                            or phases.transit_done(service.phase, self._status.state_time), timeout=120.0)
+        await service.until(
+            lambda: (
+                not isinstance(service.phase, phases.Transit)
+                or phases.transit_done(service.phase, self._status.state_time)
+            ),
+            timeout=120.0,
+        )
         service.phase = phases.Hold(tuple(start), yaw)
 
     async def _fly_scenario(self) -> None:
@@ -361,7 +375,7 @@ class Mission:
         assert scenario is not None and service.supervisor is not None
         index = scenario_index(service.scenario_name) if service.scenario_name in scenario_names() else -1
         duration = service.options.duration if service.options.duration is not None else scenario.duration
-        t0 = service.start_scenario_time(index, log_until=duration)
+        t0 = service.control.start_scenario_time(index, log_until=duration)
         service.phase = phases.Flying(scenario, t0)
         ack = asyncio.create_task(service.command(mavlink.MAV_CMD_USER_1, index, retries=1), name="scenario-start")
         # a flight restarted by a link loss never awaits it: its outcome is then of no interest
@@ -374,7 +388,7 @@ class Mission:
                 t = self._status.state_time - t0
                 if t - last_report >= 5.0:
                     last_report = t
-                    service.progress(f"  t = {t:5.1f} / {duration:g} s  {service.controller_label}")
+                    service.progress(f"  t = {t:5.1f} / {duration:g} s  {service.control.label}")
                 await asyncio.sleep(0.01)
         with contextlib.suppress(FlightAborted, VehicleLost):
             result = await ack
@@ -390,126 +404,24 @@ class Mission:
             return
         self._disturbances_said = True
         self.service.notes["disturbances"] = NO_DISTURBANCES + " (MAV_CMD_USER_1 answered UNSUPPORTED)"
-        self.service.event(NO_DISTURBANCES + " (it answered the scenario start UNSUPPORTED)",
-                           mavlink.MAV_SEVERITY_WARNING)
+        self.service.event(
+            NO_DISTURBANCES + " (it answered the scenario start UNSUPPORTED)", mavlink.MAV_SEVERITY_WARNING
+        )
 
     async def _hold_until_stopped(self) -> None:
         service = self.service
         duration = service.options.duration if service.options.duration is not None else math.inf
-        t0 = service.start_scenario_time(-1, log_until=duration)
+        t0 = service.control.start_scenario_time(-1, log_until=duration)
         service.event("holding; a ground station may send SET_POSITION_TARGET_LOCAL_NED")
         while self._status.state_time - t0 < duration and not service.stop_requested:
             service.check_link()
-            if isinstance(service.phase, phases.Transit) and self.follow_target is not None \
-                    and phases.transit_done(service.phase, self._status.state_time):
+            if (
+                isinstance(service.phase, phases.Transit)
+                and self.follow_target is not None
+                and phases.transit_done(service.phase, self._status.state_time)
+            ):
                 service.phase = self.follow_target
             await asyncio.sleep(0.01)
-
-    async def _land(self) -> None:
-        service, status, rules = self.service, self._status, self.service.profile.landing
-        if rules.by_autopilot:
-            await self._autopilot_lands(rules)
-            return
-        service.event("landing")
-        service.phase = phases.Descend(tuple(self._position()), self._yaw(), status.state_time)
-        slow_since: list[float] = []
-
-        def touched_down() -> bool:
-            if service.profile.landed(status.landed_state):
-                return True
-            # on an estimated state (z on the ground wanders by decimetres): the descent
-            # reference is below the ground and the vehicle has stopped descending
-            reference = phases.phase_reference(service.phase, status.state_time)
-            state = status.state
-            below = reference is not None and state is not None \
-                and float(reference.position[2]) <= -phases.LAND_BELOW_GROUND + 1e-9
-            if not below or abs(float(state.velocity[2])) >= _DESCENDING:
-                slow_since.clear()
-                return False
-            slow_since.append(status.state_time)
-            return slow_since[-1] - slow_since[0] >= rules.touchdown_hold
-        await service.until(touched_down, timeout=120.0)
-        service.phase = phases.Idle(self._yaw())  # minimum thrust: the land detector's condition
-        service.supervisor = None
-        service.event("touchdown: thrust at its minimum until the vehicle reports landed")
-        landed = await self._vehicle_time_until(lambda: service.profile.landed(status.landed_state) is not False,
-                                                rules.landed_timeout)
-        if landed and await self._disarm(rules):
-            service.output_enabled = False
-            service.event("disarmed")
-            service.finish("landed")
-            return
-        why = (f"the vehicle did not report landed within {rules.landed_timeout:g} s" if not landed
-               else f"disarming refused {rules.disarm_attempts} times")
-        await self._hand_over_landing(why, rules.handover_timeout)
-
-    async def _autopilot_lands(self, rules: Any) -> None:
-        """The autopilot's own landing (ArduCopter's LAND mode): its land detector and its
-        auto-disarm end the flight; bounded by `handover_timeout` of vehicle time."""
-        service, status = self.service, self._status
-        command, params = service.profile.land_command()
-        service.event("landing: handed to the autopilot's landing mode, which disarms after touchdown")
-        service.offboard_held = False  # the mode change is ours: not the vehicle leaving offboard by itself
-        await service.command_ok("landing mode", command, *params)
-        service.output_enabled = False
-        service.supervisor = None
-        since = status.state_time
-        if await self._vehicle_time_until(lambda: not status.armed, rules.handover_timeout):
-            service.event(f"disarmed by the autopilot {status.state_time - since:.1f} s after the landing began")
-            service.finish("landed")
-            return
-        raise FlightAborted(f"the autopilot's landing did not disarm within {rules.handover_timeout:g} s")
-
-    async def _vehicle_time_until(self, condition: Any, seconds: float) -> bool:
-        """condition() within `seconds` of vehicle time. The wall bound (20× that, at least a
-        minute) only catches a vehicle clock that all but stopped: a lockstep vehicle on a
-        loaded machine ran at 0.2× real time, measured, and tripped a bound of 4×; a state
-        stream that stops is the state-loss watchdog's (`StateLost`)."""
-        try:
-            await self.service.sim_wait_for(condition, seconds, timeout=max(60.0, 20 * seconds))
-        except TimeoutError:
-            return False
-        return True
-
-    async def _disarm(self, rules: Any) -> bool:
-        """Disarm, asking again every `disarm_retry` s while the vehicle refuses (bounded)."""
-        service = self.service
-        for attempt in range(1, rules.disarm_attempts + 1):
-            result = await service.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
-                                           *service.profile.disarm_params(forced=False))
-            if result == mavlink.MAV_RESULT_ACCEPTED:
-                return True
-            if attempt == 1 or attempt == rules.disarm_attempts:
-                service.event(f"disarming refused (MAV_RESULT {result}); asking again "
-                              f"({attempt}/{rules.disarm_attempts})")
-            with contextlib.suppress(TimeoutError):
-                await service.sim_wait(rules.disarm_retry, timeout=max(5.0, 4 * rules.disarm_retry))
-        return False
-
-    async def _hand_over_landing(self, why: str, timeout: float) -> None:
-        """NAV_LAND: the autopilot lands and disarms by itself; the flight ends non-zero."""
-        service, status = self.service, self._status
-        service.event(f"{why}: landing handed to the autopilot (NAV_LAND)", mavlink.MAV_SEVERITY_WARNING)
-        service.output_enabled = service.offboard_held = False
-        command, params = service.profile.land_command()
-        with contextlib.suppress(FlightAborted):
-            await service.command(command, *params, retries=1)
-        disarmed = await self._vehicle_time_until(lambda: not status.armed, timeout)
-        ending = "the autopilot disarmed" if disarmed else f"still armed after {timeout:g} s"
-        raise FlightAborted(f"{why}; landing handed to the autopilot, {ending}")
-
-    async def leave_safely(self, why: str) -> None:
-        """Stopped mid-flight (`why`): ask the autopilot to land where it is; if it does not
-        answer, stopping the setpoint stream makes it run its offboard-loss failsafe (hold, or land)."""
-        service = self.service
-        service.offboard_held = False
-        if service.status.armed and not self.on_ground() and not service.lost:
-            command, params = service.profile.land_command() if service.profile else (mavlink.MAV_CMD_NAV_LAND, ())
-            with contextlib.suppress(FlightAborted, VehicleLost):
-                result = await service.command(command, *params, retries=1)
-                asked = mavlink.enums["MAV_CMD"][command].name.removeprefix("MAV_CMD_")
-                service.event(f"{why}: landing handed to the autopilot ({asked}, MAV_RESULT {result})")
-        service.output_enabled = False
 
     # ------------------------------------------------------------------ a ground station's target
 
@@ -517,26 +429,19 @@ class Mission:
         """A ground station's position target (LOCAL_NED) becomes the hold target: the vehicle
         moves there along a transit from the current reference (hold mode, once holding)."""
         service = self.service
-        holding = service.scenario is None and service.scenario_time is not None \
+        holding = (
+            service.scenario is None
+            and service.scenario_time is not None
             and isinstance(service.phase, (phases.Hold, phases.Transit))
-        if not holding or msg.target_component not in (0, 191) or msg.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
+        )
+        if not holding:
             return
         now = self._status.state_time
         current = phases.phase_reference(service.phase, now)
-        assert current is not None
-        position = np.asarray(current.position, dtype=float)
-        if not msg.type_mask & 0b111:  # position not ignored
-            position = ned_to_nwu([msg.x, msg.y, msg.z])
-        yaw = float(current.yaw)
-        if not msg.type_mask & mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE:
-            if not math.isfinite(msg.yaw):
-                return
-            yaw = float(euler_ned_to_nwu([0.0, 0.0, msg.yaw])[2])
-        if np.all(np.isfinite(position)) and math.isfinite(yaw):
-            position[2] = max(position[2], 0.3)  # never a target in the ground
-            target = phases.Hold(tuple(map(float, position)), yaw)
-            if target == self.follow_target:
-                return  # a ground station streams its target: the same one changes nothing
-            service.phase = phases.transit(current.position, position, yaw, now)
-            self.follow_target = target
-
+        assert current is not None and current.position is not None
+        target = ground_station_target(msg, current)
+        if target is None or target == self.follow_target:
+            return  # a ground station streams its target: the same one changes nothing
+        assert target.position is not None
+        service.phase = phases.transit(current.position, np.asarray(target.position), target.yaw, now)
+        self.follow_target = target
