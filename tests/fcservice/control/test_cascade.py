@@ -110,11 +110,11 @@ def test_batches_broadcast_over_any_leading_axes_as_each_run_alone(output):
 
 
 def test_warm_up_compiles_what_a_flight_of_that_law_runs():
-    from fcservice.control import bc, cascade
+    from fcservice.control import bc, cascade_kernels
 
     warm_up(laws=("bc",), outputs=("torque",))
-    for kernel in (cascade._measured_kernel, cascade._attitude_command_kernel, cascade._torque_kernel,
-                   bc._step_kernel):
+    for kernel in (cascade_kernels.measured_kernel, cascade_kernels.attitude_command_kernel,
+                   cascade_kernels.torque_kernel, bc._step_kernel):
         assert kernel.signatures, kernel
 
 
