@@ -26,9 +26,7 @@ class TiltLimitError(ValueError):
     """A tilt limit outside (0, pi/2) rad."""
 
 
-def attitude_to_virtual_inputs(
-    roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def attitude_to_virtual_inputs(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Forward map (II.28, corrected): mu_x = U_x/U_z, mu_y = U_y/U_z for a ZYX attitude.
 
     mu_x = c(phi) s(theta) c(psi) + s(phi) s(psi); mu_y = c(phi) s(theta) s(psi) - s(phi) c(psi):
@@ -62,8 +60,7 @@ def virtual_inputs_to_attitude(
     limit = np.asarray(_tilt_sine(tilt_max), dtype=float)
     arrays = [np.asarray(a, dtype=float) for a in (u_x, u_y, u_z, yaw, limit)]
     lead = np.broadcast_shapes(*(a.shape for a in arrays))
-    rows = [np.ascontiguousarray(a if a.shape == lead else np.broadcast_to(a, lead).copy()).reshape(-1)
-            for a in arrays]
+    rows = [np.ascontiguousarray(a if a.shape == lead else np.broadcast_to(a, lead).copy()).reshape(-1) for a in arrays]
     roll_d, pitch_d, clipped = _attitude_kernel(*rows)
     return roll_d.reshape(lead), pitch_d.reshape(lead), clipped.reshape(lead)
 
@@ -71,13 +68,14 @@ def virtual_inputs_to_attitude(
 def _tilt_sine(tilt_max: float | np.ndarray) -> float | np.ndarray:
     """sin(tilt_max) for a limit checked to lie in (0, pi/2) rad (plain math for a scalar)."""
     if isinstance(tilt_max, (float, int)) and not isinstance(tilt_max, bool):
-        if not 0.0 < tilt_max < math.pi / 2:   # also False for NaN
+        if not 0.0 < tilt_max < math.pi / 2:  # also False for NaN
             raise TiltLimitError(f"tilt_max must be in (0, pi/2) rad, got {tilt_max!r}")
         return math.sin(tilt_max)
     tilt_max = np.asarray(tilt_max, dtype=float)
     if np.any(~np.isfinite(tilt_max)) or np.any(tilt_max <= 0.0) or np.any(tilt_max >= np.pi / 2):
         raise TiltLimitError(f"tilt_max must be in (0, pi/2) rad, got {tilt_max!r}")
-    return np.sin(tilt_max)
+    sine: np.ndarray = np.sin(tilt_max)
+    return sine
 
 
 @njit(cache=True)
@@ -110,8 +108,9 @@ def attitude_row(u_x: float, u_y: float, u_z: float, yaw: float, limit: float) -
 
 
 @njit(cache=True)
-def _attitude_kernel(u_x: np.ndarray, u_y: np.ndarray, u_z: np.ndarray, yaw: np.ndarray,
-                     limit: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _attitude_kernel(
+    u_x: np.ndarray, u_y: np.ndarray, u_z: np.ndarray, yaw: np.ndarray, limit: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     runs = u_x.shape[0]
     roll_d, pitch_d, clipped = np.empty(runs), np.empty(runs), np.empty(runs, dtype=np.bool_)
     for r in range(runs):
@@ -137,8 +136,7 @@ def _clip_thrust_kernel(u_z: np.ndarray, thrust_min: float, thrust_max: float) -
 def clip_thrust(u_z: np.ndarray, vehicle: NominalVehicle) -> tuple[np.ndarray, np.ndarray]:
     """U_z clipped to [thrust_min, thrust_max] [N], and where the clip engaged."""
     u_z = np.asarray(u_z, dtype=float)
-    value, clipped = _clip_thrust_kernel(np.ascontiguousarray(u_z).reshape(-1), vehicle.thrust_min,
-                                         vehicle.thrust_max)
+    value, clipped = _clip_thrust_kernel(np.ascontiguousarray(u_z).reshape(-1), vehicle.thrust_min, vehicle.thrust_max)
     return value.reshape(u_z.shape), clipped.reshape(u_z.shape)
 
 

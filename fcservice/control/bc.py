@@ -54,13 +54,13 @@ class Gains(AxisGains):
 
         `vehicle` changes nothing: C and Č are rates [1/s] and the law divides by the
         vehicle's own G, so the same numbers give the same error dynamics on any vehicle."""
-        return cls(c=[0.01, 0.01, 0.01, 0.1, 0.1, 0.2], c_check=[0.02, 0.02, 0.02, 0.3, 0.3, 0.4])
+        return cls(c=np.array([0.01, 0.01, 0.01, 0.1, 0.1, 0.2]), c_check=np.array([0.02, 0.02, 0.02, 0.3, 0.3, 0.4]))
 
     @classmethod
     def tuned(cls, vehicle: NominalVehicle | None = None) -> Gains:
         """Ours, for this plant at 250 Hz: pole placement on the exact error dynamics
         [[−C, −1], [1, −Č]] (``docs/tuning.md``, BC); like `thesis`, the same on any vehicle."""
-        return cls(c=[1.5, 1.5, 2.0, 10.0, 10.0, 4.0], c_check=[2.0, 2.0, 3.0, 14.0, 14.0, 6.0])
+        return cls(c=np.array([1.5, 1.5, 2.0, 10.0, 10.0, 4.0]), c_check=np.array([2.0, 2.0, 3.0, 14.0, 14.0, 6.0]))
 
 
 @dataclass(frozen=True, eq=False)
@@ -78,8 +78,13 @@ def errors(
     """
     shape = inputs.shape
     out, out_flat = output(3, shape)
-    _errors_kernel(flat(np.asarray(c, dtype=float), shape), *input_flats(inputs)[:5],
-                   *(flat(np.asarray(term, dtype=float), shape) for term in (fo, fo_dot)), out_flat)
+    _errors_kernel(
+        flat(np.asarray(c, dtype=float), shape),
+        *input_flats(inputs)[:5],
+        flat(np.asarray(fo, dtype=float), shape),
+        flat(np.asarray(fo_dot, dtype=float), shape),
+        out_flat,
+    )
     e1, e2, q_dot = out
     return e1, e2, q_dot
 
@@ -87,7 +92,8 @@ def errors(
 def lyapunov(gains: Gains, inputs: SubsystemInputs) -> np.ndarray:
     """V = ½(e1² + e2²) per subsystem (III.15)."""
     e1, e2, _ = errors(gains.c, inputs)
-    return 0.5 * (e1**2 + e2**2)
+    value: np.ndarray = 0.5 * (e1**2 + e2**2)
+    return value
 
 
 def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray) -> State:
@@ -126,14 +132,35 @@ def backstepping_bracket(f: float, e1: float, e2: float, c_check: float, x_term:
 
 
 @njit(cache=True)
-def _errors_kernel(c, x1, x2, yd, yd_dot, yd_ddot, fo, fo_dot, out):  # type: ignore[no-untyped-def]
+def _errors_kernel(
+    c: np.ndarray,
+    x1: np.ndarray,
+    x2: np.ndarray,
+    yd: np.ndarray,
+    yd_dot: np.ndarray,
+    yd_ddot: np.ndarray,
+    fo: np.ndarray,
+    fo_dot: np.ndarray,
+    out: np.ndarray,
+) -> None:
     for k in range(x1.shape[0]):
-        out[0, k], out[1, k], out[2, k] = backstepping_errors(c[k], x1[k], x2[k], yd[k], yd_dot[k], yd_ddot[k],
-                                                              fo[k], fo_dot[k])
+        out[0, k], out[1, k], out[2, k] = backstepping_errors(
+            c[k], x1[k], x2[k], yd[k], yd_dot[k], yd_ddot[k], fo[k], fo_dot[k]
+        )
 
 
 @njit(cache=True)
-def _step_kernel(gains, x1, x2, yd, yd_dot, yd_ddot, f, g, u):  # type: ignore[no-untyped-def]
+def _step_kernel(
+    gains: np.ndarray,
+    x1: np.ndarray,
+    x2: np.ndarray,
+    yd: np.ndarray,
+    yd_dot: np.ndarray,
+    yd_ddot: np.ndarray,
+    f: np.ndarray,
+    g: np.ndarray,
+    u: np.ndarray,
+) -> None:
     for k in range(x1.shape[0]):
         p = gains[k % gains.shape[0]]
         e1, e2, q_dot = backstepping_errors(p[_GAINS.c], x1[k], x2[k], yd[k], yd_dot[k], yd_ddot[k], 0.0, 0.0)

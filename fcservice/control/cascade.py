@@ -146,9 +146,7 @@ class FlightController:
         if not (np.isfinite(rate_hz) and rate_hz > 0):
             raise ControllerConfigError(f"rate_hz must be a positive number, got {rate_hz!r}")
         if not (np.isfinite(transfer_time) and transfer_time > 0):
-            raise ControllerConfigError(
-                f"transfer_time must be > 0 s, got {transfer_time!r}"
-            )
+            raise ControllerConfigError(f"transfer_time must be > 0 s, got {transfer_time!r}")
         self._config = CascadeConfig(
             law=law,
             preset=preset,
@@ -217,8 +215,11 @@ class FlightController:
         `RATE_AVERAGING` intervals have been seen): the laws then run on the longer interval,
         correctly, but with less bandwidth than tuned for; a service should say so."""
         state = self._state
-        return (state.intervals >= RATE_AVERAGING and state.mean_interval is not None
-                and state.mean_interval * RATE_MARGIN > self._config.dt)
+        return (
+            state.intervals >= RATE_AVERAGING
+            and state.mean_interval is not None
+            and state.mean_interval * RATE_MARGIN > self._config.dt
+        )
 
     def update(self, t: float, state: VehicleState, reference: Reference) -> Command:
         """One control step for the vehicle state measured at time t [s] and the reference: the
@@ -233,8 +234,9 @@ class FlightController:
         self._state, command = cascade_step(self._config, self._state, float(t), state, reference)
         return command
 
-    def switch(self, law: str, preset: str | None = None, gains: Any = None, immediate: bool = False,
-               previous_u: Any = None) -> None:
+    def switch(
+        self, law: str, preset: str | None = None, gains: Any = None, immediate: bool = False, previous_u: Any = None
+    ) -> None:
         """Change law in flight, bumplessly: at the next `update` the new law starts from the
         current signals and the previous command, and the command cross-fades to it from the
         old law (which keeps running) over ``transfer_time``. ``preset`` defaults to the
@@ -268,8 +270,9 @@ def warm_up(laws: tuple[str, ...] = LAWS, outputs: tuple[str, ...] = OUTPUTS) ->
     """Compile (or load from numba's cache) every kernel a flight uses, before the first real
     control tick: a few updates of every law × output on a hovering vehicle (one vehicle; the
     attitude-only rig as well for the torque output)."""
-    hover = VehicleState(position=np.zeros(3), velocity=np.zeros(3), quaternion=np.array([1.0, 0.0, 0.0, 0.0]),
-                         body_rates=np.zeros(3))
+    hover = VehicleState(
+        position=np.zeros(3), velocity=np.zeros(3), quaternion=np.array([1.0, 0.0, 0.0, 0.0]), body_rates=np.zeros(3)
+    )
     free_flight, rig = Reference(position=np.zeros(3)), Reference(attitude=np.zeros(3))
     for law in laws:
         for output in outputs:

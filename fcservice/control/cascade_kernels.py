@@ -37,8 +37,15 @@ __all__ = [
 
 
 @njit(cache=True)
-def measured_kernel(quaternion: np.ndarray, body_rates: np.ndarray, position: np.ndarray,
-                     velocity: np.ndarray, model: np.ndarray, tilt_floor: float, signals: np.ndarray) -> None:
+def measured_kernel(
+    quaternion: np.ndarray,
+    body_rates: np.ndarray,
+    position: np.ndarray,
+    velocity: np.ndarray,
+    model: np.ndarray,
+    tilt_floor: float,
+    signals: np.ndarray,
+) -> None:
     """What the laws read of the measured state, into `signals` (8, ..., 3): x1, x2, F, G of
     (x, y, z), then x1 (Euler angles), x2 (Euler rates), F, G of (φ, θ, ψ) (II.25–II.27)."""
     quaternion, body_rates = quaternion.reshape(-1, 4), body_rates.reshape(-1, 3)
@@ -47,8 +54,9 @@ def measured_kernel(quaternion: np.ndarray, body_rates: np.ndarray, position: np
     mass = model[0]
     for r in range(quaternion.shape[0]):
         roll, pitch, yaw = quat_to_euler_row(quaternion[r, 0], quaternion[r, 1], quaternion[r, 2], quaternion[r, 3])
-        droll, dpitch, dyaw = body_rates_to_euler_rates_row(roll, pitch, body_rates[r, 0], body_rates[r, 1],
-                                                            body_rates[r, 2])
+        droll, dpitch, dyaw = body_rates_to_euler_rates_row(
+            roll, pitch, body_rates[r, 0], body_rates[r, 1], body_rates[r, 2]
+        )
         f0, f1, f2, f3, f4, f5, g0, g1, g2, g3, g4, g5 = nominal_row(model, roll, pitch, droll, dpitch, dyaw, 0.0)
         # G_z's cos φ cos θ bounded below: the z laws never divide by ~0 when far tilted
         g2 = max(g2 * mass, tilt_floor) / mass
@@ -65,12 +73,28 @@ def measured_kernel(quaternion: np.ndarray, body_rates: np.ndarray, position: np
 
 @njit(cache=True)
 def attitude_command_kernel(
-    u_position: np.ndarray, signals: np.ndarray, free_flight: bool, torque_output: bool,
-    yaw: np.ndarray, yaw_rate: np.ndarray, yaw_acceleration: np.ndarray, rig_references: np.ndarray,
-    filter_value: np.ndarray, filter_rate: np.ndarray, filter_coefficients: np.ndarray, dt: float,
-    limits: np.ndarray, inertia: np.ndarray,
-    thrust: np.ndarray, clips: np.ndarray, filter_out: np.ndarray, references: np.ndarray,
-    a: np.ndarray, c: np.ndarray, quaternion: np.ndarray, body_rates: np.ndarray,
+    u_position: np.ndarray,
+    signals: np.ndarray,
+    free_flight: bool,
+    torque_output: bool,
+    yaw: np.ndarray,
+    yaw_rate: np.ndarray,
+    yaw_acceleration: np.ndarray,
+    rig_references: np.ndarray,
+    filter_value: np.ndarray,
+    filter_rate: np.ndarray,
+    filter_coefficients: np.ndarray,
+    dt: float,
+    limits: np.ndarray,
+    inertia: np.ndarray,
+    thrust: np.ndarray,
+    clips: np.ndarray,
+    filter_out: np.ndarray,
+    references: np.ndarray,
+    a: np.ndarray,
+    c: np.ndarray,
+    quaternion: np.ndarray,
+    body_rates: np.ndarray,
 ) -> None:
     """From U_x, U_y, U_z to the attitude laws' references: the thrust clip, II.29 with the tilt
     clip, the command filter on (φ_d, θ_d), ψ_d next to the measured yaw; then either the
@@ -79,11 +103,19 @@ def attitude_command_kernel(
     Writes thrust, clips (2, ...) = (thrust clipped, tilt clipped), filter_out (2, ..., 2) =
     the filter's new value and rate, references (4, ..., 3) = the laws' y_d, ẏ_d, ÿ_d and the
     attitude reference, and A, c (torque output) or quaternion, body rates (attitude output)."""
-    u_position, yaw, yaw_rate, yaw_acceleration = (u_position.reshape(-1, 3), yaw.reshape(-1),
-                                                   yaw_rate.reshape(-1), yaw_acceleration.reshape(-1))
+    u_position, yaw, yaw_rate, yaw_acceleration = (
+        u_position.reshape(-1, 3),
+        yaw.reshape(-1),
+        yaw_rate.reshape(-1),
+        yaw_acceleration.reshape(-1),
+    )
     filter_value, filter_rate = filter_value.reshape(-1, 2), filter_rate.reshape(-1, 2)
-    euler, euler_rates, f, g = signals.reshape(8, -1, 3)[4], signals.reshape(8, -1, 3)[5], \
-        signals.reshape(8, -1, 3)[6], signals.reshape(8, -1, 3)[7]
+    euler, euler_rates, f, g = (
+        signals.reshape(8, -1, 3)[4],
+        signals.reshape(8, -1, 3)[5],
+        signals.reshape(8, -1, 3)[6],
+        signals.reshape(8, -1, 3)[7],
+    )
     thrust, clips, filter_out = thrust.reshape(-1), clips.reshape(2, -1), filter_out.reshape(2, -1, 2)
     references = references.reshape(4, -1, 3)
     a, c = a.reshape(-1, 3, 3), c.reshape(-1, 3)
@@ -93,11 +125,13 @@ def attitude_command_kernel(
         thrust[r], clips[0, r] = clip_thrust_scalar(u_position[r, 2], limits[0], limits[1])
         clips[1, r] = False
         if free_flight:
-            roll_d, pitch_d, clips[1, r] = attitude_row(u_position[r, 0], u_position[r, 1], thrust[r],
-                                                        yaw[r % yaw.shape[0]], limits[2])  # II.29
+            roll_d, pitch_d, clips[1, r] = attitude_row(
+                u_position[r, 0], u_position[r, 1], thrust[r], yaw[r % yaw.shape[0]], limits[2]
+            )  # II.29
             for j, command in enumerate((roll_d, pitch_d)):
                 value, rate, acceleration, _ = step_element(
-                    filter_coefficients[(2 * r + j) % period], filter_value[r, j], filter_rate[r, j], command, dt)
+                    filter_coefficients[(2 * r + j) % period], filter_value[r, j], filter_rate[r, j], command, dt
+                )
                 filter_out[0, r, j], filter_out[1, r, j] = value, rate
                 references[0, r, j], references[1, r, j], references[2, r, j] = value, rate, acceleration
             references[0, r, 2] = yaw[r % yaw.shape[0]]
@@ -112,31 +146,58 @@ def attitude_command_kernel(
         if torque_output:
             # e1 = ψ_d − ψ wrapped to (−π, π]: the law sees a reference next to the measured yaw
             references[0, r, 2] = euler[r, 2] + wrap_angle_scalar(references[0, r, 2] - euler[r, 2])
-            torque_map_row(inertia[0], inertia[1], inertia[2], euler[r, 0], euler[r, 1], euler_rates[r, 0],
-                           euler_rates[r, 1], euler_rates[r, 2], f[r, 0], f[r, 1], f[r, 2], g[r, 0], g[r, 1],
-                           g[r, 2], a[r], c[r])
+            torque_map_row(
+                inertia[0],
+                inertia[1],
+                inertia[2],
+                euler[r, 0],
+                euler[r, 1],
+                euler_rates[r, 0],
+                euler_rates[r, 1],
+                euler_rates[r, 2],
+                f[r, 0],
+                f[r, 1],
+                f[r, 2],
+                g[r, 0],
+                g[r, 1],
+                g[r, 2],
+                a[r],
+                c[r],
+            )
         else:
             roll_d, pitch_d = references[3, r, 0], references[3, r, 1]
             yaw_d = wrap_angle_scalar(references[3, r, 2])
             references[3, r, 2] = yaw_d
             quaternion[r, 0], quaternion[r, 1], quaternion[r, 2], quaternion[r, 3] = euler_to_quat_row(
-                roll_d, pitch_d, yaw_d)
+                roll_d, pitch_d, yaw_d
+            )
             body_rates[r, 0], body_rates[r, 1], body_rates[r, 2] = euler_rates_to_body_rates_row(
-                roll_d, pitch_d, references[1, r, 0], references[1, r, 1], references[1, r, 2])
+                roll_d, pitch_d, references[1, r, 0], references[1, r, 1], references[1, r, 2]
+            )
 
 
 @njit(cache=True)
 def _torque_wanted(a: np.ndarray, c: np.ndarray, u: np.ndarray, r: int) -> tuple[float, float, float]:
     """A U + c of run r."""
-    return (a[r, 0, 0] * u[r, 0] + a[r, 0, 1] * u[r, 1] + a[r, 0, 2] * u[r, 2] + c[r, 0],
-            a[r, 1, 0] * u[r, 0] + a[r, 1, 1] * u[r, 1] + a[r, 1, 2] * u[r, 2] + c[r, 1],
-            a[r, 2, 0] * u[r, 0] + a[r, 2, 1] * u[r, 1] + a[r, 2, 2] * u[r, 2] + c[r, 2])
+    return (
+        a[r, 0, 0] * u[r, 0] + a[r, 0, 1] * u[r, 1] + a[r, 0, 2] * u[r, 2] + c[r, 0],
+        a[r, 1, 0] * u[r, 0] + a[r, 1, 1] * u[r, 1] + a[r, 1, 2] * u[r, 2] + c[r, 1],
+        a[r, 2, 0] * u[r, 0] + a[r, 2, 1] * u[r, 1] + a[r, 2, 2] * u[r, 2] + c[r, 2],
+    )
 
 
 @njit(cache=True)
-def torque_bounds_kernel(a: np.ndarray, c: np.ndarray, u: np.ndarray, thrust: np.ndarray,
-                          rotors: np.ndarray, box: np.ndarray, bound: np.ndarray, lower: np.ndarray,
-                          upper: np.ndarray) -> bool:
+def torque_bounds_kernel(
+    a: np.ndarray,
+    c: np.ndarray,
+    u: np.ndarray,
+    thrust: np.ndarray,
+    rotors: np.ndarray,
+    box: np.ndarray,
+    bound: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+) -> bool:
     """Whether the torque A U + c is infeasible anywhere (`torque.feasible_torque`); if so,
     writes where the U the feasible torque delivers binds U (`bound`) and the bounds on U
     there (`lower`, `upper`; ∓inf elsewhere)."""
@@ -150,8 +211,11 @@ def torque_bounds_kernel(a: np.ndarray, c: np.ndarray, u: np.ndarray, thrust: np
         limited[r, 0], limited[r, 1], limited[r, 2] = feasible_row(rotors, box, thrust[r], t0, t1, t2)
         infeasible = infeasible or limited[r, 0] != t0 or limited[r, 1] != t1 or limited[r, 2] != t2
     for r in range(runs):
-        applied = solve3(a[r], limited[r, 0] - c[r, 0], limited[r, 1] - c[r, 1], limited[r, 2] - c[r, 2]) \
-            if infeasible else (u[r, 0], u[r, 1], u[r, 2])
+        applied = (
+            solve3(a[r], limited[r, 0] - c[r, 0], limited[r, 1] - c[r, 1], limited[r, 2] - c[r, 2])
+            if infeasible
+            else (u[r, 0], u[r, 1], u[r, 2])
+        )
         for i in range(3):
             bound[r, i] = abs(applied[i] - u[r, i]) > 1e-9 * (1.0 + abs(u[r, i]))
             lower[r, i] = applied[i] if bound[r, i] and applied[i] > u[r, i] else -np.inf
@@ -160,8 +224,17 @@ def torque_bounds_kernel(a: np.ndarray, c: np.ndarray, u: np.ndarray, thrust: np
 
 
 @njit(cache=True)
-def torque_kernel(a: np.ndarray, c: np.ndarray, u: np.ndarray, thrust: np.ndarray, limits_torque: bool,
-                   rotors: np.ndarray, box: np.ndarray, torque: np.ndarray, clipped: np.ndarray) -> None:
+def torque_kernel(
+    a: np.ndarray,
+    c: np.ndarray,
+    u: np.ndarray,
+    thrust: np.ndarray,
+    limits_torque: bool,
+    rotors: np.ndarray,
+    box: np.ndarray,
+    torque: np.ndarray,
+    clipped: np.ndarray,
+) -> None:
     """The body torque commanded, A U + c limited (`torque.feasible_torque` for a law with a
     command limit, else ±torque_max), and where a limit engaged: `clipped` comes in holding
     where the law's U was bound by the limit already."""
@@ -180,13 +253,21 @@ def torque_kernel(a: np.ndarray, c: np.ndarray, u: np.ndarray, thrust: np.ndarra
 
 
 @njit(cache=True)
-def commands_kernel(u_position: np.ndarray, active_position: np.ndarray, norm_position: np.ndarray,
-                     u_attitude: np.ndarray, active_attitude: np.ndarray, norm_attitude: np.ndarray,
-                     out: np.ndarray) -> None:
+def commands_kernel(
+    u_position: np.ndarray,
+    active_position: np.ndarray,
+    norm_position: np.ndarray,
+    u_attitude: np.ndarray,
+    active_attitude: np.ndarray,
+    norm_attitude: np.ndarray,
+    out: np.ndarray,
+) -> None:
     """The six U (AXES order) of both groups into `out` (3, ..., 6): commanded, adaptive norm,
     and the command minus the active law's own U (the switch offset)."""
-    groups = ((u_position.reshape(-1, 3), active_position.reshape(-1, 3), norm_position.reshape(-1, 3)),
-              (u_attitude.reshape(-1, 3), active_attitude.reshape(-1, 3), norm_attitude.reshape(-1, 3)))
+    groups = (
+        (u_position.reshape(-1, 3), active_position.reshape(-1, 3), norm_position.reshape(-1, 3)),
+        (u_attitude.reshape(-1, 3), active_attitude.reshape(-1, 3), norm_attitude.reshape(-1, 3)),
+    )
     out = out.reshape(3, -1, 6)
     for g in range(2):
         u, active, norm = groups[g]
@@ -195,4 +276,3 @@ def commands_kernel(u_position: np.ndarray, active_position: np.ndarray, norm_po
                 out[0, r, 3 * g + i] = u[r, i]
                 out[1, r, 3 * g + i] = norm[r, i]
                 out[2, r, 3 * g + i] = u[r, i] - active[r, i]
-

@@ -13,7 +13,7 @@ import numpy as np
 
 from fcservice.control import command_filter
 from fcservice.control.command_filter import element_coefficients
-from fcservice.control.laws import law_module
+from fcservice.control.laws import LawModule, law_module
 from fcservice.control.subsystems import ATTITUDE, POSITION, model_parameters
 from fcservice.control.torque import rotor_parameters
 from fcservice.control.types import ControlInputError
@@ -71,7 +71,7 @@ class CascadeConfig:
     attitude_filter: command_filter.CommandFilter
     transfer_time: float = 0.5
     tilt_compensation_floor: float = 0.5
-    module: Any = field(init=False, repr=False)
+    module: LawModule = field(init=False, repr=False)
     position_gains: Any = field(init=False, repr=False)
     attitude_gains: Any = field(init=False, repr=False)
     torque_limit: np.ndarray = field(init=False, repr=False)
@@ -85,10 +85,12 @@ class CascadeConfig:
     filter_rows: np.ndarray | None = field(init=False, repr=False)
     # (−∞, +∞) bounds per batch shape: a torque-limited law's first step each tick (`_run_law`)
     _no_bounds: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = field(
-        init=False, repr=False, default_factory=dict)
+        init=False, repr=False, default_factory=dict
+    )
     # the command filter at the intervals other than dt that occurred (`attitude_filter_at`)
     _filters: dict[float, tuple[command_filter.CommandFilter, np.ndarray | None]] = field(
-        init=False, repr=False, default_factory=dict)
+        init=False, repr=False, default_factory=dict
+    )
 
     def __post_init__(self) -> None:
         # The law module and the gains of each subsystem group, resolved once, not per step.
@@ -108,8 +110,9 @@ class CascadeConfig:
         object.__setattr__(self, "model", model_parameters(vehicle))
         object.__setattr__(self, "rotors", rotor_parameters(vehicle))
         object.__setattr__(self, "inertia", vehicle.inertia)
-        object.__setattr__(self, "limits", np.array([vehicle.thrust_min, vehicle.thrust_max,
-                                                     math.sin(vehicle.tilt_max)]))
+        object.__setattr__(
+            self, "limits", np.array([vehicle.thrust_min, vehicle.thrust_max, math.sin(vehicle.tilt_max)])
+        )
         trailing = self.attitude_filter.kernel_coefficients.shape[:-1] in ((), (1,), (2,))
         object.__setattr__(self, "filter_rows", element_coefficients(self.attitude_filter, (2,)) if trailing else None)
 
@@ -196,4 +199,3 @@ def step_interval(nominal: float, t_previous: float | None, t: float) -> float:
     low, high = INTERVAL_BOUNDS
     periods = min(max(round((t - t_previous) / nominal / INTERVAL_RESOLUTION) * INTERVAL_RESOLUTION, low), high)
     return nominal if periods == 1.0 else nominal * periods
-

@@ -80,10 +80,13 @@ class CommandFilter:
         object.__setattr__(self, "damping", zeta)
         object.__setattr__(self, "transition", transition)
         object.__setattr__(self, "input_gain", input_gain)
-        object.__setattr__(self, "coefficients", tuple(
-            (transition[..., row, 0], transition[..., row, 1], input_gain[..., row]) for row in (0, 1)))
-        rate_max = np.inf if self.rate_max is None else self.rate_max
-        columns = np.broadcast_arrays(*(c for row in self.coefficients for c in row), np.asarray(rate_max, dtype=float))
+        object.__setattr__(
+            self,
+            "coefficients",
+            tuple((transition[..., row, 0], transition[..., row, 1], input_gain[..., row]) for row in (0, 1)),
+        )
+        limit = np.inf if self.rate_max is None else self.rate_max
+        columns = np.broadcast_arrays(*(c for row in self.coefficients for c in row), np.asarray(limit, dtype=float))
         object.__setattr__(self, "kernel_coefficients", np.ascontiguousarray(np.stack(columns, axis=-1)))
 
 
@@ -123,11 +126,14 @@ def step(
     """
     command = np.asarray(command, dtype=float)
     value, rate = np.asarray(state.value, dtype=float), np.asarray(state.rate, dtype=float)
-    shape = np.broadcast_shapes(value.shape, rate.shape, command.shape,
-                                command_filter.kernel_coefficients.shape[:-1])
+    shape = np.broadcast_shapes(value.shape, rate.shape, command.shape, command_filter.kernel_coefficients.shape[:-1])
     value, rate, acceleration, rate_limited = _step_kernel(
-        element_coefficients(command_filter, shape), *(flat(a, shape) for a in (value, rate, command)),
-        command_filter.dt)
+        element_coefficients(command_filter, shape),
+        flat(value, shape),
+        flat(rate, shape),
+        flat(command, shape),
+        command_filter.dt,
+    )
     value, rate, acceleration, rate_limited = (a.reshape(shape) for a in (value, rate, acceleration, rate_limited))
     return (
         CommandFilterState(value=value, rate=rate),
@@ -140,15 +146,16 @@ def element_coefficients(command_filter: CommandFilter, shape: tuple[int, ...]) 
     commands uses row k % m (the parameters repeat over the leading axes)."""
     coefficients = command_filter.kernel_coefficients
     parameter_shape = coefficients.shape[:-1]
-    if shape[len(shape) - len(parameter_shape):] != parameter_shape:
+    if shape[len(shape) - len(parameter_shape) :] != parameter_shape:
         # parameters with leading axes of their own: one row per element
         coefficients = np.broadcast_to(coefficients, shape + (7,)).copy()
     return coefficients.reshape(-1, 7)
 
 
 @njit(cache=True)
-def step_element(coefficients: np.ndarray, value: float, rate: float, command: float,
-                 dt: float) -> tuple[float, float, float, bool]:
+def step_element(
+    coefficients: np.ndarray, value: float, rate: float, command: float, dt: float
+) -> tuple[float, float, float, bool]:
     """(y, y', y'', rate limited) after one step of one filtered command; `coefficients` is one
     row of `CommandFilter.kernel_coefficients`."""
     new_value = coefficients[0] * value + coefficients[1] * rate + coefficients[2] * command
@@ -160,12 +167,14 @@ def step_element(coefficients: np.ndarray, value: float, rate: float, command: f
 
 
 @njit(cache=True)
-def _step_kernel(coefficients: np.ndarray, value: np.ndarray, rate: np.ndarray, command: np.ndarray,
-                 dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _step_kernel(
+    coefficients: np.ndarray, value: np.ndarray, rate: np.ndarray, command: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     size, period = value.shape[0], coefficients.shape[0]  # parameters repeat over the leading axes
     new_value, new_rate, acceleration = np.empty(size), np.empty(size), np.empty(size)
     rate_limited = np.empty(size, dtype=np.bool_)
     for k in range(size):
         new_value[k], new_rate[k], acceleration[k], rate_limited[k] = step_element(
-            coefficients[k % period], value[k], rate[k], command[k], dt)
+            coefficients[k % period], value[k], rate[k], command[k], dt
+        )
     return new_value, new_rate, acceleration, rate_limited

@@ -34,7 +34,14 @@ from fcservice.control.types import Command, Reference, VehicleState
 from fcservice.control.vehicle import NominalVehicle
 
 __all__ = [
-    "Bounds", "DivergenceGuard", "GuardLimits", "GuardLimitsError", "GuardState", "Verdict", "bounds_for", "check",
+    "Bounds",
+    "DivergenceGuard",
+    "GuardLimits",
+    "GuardLimitsError",
+    "GuardState",
+    "Verdict",
+    "bounds_for",
+    "check",
 ]
 
 
@@ -100,8 +107,9 @@ def bounds_for(vehicle: NominalVehicle, gains: Any) -> Bounds:
     AFNN-DBC and AFCN-CSOSMC bound π̂ by ``pi_max`` (None: no bound). Other laws adapt nothing.
     """
     torque_max = np.asarray(vehicle.torque_max, dtype=float)
-    authority = np.concatenate(([np.inf, np.inf, vehicle.thrust_max],
-                                torque_max / np.array([vehicle.arm, vehicle.arm, 1.0])))
+    authority = np.concatenate(
+        ([np.inf, np.inf, vehicle.thrust_max], torque_max / np.array([vehicle.arm, vehicle.arm, 1.0]))
+    )
     if hasattr(gains, "weight_bound"):
         adaptive = math.sqrt(2.0) * np.hypot(gains.weight_bound, gains.robust_bound)
     elif hasattr(gains, "pi_max"):
@@ -162,20 +170,35 @@ def _held(since: float | None, active: bool, t: float) -> float | None:
     return (t if since is None else since) if active else None
 
 
-def check(limits: GuardLimits, bounds: Bounds, state: GuardState, t: float, vehicle_state: VehicleState,
-          command: Command, reference_position: np.ndarray | None) -> tuple[GuardState, Verdict | None]:
+def check(
+    limits: GuardLimits,
+    bounds: Bounds,
+    state: GuardState,
+    t: float,
+    vehicle_state: VehicleState,
+    command: Command,
+    reference_position: np.ndarray | None,
+) -> tuple[GuardState, Verdict | None]:
     """One tick of the detector: its new state and a `Verdict` when the law is diverging.
 
     reference_position (3,) [m]: None on the attitude-only rig (no position check there).
     """
     diagnostics = command.diagnostics
-    name = _first_non_finite({
-        "U": command.u, "thrust": command.thrust, "torque": command.torque, "attitude target": command.attitude,
-        "rate target": command.body_rates, "attitude ref": command.attitude_reference,
-        "adaptive norm": diagnostics.adaptive_norm, "position": vehicle_state.position,
-        "velocity": vehicle_state.velocity, "attitude": vehicle_state.quaternion,
-        "body rate": vehicle_state.body_rates,
-    })
+    name = _first_non_finite(
+        {
+            "U": command.u,
+            "thrust": command.thrust,
+            "torque": command.torque,
+            "attitude target": command.attitude,
+            "rate target": command.body_rates,
+            "attitude ref": command.attitude_reference,
+            "adaptive norm": diagnostics.adaptive_norm,
+            "position": vehicle_state.position,
+            "velocity": vehicle_state.velocity,
+            "attitude": vehicle_state.quaternion,
+            "body rate": vehicle_state.body_rates,
+        }
+    )
     if name is not None:
         return state, Verdict("non-finite", f"non-finite {name}", None, math.nan, math.nan, t)
 
@@ -184,8 +207,14 @@ def check(limits: GuardLimits, bounds: Bounds, state: GuardState, t: float, vehi
     beyond = norm > norm_limit
     if beyond.any():
         i = int(np.argmax(norm - norm_limit))
-        return state, Verdict("adaptive", f"adaptive {AXES[i]} {norm[i]:.4g} > {norm_limit[i]:.4g}",
-                              AXES[i], float(norm[i]), float(norm_limit[i]), t)
+        return state, Verdict(
+            "adaptive",
+            f"adaptive {AXES[i]} {norm[i]:.4g} > {norm_limit[i]:.4g}",
+            AXES[i],
+            float(norm[i]),
+            float(norm_limit[i]),
+            t,
+        )
 
     u_ratio = np.abs(np.asarray(command.u, dtype=float)) / bounds.authority
     tilt = _tilt(np.asarray(vehicle_state.quaternion, dtype=float))
@@ -195,8 +224,7 @@ def check(limits: GuardLimits, bounds: Bounds, state: GuardState, t: float, vehi
         command_since=_held(state.command_since, bool(u_ratio.max() > limits.command_factor), t),
         tilt_since=_held(state.tilt_since, tilt > limits.tilt, t),
         rate_since=_held(state.rate_since, bool(rates.max() > limits.body_rate), t),
-        position_since=_held(state.position_since,
-                             reference_position is not None and error > limits.position_error, t),
+        position_since=_held(state.position_since, reference_position is not None and error > limits.position_error, t),
     )
 
     def lasted(since: float | None, window: float) -> bool:
@@ -211,13 +239,19 @@ def check(limits: GuardLimits, bounds: Bounds, state: GuardState, t: float, vehi
         return new, Verdict("tilt", f"tilt {value:.0f} > {limit:.0f} deg", None, value, limit, t)
     if lasted(new.rate_since, limits.window):
         i = int(np.argmax(rates))
-        return new, Verdict("rate", f"rate {'xyz'[i]} {rates[i]:.3g} > {limits.body_rate:.3g} rad/s",
-                            "xyz"[i], float(rates[i]), limits.body_rate, t)
+        return new, Verdict(
+            "rate",
+            f"rate {'xyz'[i]} {rates[i]:.3g} > {limits.body_rate:.3g} rad/s",
+            "xyz"[i],
+            float(rates[i]),
+            limits.body_rate,
+            t,
+        )
     if lasted(new.position_since, limits.position_window):
-        return new, Verdict("position", f"pos error {error:.3g} > {limits.position_error:.3g} m", None,
-                            error, limits.position_error, t)
+        return new, Verdict(
+            "position", f"pos error {error:.3g} > {limits.position_error:.3g} m", None, error, limits.position_error, t
+        )
     return new, None
-
 
 
 class DivergenceGuard:
@@ -236,8 +270,9 @@ class DivergenceGuard:
         self._config: Any = None
         self._bounds: Bounds | None = None
 
-    def check(self, config: Any, t: float, vehicle_state: VehicleState, reference: Reference,
-              command: Command) -> Verdict | None:
+    def check(
+        self, config: Any, t: float, vehicle_state: VehicleState, reference: Reference, command: Command
+    ) -> Verdict | None:
         """One tick for the controller whose ``config`` (``FlightController.config``: its
         vehicle and gains) made `command` from `vehicle_state` and `reference`: a `Verdict`
         when its law is diverging, else None."""
@@ -247,8 +282,15 @@ class DivergenceGuard:
             self._config, self._bounds = config, bounds_for(config.vehicle, config.gains)
             self.state, self.good_u = GuardState(), None
         assert self._bounds is not None
-        self.state, verdict = check(self.limits, self._bounds, self.state, t, vehicle_state, command,
-                                    None if reference.is_attitude_only else reference.position)
+        self.state, verdict = check(
+            self.limits,
+            self._bounds,
+            self.state,
+            t,
+            vehicle_state,
+            command,
+            None if reference.is_attitude_only else reference.position,
+        )
         if verdict is None and self.state.quiet:
             self.good_u = command.u
         return verdict

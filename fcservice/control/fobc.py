@@ -37,7 +37,7 @@ steady state and leave no offset (``tests/fcservice/control/test_fractional_stea
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
 
 import numpy as np
@@ -77,10 +77,10 @@ class Gains(AxisGains):
     c_check: np.ndarray
     eta1: np.ndarray
     eta2: np.ndarray
-    q: np.ndarray = 0.3  # type: ignore[assignment]
-    r: np.ndarray = 0.1  # type: ignore[assignment]
+    q: np.ndarray = field(default_factory=lambda: np.array(0.3))
+    r: np.ndarray = field(default_factory=lambda: np.array(0.1))
     x_term: str = "off"
-    epsilon: np.ndarray = 0.1  # type: ignore[assignment]
+    epsilon: np.ndarray = field(default_factory=lambda: np.array(0.1))
     band: tuple[float, float] | None = None
     order: int = fractional.DEFAULT_ORDER
     origin_fade: float = 0.3
@@ -125,21 +125,22 @@ class Gains(AxisGains):
         η2 = 3.5; z 2.5, 3.5, 4.6, 5.2; φ, θ 5, 5.5, 4.7, 4.6; ψ 6, 5.5, 1.5, 1.5. The same on
         any `vehicle` (rates; the law divides by the vehicle's G, as BC)."""
         return cls(
-            c=[1.5, 1.5, 2.5, 5.0, 5.0, 6.0],
-            c_check=[4.0, 4.0, 3.5, 5.5, 5.5, 5.5],
-            eta1=[4.5, 4.5, 4.6, 4.7, 4.7, 1.5],
-            eta2=[3.5, 3.5, 5.2, 4.6, 4.6, 1.5],
+            c=np.array([1.5, 1.5, 2.5, 5.0, 5.0, 6.0]),
+            c_check=np.array([4.0, 4.0, 3.5, 5.5, 5.5, 5.5]),
+            eta1=np.array([4.5, 4.5, 4.6, 4.7, 4.7, 1.5]),
+            eta2=np.array([3.5, 3.5, 5.2, 4.6, 4.6, 1.5]),
         )
 
     @classmethod
     def tuned(cls, vehicle: NominalVehicle | None = None) -> Gains:
-        """Ours, for this plant at 250 Hz (the same on any `vehicle`): BC's tuned pole placement (``bc.Gains.tuned``) with C
-        lowered so that C + η1 + η2 stays near BC's C, and small η (``docs/tuning.md``, FOBC)."""
+        """Ours, for this plant at 250 Hz (the same on any `vehicle`): BC's tuned pole placement
+        (``bc.Gains.tuned``) with C lowered so that C + η1 + η2 stays near BC's C, and small η
+        (``docs/tuning.md``, FOBC)."""
         return cls(
-            c=[1.0, 1.0, 1.5, 8.0, 8.0, 2.5],
-            c_check=[2.0, 2.0, 3.0, 14.0, 14.0, 4.0],
-            eta1=[0.3, 0.3, 0.3, 1.0, 1.0, 0.3],
-            eta2=[0.5, 0.5, 0.5, 2.0, 2.0, 0.5],
+            c=np.array([1.0, 1.0, 1.5, 8.0, 8.0, 2.5]),
+            c_check=np.array([2.0, 2.0, 3.0, 14.0, 14.0, 4.0]),
+            eta1=np.array([0.3, 0.3, 0.3, 1.0, 1.0, 0.3]),
+            eta2=np.array([0.5, 0.5, 0.5, 2.0, 2.0, 0.5]),
         )
 
 
@@ -160,7 +161,8 @@ class State:
 
 @lru_cache(maxsize=64)
 def _operator(  # the operators' filter for a first step dt (its band checked against dt)
-orders: tuple[tuple[float, ...], tuple[float, ...]], dt: float, band: tuple[float, float] | None, order: int) -> fractional.FractionalOperator:
+    orders: tuple[tuple[float, ...], tuple[float, ...]], dt: float, band: tuple[float, float] | None, order: int
+) -> fractional.FractionalOperator:
     return fractional.oustaloup(np.array(orders), dt, band, order)
 
 
@@ -199,21 +201,27 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     return state, outputs[3], LawDiagnostics(adaptive_norm=np.zeros(inputs.shape))
 
 
-def _advance(
-    gains: Gains, state: State, inputs: SubsystemInputs, dt: float
-) -> tuple[State, np.ndarray]:
+def _advance(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tuple[State, np.ndarray]:
     """One step of the operators and of the law: (state, [fo, fo_dot, X, U] (4, ..., n))."""
     shape = inputs.shape
     out, out_flat = output(4, shape)
     state, operators = operator_arguments(gains, state, inputs, dt)
-    _step_kernel(gains.fractional_active, gains_for(gains.kernel_gains, shape), *input_flats(inputs), *operators,
-                 out_flat)
+    _step_kernel(
+        gains.fractional_active, gains_for(gains.kernel_gains, shape), *(input_flats(inputs) + operators), out_flat
+    )
     return state, out
+
+
+#: What `operator_arguments` hands a kernel calling `fractional_terms_at`: regularised, Caputo
+#: origin, w, ẇ, gain, b0, b1, a1, sections, operator origin, new sections.
+OperatorArguments = tuple[
+    bool, np.ndarray, float, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray
+]
 
 
 def operator_arguments(
     gains: Gains, state: State, inputs: SubsystemInputs, dt: float
-) -> tuple[State, tuple[object, ...]]:
+) -> tuple[State, OperatorArguments]:
     """The operators' new state and what a kernel calling `fractional_terms_at` takes for them:
     (regularised, Caputo origin (size,), w, ẇ, gain, b0, b1, a1, sections, operator origin, new
     sections), the sections and operator origins as (runs, 2 signals, 2n operators, …). Without
@@ -224,7 +232,7 @@ def operator_arguments(
     shape = inputs.shape
     n = shape[-1]
     runs = math.prod(shape[:-1])
-    if state.operators is None:
+    if state.operators is None or state.origin is None or state.operator is None:  # all None before the first step
         first = _operator(gains.operator_orders, float(dt), gains.band, gains.order)
         operators = fractional.initial_state(first, np.zeros(shape[:-1] + (2, 2, n)))
         origin, elapsed, operator = inputs.e1, 0.0, first
@@ -238,25 +246,62 @@ def operator_arguments(
     sections = np.empty(old_sections.shape)
     section_rows = (runs, 2, 2 * n, old_sections.shape[-1])
     new_state = trusted_record(
-        State, operators=trusted_record(fractional.FractionalState, sections=sections, origin=operators.origin),
-        origin=origin, elapsed=elapsed, operator=first,
+        State,
+        operators=trusted_record(fractional.FractionalState, sections=sections, origin=operators.origin),
+        origin=origin,
+        elapsed=elapsed,
+        operator=first,
     )
     return new_state, (
-        gains.regularised, origin.reshape(-1) if origin.ndim > 1 else origin, fade, fade_rate, gain, b0, b1, a1,
+        gains.regularised,
+        origin.reshape(-1) if origin.ndim > 1 else origin,
+        fade,
+        fade_rate,
+        gain,
+        b0,
+        b1,
+        a1,
         np.ascontiguousarray(old_sections).reshape(section_rows),
-        np.ascontiguousarray(operators.origin).reshape(runs, 2, 2 * n), sections.reshape(section_rows),
+        np.ascontiguousarray(operators.origin).reshape(runs, 2, 2 * n),
+        sections.reshape(section_rows),
     )
 
 
 # what the kernels get in place of the operators when they are not run (η1 = η2 = 0)
-_NO_OPERATOR_ARGUMENTS = (False, np.empty(0), 0.0, 0.0, np.empty(0), np.empty((0, 0)), np.empty((0, 0)),
-                          np.empty((0, 0)), np.empty((0, 0, 0, 0)), np.empty((0, 0, 0)), np.empty((0, 0, 0, 0)))
+_NO_OPERATOR_ARGUMENTS: OperatorArguments = (
+    False,
+    np.empty(0),
+    0.0,
+    0.0,
+    np.empty(0),
+    np.empty((0, 0)),
+    np.empty((0, 0)),
+    np.empty((0, 0)),
+    np.empty((0, 0, 0, 0)),
+    np.empty((0, 0, 0)),
+    np.empty((0, 0, 0, 0)),
+)
 
 
 @njit(cache=True, inline="always")
-def fractional_terms_at(  # type: ignore[no-untyped-def]
-    k, n, eta1, eta2, e1, e1_dot, origin, fade, fade_rate, gain, b0, b1, a1, sections, operator_origin, new_sections,
-):
+def fractional_terms_at(
+    k: int,
+    n: int,
+    eta1: float,
+    eta2: float,
+    e1: float,
+    e1_dot: float,
+    origin: np.ndarray,
+    fade: float,
+    fade_rate: float,
+    gain: np.ndarray,
+    b0: np.ndarray,
+    b1: np.ndarray,
+    a1: np.ndarray,
+    sections: np.ndarray,
+    operator_origin: np.ndarray,
+    new_sections: np.ndarray,
+) -> tuple[float, float, float, float]:
     """(fo, fo_dot, D^q e1, D^−r e1) of element k (run k // n, subsystem k % n): the four
     operators advanced one sample on e1 − e1(t0) w and ė1 − e1(t0) ẇ (the fading Caputo origin,
     module notes); sections and operator origins as `operator_arguments` gives them. For the
@@ -265,32 +310,62 @@ def fractional_terms_at(  # type: ignore[no-untyped-def]
     signal = e1 - origin[k] * fade
     signal_dot = e1_dot - origin[k] * fade_rate
     # operators: [signal e1 | ė1, operator: order q of subsystem i (row i) | −r (row n + i)]
-    d_q_e1 = oustaloup_sample(gain, b0, b1, a1, sections[r, 0, i], new_sections[r, 0, i], i,
-                              signal - operator_origin[r, 0, i])
-    d_r_e1 = oustaloup_sample(gain, b0, b1, a1, sections[r, 0, n + i], new_sections[r, 0, n + i], n + i,
-                              signal - operator_origin[r, 0, n + i])
-    d_q_e1_dot = oustaloup_sample(gain, b0, b1, a1, sections[r, 1, i], new_sections[r, 1, i], i,
-                                  signal_dot - operator_origin[r, 1, i])
-    d_r_e1_dot = oustaloup_sample(gain, b0, b1, a1, sections[r, 1, n + i], new_sections[r, 1, n + i], n + i,
-                                  signal_dot - operator_origin[r, 1, n + i])
+    d_q_e1 = oustaloup_sample(
+        gain, b0, b1, a1, sections[r, 0, i], new_sections[r, 0, i], i, signal - operator_origin[r, 0, i]
+    )
+    d_r_e1 = oustaloup_sample(
+        gain, b0, b1, a1, sections[r, 0, n + i], new_sections[r, 0, n + i], n + i, signal - operator_origin[r, 0, n + i]
+    )
+    d_q_e1_dot = oustaloup_sample(
+        gain, b0, b1, a1, sections[r, 1, i], new_sections[r, 1, i], i, signal_dot - operator_origin[r, 1, i]
+    )
+    d_r_e1_dot = oustaloup_sample(
+        gain,
+        b0,
+        b1,
+        a1,
+        sections[r, 1, n + i],
+        new_sections[r, 1, n + i],
+        n + i,
+        signal_dot - operator_origin[r, 1, n + i],
+    )
     fo = eta1 * d_q_e1 + eta2 * d_r_e1  # IV.5
     fo_dot = eta1 * d_q_e1_dot + eta2 * d_r_e1_dot  # IV.7
     return fo, fo_dot, d_q_e1, d_r_e1
 
 
 @njit(cache=True, inline="always")
-def regularised_x_term(  # type: ignore[no-untyped-def]
-    e1, e2, eta1, eta2, epsilon, d_q_e1, d_r_e1,
-):
+def regularised_x_term(
+    e1: float, e2: float, eta1: float, eta2: float, epsilon: float, d_q_e1: float, d_r_e1: float
+) -> float:
     """X of IV.8 with e2⁻¹ → e2/(e2² + ε²)."""
     return e2 / (e2 * e2 + epsilon * epsilon) * (eta1 * e1 * d_q_e1 + eta2 * e1 * d_r_e1)
 
 
 @njit(cache=True)
-def _step_kernel(  # type: ignore[no-untyped-def]
-    active, gains, x1, x2, yd, yd_dot, yd_ddot, f, g,
-    regularised, origin, fade, fade_rate, gain, b0, b1, a1, sections, operator_origin, new_sections, out,
-):
+def _step_kernel(
+    active: bool,
+    gains: np.ndarray,
+    x1: np.ndarray,
+    x2: np.ndarray,
+    yd: np.ndarray,
+    yd_dot: np.ndarray,
+    yd_ddot: np.ndarray,
+    f: np.ndarray,
+    g: np.ndarray,
+    regularised: bool,
+    origin: np.ndarray,
+    fade: float,
+    fade_rate: float,
+    gain: np.ndarray,
+    b0: np.ndarray,
+    b1: np.ndarray,
+    a1: np.ndarray,
+    sections: np.ndarray,
+    operator_origin: np.ndarray,
+    new_sections: np.ndarray,
+    out: np.ndarray,
+) -> None:
     """Writes out (4, size): fo, fo_dot, X, U."""
     n = sections.shape[2] // 2 if active else 1
     for k in range(x1.shape[0]):
@@ -298,8 +373,23 @@ def _step_kernel(  # type: ignore[no-untyped-def]
         fo = fo_dot = d_q_e1 = d_r_e1 = x_term = 0.0
         if active:
             fo, fo_dot, d_q_e1, d_r_e1 = fractional_terms_at(
-                k, n, p[_GAINS.eta1], p[_GAINS.eta2], yd[k] - x1[k], yd_dot[k] - x2[k], origin, fade, fade_rate,
-                gain, b0, b1, a1, sections, operator_origin, new_sections)
+                k,
+                n,
+                p[_GAINS.eta1],
+                p[_GAINS.eta2],
+                yd[k] - x1[k],
+                yd_dot[k] - x2[k],
+                origin,
+                fade,
+                fade_rate,
+                gain,
+                b0,
+                b1,
+                a1,
+                sections,
+                operator_origin,
+                new_sections,
+            )
         e1, e2, q_dot = backstepping_errors(p[_GAINS.c], x1[k], x2[k], yd[k], yd_dot[k], yd_ddot[k], fo, fo_dot)
         if active and regularised:
             x_term = regularised_x_term(e1, e2, p[_GAINS.eta1], p[_GAINS.eta2], p[_GAINS.epsilon], d_q_e1, d_r_e1)

@@ -43,6 +43,7 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass, field
+from typing import overload
 
 import numpy as np
 from numba import njit
@@ -180,7 +181,8 @@ def _bilinear(alpha: np.ndarray, dt: float, band: tuple[float, float], order: in
 
 def dc_gain(operator: FractionalOperator) -> np.ndarray:
     """Gain of the discretised filter at zero frequency, = w_b^alpha (see the module notes)."""
-    return operator.gain * np.prod((operator.b0 + operator.b1) / (1.0 + operator.a1), axis=-1)
+    gain: np.ndarray = operator.gain * np.prod((operator.b0 + operator.b1) / (1.0 + operator.a1), axis=-1)
+    return gain
 
 
 @dataclass(frozen=True, eq=False)
@@ -222,6 +224,10 @@ class GrunwaldLetnikovState:
     origin: np.ndarray
 
 
+@overload
+def initial_state(operator: FractionalOperator, x0: np.ndarray) -> FractionalState: ...
+@overload
+def initial_state(operator: GrunwaldLetnikov, x0: np.ndarray) -> GrunwaldLetnikovState: ...
 def initial_state(
     operator: FractionalOperator | GrunwaldLetnikov, x0: np.ndarray
 ) -> FractionalState | GrunwaldLetnikovState:
@@ -241,7 +247,7 @@ def step(
     """Take the next sample x (..., n); returns the new state and D^alpha (x - x(t0))."""
     x = np.asarray(x, dtype=float)
     origin = state.origin
-    memory = state.history if isinstance(operator, GrunwaldLetnikov) else state.sections
+    memory = state.history if isinstance(state, GrunwaldLetnikovState) else state.sections
     if x.shape != origin.shape:
         shape = np.broadcast_shapes(x.shape, origin.shape)
         x, origin = np.broadcast_to(x, shape), np.broadcast_to(origin, shape)
@@ -268,7 +274,8 @@ def step(
         )
         return GrunwaldLetnikovState(history=history, origin=state.origin), y
     sections = np.empty(memory.shape)
-    _oustaloup_kernel(*coefficients, memory_rows, *signal_rows, sections.reshape(memory_rows.shape), y.reshape(rows))
+    gain, b0, b1, a1 = coefficients
+    _oustaloup_kernel(gain, b0, b1, a1, memory_rows, *signal_rows, sections.reshape(memory_rows.shape), y.reshape(rows))
     return FractionalState(sections=sections, origin=state.origin), y
 
 
@@ -312,16 +319,25 @@ def oustaloup_sample(
         new_sections[j] = u
         u = out
     new_sections[last] = u
-    return gain[operator] * u
+    y: float = gain[operator] * u
+    return y
 
 
 @njit(cache=True)
-def _oustaloup_kernel(gain, b0, b1, a1, sections, x, origin, new_sections, y):  # type: ignore[no-untyped-def]
+def _oustaloup_kernel(
+    gain: np.ndarray,
+    b0: np.ndarray,
+    b1: np.ndarray,
+    a1: np.ndarray,
+    sections: np.ndarray,
+    x: np.ndarray,
+    origin: np.ndarray,
+    new_sections: np.ndarray,
+    y: np.ndarray,
+) -> None:
     for r in range(x.shape[0]):
         for i in range(x.shape[1]):
-            y[r, i] = oustaloup_sample(
-                gain, b0, b1, a1, sections[r, i], new_sections[r, i], i, x[r, i] - origin[r, i]
-            )
+            y[r, i] = oustaloup_sample(gain, b0, b1, a1, sections[r, i], new_sections[r, i], i, x[r, i] - origin[r, i])
 
 
 def grunwald_letnikov_weights(alpha: np.ndarray, count: int) -> np.ndarray:
@@ -333,7 +349,7 @@ def grunwald_letnikov_weights(alpha: np.ndarray, count: int) -> np.ndarray:
 
 
 @njit(cache=True)
-def _grunwald_letnikov_weights_kernel(alpha, weights):  # type: ignore[no-untyped-def]
+def _grunwald_letnikov_weights_kernel(alpha: np.ndarray, weights: np.ndarray) -> None:
     for i in range(alpha.shape[0]):
         weight = 1.0
         for j in range(weights.shape[1]):
@@ -343,7 +359,15 @@ def _grunwald_letnikov_weights_kernel(alpha, weights):  # type: ignore[no-untype
 
 
 @njit(cache=True)
-def _grunwald_letnikov_kernel(weights, scale, history, x, origin, new_history, y):  # type: ignore[no-untyped-def]
+def _grunwald_letnikov_kernel(
+    weights: np.ndarray,
+    scale: np.ndarray,
+    history: np.ndarray,
+    x: np.ndarray,
+    origin: np.ndarray,
+    new_history: np.ndarray,
+    y: np.ndarray,
+) -> None:
     # history newest first: the new sample, then the old ones shifted by one, cut at L + 1
     for r in range(x.shape[0]):
         for i in range(x.shape[1]):

@@ -66,9 +66,7 @@ class MembershipFunctions:
         if self.shoulders is not None:
             left, right = self.shoulders
             if not (math.isfinite(left) and math.isfinite(right) and left < right):
-                raise FuzzyParameterError(
-                    f"shoulders must be finite with left < right, got {self.shoulders!r}"
-                )
+                raise FuzzyParameterError(f"shoulders must be finite with left < right, got {self.shoulders!r}")
             if not (math.isfinite(self.shoulder_slope) and self.shoulder_slope > 0.0):
                 raise FuzzyParameterError(f"shoulder_slope must be > 0, got {self.shoulder_slope!r}")
         object.__setattr__(self, "centres", centres)
@@ -77,8 +75,8 @@ class MembershipFunctions:
     def thesis(cls) -> MembershipFunctions:
         """The five sets of III.2.4 (AFNN-DBC):
 
-            mu1 = 1/(1 + exp((3pi/2)(chi + 2pi/3)))      mu5 = 1/(1 + exp(-(3pi/2)(chi - 2pi/3)))
-            mu2,3,4 = exp(-((chi - c)/(pi/3))^2),  c = -pi/6, 0, pi/6
+        mu1 = 1/(1 + exp((3pi/2)(chi + 2pi/3)))      mu5 = 1/(1 + exp(-(3pi/2)(chi - 2pi/3)))
+        mu2,3,4 = exp(-((chi - c)/(pi/3))^2),  c = -pi/6, 0, pi/6
         """
         return cls(
             centres=np.array([-math.pi / 6, 0.0, math.pi / 6]),
@@ -88,9 +86,7 @@ class MembershipFunctions:
         )
 
     @classmethod
-    def gaussian(
-        cls, centres: np.ndarray | None = None, std: float = 0.034
-    ) -> MembershipFunctions:
+    def gaussian(cls, centres: np.ndarray | None = None, std: float = 0.034) -> MembershipFunctions:
         """Gaussian sets exp(-((chi - c)/std)^2 / 2) (III.3.3, AFCN-CSOSMC); the default is the
         thesis's five centres linspace(-3, 3, 5) with std 0.034."""
         return cls(np.linspace(-3.0, 3.0, 5) if centres is None else centres, std)
@@ -113,8 +109,16 @@ class MembershipFunctions:
         left, right = self.shoulders if self.shoulders is not None else (0.0, 0.0)
         low, high = self.reach
         centres = np.array(self.centres, dtype=float, order="C")
-        return (centres, float(self.std), self.shoulders is not None, float(left), float(right),
-                float(self.shoulder_slope), low, high)
+        return (
+            centres,
+            float(self.std),
+            self.shoulders is not None,
+            float(left),
+            float(right),
+            float(self.shoulder_slope),
+            low,
+            high,
+        )
 
 
 def log_membership(sets: MembershipFunctions, chi: np.ndarray) -> np.ndarray:
@@ -131,7 +135,8 @@ def log_membership(sets: MembershipFunctions, chi: np.ndarray) -> np.ndarray:
 
 def membership(sets: MembershipFunctions, chi: np.ndarray) -> np.ndarray:
     """Membership degrees mu_j(chi) in [0, 1], shaped (..., size) for chi (...)."""
-    return np.exp(log_membership(sets, chi))
+    degrees: np.ndarray = np.exp(log_membership(sets, chi))
+    return degrees
 
 
 def product_basis(
@@ -146,8 +151,9 @@ def product_basis(
     shape = np.broadcast_shapes(x1.shape, x2.shape)
     rules = sets_1.size * sets_2.size
     out = np.empty(shape + (rules,))
-    _product_basis_kernel(*sets_1.kernel_args, *sets_2.kernel_args, flat(x1, shape), flat(x2, shape),
-                          out.reshape(-1, rules))
+    _product_basis_kernel(
+        *sets_1.kernel_args, *sets_2.kernel_args, flat(x1, shape), flat(x2, shape), out.reshape(-1, rules)
+    )
     return out
 
 
@@ -170,8 +176,18 @@ def _log_expit(x: float) -> float:
 
 
 @njit(cache=True)
-def log_membership_row(centres: np.ndarray, std: float, shoulders: bool, left: float, right: float,
-                       slope: float, low: float, high: float, chi: float, out: np.ndarray) -> None:
+def log_membership_row(
+    centres: np.ndarray,
+    std: float,
+    shoulders: bool,
+    left: float,
+    right: float,
+    slope: float,
+    low: float,
+    high: float,
+    chi: float,
+    out: np.ndarray,
+) -> None:
     """log mu_j(chi) of one input into out (size,); the parameters are
     `MembershipFunctions.kernel_args`, chi is clipped to [low, high] as in `log_membership`."""
     chi = _clipped(chi, low, high)
@@ -211,8 +227,17 @@ def product_basis_row(log_1: np.ndarray, log_2: np.ndarray, out: np.ndarray) -> 
 
 
 @njit(cache=True)
-def normalised_norm2(centres: np.ndarray, std: float, shoulders: bool, left: float, right: float,
-                     slope: float, low: float, high: float, chi: float) -> float:
+def normalised_norm2(
+    centres: np.ndarray,
+    std: float,
+    shoulders: bool,
+    left: float,
+    right: float,
+    slope: float,
+    low: float,
+    high: float,
+    chi: float,
+) -> float:
     """sum_j (mu_j(chi) / sum_k mu_k(chi))^2 of one input; the parameters are
     `MembershipFunctions.kernel_args`.
 
@@ -252,25 +277,51 @@ def normalised_norm2(centres: np.ndarray, std: float, shoulders: bool, left: flo
 
 @njit(cache=True)
 def _max(values: np.ndarray) -> float:
-    top = values[0]
+    top: float = values[0]
     for j in range(1, values.shape[0]):
         top = max(top, values[j])
     return top
 
 
 @njit(cache=True)
-def _log_membership_kernel(centres: np.ndarray, std: float, shoulders: bool, left: float, right: float,
-                           slope: float, low: float, high: float, chi: np.ndarray, out: np.ndarray) -> None:
+def _log_membership_kernel(
+    centres: np.ndarray,
+    std: float,
+    shoulders: bool,
+    left: float,
+    right: float,
+    slope: float,
+    low: float,
+    high: float,
+    chi: np.ndarray,
+    out: np.ndarray,
+) -> None:
     for r in range(chi.shape[0]):
         log_membership_row(centres, std, shoulders, left, right, slope, low, high, chi[r], out[r])
 
 
 @njit(cache=True)
-def _product_basis_kernel(centres_1: np.ndarray, std_1: float, shoulders_1: bool, left_1: float,
-                          right_1: float, slope_1: float, low_1: float, high_1: float,
-                          centres_2: np.ndarray, std_2: float, shoulders_2: bool, left_2: float,
-                          right_2: float, slope_2: float, low_2: float, high_2: float,
-                          x1: np.ndarray, x2: np.ndarray, out: np.ndarray) -> None:
+def _product_basis_kernel(
+    centres_1: np.ndarray,
+    std_1: float,
+    shoulders_1: bool,
+    left_1: float,
+    right_1: float,
+    slope_1: float,
+    low_1: float,
+    high_1: float,
+    centres_2: np.ndarray,
+    std_2: float,
+    shoulders_2: bool,
+    left_2: float,
+    right_2: float,
+    slope_2: float,
+    low_2: float,
+    high_2: float,
+    x1: np.ndarray,
+    x2: np.ndarray,
+    out: np.ndarray,
+) -> None:
     log_1 = np.empty(centres_1.shape[0] + (2 if shoulders_1 else 0))
     log_2 = np.empty(centres_2.shape[0] + (2 if shoulders_2 else 0))
     for r in range(x1.shape[0]):

@@ -17,12 +17,25 @@
 from __future__ import annotations
 
 from collections import namedtuple
+from typing import Protocol, cast
 
 import numpy as np
 
 from fcservice.control.subsystems import SubsystemInputs
 
-__all__ = ["flat", "flat_rows", "flats", "gain_layout", "gain_stack", "gains_for", "input_bounds", "input_flats", "output"]
+__all__ = [
+    "GainLayout",
+    "InputFlats",
+    "flat",
+    "flat_rows",
+    "flats",
+    "gain_layout",
+    "gain_stack",
+    "gains_for",
+    "input_bounds",
+    "input_flats",
+    "output",
+]
 
 
 def flat(x: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
@@ -43,19 +56,24 @@ def flat_rows(x: np.ndarray) -> np.ndarray:
     return x if x.ndim == 2 else np.ascontiguousarray(x).reshape(-1, x.shape[-1])
 
 
-def input_flats(inputs: SubsystemInputs) -> tuple[np.ndarray, ...]:
+#: x1, x2, yd, ẏd, ÿd, F, G of `SubsystemInputs`, flat.
+InputFlats = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def input_flats(inputs: SubsystemInputs) -> InputFlats:
     """x1, x2, yd, ẏd, ÿd, F, G as `flat` arrays (``SubsystemInputs`` holds one shape)."""
     arrays = (inputs.x1, inputs.x2, inputs.yd, inputs.yd_dot, inputs.yd_ddot, inputs.f_nominal, inputs.g_nominal)
     if inputs.x1.ndim == 1:
         return arrays
-    return tuple(np.ascontiguousarray(x).reshape(-1) for x in arrays)
+    x1, x2, yd, yd_dot, yd_ddot, f, g = (np.ascontiguousarray(x).reshape(-1) for x in arrays)
+    return x1, x2, yd, yd_dot, yd_ddot, f, g
 
 
 def input_bounds(inputs: SubsystemInputs) -> tuple[bool, np.ndarray, np.ndarray]:
     """(whether the inputs bound U, their u_lower, u_upper as flat arrays — empty stand-ins of the
     same type otherwise): a limited law's kernel clips to the caller's bounds where given, else
     to its own limit."""
-    if inputs.u_lower is None:
+    if inputs.u_lower is None or inputs.u_upper is None:  # both or neither (`SubsystemInputs`)
         return False, _NO_BOUNDS, _NO_BOUNDS
     lower, upper = flats(inputs.shape, inputs.u_lower, inputs.u_upper)
     return True, lower, upper
@@ -64,17 +82,26 @@ def input_bounds(inputs: SubsystemInputs) -> tuple[bool, np.ndarray, np.ndarray]
 _NO_BOUNDS = np.empty(0)
 
 
-def gain_layout(*names: str) -> tuple[int, ...]:
+class GainLayout(Protocol):
+    """What `gain_layout` makes, as the type checker sees it: each name's position, and the names
+    (a named tuple at run time, which numba reads as a constant)."""
+
+    _fields: tuple[str, ...]
+
+    def __getattr__(self, name: str) -> int: ...
+
+
+def gain_layout(*names: str) -> GainLayout:
     """The gains a kernel reads, by name: a named tuple of their positions in `gain_stack`'s last
     axis (``layout.c_check == 1``), a module-level constant the kernels read as
     ``p[_GAINS.c_check]``. The names are written once, here; every index follows from them."""
-    return namedtuple("GainLayout", names)(*range(len(names)))
+    return cast(GainLayout, namedtuple("GainLayout", names)(*range(len(names))))
 
 
-def gain_stack(layout: tuple[int, ...], **gains: np.ndarray | float) -> np.ndarray:
+def gain_stack(layout: GainLayout, **gains: np.ndarray | float) -> np.ndarray:
     """Per-subsystem gains (…, n) broadcast together and stacked on a last axis in `layout`'s
     order, (…, n, count) C-contiguous float64; the keywords must be exactly the layout's names."""
-    names = layout._fields  # type: ignore[attr-defined]
+    names = layout._fields
     if set(gains) != set(names):
         raise ValueError(f"gains {sorted(gains)} do not match the kernel's layout {sorted(names)}")
     arrays = np.broadcast_arrays(*(np.asarray(gains[name], dtype=float) for name in names))

@@ -1,8 +1,9 @@
 """The registry of control laws: name ↔ ``FC_CTRL`` id ↔ module (``interfaces.md``).
 
 Every law module follows the contract of ``docs/architecture.md``: a frozen ``Gains`` with
-``thesis(vehicle)`` / ``tuned(vehicle)`` (vehicle: `NominalVehicle`, default the thesis one) / ``select(idx)``, a frozen ``State``, ``initial_state(gains, inputs,
-previous_u)`` and a pure ``step(gains, state, inputs, dt) -> (State, U, LawDiagnostics)``.
+``thesis(vehicle)`` / ``tuned(vehicle)`` (vehicle: `NominalVehicle`, default the thesis one) /
+``select(idx)``, a frozen ``State``, ``initial_state(gains, inputs, previous_u)`` and a pure
+``step(gains, state, inputs, dt) -> (State, U, LawDiagnostics)``.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from fcservice.control.subsystems import AXES, axis_indices
+from fcservice.control.subsystems import AXES, SubsystemIndex, SubsystemInputs, axis_indices
 from fcservice.control.types import LawDiagnostics, _readable_repr
 from fcservice.control.vehicle import NominalVehicle
 
@@ -39,9 +40,11 @@ class LawModule(Protocol):
     Gains: Any
     State: Any
 
-    def initial_state(self, gains: Any, inputs: Any, previous_u: np.ndarray) -> Any: ...
+    def initial_state(self, gains: Any, inputs: SubsystemInputs, previous_u: np.ndarray) -> Any: ...
 
-    def step(self, gains: Any, state: Any, inputs: Any, dt: float) -> tuple[Any, np.ndarray, LawDiagnostics]: ...
+    def step(
+        self, gains: Any, state: Any, inputs: SubsystemInputs, dt: float
+    ) -> tuple[Any, np.ndarray, LawDiagnostics]: ...
 
 
 def law_id(name: str) -> int:
@@ -63,7 +66,7 @@ def law_module(name: str) -> LawModule:
     """The module implementing a law, e.g. ``law_module("bc") is fcservice.control.bc``."""
     law_id(name)
     module: ModuleType = importlib.import_module(f"fcservice.control.{name}")
-    return module  # type: ignore[return-value]
+    return module
 
 
 def preset_gains(name: str, preset: str, vehicle: NominalVehicle | None = None) -> Any:
@@ -92,7 +95,7 @@ def select_axes(gains: Any, index: Any) -> Any:
 class AxisGains:
     """Base of every law's frozen ``Gains``: arrays over AXES, cut to a subset with `select`."""
 
-    def select(self, index: object) -> Any:
+    def select(self, index: SubsystemIndex) -> Any:
         """The gains of a subset of AXES (names, slice or positions)."""
         return select_axes(self, index)
 

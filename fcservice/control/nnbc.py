@@ -6,6 +6,10 @@ adaptation laws (IV.14–IV.29). Only the gains differ; state and step are NNFOB
 
 from __future__ import annotations
 
+from typing import Any, Self
+
+import numpy as np
+
 from fcservice.control import bc, fobc, nnfobc
 from fcservice.control.laws import GainError
 from fcservice.control.nnfobc import State, initial_state, step
@@ -23,10 +27,14 @@ class Gains(nnfobc.Gains):
             raise GainError("NNBC has no fractional terms: eta1 and eta2 must be 0")
 
     @classmethod
-    def backstepping(cls, c: object, c_check: object, vehicle: NominalVehicle | None = None,
-                     **overrides: object) -> Gains:
+    def backstepping(
+        cls, c: np.ndarray, c_check: np.ndarray, vehicle: NominalVehicle | None = None, **overrides: Any
+    ) -> Self:
         """NNBC gains from C and Č (η1 = η2 = 0) and NNFOBC's adaptation defaults for `vehicle`."""
-        return cls.from_fractional(fobc.Gains(c=c, c_check=c_check, eta1=0.0, eta2=0.0), vehicle, **overrides)
+        no_fractional = np.zeros(())  # η1 = η2 = 0 on every subsystem
+        return cls.from_fractional(
+            fobc.Gains(c=c, c_check=c_check, eta1=no_fractional, eta2=no_fractional), vehicle, **overrides
+        )
 
     @classmethod
     def thesis(cls, vehicle: NominalVehicle | None = None) -> Gains:
@@ -34,8 +42,8 @@ class Gains(nnfobc.Gains):
         ψ 0.1, 0.09; the (2, 5, 1) network with b = 1 on raw inputs. The adaptation constants
         the thesis leaves out are NNFOBC's."""
         return cls.backstepping(
-            c=[0.05, 0.05, 0.01, 0.07, 0.07, 0.1],
-            c_check=[0.02, 0.02, 0.09, 0.09, 0.09, 0.09],
+            c=np.array([0.05, 0.05, 0.01, 0.07, 0.07, 0.1]),
+            c_check=np.array([0.02, 0.02, 0.09, 0.09, 0.09, 0.09]),
             vehicle=vehicle,
             input_scale=1.0,
             normalised_basis=False,

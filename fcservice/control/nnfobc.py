@@ -42,6 +42,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from functools import cached_property
+from typing import Any, Self
 
 import numpy as np
 from numba import njit
@@ -53,7 +54,13 @@ from fcservice.control.kernel_arrays import flat, flat_rows, gain_layout, gain_s
 from fcservice.control.laws import GainError, gain_array, select_axes
 from fcservice.control.rbf import RbfLayer, gaussians_into, network_output
 from fcservice.control.sosmc import smooth_sign
-from fcservice.control.subsystems import SubsystemInputs, authority_ratio, axis_indices, hover_input_gains
+from fcservice.control.subsystems import (
+    SubsystemIndex,
+    SubsystemInputs,
+    authority_ratio,
+    axis_indices,
+    hover_input_gains,
+)
 from fcservice.control.types import LawDiagnostics, _readable_repr, trusted_record
 from fcservice.control.vehicle import NominalVehicle
 
@@ -67,7 +74,28 @@ _CENTRES, _WIDTH = NETWORK.centres, float(NETWORK.width)
 
 
 #: The per-subsystem gains the kernels read, by name (``kernel_arrays.gain_layout``): the one list.
-_GAINS = gain_layout("c", "c_check", "eta1", "eta2", "epsilon", "alpha", "rho", "sign_width", "gamma_f", "gamma_g", "sigma_f", "sigma_g", "rho_f", "rho_g", "g_floor_factor", "weight_bound", "g_weight_bound", "robust_bound", "scale_x1", "scale_x2")
+_GAINS = gain_layout(
+    "c",
+    "c_check",
+    "eta1",
+    "eta2",
+    "epsilon",
+    "alpha",
+    "rho",
+    "sign_width",
+    "gamma_f",
+    "gamma_g",
+    "sigma_f",
+    "sigma_g",
+    "rho_f",
+    "rho_g",
+    "g_floor_factor",
+    "weight_bound",
+    "g_weight_bound",
+    "robust_bound",
+    "scale_x1",
+    "scale_x2",
+)
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -113,7 +141,9 @@ class Gains:
         for name in ("rho", "gamma_f", "gamma_g", "sigma_f", "sigma_g", "rho_f", "rho_g", "sign_width"):
             object.__setattr__(self, name, gain_array(name, getattr(self, name), positive=False))
         object.__setattr__(self, "weight_bound", gain_array("weight_bound", self.weight_bound, finite=False))
-        object.__setattr__(self, "robust_bound", gain_array("robust_bound", self.robust_bound, positive=False, finite=False))
+        object.__setattr__(
+            self, "robust_bound", gain_array("robust_bound", self.robust_bound, positive=False, finite=False)
+        )
         scale = np.array(self.input_scale, dtype=float)
         if scale.ndim < 2:
             scale = np.broadcast_to(scale, (len(self.alpha), 2)).copy()
@@ -123,8 +153,7 @@ class Gains:
         object.__setattr__(self, "input_scale", scale)
 
     @classmethod
-    def from_fractional(cls, fractional: fobc.Gains, vehicle: NominalVehicle | None = None,
-                        **overrides: object) -> Gains:
+    def from_fractional(cls, fractional: fobc.Gains, vehicle: NominalVehicle | None = None, **overrides: Any) -> Self:
         """The backstepping part ``fractional`` with our adaptation constants for `vehicle` (the
         thesis one when None; ``overrides`` replace any of them; how they were chosen:
         ``docs/tuning.md``, NNFOBC). The numbers below are the thesis vehicle's; those bound to
@@ -132,7 +161,8 @@ class Gains:
         vehicle = vehicle if vehicle is not None else NominalVehicle()
         ratio = authority_ratio(vehicle)
         weight_bound = np.array([50.0, 50.0, 50.0, 500.0, 500.0, 500.0])
-        base = dict(
+        # numbers and lists as well as arrays: `__post_init__` makes each field its array
+        base: dict[str, Any] = dict(
             fractional=fractional,
             rho=[1.0, 1.0, 1.0, 2.0, 2.0, 2.0],
             alpha=0.01 * hover_input_gains(vehicle) ** 2,  # Ĝ/(Ĝ² + α) ≈ 0.99/Ĝ at the nominal G
@@ -152,14 +182,14 @@ class Gains:
             normalised_basis=True,
         )
         base.update(overrides)
-        return cls(**base)  # type: ignore[arg-type]
+        return cls(**base)
 
     @classmethod
     def thesis(cls, vehicle: NominalVehicle | None = None) -> Gains:
         """Table IV.1 for NNFOBC verbatim (C = 1.5, Č = 4, η1 = 4.5, η2 = 3.5 on every
         subsystem, q = 0.3, r = 0.1, the (2, 5, 1) network with b = 1 on raw inputs). The thesis
         gives none of ϱ, α, γ, σ, ρ, ε: ours, as in `tuned`."""
-        fractional = fobc.Gains(c=1.5, c_check=4.0, eta1=4.5, eta2=3.5)
+        fractional = fobc.Gains(c=np.array(1.5), c_check=np.array(4.0), eta1=np.array(4.5), eta2=np.array(3.5))
         return cls.from_fractional(fractional, vehicle, input_scale=1.0, normalised_basis=False)
 
     @classmethod
@@ -172,24 +202,41 @@ class Gains:
     @cached_property
     def g_floor_factor(self) -> np.ndarray:
         """G_min / |G_nominal| = g_min_factor · g0_factor."""
-        return self.g_min_factor * self.g0_factor
+        factor: np.ndarray = self.g_min_factor * self.g0_factor
+        return factor
 
     @cached_property
     def kernel_gains(self) -> np.ndarray:
         """The per-subsystem constants of the kernels, stacked in ``_GAINS``'s layout (``kernel_arrays.gain_stack``)."""
         fractional = self.fractional
-        return gain_stack(_GAINS, 
-            c=fractional.c, c_check=fractional.c_check, eta1=fractional.eta1, eta2=fractional.eta2,
-            epsilon=fractional.epsilon, alpha=self.alpha, rho=self.rho, sign_width=self.sign_width,
-            gamma_f=self.gamma_f, gamma_g=self.gamma_g, sigma_f=self.sigma_f, sigma_g=self.sigma_g,
-            rho_f=self.rho_f, rho_g=self.rho_g, g_floor_factor=self.g_floor_factor, weight_bound=self.weight_bound,
+        assert self.g_weight_bound is not None  # `__post_init__` set it (weight_bound when not given)
+        return gain_stack(
+            _GAINS,
+            c=fractional.c,
+            c_check=fractional.c_check,
+            eta1=fractional.eta1,
+            eta2=fractional.eta2,
+            epsilon=fractional.epsilon,
+            alpha=self.alpha,
+            rho=self.rho,
+            sign_width=self.sign_width,
+            gamma_f=self.gamma_f,
+            gamma_g=self.gamma_g,
+            sigma_f=self.sigma_f,
+            sigma_g=self.sigma_g,
+            rho_f=self.rho_f,
+            rho_g=self.rho_g,
+            g_floor_factor=self.g_floor_factor,
+            weight_bound=self.weight_bound,
             g_weight_bound=self.g_weight_bound,
-            robust_bound=self.robust_bound, scale_x1=self.input_scale[..., 0], scale_x2=self.input_scale[..., 1],
+            robust_bound=self.robust_bound,
+            scale_x1=self.input_scale[..., 0],
+            scale_x2=self.input_scale[..., 1],
         )
 
-    def select(self, index: object) -> Gains:
+    def select(self, index: SubsystemIndex) -> Gains:
         """The gains of a subset of AXES (names, slice or positions)."""
-        selected = select_axes(self, index)
+        selected: Gains = select_axes(self, index)
         return replace(
             selected,
             fractional=self.fractional.select(index),
@@ -231,8 +278,16 @@ def basis(gains: Gains, inputs: SubsystemInputs) -> np.ndarray:
     shape = inputs.shape
     h = np.empty(shape + (NETWORK.nodes,))
     x1, x2 = input_flats(inputs)[:2]
-    _basis_kernel(x1, x2, gains_for(gains.kernel_gains, shape), gains.normalised_basis, _CENTRES, _WIDTH, _SPAN,
-                  h.reshape(-1, NETWORK.nodes))
+    _basis_kernel(
+        x1,
+        x2,
+        gains_for(gains.kernel_gains, shape),
+        gains.normalised_basis,
+        _CENTRES,
+        _WIDTH,
+        _SPAN,
+        h.reshape(-1, NETWORK.nodes),
+    )
     return h
 
 
@@ -258,27 +313,49 @@ def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray)
     )
 
 
-def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tuple[State, np.ndarray, NetworkDiagnostics]:
+def step(
+    gains: Gains, state: State, inputs: SubsystemInputs, dt: float
+) -> tuple[State, np.ndarray, NetworkDiagnostics]:
     """One sample of IV.23–IV.29 (with FOBC's Q, Q̇, X)."""
     shape = inputs.shape
     nodes = NETWORK.nodes
     weight_shape = shape + (nodes,)
-    if not (state.eps_f.shape == state.eps_g.shape == shape
-            and state.pi_f.shape == state.pi_g.shape == state.pi_f0.shape == state.pi_g0.shape == weight_shape):
+    if not (
+        state.eps_f.shape == state.eps_g.shape == shape
+        and state.pi_f.shape == state.pi_g.shape == state.pi_f0.shape == state.pi_g0.shape == weight_shape
+    ):
         state = _broadcast_state(state, shape, weight_shape)
     fo_state, operators = fobc.operator_arguments(gains.fractional, state.fractional, inputs, dt)
     out, out_flat = output(_OUTPUTS, shape)
     weights = np.empty((2,) + weight_shape)
     _step_kernel(
-        *input_flats(inputs), gains.fractional.fractional_active, *operators,
-        flat(state.eps_f, shape), flat(state.eps_g, shape),
-        *(flat_rows(w) for w in (state.pi_f, state.pi_g, state.pi_f0, state.pi_g0)),
-        gains_for(gains.kernel_gains, shape), gains.normalised_basis, _CENTRES, _WIDTH, _SPAN, float(dt),
-        out_flat, weights.reshape(2, -1, nodes),
+        *(input_flats(inputs) + (gains.fractional.fractional_active,) + operators),
+        flat(state.eps_f, shape),
+        flat(state.eps_g, shape),
+        flat_rows(state.pi_f),
+        flat_rows(state.pi_g),
+        flat_rows(state.pi_f0),
+        flat_rows(state.pi_g0),
+        gains_for(gains.kernel_gains, shape),
+        gains.normalised_basis,
+        _CENTRES,
+        _WIDTH,
+        _SPAN,
+        float(dt),
+        out_flat,
+        weights.reshape(2, -1, nodes),
     )
     u, f_hat, g_hat, eps_f, eps_g, norm = out
-    new_state = trusted_record(State, fractional=fo_state, pi_f=weights[0], pi_g=weights[1], pi_f0=state.pi_f0,
-                               pi_g0=state.pi_g0, eps_f=eps_f, eps_g=eps_g)
+    new_state = trusted_record(
+        State,
+        fractional=fo_state,
+        pi_f=weights[0],
+        pi_g=weights[1],
+        pi_f0=state.pi_f0,
+        pi_g0=state.pi_g0,
+        eps_f=eps_f,
+        eps_g=eps_g,
+    )
     return new_state, u, trusted_record(NetworkDiagnostics, adaptive_norm=norm, f_hat=f_hat, g_hat=g_hat)
 
 
@@ -289,13 +366,18 @@ _OUTPUTS = 6
 def _broadcast_state(state: State, shape: tuple[int, ...], weight_shape: tuple[int, ...]) -> State:
     """The state's arrays broadcast to the runs of `shape`, as numpy's broadcasting allowed a
     state from runs shaped otherwise (a single run's state for many runs, say)."""
+
     def spread(x: np.ndarray, to: tuple[int, ...]) -> np.ndarray:
         return np.array(np.broadcast_to(x, to), dtype=float)
 
     return State(
-        state.fractional, spread(state.pi_f, weight_shape), spread(state.pi_g, weight_shape),
-        spread(state.pi_f0, weight_shape), spread(state.pi_g0, weight_shape),
-        spread(state.eps_f, shape), spread(state.eps_g, shape),
+        state.fractional,
+        spread(state.pi_f, weight_shape),
+        spread(state.pi_g, weight_shape),
+        spread(state.pi_f0, weight_shape),
+        spread(state.pi_g0, weight_shape),
+        spread(state.eps_f, shape),
+        spread(state.eps_g, shape),
     )
 
 
@@ -303,8 +385,7 @@ def _broadcast_state(state: State, shape: tuple[int, ...], weight_shape: tuple[i
 
 
 @njit(cache=True, inline="always")
-def network_inputs(x1: float, x2: float, scale_x1: float, scale_x2: float, span: float,
-                   chi: np.ndarray) -> None:
+def network_inputs(x1: float, x2: float, scale_x1: float, scale_x2: float, span: float, chi: np.ndarray) -> None:
     """χ = [x1, x2] / input_scale clamped to the centres' span (the compact set Ω_χ of IV.16)."""
     chi[0] = min(max(x1 / scale_x1, -span), span)  # (a NaN input stays NaN: max/min keep their first)
     chi[1] = min(max(x2 / scale_x2, -span), span)
@@ -329,15 +410,17 @@ def regularised_inverse(g_hat: float, alpha: float) -> float:
 
 
 @njit(cache=True, inline="always")
-def robust_term(inverse: float, rho: float, e2: float, eps_f: float, eps_g: float, u_nn: float,
-                sign_width: float) -> float:
+def robust_term(
+    inverse: float, rho: float, e2: float, eps_f: float, eps_g: float, u_nn: float, sign_width: float
+) -> float:
     """u_rob = Ĝ/(Ĝ² + α) (−ϱ e2 − (ε̂_F + ε̂_G |u_NN|) sgn(e2)) (IV.25, corrected; sgn smoothed)."""
     return inverse * (-rho * e2 - (eps_f + eps_g * abs(u_nn)) * smooth_sign(e2, sign_width))
 
 
 @njit(cache=True, inline="always")
-def adapted_weights(weights: np.ndarray, initial: np.ndarray, rate: float, drive: float, sigma: float,
-                    h: np.ndarray, new: np.ndarray) -> None:
+def adapted_weights(
+    weights: np.ndarray, initial: np.ndarray, rate: float, drive: float, sigma: float, h: np.ndarray, new: np.ndarray
+) -> None:
     """One forward-Euler step of π̂̇ = γ (drive·H − σ (π̂ − π̂_0)) into `new`: IV.26 with
     drive = e2, IV.27 with drive = e2 u_NN (corrected, leaking towards π̂_0); rate = γ dt."""
     for j in range(h.shape[0]):
@@ -376,8 +459,16 @@ def adapted_robust_gain(eps: float, rate: float, drive: float, bound: float) -> 
 
 
 @njit(cache=True)
-def _basis_kernel(x1: np.ndarray, x2: np.ndarray, gains: np.ndarray, normalised: bool, centres: np.ndarray,
-                  width: float, span: float, out: np.ndarray) -> None:
+def _basis_kernel(
+    x1: np.ndarray,
+    x2: np.ndarray,
+    gains: np.ndarray,
+    normalised: bool,
+    centres: np.ndarray,
+    width: float,
+    span: float,
+    out: np.ndarray,
+) -> None:
     chi = np.empty(2)
     for k in range(x1.shape[0]):
         p = gains[k % gains.shape[0]]
@@ -387,14 +478,39 @@ def _basis_kernel(x1: np.ndarray, x2: np.ndarray, gains: np.ndarray, normalised:
 
 @njit(cache=True)
 def _step_kernel(
-    x1: np.ndarray, x2: np.ndarray, yd: np.ndarray, yd_dot: np.ndarray, yd_ddot: np.ndarray,
-    f_nominal: np.ndarray, g_nominal: np.ndarray,
-    fractional: bool, regularised: bool, origin: np.ndarray, fade: float, fade_rate: float,
-    gain: np.ndarray, b0: np.ndarray, b1: np.ndarray, a1: np.ndarray, sections: np.ndarray,
-    operator_origin: np.ndarray, new_sections: np.ndarray,
-    eps_f: np.ndarray, eps_g: np.ndarray, pi_f: np.ndarray, pi_g: np.ndarray, pi_f0: np.ndarray, pi_g0: np.ndarray,
-    gains: np.ndarray, normalised: bool, centres: np.ndarray, width: float, span: float, dt: float,
-    out: np.ndarray, weights: np.ndarray,
+    x1: np.ndarray,
+    x2: np.ndarray,
+    yd: np.ndarray,
+    yd_dot: np.ndarray,
+    yd_ddot: np.ndarray,
+    f_nominal: np.ndarray,
+    g_nominal: np.ndarray,
+    fractional: bool,
+    regularised: bool,
+    origin: np.ndarray,
+    fade: float,
+    fade_rate: float,
+    gain: np.ndarray,
+    b0: np.ndarray,
+    b1: np.ndarray,
+    a1: np.ndarray,
+    sections: np.ndarray,
+    operator_origin: np.ndarray,
+    new_sections: np.ndarray,
+    eps_f: np.ndarray,
+    eps_g: np.ndarray,
+    pi_f: np.ndarray,
+    pi_g: np.ndarray,
+    pi_f0: np.ndarray,
+    pi_g0: np.ndarray,
+    gains: np.ndarray,
+    normalised: bool,
+    centres: np.ndarray,
+    width: float,
+    span: float,
+    dt: float,
+    out: np.ndarray,
+    weights: np.ndarray,
 ) -> None:
     """One sample of IV.23–IV.29 per element; writes out (6, size): U, F̂, Ĝ, ε̂_F, ε̂_G, the
     adaptive norm; and weights (2, size, m): the new π̂_F, π̂_G."""
@@ -409,8 +525,23 @@ def _step_kernel(
         fo = fo_dot = d_q_e1 = d_r_e1 = x_term = 0.0
         if fractional:
             fo, fo_dot, d_q_e1, d_r_e1 = fractional_terms_at(
-                k, n, p[_GAINS.eta1], p[_GAINS.eta2], yd[k] - x1[k], yd_dot[k] - x2[k], origin, fade, fade_rate,
-                gain, b0, b1, a1, sections, operator_origin, new_sections)
+                k,
+                n,
+                p[_GAINS.eta1],
+                p[_GAINS.eta2],
+                yd[k] - x1[k],
+                yd_dot[k] - x2[k],
+                origin,
+                fade,
+                fade_rate,
+                gain,
+                b0,
+                b1,
+                a1,
+                sections,
+                operator_origin,
+                new_sections,
+            )
         e1, e2, q_dot = backstepping_errors(p[_GAINS.c], x1[k], x2[k], yd[k], yd_dot[k], yd_ddot[k], fo, fo_dot)
         if fractional and regularised:
             x_term = regularised_x_term(e1, e2, p[_GAINS.eta1], p[_GAINS.eta2], p[_GAINS.epsilon], d_q_e1, d_r_e1)
@@ -429,7 +560,9 @@ def _step_kernel(
         project_above(new_g, h, g_min)
         # the norm bound has the last word (where H is tiny the projection's step is large);
         # Ĝ is floored at G_min where it is used anyway
-        norm2 = bounded_norm(new_f, p[_GAINS.weight_bound], weights[0, k]) + bounded_norm(new_g, p[_GAINS.g_weight_bound], weights[1, k])
+        norm2 = bounded_norm(new_f, p[_GAINS.weight_bound], weights[0, k]) + bounded_norm(
+            new_g, p[_GAINS.g_weight_bound], weights[1, k]
+        )
         new_eps_f = adapted_robust_gain(eps_f[k], dt * p[_GAINS.rho_f], e2, p[_GAINS.robust_bound])  # IV.28
         new_eps_g = adapted_robust_gain(eps_g[k], dt * p[_GAINS.rho_g], e2 * u_nn, p[_GAINS.robust_bound])  # IV.29
 

@@ -42,7 +42,8 @@ __all__ = ["Gains", "State", "PidDiagnostics", "initial_state", "step", "px4_rat
 
 def px4_rate_scale(vehicle: NominalVehicle) -> np.ndarray:
     """τ_max/I [rad/s²] per attitude axis: PX4's normalised-torque gains times this are ours."""
-    return vehicle.torque_max / vehicle.inertia
+    scale: np.ndarray = vehicle.torque_max / vehicle.inertia
+    return scale
 
 
 #: The per-subsystem gains the kernels read, by name (``kernel_arrays.gain_layout``): the one list.
@@ -82,9 +83,16 @@ class Gains(AxisGains):
     @cached_property
     def kernel_gains(self) -> np.ndarray:
         """The kernel's gain stack (``kernel_arrays.gain_stack`` in ``_GAINS``'s layout), built once per gains."""
-        return gain_stack(_GAINS, 
-            k_outer=self.k_outer, inner_limit=self.inner_limit, k_p=self.k_p, k_i=self.k_i, k_d=self.k_d,
-            integral_limit=self.integral_limit, output_limit=self.output_limit, d_time_constant=self.d_time_constant,
+        return gain_stack(
+            _GAINS,
+            k_outer=self.k_outer,
+            inner_limit=self.inner_limit,
+            k_p=self.k_p,
+            k_i=self.k_i,
+            k_d=self.k_d,
+            integral_limit=self.integral_limit,
+            output_limit=self.output_limit,
+            d_time_constant=self.d_time_constant,
         )
 
     @classmethod
@@ -152,14 +160,14 @@ class Gains(AxisGains):
         output_limit = np.concatenate([position_accel, px4_rate_scale(vehicle)])
         integral_limit = np.concatenate([position_accel, attitude_integral_limit * px4_rate_scale(vehicle)])
         return cls(
-            k_outer=k_outer,
-            inner_limit=inner_limit,
+            k_outer=np.array(k_outer),
+            inner_limit=np.array(inner_limit),
             k_p=np.asarray(k_p) * scale,
             k_i=np.asarray(k_i) * scale,
             k_d=np.asarray(k_d) * scale,
             integral_limit=integral_limit,
             output_limit=output_limit,
-            d_cutoff_hz=30.0,
+            d_cutoff_hz=np.array(30.0),
         )
 
 
@@ -196,7 +204,8 @@ def torque_limit(gains: Gains, vehicle: NominalVehicle) -> np.ndarray | None:
 def _inner_error(gains: Gains, inputs: SubsystemInputs) -> np.ndarray:
     """ε = r − x2 for the start (``_step_kernel`` has it per element)."""
     setpoint = np.clip(gains.k_outer * inputs.e1 + inputs.yd_dot, -gains.inner_limit, gains.inner_limit)
-    return setpoint - inputs.x2
+    error: np.ndarray = setpoint - inputs.x2
+    return error
 
 
 def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray) -> State:
@@ -226,10 +235,25 @@ def integrated(integral: float, k_i: float, error: float, saturated: bool, limit
 
 
 @njit(cache=True)
-def _step_kernel(gains: np.ndarray, x1: np.ndarray, x2: np.ndarray, yd: np.ndarray, yd_dot: np.ndarray,
-                 yd_ddot: np.ndarray, f: np.ndarray, g: np.ndarray, bounds_on_u: bool, u_lower: np.ndarray,
-                 u_upper: np.ndarray, integral: np.ndarray, previous_x2: np.ndarray, x2_rate: np.ndarray,
-                 dt: float, out: np.ndarray, flags: np.ndarray) -> None:
+def _step_kernel(
+    gains: np.ndarray,
+    x1: np.ndarray,
+    x2: np.ndarray,
+    yd: np.ndarray,
+    yd_dot: np.ndarray,
+    yd_ddot: np.ndarray,
+    f: np.ndarray,
+    g: np.ndarray,
+    bounds_on_u: bool,
+    u_lower: np.ndarray,
+    u_upper: np.ndarray,
+    integral: np.ndarray,
+    previous_x2: np.ndarray,
+    x2_rate: np.ndarray,
+    dt: float,
+    out: np.ndarray,
+    flags: np.ndarray,
+) -> None:
     """The bounds (size,) are on U when `bounds_on_u` (the caller's), else a_d is within
     ±output_limit. Writes out (4, size): I, x2, ẋ2_f, U; and flags (2, size) bool:
     inner_clipped, output_clipped."""
@@ -262,13 +286,27 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     integral, previous_x2, x2_rate = flats(shape, state.integral, state.previous_x2, state.x2_rate)
     out, out_flat = output(4, shape)
     flags = np.empty((2,) + shape, dtype=bool)
-    _step_kernel(gains_for(gains.kernel_gains, shape), *input_flats(inputs), bounds_on_u, lower, upper, integral,
-                 previous_x2, x2_rate, float(dt), out_flat, flags if len(shape) == 1 else flags.reshape(2, -1))
+    _step_kernel(
+        gains_for(gains.kernel_gains, shape),
+        *input_flats(inputs),
+        bounds_on_u,
+        lower,
+        upper,
+        integral,
+        previous_x2,
+        x2_rate,
+        float(dt),
+        out_flat,
+        flags if len(shape) == 1 else flags.reshape(2, -1),
+    )
     integral, previous_x2, x2_rate, u = out
     inner_clipped, output_clipped = flags
     new_state = trusted_record(State, integral=integral, previous_x2=previous_x2, x2_rate=x2_rate)
     diagnostics = trusted_record(
         PidDiagnostics,
-        adaptive_norm=np.zeros(shape), integral=integral, inner_clipped=inner_clipped, output_clipped=output_clipped,
+        adaptive_norm=np.zeros(shape),
+        integral=integral,
+        inner_clipped=inner_clipped,
+        output_clipped=output_clipped,
     )
     return new_state, u, diagnostics

@@ -51,8 +51,7 @@ class RbfLayer:
             raise RbfParameterError(f"input_scale must be finite and > 0, got {self.input_scale!r}")
         if scale.ndim > 0 and scale.shape[-1] not in (1, centres.shape[1]):
             raise RbfParameterError(
-                f"input_scale's last axis ({scale.shape[-1]}) must be 1 or the input size "
-                f"{centres.shape[1]}"
+                f"input_scale's last axis ({scale.shape[-1]}) must be 1 or the input size {centres.shape[1]}"
             )
         object.__setattr__(self, "centres", centres)
         object.__setattr__(self, "input_scale", scale)
@@ -80,12 +79,12 @@ class RbfLayer:
     @property
     def nodes(self) -> int:
         """Number of hidden nodes m."""
-        return self.centres.shape[0]
+        return int(self.centres.shape[0])
 
     @property
     def inputs(self) -> int:
         """Input size d."""
-        return self.centres.shape[1]
+        return int(self.centres.shape[1])
 
 
 def _diagonal_centres(inputs: int, nodes: int, span: float) -> np.ndarray:
@@ -97,9 +96,7 @@ def rbf_basis(layer: RbfLayer, chi: np.ndarray) -> np.ndarray:
     """The hidden-layer outputs H(chi) (..., m) for inputs chi (..., d) (IV.15 / III.24)."""
     chi = np.asarray(chi, dtype=float)
     if chi.shape[-1:] != (layer.inputs,):
-        raise RbfParameterError(
-            f"this RBF layer takes inputs shaped (..., {layer.inputs}), got {chi.shape}"
-        )
+        raise RbfParameterError(f"this RBF layer takes inputs shaped (..., {layer.inputs}), got {chi.shape}")
     scaled = chi if layer.unit_scale else chi / layer.input_scale
     rows = np.ascontiguousarray(scaled).reshape(-1, layer.inputs)
     if not rows.flags.writeable:

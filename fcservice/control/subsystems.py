@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
-from typing import Union
 
 import numpy as np
 from numba import njit
@@ -33,7 +32,7 @@ AXES: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw")
 POSITION = slice(0, 3)
 ATTITUDE = slice(3, 6)
 
-SubsystemIndex = Union[int, slice, str, Sequence[int], Sequence[str], np.ndarray]
+SubsystemIndex = int | slice | str | Sequence[int] | Sequence[str] | np.ndarray
 
 
 class SubsystemShapeError(ValueError):
@@ -88,16 +87,17 @@ def nominal_model(
     x1 = np.asarray(x1, dtype=float)
     x2 = np.asarray(x2, dtype=float)
     if x1.shape[-1:] != (6,) or x2.shape != x1.shape:
-        raise SubsystemShapeError(
-            f"nominal_model needs x1 and x2 shaped (..., 6) alike, got {x1.shape} and {x2.shape}"
-        )
+        raise SubsystemShapeError(f"nominal_model needs x1 and x2 shaped (..., 6) alike, got {x1.shape} and {x2.shape}")
     lead = x1.shape[:-1]
     omega_r = np.asarray(rotor_relative_speed, dtype=float)
     if omega_r.shape != lead:
         omega_r = np.broadcast_to(omega_r, lead).copy()
     f, g = _nominal_model_kernel(
-        model_parameters(vehicle), np.ascontiguousarray(x1).reshape(-1, 6),
-        np.ascontiguousarray(x2).reshape(-1, 6), np.ascontiguousarray(omega_r).reshape(-1))
+        model_parameters(vehicle),
+        np.ascontiguousarray(x1).reshape(-1, 6),
+        np.ascontiguousarray(x2).reshape(-1, 6),
+        np.ascontiguousarray(omega_r).reshape(-1),
+    )
     return f.reshape(x1.shape), g.reshape(x1.shape)
 
 
@@ -117,41 +117,64 @@ def authority_ratio(vehicle: NominalVehicle) -> np.ndarray:
     (``docs/tuning.md``, presets from the vehicle). Exactly 1.0 on the thesis vehicle, so the
     presets keep their numbers there bit for bit.
     """
-    return hover_input_gains(vehicle) / hover_input_gains(NominalVehicle())
+    ratio: np.ndarray = hover_input_gains(vehicle) / hover_input_gains(NominalVehicle())
+    return ratio
 
 
 def model_parameters(vehicle: NominalVehicle) -> np.ndarray:
     """The vehicle's numbers the kernels read (`nominal_row`), in one float array."""
-    return np.array([vehicle.mass, vehicle.gravity, vehicle.ixx, vehicle.iyy, vehicle.izz,
-                     vehicle.rotor_inertia, vehicle.arm])
-
-
-@njit(cache=True)
-def nominal_row(parameters: np.ndarray, roll: float, pitch: float, roll_rate: float,
-                pitch_rate: float, yaw_rate: float, omega_r: float) -> tuple[
-                    float, float, float, float, float, float, float, float, float, float, float, float]:
-    """(F_1..F_6, G_1..G_6) of one vehicle state (II.25-II.27); `parameters` from
-    `model_parameters`."""
-    mass, gravity, ix, iy, iz, jr, arm = (parameters[0], parameters[1], parameters[2], parameters[3],
-                                          parameters[4], parameters[5], parameters[6])
-    return (
-        0.0, 0.0, -gravity,
-        (iy - iz) / ix * pitch_rate * yaw_rate - jr * omega_r / ix * pitch_rate,
-        (iz - ix) / iy * roll_rate * yaw_rate + jr * omega_r / iy * roll_rate,
-        (ix - iy) / iz * roll_rate * pitch_rate,
-        1.0 / mass, 1.0 / mass, math.cos(roll) * math.cos(pitch) / mass, arm / ix, arm / iy, 1.0 / iz,
+    return np.array(
+        [vehicle.mass, vehicle.gravity, vehicle.ixx, vehicle.iyy, vehicle.izz, vehicle.rotor_inertia, vehicle.arm]
     )
 
 
 @njit(cache=True)
-def _nominal_model_kernel(parameters: np.ndarray, x1: np.ndarray, x2: np.ndarray,
-                          omega_r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def nominal_row(
+    parameters: np.ndarray,
+    roll: float,
+    pitch: float,
+    roll_rate: float,
+    pitch_rate: float,
+    yaw_rate: float,
+    omega_r: float,
+) -> tuple[float, float, float, float, float, float, float, float, float, float, float, float]:
+    """(F_1..F_6, G_1..G_6) of one vehicle state (II.25-II.27); `parameters` from
+    `model_parameters`."""
+    mass, gravity, ix, iy, iz, jr, arm = (
+        parameters[0],
+        parameters[1],
+        parameters[2],
+        parameters[3],
+        parameters[4],
+        parameters[5],
+        parameters[6],
+    )
+    return (
+        0.0,
+        0.0,
+        -gravity,
+        (iy - iz) / ix * pitch_rate * yaw_rate - jr * omega_r / ix * pitch_rate,
+        (iz - ix) / iy * roll_rate * yaw_rate + jr * omega_r / iy * roll_rate,
+        (ix - iy) / iz * roll_rate * pitch_rate,
+        1.0 / mass,
+        1.0 / mass,
+        math.cos(roll) * math.cos(pitch) / mass,
+        arm / ix,
+        arm / iy,
+        1.0 / iz,
+    )
+
+
+@njit(cache=True)
+def _nominal_model_kernel(
+    parameters: np.ndarray, x1: np.ndarray, x2: np.ndarray, omega_r: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     runs = x1.shape[0]
     f, g = np.empty((runs, 6)), np.empty((runs, 6))
     for r in range(runs):
-        (f[r, 0], f[r, 1], f[r, 2], f[r, 3], f[r, 4], f[r, 5],
-         g[r, 0], g[r, 1], g[r, 2], g[r, 3], g[r, 4], g[r, 5]) = nominal_row(
-            parameters, x1[r, 3], x1[r, 4], x2[r, 3], x2[r, 4], x2[r, 5], omega_r[r])
+        (f[r, 0], f[r, 1], f[r, 2], f[r, 3], f[r, 4], f[r, 5], g[r, 0], g[r, 1], g[r, 2], g[r, 3], g[r, 4], g[r, 5]) = (
+            nominal_row(parameters, x1[r, 3], x1[r, 4], x2[r, 3], x2[r, 4], x2[r, 5], omega_r[r])
+        )
     return f, g
 
 
@@ -193,14 +216,32 @@ class SubsystemInputs:
             raise SubsystemShapeError("SubsystemInputs arrays need a subsystem axis: shape (..., n)")
 
     @classmethod
-    def trusted(cls, x1: np.ndarray, x2: np.ndarray, yd: np.ndarray, yd_dot: np.ndarray,
-                yd_ddot: np.ndarray, f_nominal: np.ndarray, g_nominal: np.ndarray,
-                u_lower: np.ndarray | None = None, u_upper: np.ndarray | None = None) -> SubsystemInputs:
+    def trusted(
+        cls,
+        x1: np.ndarray,
+        x2: np.ndarray,
+        yd: np.ndarray,
+        yd_dot: np.ndarray,
+        yd_ddot: np.ndarray,
+        f_nominal: np.ndarray,
+        g_nominal: np.ndarray,
+        u_lower: np.ndarray | None = None,
+        u_upper: np.ndarray | None = None,
+    ) -> SubsystemInputs:
         """Inputs from float arrays the caller has just made, all of one shape (..., n): no
         validation (the cascade builds two of these every step from its own kernels' output)."""
         inputs = object.__new__(cls)
-        inputs.__dict__.update(x1=x1, x2=x2, yd=yd, yd_dot=yd_dot, yd_ddot=yd_ddot, f_nominal=f_nominal,
-                               g_nominal=g_nominal, u_lower=u_lower, u_upper=u_upper)
+        inputs.__dict__.update(
+            x1=x1,
+            x2=x2,
+            yd=yd,
+            yd_dot=yd_dot,
+            yd_ddot=yd_ddot,
+            f_nominal=f_nominal,
+            g_nominal=g_nominal,
+            u_lower=u_lower,
+            u_upper=u_upper,
+        )
         return inputs
 
     @property
@@ -211,12 +252,14 @@ class SubsystemInputs:
     @property
     def e1(self) -> np.ndarray:
         """Tracking error e1 = y_d - x1 (III.7)."""
-        return self.yd - self.x1
+        e1: np.ndarray = self.yd - self.x1
+        return e1
 
     @property
     def e1_dot(self) -> np.ndarray:
         """Its rate from measurements, e1' = y_d' - x2 (no numeric derivative)."""
-        return self.yd_dot - self.x2
+        e1_dot: np.ndarray = self.yd_dot - self.x2
+        return e1_dot
 
     def select(self, index: SubsystemIndex) -> SubsystemInputs:
         """The inputs of a subset of the subsystems: axis names (six-subsystem inputs only),

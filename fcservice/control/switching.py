@@ -25,8 +25,9 @@ from fcservice.control.subsystems import POSITION, SubsystemInputs
 __all__ = ["run_group", "switched", "transfer_weight"]
 
 
-def switched(config: CascadeConfig, state: CascadeState, immediate: bool = False,
-             previous_u: np.ndarray | None = None) -> CascadeState:
+def switched(
+    config: CascadeConfig, state: CascadeState, immediate: bool = False, previous_u: np.ndarray | None = None
+) -> CascadeState:
     """The state right after a switch away from ``config`` (the law in command until now):
     the old law moves into a `Transfer`, the new one starts at the next step.
 
@@ -37,8 +38,16 @@ def switched(config: CascadeConfig, state: CascadeState, immediate: bool = False
     forgotten: the step before it is the previous one)."""
     if immediate:
         u = None if previous_u is None else np.array(previous_u, dtype=float)
-        return replace(state, position_law=None, attitude_law=None, attitude_filter=None, u=u, transfer=None,
-                       t=state.t_before, t_before=None)
+        return replace(
+            state,
+            position_law=None,
+            attitude_law=None,
+            attitude_filter=None,
+            u=u,
+            transfer=None,
+            t=state.t_before,
+            t_before=None,
+        )
     if state.u is None:
         return replace(state, position_law=None, attitude_law=None, transfer=None)
     old = Transfer(config, state.position_law, state.attitude_law)
@@ -52,15 +61,20 @@ def transfer_weight(elapsed: float, transfer_time: float) -> float:
     return x * x * (3.0 - 2.0 * x)
 
 
-
 def _with_bounds(inputs: SubsystemInputs, lower: np.ndarray, upper: np.ndarray) -> SubsystemInputs:
-    return SubsystemInputs.trusted(inputs.x1, inputs.x2, inputs.yd, inputs.yd_dot, inputs.yd_ddot,
-                                   inputs.f_nominal, inputs.g_nominal, lower, upper)
+    return SubsystemInputs.trusted(
+        inputs.x1, inputs.x2, inputs.yd, inputs.yd_dot, inputs.yd_ddot, inputs.f_nominal, inputs.g_nominal, lower, upper
+    )
 
 
 def _run_law(
-    config: CascadeConfig, law_state: Any, inputs: SubsystemInputs, axes: slice, previous_u: np.ndarray,
-    dt: float, torque_map: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+    config: CascadeConfig,
+    law_state: Any,
+    inputs: SubsystemInputs,
+    axes: slice,
+    previous_u: np.ndarray,
+    dt: float,
+    torque_map: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
 ) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray | None]:
     """One law step over the interval dt on a group of subsystems; builds the law state first
     when there is none.
@@ -73,16 +87,18 @@ def _run_law(
     gains = config.position_gains if axes == POSITION else config.attitude_gains
     if law_state is None:
         law_state = config.module.initial_state(gains, inputs, previous_u[..., axes])
-    limited_by_torque = torque_map is not None and config.limits_torque
-    if limited_by_torque:  # the limit is on the torque, not a box in U
+    if not config.limits_torque:  # only a law that limits its command is held to the torque limit
+        torque_map = None
+    if torque_map is not None:  # the limit is on the torque, not a box in U
         inputs = _with_bounds(inputs, *config.no_bounds(inputs.shape))
     new_state, u, diagnostics = config.module.step(gains, law_state, inputs, dt)
     bound = None
-    if limited_by_torque:
+    if torque_map is not None:
         a, c, thrust = torque_map
         bound, lower, upper = np.empty(u.shape, dtype=bool), np.empty(u.shape), np.empty(u.shape)
-        if torque_bounds_kernel(a, c, np.ascontiguousarray(u, dtype=float), thrust, config.rotors,
-                                 config.torque_limit, bound, lower, upper):
+        if torque_bounds_kernel(
+            a, c, np.ascontiguousarray(u, dtype=float), thrust, config.rotors, config.torque_limit, bound, lower, upper
+        ):
             bounded = _with_bounds(inputs, lower, upper)
             new_state, u, diagnostics = config.module.step(gains, law_state, bounded, dt)
     return new_state, u, np.asarray(diagnostics.adaptive_norm), bound
@@ -106,10 +122,8 @@ def run_group(
     name = "position_law" if axes == POSITION else "attitude_law"
     law_state, u_new, norm, bound = _run_law(config, getattr(state, name), inputs, axes, previous_u, dt, torque_map)
     old_state = getattr(transfer, name) if transfer is not None else None
-    if old_state is None:
+    if transfer is None or old_state is None:
         return law_state, transfer, u_new, u_new, norm, bound
     old_state, u_old, _, _ = _run_law(transfer.config, old_state, inputs, axes, previous_u, dt, torque_map)
     transfer = replace(transfer, **{name: old_state})
     return law_state, transfer, weight * u_new + (1.0 - weight) * u_old, u_new, norm, bound
-
-

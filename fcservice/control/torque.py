@@ -37,9 +37,24 @@ __all__ = ["torque_map", "applied_command", "feasible_torque"]
 
 
 @njit(cache=True)
-def torque_map_row(ix: float, iy: float, iz: float, roll: float, pitch: float, droll: float,
-                   dpitch: float, dyaw: float, f0: float, f1: float, f2: float, g0: float,
-                   g1: float, g2: float, a: np.ndarray, c: np.ndarray) -> None:
+def torque_map_row(
+    ix: float,
+    iy: float,
+    iz: float,
+    roll: float,
+    pitch: float,
+    droll: float,
+    dpitch: float,
+    dyaw: float,
+    f0: float,
+    f1: float,
+    f2: float,
+    g0: float,
+    g1: float,
+    g2: float,
+    a: np.ndarray,
+    c: np.ndarray,
+) -> None:
     """A (3, 3) and c (3,) of one vehicle, written into `a` and `c`."""
     sr, sp, cr, cp = math.sin(roll), math.sin(pitch), math.cos(roll), math.cos(pitch)
     # ω = W(η) η̇ for ZYX angles (plant.frames.euler_rates_to_body_rates), and Ẇ
@@ -62,14 +77,30 @@ def torque_map_row(ix: float, iy: float, iz: float, roll: float, pitch: float, d
 
 
 @njit(cache=True)
-def _torque_map_kernel(inertia: np.ndarray, euler: np.ndarray, rates: np.ndarray, f: np.ndarray,
-                       g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _torque_map_kernel(
+    inertia: np.ndarray, euler: np.ndarray, rates: np.ndarray, f: np.ndarray, g: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     runs = euler.shape[0]
     a, c = np.empty((runs, 3, 3)), np.empty((runs, 3))
     for r in range(runs):
-        torque_map_row(inertia[0], inertia[1], inertia[2], euler[r, 0], euler[r, 1], rates[r, 0],
-                       rates[r, 1], rates[r, 2], f[r, 0], f[r, 1], f[r, 2], g[r, 0], g[r, 1], g[r, 2],
-                       a[r], c[r])
+        torque_map_row(
+            inertia[0],
+            inertia[1],
+            inertia[2],
+            euler[r, 0],
+            euler[r, 1],
+            rates[r, 0],
+            rates[r, 1],
+            rates[r, 2],
+            f[r, 0],
+            f[r, 1],
+            f[r, 2],
+            g[r, 0],
+            g[r, 1],
+            g[r, 2],
+            a[r],
+            c[r],
+        )
     return a, c
 
 
@@ -80,8 +111,9 @@ def _rows3(x: np.ndarray, lead: tuple[int, ...]) -> np.ndarray:
     return np.ascontiguousarray(x).reshape(-1, 3)
 
 
-def torque_map(inertia: np.ndarray, euler: np.ndarray, euler_rates: np.ndarray,
-               f: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def torque_map(
+    inertia: np.ndarray, euler: np.ndarray, euler_rates: np.ndarray, f: np.ndarray, g: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """(A (..., 3, 3), c (..., 3)) of τ = A U + c for the attitude subsystems.
 
     inertia: [I_x, I_y, I_z]; euler (φ, θ, ψ) and euler_rates (..., 3); f, g: the nominal
@@ -123,8 +155,9 @@ def solve3(a: np.ndarray, b0: float, b1: float, b2: float) -> tuple[float, float
 def _applied_command_kernel(a: np.ndarray, c: np.ndarray, torque: np.ndarray) -> np.ndarray:
     out = np.empty((c.shape[0], 3))
     for r in range(c.shape[0]):
-        out[r, 0], out[r, 1], out[r, 2] = solve3(a[r], torque[r, 0] - c[r, 0], torque[r, 1] - c[r, 1],
-                                                 torque[r, 2] - c[r, 2])
+        out[r, 0], out[r, 1], out[r, 2] = solve3(
+            a[r], torque[r, 0] - c[r, 0], torque[r, 1] - c[r, 1], torque[r, 2] - c[r, 2]
+        )
     return out
 
 
@@ -140,13 +173,13 @@ def applied_command(a: np.ndarray, c: np.ndarray, torque: np.ndarray) -> np.ndar
 
 def rotor_parameters(vehicle: NominalVehicle) -> np.ndarray:
     """[k_f, k_m, arm, Ω²_min, Ω²_max]: what `feasible_row` reads of the vehicle."""
-    return np.array([vehicle.k_f, vehicle.k_m, vehicle.arm, vehicle.rotor_speed_min**2,
-                     vehicle.rotor_speed_max**2])
+    return np.array([vehicle.k_f, vehicle.k_m, vehicle.arm, vehicle.rotor_speed_min**2, vehicle.rotor_speed_max**2])
 
 
 @njit(cache=True)
-def feasible_row(rotors: np.ndarray, box: np.ndarray, thrust: float, tx: float, ty: float,
-                 tz: float) -> tuple[float, float, float]:
+def feasible_row(
+    rotors: np.ndarray, box: np.ndarray, thrust: float, tx: float, ty: float, tz: float
+) -> tuple[float, float, float]:
     """One torque limited to what the rotors give at `thrust`; `rotors` from `rotor_parameters`."""
     kf, km, arm, low, high = rotors[0], rotors[1], rotors[2], rotors[3], rotors[4]
     collective = thrust / (4.0 * kf)  # Ω² of every rotor with no torque
@@ -167,13 +200,11 @@ def feasible_row(rotors: np.ndarray, box: np.ndarray, thrust: float, tx: float, 
 def _feasible_kernel(rotors: np.ndarray, box: np.ndarray, thrust: np.ndarray, torque: np.ndarray) -> np.ndarray:
     out = np.empty((torque.shape[0], 3))
     for r in range(torque.shape[0]):
-        out[r, 0], out[r, 1], out[r, 2] = feasible_row(rotors, box, thrust[r], torque[r, 0], torque[r, 1],
-                                                       torque[r, 2])
+        out[r, 0], out[r, 1], out[r, 2] = feasible_row(rotors, box, thrust[r], torque[r, 0], torque[r, 1], torque[r, 2])
     return out
 
 
-def feasible_torque(vehicle: NominalVehicle, thrust: np.ndarray, torque: np.ndarray,
-                    box: np.ndarray) -> np.ndarray:
+def feasible_torque(vehicle: NominalVehicle, thrust: np.ndarray, torque: np.ndarray, box: np.ndarray) -> np.ndarray:
     """`torque` (..., 3) limited to what the rotors give at `thrust` (...,) [N] without clipping
     one: τ_x, τ_y first to ±box[:2] and to the rotor range with no yaw, then τ_z to ±box[2] and
     to the margin the rotors have left (rotors 1, 3 speed up for +τ_z, 2, 4 for −τ_z)."""
@@ -182,6 +213,10 @@ def feasible_torque(vehicle: NominalVehicle, thrust: np.ndarray, torque: np.ndar
     if thrust.shape != lead:
         thrust = np.broadcast_to(thrust, lead).copy()
     box = np.ascontiguousarray(np.broadcast_to(np.asarray(box, dtype=float), (3,)))
-    limited = _feasible_kernel(rotor_parameters(vehicle), box.copy() if not box.flags.writeable else box,
-                               np.ascontiguousarray(thrust).reshape(-1), _rows3(torque, lead))
+    limited = _feasible_kernel(
+        rotor_parameters(vehicle),
+        box.copy() if not box.flags.writeable else box,
+        np.ascontiguousarray(thrust).reshape(-1),
+        _rows3(torque, lead),
+    )
     return limited.reshape(lead + (3,))

@@ -11,10 +11,13 @@ is evaluated at once. Inputs are validated once, here, at the entry point; the l
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
+from typing import Any, TypeVar
 
 import numpy as np
 
 FloatArray = np.ndarray
+
+_Record = TypeVar("_Record")
 
 #: Largest accepted deviation of a quaternion's norm from 1 (the plant rejects the same).
 QUATERNION_NORM_TOLERANCE = 1e-3
@@ -52,12 +55,12 @@ def _format(value: object) -> str:
     return repr(value)
 
 
-def _readable_repr(obj: object) -> str:
+def _readable_repr(obj: Any) -> str:
     parts = ", ".join(f"{f.name}={_format(getattr(obj, f.name))}" for f in fields(obj) if f.init)
     return f"{type(obj).__name__}({parts})"
 
 
-def trusted_record(cls: type, **values: object) -> object:
+def trusted_record(cls: type[_Record], **values: object) -> _Record:
     """An instance of the frozen dataclass `cls` with these field values, without running its
     ``__init__`` (for records the controller builds every step from values it has just made;
     the dataclass's own constructor stays the public, checked way)."""
@@ -97,14 +100,16 @@ class VehicleState:
         quaternion = _as_vectors("quaternion", self.quaternion, 4)
         norm = np.sqrt((quaternion * quaternion).sum(axis=-1, keepdims=True))
         if (np.abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE).any():
-            raise ControlInputError(
-                f"quaternion must be a unit quaternion (w, x, y, z), got norm {np.squeeze(norm)}"
-            )
+            raise ControlInputError(f"quaternion must be a unit quaternion (w, x, y, z), got norm {np.squeeze(norm)}")
         object.__setattr__(self, "quaternion", quaternion / norm)
-        object.__setattr__(self, "batch_shape", _batch_shape(
-            "VehicleState",
-            [a.shape[:-1] for a in (self.position, self.velocity, self.quaternion, self.body_rates)],
-        ))
+        object.__setattr__(
+            self,
+            "batch_shape",
+            _batch_shape(
+                "VehicleState",
+                [a.shape[:-1] for a in (self.position, self.velocity, self.quaternion, self.body_rates)],
+            ),
+        )
 
     __repr__ = _readable_repr
 
@@ -136,8 +141,7 @@ class Reference:
     def __post_init__(self) -> None:
         if (self.position is None) == (self.attitude is None):
             raise ControlInputError(
-                "a Reference needs either a position (free flight) or an attitude (test rig), "
-                "not both and not neither"
+                "a Reference needs either a position (free flight) or an attitude (test rig), not both and not neither"
             )
         if self.position is not None:
             if self.attitude_rate is not None or self.attitude_acceleration is not None:
@@ -158,10 +162,14 @@ class Reference:
                 value = getattr(self, name)
                 array = np.zeros(3) if value is None else _as_vectors(name, value, 3)
                 object.__setattr__(self, name, array)
-        if self.is_attitude_only:
-            shapes = [a.shape[:-1] for a in (self.attitude, self.attitude_rate, self.attitude_acceleration)]
-        else:
-            shapes = [a.shape[:-1] for a in (self.position, self.velocity, self.acceleration)]
+        # the vectors given, each an array by now
+        vectors = (
+            ("attitude", "attitude_rate", "attitude_acceleration")
+            if self.is_attitude_only
+            else ("position", "velocity", "acceleration")
+        )
+        shapes = [np.shape(getattr(self, n))[:-1] for n in vectors]
+        if not self.is_attitude_only:
             shapes += [np.shape(getattr(self, n)) for n in ("yaw", "yaw_rate", "yaw_acceleration")]
         object.__setattr__(self, "batch_shape", _batch_shape("Reference", shapes))
 
@@ -203,8 +211,9 @@ class Command:
     """The controller's output for one step.
 
     thrust: U_z [N] along +z body. torque: body torques [N m] (torque output, else None; near
-    level flight ≈ [l·U_φ, l·U_θ, U_ψ], in general `fcservice.control.torque.torque_map`). attitude: the attitude target quaternion (w, x, y, z) body→world and body_rates
-    its feed-forward [rad/s] (attitude output, else None). u: all six U_i in AXES order (forces [N]
+    level flight ≈ [l·U_φ, l·U_θ, U_ψ], in general `fcservice.control.torque.torque_map`).
+    attitude: the attitude target quaternion (w, x, y, z) body→world and body_rates its
+    feed-forward [rad/s] (attitude output, else None). u: all six U_i in AXES order (forces [N]
     for x, y, z, φ, θ; torque [N m] for ψ; zero where a subsystem did not run).
     attitude_reference: (φ_d, θ_d, ψ_d) [rad] after II.29 and the command filter.
     """
