@@ -18,8 +18,9 @@ network starts from F̂ = 0 and z falls until π̂ has learned −g.
 Guards (ours, each switchable off): ‖π̂‖ ≤ ``pi_max`` by radial projection and k̂2 ≤
 ``k2_max`` (None = off), and the leakage σ_π (0 = off). Without leakage F̂ and s share a
 neutral direction (s̈ = −k1 s − k2 sgn(ṡ) + k_D(F̂ − F) with F̂̇ ∝ −ṡ has a continuum of
-equilibria k1 s = k_D(F̂ − F)); a small σ_π makes it decay. The thesis's pure integrators grow without bound under measurement noise
-(k̂̇2 ≥ 0 always); the tests show it. Discretisation: forward Euler, as in ``sosmc``.
+equilibria k1 s = k_D(F̂ − F)); a small σ_π makes it decay. The thesis's pure integrators grow
+without bound under measurement noise (k̂̇2 ≥ 0 always); the tests show it. Discretisation:
+forward Euler, as in ``sosmc``.
 
 Anti-windup: SOSMC's (``sosmc.advanced_surface``, the same ``u_max``), and while U is clipped
 π̂ and k̂2 hold too: ṡ then measures the torque the rotors cannot give, not a model error
@@ -36,8 +37,25 @@ from numba import njit
 
 from fcservice.control import sosmc
 from fcservice.control.chebyshev import chebyshev_row, chebyshev_terms
-from fcservice.control.fuzzy import MembershipFunctions, log_membership_row, product_basis, product_basis_row
-from fcservice.control.kernel_arrays import flat_rows, flats, gain_layout, gain_stack, gains_for, input_bounds, input_flats, output
+from fcservice.control.fuzzy import (
+    MembershipArgs,
+    MembershipFunctions,
+    log_membership_row,
+    product_basis,
+    product_basis_row,
+)
+from fcservice.control.kernel_arrays import (
+    flat_rows,
+    flats,
+    gain_layout,
+    gain_stack,
+    gains_for,
+    input_bounds,
+    input_flats,
+    output,
+)
+from fcservice.control.laws import AxisGains, GainError, gain_array
+from fcservice.control.rbf import network_output
 from fcservice.control.sosmc import (
     advanced_surface,
     clipped_command,
@@ -45,8 +63,6 @@ from fcservice.control.sosmc import (
     sliding_rate,
     smooth_sign,
 )
-from fcservice.control.laws import AxisGains, GainError, gain_array
-from fcservice.control.rbf import network_output
 from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import _readable_repr, trusted_record
 from fcservice.control.vehicle import NominalVehicle
@@ -62,7 +78,24 @@ def _optional_bound(name: str, value: object) -> np.ndarray | None:
 
 
 #: The per-subsystem gains the kernels read, by name (``kernel_arrays.gain_layout``): the one list.
-_GAINS = gain_layout("beta", "k_p", "k_d", "k_i", "k1", "boundary_layer", "alpha", "delta", "nominal_prior", "x1_scale", "x2_scale", "leakage", "pi_max", "k2_max", "u_lower", "u_upper")
+_GAINS = gain_layout(
+    "beta",
+    "k_p",
+    "k_d",
+    "k_i",
+    "k1",
+    "boundary_layer",
+    "alpha",
+    "delta",
+    "nominal_prior",
+    "x1_scale",
+    "x2_scale",
+    "leakage",
+    "pi_max",
+    "k2_max",
+    "u_lower",
+    "u_upper",
+)
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -119,18 +152,18 @@ class Gains(AxisGains):
         every gain are in units of the error dynamics; the law divides by k_D G).
         """
         return cls(
-            beta=0.1,
-            k_p=0.1,
-            k_d=0.1,
-            k_i=3.0,
-            k1=2.0,
-            boundary_layer=0.0,
-            alpha=2.0,
-            delta=2.0,
-            k2_initial=0.0,
-            nominal_prior=[1.0, 1.0, 1.0, 0.0, 0.0, 0.0],
-            x1_scale=[10.0, 10.0, 10.0, np.pi, np.pi, np.pi],
-            x2_scale=[5.0, 5.0, 5.0, 10.0, 10.0, 10.0],
+            beta=np.array(0.1),
+            k_p=np.array(0.1),
+            k_d=np.array(0.1),
+            k_i=np.array(3.0),
+            k1=np.array(2.0),
+            boundary_layer=np.array(0.0),
+            alpha=np.array(2.0),
+            delta=np.array(2.0),
+            k2_initial=np.array(0.0),
+            nominal_prior=np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0]),
+            x1_scale=np.array([10.0, 10.0, 10.0, np.pi, np.pi, np.pi]),
+            x2_scale=np.array([5.0, 5.0, 5.0, 10.0, 10.0, 10.0]),
         )
 
     @classmethod
@@ -147,14 +180,14 @@ class Gains(AxisGains):
             k_i=surface.k_i,
             k1=surface.k1,
             boundary_layer=surface.boundary_layer,
-            alpha=[0.1, 0.1, 1.0, 1.0, 1.0, 1.0],
-            delta=0.5,
+            alpha=np.array([0.1, 0.1, 1.0, 1.0, 1.0, 1.0]),
+            delta=np.array(0.5),
             k2_initial=surface.k2,
-            nominal_prior=1.0,
-            x1_scale=[10.0, 10.0, 10.0, np.pi, np.pi, np.pi],
-            x2_scale=[5.0, 5.0, 5.0, 10.0, 10.0, 10.0],
+            nominal_prior=np.array(1.0),
+            x1_scale=np.array([10.0, 10.0, 10.0, np.pi, np.pi, np.pi]),
+            x2_scale=np.array([5.0, 5.0, 5.0, 10.0, 10.0, 10.0]),
             leakage=0.01,
-            pi_max=100.0,
+            pi_max=np.array(100.0),
             k2_max=1.25 * surface.k2,
             u_max=surface.u_max,
         )
@@ -165,7 +198,7 @@ class Gains(AxisGains):
         return self.membership.size**2 + 2 * (self.chebyshev_order + 1)
 
     @cached_property
-    def _kernel_network(self) -> tuple[tuple[object, ...], int, int, int]:
+    def _kernel_network(self) -> tuple[MembershipArgs, int, int, int]:
         """(the fuzzy sets' ``kernel_args``, their number, L, N) for ``_step_kernel``, once."""
         return self.membership.kernel_args, self.membership.size, int(self.chebyshev_order), self.regressor_size
 
@@ -174,11 +207,24 @@ class Gains(AxisGains):
         """The kernel's gain stack (``kernel_arrays.gain_stack`` in ``_GAINS``'s layout), the guards that are off as
         +inf, the limit as ±u_max."""
         off = np.inf
-        return gain_stack(_GAINS, 
-            beta=self.beta, k_p=self.k_p, k_d=self.k_d, k_i=self.k_i, k1=self.k1, boundary_layer=self.boundary_layer,
-            alpha=self.alpha, delta=self.delta, nominal_prior=self.nominal_prior, x1_scale=self.x1_scale,
-            x2_scale=self.x2_scale, leakage=self.leakage, pi_max=off if self.pi_max is None else self.pi_max,
-            k2_max=off if self.k2_max is None else self.k2_max, u_lower=-self.u_max, u_upper=self.u_max,
+        return gain_stack(
+            _GAINS,
+            beta=self.beta,
+            k_p=self.k_p,
+            k_d=self.k_d,
+            k_i=self.k_i,
+            k1=self.k1,
+            boundary_layer=self.boundary_layer,
+            alpha=self.alpha,
+            delta=self.delta,
+            nominal_prior=self.nominal_prior,
+            x1_scale=self.x1_scale,
+            x2_scale=self.x2_scale,
+            leakage=self.leakage,
+            pi_max=off if self.pi_max is None else self.pi_max,
+            k2_max=off if self.k2_max is None else self.k2_max,
+            u_lower=-self.u_max,
+            u_upper=self.u_max,
         )
 
 
@@ -204,7 +250,8 @@ def regressor(gains: Gains, inputs: SubsystemInputs) -> np.ndarray:
 
 def estimate_f(gains: Gains, pi_hat: np.ndarray, xi: np.ndarray, inputs: SubsystemInputs) -> np.ndarray:
     """F̂ = nominal_prior · F_nominal + π̂ᵀ ξ (III.54)."""
-    return gains.nominal_prior * inputs.f_nominal + np.sum(pi_hat * xi, axis=-1)
+    f_hat: np.ndarray = gains.nominal_prior * inputs.f_nominal + np.sum(pi_hat * xi, axis=-1)
+    return f_hat
 
 
 def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray) -> State:
@@ -218,20 +265,39 @@ def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray)
 
 
 @njit(cache=True, inline="always")
-def regressor_at(sets: tuple, rules: int, order: int, x1: float, x2: float, x1_scale: float, x2_scale: float,
-                 log_1: np.ndarray, log_2: np.ndarray, xi: np.ndarray) -> None:
+def regressor_at(
+    sets: MembershipArgs,
+    rules: int,
+    order: int,
+    x1: float,
+    x2: float,
+    x1_scale: float,
+    x2_scale: float,
+    log_1: np.ndarray,
+    log_2: np.ndarray,
+    xi: np.ndarray,
+) -> None:
     """ξ(x) into xi: the fuzzy product basis of (x1, x2), then T_0..T_L(x1), T_0..T_L(x2)
     (III.55–III.58); `sets` as ``MembershipFunctions.kernel_args``."""
     log_membership_row(*sets, x1, log_1)
     log_membership_row(*sets, x2, log_2)
     product_basis_row(log_1, log_2, xi[:rules])
-    chebyshev_row(x1, x1_scale, xi[rules:rules + order + 1])
-    chebyshev_row(x2, x2_scale, xi[rules + order + 1:])
+    chebyshev_row(x1, x1_scale, xi[rules : rules + order + 1])
+    chebyshev_row(x2, x2_scale, xi[rules + order + 1 :])
 
 
 @njit(cache=True, inline="always")
-def adapted_weights(pi_hat: np.ndarray, xi: np.ndarray, rate: float, k_d: float, s_dot: float, leakage: float,
-                    learning: bool, dt: float, new: np.ndarray) -> float:
+def adapted_weights(
+    pi_hat: np.ndarray,
+    xi: np.ndarray,
+    rate: float,
+    k_d: float,
+    s_dot: float,
+    leakage: float,
+    learning: bool,
+    dt: float,
+    new: np.ndarray,
+) -> float:
     """π̂ + dt π̂̇, π̂̇ = −α (k_D ṡ ξ + σ_π π̂) (III.61, sign corrected, σ-modification; 0 while U
     is clipped) into `new`; returns ‖new‖²."""
     norm2 = 0.0
@@ -245,7 +311,7 @@ def adapted_weights(pi_hat: np.ndarray, xi: np.ndarray, rate: float, k_d: float,
 @njit(cache=True, inline="always")
 def bounded_weights(weights: np.ndarray, norm2: float, bound: float) -> float:
     """‖π̂‖ ≤ bound by radial projection, in place; returns ‖π̂‖."""
-    norm = np.sqrt(norm2)
+    norm: float = np.sqrt(norm2)
     if norm > bound:
         factor = bound / norm
         norm2 = 0.0
@@ -257,10 +323,29 @@ def bounded_weights(weights: np.ndarray, norm2: float, bound: float) -> float:
 
 
 @njit(cache=True)
-def _step_kernel(gains: np.ndarray, sets: tuple, set_count: int, order: int, x1: np.ndarray, x2: np.ndarray,
-                 yd: np.ndarray, yd_dot: np.ndarray, yd_ddot: np.ndarray, f: np.ndarray, g: np.ndarray,
-                 bounded: bool, u_lower: np.ndarray, u_upper: np.ndarray, integral_e: np.ndarray, s: np.ndarray,
-                 pi_hat: np.ndarray, k2_hat: np.ndarray, dt: float, out: np.ndarray, new_pi: np.ndarray) -> None:
+def _step_kernel(
+    gains: np.ndarray,
+    sets: MembershipArgs,
+    set_count: int,
+    order: int,
+    x1: np.ndarray,
+    x2: np.ndarray,
+    yd: np.ndarray,
+    yd_dot: np.ndarray,
+    yd_ddot: np.ndarray,
+    f: np.ndarray,
+    g: np.ndarray,
+    bounded: bool,
+    u_lower: np.ndarray,
+    u_upper: np.ndarray,
+    integral_e: np.ndarray,
+    s: np.ndarray,
+    pi_hat: np.ndarray,
+    k2_hat: np.ndarray,
+    dt: float,
+    out: np.ndarray,
+    new_pi: np.ndarray,
+) -> None:
     """Writes out (6, size): ∫e, s, U, ṡ, k̂2, ‖π̂‖; and new_pi (size, N): π̂."""
     regressors = pi_hat.shape[1]
     rules = regressors - 2 * (order + 1)
@@ -271,21 +356,51 @@ def _step_kernel(gains: np.ndarray, sets: tuple, set_count: int, order: int, x1:
         p = gains[k % gains.shape[0]]
         e = yd[k] - x1[k]
         e_dot = yd_dot[k] - x2[k]
-        s_dot = sliding_rate(p[_GAINS.beta], p[_GAINS.k_p], p[_GAINS.k_d], p[_GAINS.k_i], e, e_dot, integral_e[k], s[k])  # III.44
+        s_dot = sliding_rate(
+            p[_GAINS.beta], p[_GAINS.k_p], p[_GAINS.k_d], p[_GAINS.k_i], e, e_dot, integral_e[k], s[k]
+        )  # III.44
         regressor_at(sets, rules, order, x1[k], x2[k], p[_GAINS.x1_scale], p[_GAINS.x2_scale], log_1, log_2, xi)
         f_hat = p[_GAINS.nominal_prior] * f[k] + network_output(pi_hat[k], xi)  # F̂ = prior·F_nominal + π̂ᵀξ (III.54)
         switching = k2_hat[k] * smooth_sign(s_dot, p[_GAINS.boundary_layer])
-        u_wanted = sliding_control(p[_GAINS.beta], p[_GAINS.k_p], p[_GAINS.k_d], p[_GAINS.k_i], p[_GAINS.k1], f_hat, switching, s[k], s_dot, yd_ddot[k], e,
-                                   e_dot, g[k])  # III.60
-        u = clipped_command(u_wanted, u_lower[k] if bounded else p[_GAINS.u_lower], u_upper[k] if bounded else p[_GAINS.u_upper])
+        u_wanted = sliding_control(
+            p[_GAINS.beta],
+            p[_GAINS.k_p],
+            p[_GAINS.k_d],
+            p[_GAINS.k_i],
+            p[_GAINS.k1],
+            f_hat,
+            switching,
+            s[k],
+            s_dot,
+            yd_ddot[k],
+            e,
+            e_dot,
+            g[k],
+        )  # III.60
+        u = clipped_command(
+            u_wanted, u_lower[k] if bounded else p[_GAINS.u_lower], u_upper[k] if bounded else p[_GAINS.u_upper]
+        )
         clipped = u != u_wanted
-        out[0, k], out[1, k] = advanced_surface(p[_GAINS.beta], p[_GAINS.k_p], p[_GAINS.k_d], p[_GAINS.k_i], integral_e[k], s[k], s_dot, e, e_dot,
-                                                clipped, dt)
+        out[0, k], out[1, k] = advanced_surface(
+            p[_GAINS.beta],
+            p[_GAINS.k_p],
+            p[_GAINS.k_d],
+            p[_GAINS.k_i],
+            integral_e[k],
+            s[k],
+            s_dot,
+            e,
+            e_dot,
+            clipped,
+            dt,
+        )
         out[2, k] = u
         out[3, k] = s_dot
         # While U is clipped, ṡ measures the missing authority, not a model error: learning from
         # it would wind π̂ and k̂2 up, so the adaptation holds (the same rule as ∫e and s).
-        norm2 = adapted_weights(pi_hat[k], xi, p[_GAINS.alpha], p[_GAINS.k_d], s_dot, p[_GAINS.leakage], not clipped, dt, new_pi[k])
+        norm2 = adapted_weights(
+            pi_hat[k], xi, p[_GAINS.alpha], p[_GAINS.k_d], s_dot, p[_GAINS.leakage], not clipped, dt, new_pi[k]
+        )
         out[5, k] = bounded_weights(new_pi[k], norm2, p[_GAINS.pi_max])
         k2_dot = 0.0 if clipped else p[_GAINS.delta] * abs(s_dot)  # III.62
         out[4, k] = min(k2_hat[k] + k2_dot * dt, p[_GAINS.k2_max])
@@ -306,8 +421,18 @@ def step(
     out, out_flat = output(6, shape)
     new_pi = np.empty(pi_shape)
     _step_kernel(
-        gains_for(gains.kernel_gains, shape), sets, set_count, order, *input_flats(inputs),
-        *input_bounds(inputs), integral_e, s, flat_rows(pi_hat), k2_hat, float(dt), out_flat,
+        gains_for(gains.kernel_gains, shape),
+        sets,
+        set_count,
+        order,
+        *input_flats(inputs),
+        *input_bounds(inputs),
+        integral_e,
+        s,
+        flat_rows(pi_hat),
+        k2_hat,
+        float(dt),
+        out_flat,
         flat_rows(new_pi),
     )
     integral_e, s, u, s_dot, k2_hat, norm = out

@@ -47,7 +47,20 @@ __all__ = ["Gains", "State", "AfnnDiagnostics", "initial_state", "step", "basis"
 
 
 #: The per-subsystem gains the kernels read, by name (``kernel_arrays.gain_layout``): the one list.
-_GAINS = gain_layout("lambda1", "lambda2", "gamma", "inv_2tau2", "sigma", "nominal_feedforward", "pi_max", "scale_x1", "scale_x2", "scale_yd", "scale_yd_dot", "scale_yd_ddot")
+_GAINS = gain_layout(
+    "lambda1",
+    "lambda2",
+    "gamma",
+    "inv_2tau2",
+    "sigma",
+    "nominal_feedforward",
+    "pi_max",
+    "scale_x1",
+    "scale_x2",
+    "scale_yd",
+    "scale_yd_dot",
+    "scale_yd_ddot",
+)
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -93,10 +106,19 @@ class Gains(AxisGains):
                 f"inputs, this RBF layer has {self.rbf.inputs}"
             )
         scale = np.broadcast_to(self.rbf.input_scale, np.shape(self.rbf.input_scale)[:-1] + (_NETWORK_INPUTS,))
-        return gain_stack(_GAINS, 
-            lambda1=self.lambda1, lambda2=self.lambda2, gamma=self.gamma, inv_2tau2=self.inv_2tau2, sigma=self.sigma,
-            nominal_feedforward=self.nominal_feedforward, pi_max=np.inf if self.pi_max is None else self.pi_max,
-            scale_x1=scale[..., 0], scale_x2=scale[..., 1], scale_yd=scale[..., 2], scale_yd_dot=scale[..., 3],
+        return gain_stack(
+            _GAINS,
+            lambda1=self.lambda1,
+            lambda2=self.lambda2,
+            gamma=self.gamma,
+            inv_2tau2=self.inv_2tau2,
+            sigma=self.sigma,
+            nominal_feedforward=self.nominal_feedforward,
+            pi_max=np.inf if self.pi_max is None else self.pi_max,
+            scale_x1=scale[..., 0],
+            scale_x2=scale[..., 1],
+            scale_yd=scale[..., 2],
+            scale_yd_dot=scale[..., 3],
             scale_yd_ddot=scale[..., 4],
         )
 
@@ -116,13 +138,13 @@ class Gains(AxisGains):
         """
         ratio = authority_ratio(vehicle if vehicle is not None else NominalVehicle())
         return cls(
-            lambda1=[1.0, 1.0, 1.0, 1.0, 0.9, 0.6],
+            lambda1=np.array([1.0, 1.0, 1.0, 1.0, 0.9, 0.6]),
             lambda2=np.array([6.0, 6.0, 6.0, 0.3, 0.6, 0.5]) / ratio,
             gamma=1.0 / ratio,
-            tau=0.0017,
-            sigma=1.0,
-            pi_initial=0.0,
-            nominal_feedforward=[1.0, 1.0, 1.0, 0.0, 0.0, 0.0],
+            tau=np.array(0.0017),
+            sigma=np.array(1.0),
+            pi_initial=np.array(0.0),
+            nominal_feedforward=np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0]),
         )
 
     @classmethod
@@ -137,13 +159,13 @@ class Gains(AxisGains):
         tau = 0.1
         extra_gain_factor = np.array([0.5, 0.5, 0.5, 1.9, 1.9, 1.9])
         return cls(
-            lambda1=[1.5, 1.5, 2.0, 10.0, 10.0, 4.0],
+            lambda1=np.array([1.5, 1.5, 2.0, 10.0, 10.0, 4.0]),
             lambda2=lambda2,
             gamma=5.0 / authority_ratio(vehicle),
-            tau=tau,
-            sigma=0.2,
-            pi_initial=0.0,
-            nominal_feedforward=1.0,
+            tau=np.array(tau),
+            sigma=np.array(0.2),
+            pi_initial=np.array(0.0),
+            nominal_feedforward=np.array(1.0),
             pi_max=extra_gain_factor * lambda2 * 2.0 * tau**2,
         )
 
@@ -186,7 +208,8 @@ def stable_pi_max(gains: Gains, g_nominal: np.ndarray, phi_norm2: float | np.nda
     Near the sliding of e2 the loop is e2[k+1] ≈ (1 − G dt k_e2) e2[k] with
     k_e2 = λ2 + π̂ ΦᵀΦ/(2τ²); it needs G dt k_e2 < 2.
     """
-    return (2.0 / (g_nominal * dt) - gains.lambda2) * 2.0 * gains.tau**2 / phi_norm2
+    bound: np.ndarray = (2.0 / (g_nominal * dt) - gains.lambda2) * 2.0 * gains.tau**2 / phi_norm2
+    return bound
 
 
 def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray) -> State:
@@ -202,32 +225,63 @@ def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tupl
     if pi_hat.shape != shape or stack.shape[:-1] not in (shape[-1:], shape):
         # π̂ or gains with batch axes of their own: everything broadcast to one shape (…, n)
         shape = np.broadcast_shapes(shape, pi_hat.shape, stack.shape[:-1])
-        inputs = SubsystemInputs(*(np.array(np.broadcast_to(x, shape), dtype=float) for x in (
-            inputs.x1, inputs.x2, inputs.yd, inputs.yd_dot, inputs.yd_ddot, inputs.f_nominal, inputs.g_nominal)))
+        inputs = SubsystemInputs(
+            *(
+                np.array(np.broadcast_to(x, shape), dtype=float)
+                for x in (
+                    inputs.x1,
+                    inputs.x2,
+                    inputs.yd,
+                    inputs.yd_dot,
+                    inputs.yd_ddot,
+                    inputs.f_nominal,
+                    inputs.g_nominal,
+                )
+            )
+        )
         pi_hat = np.array(np.broadcast_to(pi_hat, shape), dtype=float)
     results = np.empty((4,) + shape)  # π̂, U, robust gain, adaptive norm
     pi_clipped = np.empty(shape, dtype=bool)
     one_vehicle = len(shape) == 1
     _step_kernel(
-        gains_for(stack, shape), *gains.membership.kernel_args, gains.rbf.centres, float(gains.rbf.width),
-        float(dt), *input_flats(inputs), flat(pi_hat, pi_hat.shape),
-        results if one_vehicle else results.reshape(4, -1), pi_clipped if one_vehicle else pi_clipped.reshape(-1),
+        gains_for(stack, shape),
+        *gains.membership.kernel_args,
+        gains.rbf.centres,
+        float(gains.rbf.width),
+        float(dt),
+        *input_flats(inputs),
+        flat(pi_hat, pi_hat.shape),
+        results if one_vehicle else results.reshape(4, -1),
+        pi_clipped if one_vehicle else pi_clipped.reshape(-1),
     )
     new_pi_hat, u, robust_gain, adaptive_norm = results
-    diagnostics = trusted_record(AfnnDiagnostics, adaptive_norm=adaptive_norm, robust_gain=robust_gain,
-                                 pi_clipped=pi_clipped)
+    diagnostics = trusted_record(
+        AfnnDiagnostics, adaptive_norm=adaptive_norm, robust_gain=robust_gain, pi_clipped=pi_clipped
+    )
     return trusted_record(State, pi_hat=new_pi_hat), u, diagnostics
 
 
 @njit(cache=True, inline="always")
-def basis_norm2(centres: np.ndarray, std: float, shoulders: bool, left: float, right: float, slope: float,
-                low: float, high: float, rbf_centres: np.ndarray, rbf_width: float, x: np.ndarray,
-                nodes: np.ndarray) -> float:
+def basis_norm2(
+    centres: np.ndarray,
+    std: float,
+    shoulders: bool,
+    left: float,
+    right: float,
+    slope: float,
+    low: float,
+    high: float,
+    rbf_centres: np.ndarray,
+    rbf_width: float,
+    x: np.ndarray,
+    nodes: np.ndarray,
+) -> float:
     """ΦᵀΦ of Φ = [fuzzy basis on (x1, x2) ; RBF basis on X] (III.22–III.24), X = x already
     divided by its input scale. Φ itself is never formed: the fuzzy part's ΦᵀΦ is that of the
     rules on x1 times that of the rules on x2 (III.23 factors)."""
-    fuzzy = (normalised_norm2(centres, std, shoulders, left, right, slope, low, high, x[5])
-             * normalised_norm2(centres, std, shoulders, left, right, slope, low, high, x[6]))
+    fuzzy = normalised_norm2(centres, std, shoulders, left, right, slope, low, high, x[5]) * normalised_norm2(
+        centres, std, shoulders, left, right, slope, low, high, x[6]
+    )
     gaussians_into(x[:5], rbf_centres, rbf_width, nodes)
     network = 0.0
     for j in range(nodes.shape[0]):
@@ -236,12 +290,30 @@ def basis_norm2(centres: np.ndarray, std: float, shoulders: bool, left: float, r
 
 
 @njit(cache=True)
-def _step_kernel(gains: np.ndarray, centres: np.ndarray, std: float, shoulders: bool, left: float,
-                 right: float, slope: float, low: float, high: float, rbf_centres: np.ndarray, rbf_width: float,
-                 dt: float,
-                 x1: np.ndarray, x2: np.ndarray, yd: np.ndarray, yd_dot: np.ndarray, yd_ddot: np.ndarray,
-                 f_nominal: np.ndarray, g_nominal: np.ndarray, pi_hat: np.ndarray,
-                 results: np.ndarray, pi_clipped: np.ndarray) -> None:
+def _step_kernel(
+    gains: np.ndarray,
+    centres: np.ndarray,
+    std: float,
+    shoulders: bool,
+    left: float,
+    right: float,
+    slope: float,
+    low: float,
+    high: float,
+    rbf_centres: np.ndarray,
+    rbf_width: float,
+    dt: float,
+    x1: np.ndarray,
+    x2: np.ndarray,
+    yd: np.ndarray,
+    yd_dot: np.ndarray,
+    yd_ddot: np.ndarray,
+    f_nominal: np.ndarray,
+    g_nominal: np.ndarray,
+    pi_hat: np.ndarray,
+    results: np.ndarray,
+    pi_clipped: np.ndarray,
+) -> None:
     """Writes results (4, size): π̂, U, the robust gain π̂ΦᵀΦ/(2τ²), |π̂|; pi_clipped (size,)."""
     # X scaled for the RBF layer (5), then the fuzzy inputs x1, x2 as they are
     x = np.empty(rbf_centres.shape[1] + 2)
@@ -251,15 +323,22 @@ def _step_kernel(gains: np.ndarray, centres: np.ndarray, std: float, shoulders: 
         e1 = yd[k] - x1[k]
         e1_dot = yd_dot[k] - x2[k]
         e2 = x2[k] - (yd_dot[k] + p[_GAINS.lambda1] * e1)  # III.11, III.13
-        x[0], x[1], x[2] = x1[k] / p[_GAINS.scale_x1], x2[k] / p[_GAINS.scale_x2], yd[k] / p[_GAINS.scale_yd]  # X (III.22)
+        x[0], x[1], x[2] = (
+            x1[k] / p[_GAINS.scale_x1],
+            x2[k] / p[_GAINS.scale_x2],
+            yd[k] / p[_GAINS.scale_yd],
+        )  # X (III.22)
         x[3], x[4] = yd_dot[k] / p[_GAINS.scale_yd_dot], yd_ddot[k] / p[_GAINS.scale_yd_ddot]
         x[5], x[6] = x1[k], x2[k]
-        phi_norm2 = basis_norm2(centres, std, shoulders, left, right, slope, low, high, rbf_centres, rbf_width, x,
-                                nodes)
+        phi_norm2 = basis_norm2(
+            centres, std, shoulders, left, right, slope, low, high, rbf_centres, rbf_width, x, nodes
+        )
         robust_gain = p[_GAINS.inv_2tau2] * pi_hat[k] * phi_norm2
         model = (-f_nominal[k] + e1 + yd_ddot[k] + p[_GAINS.lambda1] * e1_dot) / g_nominal[k]
         u = -p[_GAINS.lambda2] * e2 - robust_gain * e2 + p[_GAINS.nominal_feedforward] * model  # III.29
-        pi_next = pi_hat[k] + dt * p[_GAINS.gamma] * (p[_GAINS.inv_2tau2] * (e2 * e2) * phi_norm2 - p[_GAINS.sigma] * pi_hat[k])  # III.30
+        pi_next = pi_hat[k] + dt * p[_GAINS.gamma] * (
+            p[_GAINS.inv_2tau2] * (e2 * e2) * phi_norm2 - p[_GAINS.sigma] * pi_hat[k]
+        )  # III.30
         clipped = pi_next > p[_GAINS.pi_max]
         if clipped:
             pi_next = p[_GAINS.pi_max]

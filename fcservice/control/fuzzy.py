@@ -44,6 +44,10 @@ class FuzzyParameterError(ValueError):
     """Membership-function parameters that do not define fuzzy sets."""
 
 
+#: `MembershipFunctions` as the kernel cores take them (`MembershipFunctions.kernel_args`).
+MembershipArgs = tuple[np.ndarray, float, bool, float, float, float, float, float]
+
+
 @dataclass(frozen=True, eq=False)
 class MembershipFunctions:
     """Gaussian fuzzy sets (centres, std) with optional sigmoid shoulders.
@@ -102,7 +106,7 @@ class MembershipFunctions:
         return self.centres.size + (2 if self.shoulders is not None else 0)
 
     @cached_property
-    def kernel_args(self) -> tuple[np.ndarray, float, bool, float, float, float, float, float]:
+    def kernel_args(self) -> MembershipArgs:
         """The sets as the kernel cores take them (`log_membership_row`, `normalised_norm2`):
         (centres (m,), std, has shoulders, left, right, shoulder slope, low, high), with
         low, high = `reach`."""

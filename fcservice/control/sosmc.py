@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numba import njit
@@ -60,6 +60,7 @@ def hover_allocation_limits(vehicle: NominalVehicle, roll_pitch_share: float = R
     roll_pitch = 2.0 * vehicle.k_f * roll_pitch_share * margin
     yaw = 4.0 * vehicle.k_m * margin
     return np.array([np.inf, np.inf, np.inf, roll_pitch, roll_pitch, yaw])
+
 
 __all__ = [
     "Gains",
@@ -98,16 +99,24 @@ class Gains(AxisGains):
     def __post_init__(self) -> None:
         for name in ("beta", "k_p", "k_d", "k_i", "k1", "k2"):
             object.__setattr__(self, name, gain_array(name, getattr(self, name)))
-        object.__setattr__(
-            self, "boundary_layer", gain_array("boundary_layer", self.boundary_layer, positive=False)
-        )
+        object.__setattr__(self, "boundary_layer", gain_array("boundary_layer", self.boundary_layer, positive=False))
         object.__setattr__(self, "u_max", gain_array("u_max", self.u_max, finite=False))
 
     @cached_property
     def kernel_gains(self) -> np.ndarray:
         """The kernel's gain stack (``kernel_arrays.gain_stack`` in ``_GAINS``'s layout), the limit as ±u_max."""
-        return gain_stack(_GAINS, beta=self.beta, k_p=self.k_p, k_d=self.k_d, k_i=self.k_i, k1=self.k1, k2=self.k2,
-                            boundary_layer=self.boundary_layer, u_lower=-self.u_max, u_upper=self.u_max)
+        return gain_stack(
+            _GAINS,
+            beta=self.beta,
+            k_p=self.k_p,
+            k_d=self.k_d,
+            k_i=self.k_i,
+            k1=self.k1,
+            k2=self.k2,
+            boundary_layer=self.boundary_layer,
+            u_lower=-self.u_max,
+            u_upper=self.u_max,
+        )
 
     @classmethod
     def thesis(cls, vehicle: NominalVehicle | None = None) -> Gains:
@@ -120,7 +129,15 @@ class Gains(AxisGains):
         (``test_thesis_presets.py``; ``docs/tuning.md``). The same on any `vehicle`: the law
         divides by k_D G, so every gain is in units of the error dynamics.
         """
-        return cls(beta=0.1, k_p=0.1, k_d=0.1, k_i=3.0, k1=2.0, k2=1.0, boundary_layer=0.0)
+        return cls(
+            beta=np.array(0.1),
+            k_p=np.array(0.1),
+            k_d=np.array(0.1),
+            k_i=np.array(3.0),
+            k1=np.array(2.0),
+            k2=np.array(1.0),
+            boundary_layer=np.array(0.0),
+        )
 
     @classmethod
     def tuned(cls, vehicle: NominalVehicle | None = None) -> Gains:
@@ -130,13 +147,13 @@ class Gains(AxisGains):
         ``hover_allocation_limits`` of `vehicle` (the only vehicle-bound numbers: the law
         divides by k_D G). How each number was chosen: ``docs/tuning.md``, SOSMC."""
         return cls(
-            beta=[1.0, 1.0, 1.0, 1.0, 1.0, 1.0],
-            k_p=[3.5, 3.5, 3.5, 13.0, 13.0, 6.4],
-            k_d=1.0,
-            k_i=[0.5, 0.5, 2.0, 64.0, 64.0, 16.0],
-            k1=[1.0, 1.0, 4.0, 4.0, 4.0, 4.0],
-            k2=[3.0, 3.0, 6.0, 10.0, 10.0, 10.0],
-            boundary_layer=[1.2, 1.2, 2.4, 1.0, 1.0, 1.0],
+            beta=np.array([1.0, 1.0, 1.0, 1.0, 1.0, 1.0]),
+            k_p=np.array([3.5, 3.5, 3.5, 13.0, 13.0, 6.4]),
+            k_d=np.array(1.0),
+            k_i=np.array([0.5, 0.5, 2.0, 64.0, 64.0, 16.0]),
+            k1=np.array([1.0, 1.0, 4.0, 4.0, 4.0, 4.0]),
+            k2=np.array([3.0, 3.0, 6.0, 10.0, 10.0, 10.0]),
+            boundary_layer=np.array([1.2, 1.2, 2.4, 1.0, 1.0, 1.0]),
             u_max=hover_allocation_limits(vehicle if vehicle is not None else NominalVehicle()),
         )
 
@@ -161,7 +178,20 @@ class SlidingDiagnostics(LawDiagnostics):
     __repr__ = _readable_repr
 
 
-def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray) -> State:
+class SurfaceGains(Protocol):
+    """The sliding surface's gains k_P, k_D, k_I (SOSMC's and AFCN-CSOSMC's)."""
+
+    @property
+    def k_p(self) -> np.ndarray: ...
+
+    @property
+    def k_d(self) -> np.ndarray: ...
+
+    @property
+    def k_i(self) -> np.ndarray: ...
+
+
+def initial_state(gains: SurfaceGains, inputs: SubsystemInputs, previous_u: np.ndarray) -> State:
     """Start from the current state on the sliding surface: s = 0 and ∫e chosen so that
     σ = k_D ė + k_P e + k_I ∫e = 0, hence ṡ = 0 and there is no reaching phase (III.44).
 
@@ -180,21 +210,38 @@ def torque_limit(gains: Any, vehicle: NominalVehicle) -> np.ndarray | None:
     u_max = np.asarray(gains.u_max, dtype=float)
     if not np.any(np.isfinite(u_max)):
         return None
-    return np.minimum(u_max * np.array([vehicle.arm, vehicle.arm, 1.0]), vehicle.torque_max)
+    box: np.ndarray = np.minimum(u_max * np.array([vehicle.arm, vehicle.arm, 1.0]), vehicle.torque_max)
+    return box
 
 
-def step(gains: Gains, state: State, inputs: SubsystemInputs, dt: float) -> tuple[State, np.ndarray, SlidingDiagnostics]:
+def step(
+    gains: Gains, state: State, inputs: SubsystemInputs, dt: float
+) -> tuple[State, np.ndarray, SlidingDiagnostics]:
     """One sample of III.44, III.49 + III.52 (with +k1 s) on the nominal F, G, with the
     anti-windup (one kernel call)."""
     shape = inputs.shape
     integral_e, s = flats(shape, state.integral_e, state.s)
     out, out_flat = output(4, shape)
-    _step_kernel(gains_for(gains.kernel_gains, shape), *input_flats(inputs), *input_bounds(inputs),
-                 integral_e, s, float(dt), out_flat)
+    _step_kernel(
+        gains_for(gains.kernel_gains, shape),
+        *input_flats(inputs),
+        *input_bounds(inputs),
+        integral_e,
+        s,
+        float(dt),
+        out_flat,
+    )
     integral_e, s, u, s_dot = out
-    return (trusted_record(State, integral_e=integral_e, s=s), u,
-            trusted_record(SlidingDiagnostics, adaptive_norm=np.zeros(shape), s_dot=s_dot,
-                           k2=gains.k2 if gains.k2.shape == shape else np.broadcast_to(gains.k2, shape)))
+    return (
+        trusted_record(State, integral_e=integral_e, s=s),
+        u,
+        trusted_record(
+            SlidingDiagnostics,
+            adaptive_norm=np.zeros(shape),
+            s_dot=s_dot,
+            k2=gains.k2 if gains.k2.shape == shape else np.broadcast_to(gains.k2, shape),
+        ),
+    )
 
 
 # The equations, one scalar helper each, shared with AFCN-CSOSMC's kernel (and NNFOBC's sign).
@@ -205,19 +252,34 @@ def smooth_sign(value: float, boundary_layer: float) -> float:
     """tanh(value/φ) where φ > 0, sgn(value) where φ = 0."""
     if boundary_layer > 0.0:
         return math.tanh(value / boundary_layer)
-    return np.sign(value)
+    sign: float = np.sign(value)
+    return sign
 
 
 @njit(cache=True, inline="always")
-def sliding_rate(beta: float, k_p: float, k_d: float, k_i: float, e: float, e_dot: float, integral_e: float,
-                 s: float) -> float:
+def sliding_rate(
+    beta: float, k_p: float, k_d: float, k_i: float, e: float, e_dot: float, integral_e: float, s: float
+) -> float:
     """ṡ = σ − β s, σ = k_D ė + k_P e + k_I ∫e (III.44)."""
     return k_d * e_dot + k_p * e + k_i * integral_e - beta * s
 
 
 @njit(cache=True, inline="always")
-def sliding_control(beta: float, k_p: float, k_d: float, k_i: float, k1: float, f: float, switching: float,
-                    s: float, s_dot: float, yd_ddot: float, e: float, e_dot: float, g: float) -> float:
+def sliding_control(
+    beta: float,
+    k_p: float,
+    k_d: float,
+    k_i: float,
+    k1: float,
+    f: float,
+    switching: float,
+    s: float,
+    s_dot: float,
+    yd_ddot: float,
+    e: float,
+    e_dot: float,
+    g: float,
+) -> float:
     """U = (1/(k_D G)) [−β ṡ − k_D F + k_D ÿ_d + k_P ė + k_I e + k1 s + switching] (III.49 +
     III.52, with +k1 s: III.60 corrected); switching = k2 sgn(ṡ), F nominal or learned."""
     bracket = -beta * s_dot - k_d * f + k_d * yd_ddot + k_p * e_dot + k_i * e + k1 * s + switching
@@ -231,8 +293,19 @@ def clipped_command(u: float, lower: float, upper: float) -> float:
 
 
 @njit(cache=True, inline="always")
-def advanced_surface(beta: float, k_p: float, k_d: float, k_i: float, integral_e: float, s: float, s_dot: float,
-                     e: float, e_dot: float, clipped: bool, dt: float) -> tuple[float, float]:
+def advanced_surface(
+    beta: float,
+    k_p: float,
+    k_d: float,
+    k_i: float,
+    integral_e: float,
+    s: float,
+    s_dot: float,
+    e: float,
+    e_dot: float,
+    clipped: bool,
+    dt: float,
+) -> tuple[float, float]:
     """(∫e, s) one step on: forward Euler while U is free; while it is clipped (the anti-windup)
     s holds and ∫e is set so that σ = β s, i.e. ṡ = 0 (III.44)."""
     if clipped:
@@ -241,20 +314,62 @@ def advanced_surface(beta: float, k_p: float, k_d: float, k_i: float, integral_e
 
 
 @njit(cache=True)
-def _step_kernel(gains: np.ndarray, x1: np.ndarray, x2: np.ndarray, yd: np.ndarray, yd_dot: np.ndarray,
-                 yd_ddot: np.ndarray, f: np.ndarray, g: np.ndarray, bounded: bool, u_lower: np.ndarray,
-                 u_upper: np.ndarray, integral_e: np.ndarray, s: np.ndarray, dt: float, out: np.ndarray) -> None:
+def _step_kernel(
+    gains: np.ndarray,
+    x1: np.ndarray,
+    x2: np.ndarray,
+    yd: np.ndarray,
+    yd_dot: np.ndarray,
+    yd_ddot: np.ndarray,
+    f: np.ndarray,
+    g: np.ndarray,
+    bounded: bool,
+    u_lower: np.ndarray,
+    u_upper: np.ndarray,
+    integral_e: np.ndarray,
+    s: np.ndarray,
+    dt: float,
+    out: np.ndarray,
+) -> None:
     """Writes out (4, size): ∫e, s, U, ṡ."""
     for k in range(x1.shape[0]):
         p = gains[k % gains.shape[0]]
         e = yd[k] - x1[k]
         e_dot = yd_dot[k] - x2[k]
-        s_dot = sliding_rate(p[_GAINS.beta], p[_GAINS.k_p], p[_GAINS.k_d], p[_GAINS.k_i], e, e_dot, integral_e[k], s[k])  # III.44
+        s_dot = sliding_rate(
+            p[_GAINS.beta], p[_GAINS.k_p], p[_GAINS.k_d], p[_GAINS.k_i], e, e_dot, integral_e[k], s[k]
+        )  # III.44
         switching = p[_GAINS.k2] * smooth_sign(s_dot, p[_GAINS.boundary_layer])
-        u_wanted = sliding_control(p[_GAINS.beta], p[_GAINS.k_p], p[_GAINS.k_d], p[_GAINS.k_i], p[_GAINS.k1], f[k], switching, s[k], s_dot, yd_ddot[k], e,
-                                   e_dot, g[k])  # III.60
-        u = clipped_command(u_wanted, u_lower[k] if bounded else p[_GAINS.u_lower], u_upper[k] if bounded else p[_GAINS.u_upper])
-        out[0, k], out[1, k] = advanced_surface(p[_GAINS.beta], p[_GAINS.k_p], p[_GAINS.k_d], p[_GAINS.k_i], integral_e[k], s[k], s_dot, e, e_dot,
-                                                u != u_wanted, dt)
+        u_wanted = sliding_control(
+            p[_GAINS.beta],
+            p[_GAINS.k_p],
+            p[_GAINS.k_d],
+            p[_GAINS.k_i],
+            p[_GAINS.k1],
+            f[k],
+            switching,
+            s[k],
+            s_dot,
+            yd_ddot[k],
+            e,
+            e_dot,
+            g[k],
+        )  # III.60
+        u = clipped_command(
+            u_wanted, u_lower[k] if bounded else p[_GAINS.u_lower], u_upper[k] if bounded else p[_GAINS.u_upper]
+        )
+        out[0, k], out[1, k] = advanced_surface(
+            p[_GAINS.beta],
+            p[_GAINS.k_p],
+            p[_GAINS.k_d],
+            p[_GAINS.k_i],
+            integral_e[k],
+            s[k],
+            s_dot,
+            e,
+            e_dot,
+            u != u_wanted,
+            dt,
+        )
         out[2, k] = u
         out[3, k] = s_dot
