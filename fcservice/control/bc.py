@@ -25,7 +25,7 @@ from fcservice.control.subsystems import SubsystemInputs
 from fcservice.control.types import LawDiagnostics
 from fcservice.control.vehicle import NominalVehicle
 
-__all__ = ["Gains", "State", "initial_state", "step", "errors", "lyapunov"]
+__all__ = ["Gains", "State", "initial_state", "step", "errors"]
 
 
 #: The per-subsystem gains the kernels read, by name (``kernel_arrays.gain_layout``): the one list.
@@ -87,13 +87,6 @@ def errors(
     )
     e1, e2, q_dot = out
     return e1, e2, q_dot
-
-
-def lyapunov(gains: Gains, inputs: SubsystemInputs) -> np.ndarray:
-    """V = ½(e1² + e2²) per subsystem (III.15)."""
-    e1, e2, _ = errors(gains.c, inputs)
-    value: np.ndarray = 0.5 * (e1**2 + e2**2)
-    return value
 
 
 def initial_state(gains: Gains, inputs: SubsystemInputs, previous_u: np.ndarray) -> State:
