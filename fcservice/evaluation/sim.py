@@ -187,7 +187,7 @@ def simulate(scenario: str | Scenario, law: str, preset: str = "tuned", output: 
     # active from t = 0 (a start on the ground then lifts off as soon as thrust exceeds weight).
     simulator.reset(rotor_speeds=np.full(4, simulator.params.hover_rotor_speed))
     inner_loop = AttitudeLoopGains() if attitude_bandwidth is None else AttitudeLoopGains().with_bandwidth(
-        attitude_bandwidth)
+        attitude_bandwidth, params.motor_time_constant)
     core = AutopilotCore(simulator, control_period=1.0 / rate_hz, gains=inner_loop)
     core.set_armed(True)
     simulator.start_scenario(0.0)

@@ -21,6 +21,7 @@ period; the public functions here wrap them. The quaternion products are those o
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, replace
 from functools import cached_property
 from typing import Sequence
@@ -28,9 +29,15 @@ from typing import Sequence
 import numpy as np
 from numba import njit
 
-__all__ = ["AttitudeLoopGains", "RateLoopState", "attitude_rate_setpoint", "rate_loop_step"]
+__all__ = ["AttitudeLoopGains", "BandwidthCapped", "RateLoopState", "attitude_rate_setpoint", "rate_loop_step"]
 
 Vector3 = tuple[float, float, float]
+
+_RATE_LOOP_DAMPING = 0.7   # ζ of the rate loop's pole pair in `AttitudeLoopGains.with_bandwidth`
+
+
+class BandwidthCapped(UserWarning):
+    """`AttitudeLoopGains.with_bandwidth` placed the loop lower than asked: at the motors' 1/τ_m."""
 
 
 @dataclass(frozen=True)
@@ -51,18 +58,45 @@ class AttitudeLoopGains:
     integrator_limit: Vector3 = (30.0, 30.0, 10.0)
     # [rad/s²]: bound of the integral term
 
-    def with_bandwidth(self, bandwidth: float) -> AttitudeLoopGains:
-        """These gains with the roll/pitch attitude loop placed at `bandwidth` [rad/s]: attitude
-        P = bandwidth, the rate loop at least 3 times faster (rate P = max(this P, 3·bandwidth),
-        rate I = 0.8·rate P, the default's ratio), yaw untouched. Measured 1/t₆₃ of a 0.05 rad
-        roll step on the thesis vehicle: 7.6, 14, 25 rad/s for 8, 15, 30 (the default: 6.4).
-        The motor lag is not taken into account: on a vehicle with slow motors a fast setting
-        is itself unstable (sih-1kg, τ_m = 50 ms, at 30: a 0.05 rad step overshoots 870 %)."""
+    def with_bandwidth(self, bandwidth: float, motor_time_constant: float) -> AttitudeLoopGains:
+        """These gains with the roll/pitch attitude loop placed at `bandwidth` [rad/s] on a vehicle
+        whose motors lag by `motor_time_constant` τ_m [s] (first order); yaw untouched.
+
+        Pole placement on the roll (pitch) axis with the motor in the loop: the angle θ under
+        attitude P k_a → rate PID (k_p, k_i, D on the measured rate k_d) → motor 1/(τ_m s + 1) →
+        1/s² has, without the slow integral, the characteristic polynomial
+        τ_m s³ + (1 + k_d) s² + k_p s + k_p k_a. It is matched to
+        τ_m (s + bandwidth)(s² + 2ζ ω_r s + ω_r²): the attitude response a real pole at
+        `bandwidth`, the rate loop a pair at ω_r ≥ 3·bandwidth, damping ζ = 0.7. The s² term
+        fixes the sum of the poles at (1 + k_d)/τ_m: on slow motors the rate D supplies the
+        damping the lag takes away (PX4's MC_ROLLRATE_D does this on real airframes); on fast
+        ones, where the sum already exceeds 3·bandwidth with this D, the rate pair is placed
+        faster instead. rate I = 0.8·k_p, the default's ratio (a zero near 0.8 rad/s). The
+        closed loop's −3 dB bandwidth is then 0.99·`bandwidth` (1/t₆₃ of a step 0.66·`bandwidth`:
+        the rate pair's delay).
+
+        A bandwidth above the motors' own, 1/τ_m, is placed at 1/τ_m with a `BandwidthCapped`
+        warning: the design holds in the linear model, but the rate loop's gain (∝ τ_m ω_r²)
+        then asks for more torque than the rotors give — sih-1kg (τ_m 50 ms) at 30 rad/s
+        saturated its rotors 15 % of a windy circle and NNFOBC tracked it 4.5× worse than at 20.
+        """
         if not (math.isfinite(bandwidth) and bandwidth > 0.0):
             raise ValueError(f"attitude bandwidth must be a positive number of rad/s, got {bandwidth!r}")
-        rate_p = max(self.rate_p[0], 3.0 * bandwidth)
-        return replace(self, attitude_p=(bandwidth, bandwidth, self.attitude_p[2]),
-                       rate_p=(rate_p, rate_p, self.rate_p[2]), rate_i=(0.8 * rate_p, 0.8 * rate_p, self.rate_i[2]))
+        if not (math.isfinite(motor_time_constant) and motor_time_constant > 0.0):
+            raise ValueError(f"motor time constant must be a positive number of seconds, got {motor_time_constant!r}")
+        tau, damping = motor_time_constant, _RATE_LOOP_DAMPING
+        if bandwidth > 1.0 / tau:
+            warnings.warn(BandwidthCapped(
+                f"attitude bandwidth {bandwidth:g} rad/s is above the motors' 1/tau_m = {1.0 / tau:g} rad/s "
+                f"(tau_m {tau:g} s): placed at {1.0 / tau:g} rad/s"), stacklevel=2)
+            bandwidth = 1.0 / tau
+        rate_pair = max(3.0 * bandwidth, ((1.0 + self.rate_d[0]) / tau - bandwidth) / (2.0 * damping))
+        rate_d = tau * (bandwidth + 2.0 * damping * rate_pair) - 1.0
+        rate_p = tau * (2.0 * damping * rate_pair * bandwidth + rate_pair**2)
+        attitude_p = tau * bandwidth * rate_pair**2 / rate_p
+        return replace(self, attitude_p=(attitude_p, attitude_p, self.attitude_p[2]),
+                       rate_p=(rate_p, rate_p, self.rate_p[2]), rate_i=(0.8 * rate_p, 0.8 * rate_p, self.rate_i[2]),
+                       rate_d=(rate_d, rate_d, self.rate_d[2]))
 
     @cached_property   # read every physics step; the gains are frozen
     def yaw_weight(self) -> float:

@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 
 from plant import frames
-from plant.autopilot.attitude_loop import AttitudeLoopGains, RateLoopState, attitude_rate_setpoint, rate_loop_step
+from plant.autopilot.attitude_loop import (
+    AttitudeLoopGains,
+    BandwidthCapped,
+    RateLoopState,
+    attitude_rate_setpoint,
+    rate_loop_step,
+)
 
 GAINS = AttitudeLoopGains()
 LEVEL = (1.0, 0.0, 0.0, 0.0)
@@ -77,3 +83,52 @@ def test_closed_loop_on_a_rigid_body_converges_to_the_target() -> None:
     error = frames.quat_multiply(frames.quat_conjugate(q), target)
     assert 2.0 * math.acos(min(abs(error[0]), 1.0)) < math.radians(1.0)
     assert np.linalg.norm(omega) < 0.02
+
+
+def _roll_step(vehicle: str, gains: AttitudeLoopGains, step: float = 0.05) -> tuple[float, float, float]:
+    """A `step` [rad] roll step of a hovering vehicle through the plant's inner loop alone (1.5 s):
+    overshoot / step, 1/t₆₃ [rad/s], and the largest error after 1 s / step."""
+    from plant.autopilot.core import AutopilotCore
+    from plant.autopilot.setpoints import AttitudeSetpoint
+    from plant.params import load_vehicle
+    from plant.scenario import InitialState
+    from plant.simulator import Simulator
+
+    simulator = Simulator(load_vehicle(vehicle), disturbances=False)
+    simulator.reset(InitialState(position=(0.0, 0.0, 10.0)))
+    core = AutopilotCore(simulator, control_period=1e-3, gains=gains)
+    core.set_armed(True)
+    setpoint = AttitudeSetpoint(tuple(quat(roll=step)), core.hover_thrust_norm)  # type: ignore[arg-type]
+    roll = np.array([frames.quat_to_euler(core.step(setpoint).quaternion)[0] for _ in range(1500)])
+    t = np.arange(1, roll.size + 1) * 1e-3
+    late_error = np.abs(roll[t > 1.0] - step).max() / step
+    return (roll.max() - step) / step, 1.0 / t[np.argmax(roll >= 0.632 * step)], late_error
+
+
+@pytest.mark.parametrize("vehicle", ["thesis", "crazyflie", "sih-1kg", "quad-2kg"])
+def test_a_loop_placed_at_a_bandwidth_is_damped_on_every_vehicle_motor(vehicle: str) -> None:
+    """GIVEN the roll loop placed at 8, 15 and 30 rad/s for the vehicle's motor lag (5–50 ms),
+    WHEN it takes a 0.05 rad roll step, THEN it overshoots little (without the motor in the design
+    sih-1kg at 30 rad/s overshot 870 %, unstable), settles, and is faster the higher the bandwidth;
+    above the motors' 1/τ_m it is placed there, with a warning."""
+    from plant.params import load_vehicle
+
+    tau = load_vehicle(vehicle).motor_time_constant
+    speeds = []
+    for bandwidth in (8.0, 15.0, 30.0):
+        if bandwidth > 1.0 / tau:   # sih-1kg, quad-2kg at 30: at their motors' 1/τ_m instead
+            with pytest.warns(BandwidthCapped, match="placed at"):
+                gains = GAINS.with_bandwidth(bandwidth, tau)
+            assert gains == GAINS.with_bandwidth(1.0 / tau, tau)
+        else:
+            gains = GAINS.with_bandwidth(bandwidth, tau)
+        overshoot, speed, late_error = _roll_step(vehicle, gains)
+        assert overshoot < 0.15 and late_error < 0.02, (bandwidth, overshoot, late_error)
+        speeds.append(speed)
+    assert speeds == sorted(speeds) and speeds[0] < speeds[-1] / 2
+
+
+def test_with_bandwidth_refuses_what_cannot_be_a_bandwidth_or_a_motor_lag() -> None:
+    for bandwidth, tau in ((0.0, 0.02), (math.nan, 0.02), (10.0, 0.0), (10.0, math.inf)):
+        with pytest.raises(ValueError):
+            GAINS.with_bandwidth(bandwidth, tau)
