@@ -8,6 +8,7 @@ advance one control period per setpoint, for deterministic runs as fast as both 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import sys
@@ -122,6 +123,9 @@ def build_parser() -> argparse.ArgumentParser:
                                 "truth = the exact state (default: model at px4 fidelity, truth at ideal)")
     autopilot.add_argument("--estimator-seed", metavar="N", type=int, default=0,
                            help="seed of the estimator model's errors (default %(default)s)")
+    autopilot.add_argument("--attitude-bandwidth", metavar="RAD_S", type=float,
+                           help="place the roll/pitch attitude loop at this bandwidth for the vehicle's motor "
+                                "lag (MC_ROLL_P/MC_PITCH_P read it back; default: PX4's MC_* gains, ~6.4 rad/s)")
     return parser
 
 
@@ -170,6 +174,9 @@ def config_from_args(args: argparse.Namespace) -> PlantConfig:
 
     if args.dt <= 0.0 or args.dt > 0.01:
         raise ValueError(f"--dt {args.dt:g}: the physics step must be in (0, 0.01] s")
+    if args.attitude_bandwidth is not None and not (math.isfinite(args.attitude_bandwidth)
+                                                    and args.attitude_bandwidth > 0.0):
+        raise ValueError(f"--attitude-bandwidth {args.attitude_bandwidth:g}: must be a positive number of rad/s")
     if args.lockstep_wait <= 0.0:
         raise ValueError(f"--lockstep-wait {args.lockstep_wait:g}: must be positive")
     for option, limit in (("--api-rate-limit", args.api_rate_limit), ("--gcs-rate-limit", args.gcs_rate_limit)):
@@ -202,6 +209,7 @@ def config_from_args(args: argparse.Namespace) -> PlantConfig:
         extensions=tuple(dict.fromkeys(args.extension)),
         estimator=args.estimator,
         estimator_seed=args.estimator_seed,
+        attitude_bandwidth=args.attitude_bandwidth,
     )
 
 

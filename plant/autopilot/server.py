@@ -45,6 +45,7 @@ from plant.autopilot import ardupilot
 from plant.autopilot import modes as mode_rules
 from plant.autopilot import params as plant_params
 from plant.autopilot import telemetry
+from plant.autopilot.attitude_loop import AttitudeLoopGains
 from plant.autopilot.core import AutopilotCore, Setpoint
 from plant.autopilot.fidelity import (
     DEFAULT_FIDELITY,
@@ -135,6 +136,7 @@ class PlantConfig:
     estimator: str | None = None              # "model" or "truth"; None: model at px4 fidelity, else truth
     estimator_seed: int = 0
     autopilot: str = "px4"                    # the dialect: "px4" (at `fidelity`) or "ardupilot" (ArduCopter)
+    attitude_bandwidth: float | None = None   # [rad/s] roll/pitch (AttitudeLoopGains.with_bandwidth); None: MC_*
 
     def __post_init__(self) -> None:
         if self.autopilot not in AUTOPILOTS:
@@ -148,6 +150,9 @@ class PlantConfig:
             raise ValueError(f"extension {unknown[0]!r} is not one of {', '.join(EXTENSIONS)}")
         if self.estimator is not None and self.estimator not in estimation.ESTIMATORS:
             raise ValueError(f"estimator {self.estimator!r} is not one of {', '.join(estimation.ESTIMATORS)}")
+        bandwidth = self.attitude_bandwidth
+        if bandwidth is not None and not (math.isfinite(bandwidth) and bandwidth > 0.0):
+            raise ValueError(f"attitude bandwidth must be a positive number of rad/s, got {bandwidth:g}")
 
     @property
     def estimator_kind(self) -> str:
@@ -221,6 +226,12 @@ class PlantServer:
         self._configured_scenario: Scenario | None = (
             load_scenario(config.scenario) if config.scenario is not None else None)
         self.values = _initial_values(config)
+        # The inner loop's gains before the MC_* values: placed at the configured bandwidth for
+        # the vehicle the plant starts with, whose attitude P the MC_ROLL_P/MC_PITCH_P read back.
+        self._inner_loop_base = AttitudeLoopGains() if config.attitude_bandwidth is None else (
+            AttitudeLoopGains().with_bandwidth(config.attitude_bandwidth,
+                                               plant_params.vehicle_params(self.values).motor_time_constant))
+        self.values["MC_ROLL_P"], self.values["MC_PITCH_P"] = self._inner_loop_base.attitude_p[:2]
         if config.rig is None and self._configured_scenario is not None:
             self.values["SIM_RIG"] = plant_params.RIGS.index(self._configured_scenario.rig)
         self.fidelity: Fidelity = fidelity_of(config.autopilot, config.fidelity)
@@ -273,7 +284,7 @@ class PlantServer:
         )
         simulator.reset(on_ground=True)
         return AutopilotCore(simulator, control_period=1.0 / self.config.rate_hz,
-                             gains=plant_params.attitude_gains(self.values))
+                             gains=plant_params.attitude_gains(self.values, self._inner_loop_base))
 
     @property
     def stats(self) -> PlantStats:
@@ -899,7 +910,7 @@ class PlantServer:
         if name == "SIM_DIST_EN":
             self.core.simulator.disturbances = bool(self.values[name])
         elif name.startswith("MC_"):
-            self.core.gains = plant_params.attitude_gains(self.values)
+            self.core.gains = plant_params.attitude_gains(self.values, self._inner_loop_base)
 
     _HANDLERS: dict[str, Callable[[PlantServer, _Channel, mavlink.MAVLink_message], None]] = {
         "COMMAND_LONG": _on_command,

@@ -6,6 +6,7 @@ import socket
 import subprocess
 import sys
 import time
+from dataclasses import replace
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
@@ -13,7 +14,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from plant.cli import build_parser, config_from_args, main
 
 OPTIONS = ["--lockstep", "--api", "--api-bind", "--gcs", "--gcs-bind", "--no-gcs", "--scenario", "--model",
-           "--rig", "--rate", "--dt", "--lockstep-wait", "--no-disturbances", "--tlog"]
+           "--rig", "--rate", "--dt", "--lockstep-wait", "--no-disturbances", "--tlog", "--attitude-bandwidth"]
 
 
 def test_help_documents_every_option(capsys) -> None:
@@ -31,7 +32,8 @@ def test_help_documents_every_option(capsys) -> None:
     "argv",
     [["--bogus"], ["--model", "rk45"], ["--rig", "tripod"], ["--rate"], ["--rate", "fast"],
      ["--api", "127.0.0.1"], ["--gcs-bind", "host:port"], ["--dt", "0.5"], ["--rate", "0"],
-     ["--scenario", "no-such-scenario", "--api-bind", "127.0.0.1:0", "--no-gcs"]],
+     ["--scenario", "no-such-scenario", "--api-bind", "127.0.0.1:0", "--no-gcs"],
+     ["--attitude-bandwidth", "0"], ["--attitude-bandwidth", "nan"], ["--attitude-bandwidth", "fast"]],
 )
 def test_a_bad_option_is_one_line_and_exit_2(argv, capsys) -> None:
     try:
@@ -53,6 +55,21 @@ def test_defaults_are_the_px4_sitl_ports() -> None:
     docker = config_from_args(build_parser().parse_args(["--api", "service:14540", "--gcs", "udpin:0.0.0.0:14550"]))
     assert docker.api == "udpout:service:14540?bind=0.0.0.0:14580"
     assert docker.gcs == "udpin:0.0.0.0:14550"
+
+
+def test_the_attitude_bandwidth_places_the_plants_loop_for_its_motor() -> None:
+    """--attitude-bandwidth: the inner loop `with_bandwidth` for the vehicle's motor lag, its attitude
+    P read back as MC_ROLL_P/MC_PITCH_P; without it PX4's defaults."""
+    from plant.autopilot.attitude_loop import AttitudeLoopGains
+    from plant.autopilot.server import PlantServer
+
+    placed = PlantServer(replace(config_from_args(build_parser().parse_args(["--attitude-bandwidth", "15"])),
+                                 api=None, gcs=None))
+    motor_lag = placed.core.simulator.params.motor_time_constant
+    assert placed.core.gains == AttitudeLoopGains().with_bandwidth(15.0, motor_lag)
+    assert placed.values["MC_ROLL_P"] == placed.values["MC_PITCH_P"] == placed.core.gains.attitude_p[0]
+    assert PlantServer(replace(config_from_args(build_parser().parse_args([])), api=None, gcs=None)).core.gains == (
+        AttitudeLoopGains())
 
 
 START_UP_S = 120.0
