@@ -78,7 +78,7 @@ class AttitudeLoopGains:
         A bandwidth above the motors' own, 1/τ_m, is placed at 1/τ_m with a `BandwidthCapped`
         warning: the design holds in the linear model, but the rate loop's gain (∝ τ_m ω_r²)
         then asks for more torque than the rotors give — sih-1kg (τ_m 50 ms) at 30 rad/s
-        saturated its rotors 15 % of a windy circle and NNFOBC tracked it 4.5× worse than at 20.
+        saturated its rotors 15 % of a windy circle and NNFOBC tracked it 4.4× worse than at 20.
         """
         if not (math.isfinite(bandwidth) and bandwidth > 0.0):
             raise ValueError(f"attitude bandwidth must be a positive number of rad/s, got {bandwidth!r}")
