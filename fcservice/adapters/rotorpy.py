@@ -15,7 +15,8 @@ scalar-last (x, y, z, w), converted by ``plant.frames``. Yaw is measured from wo
 `nominal_vehicle` turns a rotorpy ``quad_params`` dict into the `NominalVehicle` the laws
 assume: its mass, inertia, k_eta, k_m, rotor speed limits, and as the arm l twice the rotors'
 mean |y|, so that l·k_f·Ω² is the vehicle's largest roll moment (X frame: two rotors at
-|y| = d/√2 on one side, l = √2 d; + frame: one rotor at d, l = d).
+|y| = d/√2 on one side, l = √2 d; + frame: one rotor at d, l = d), and as the linear drag
+coefficient the four rotors' drag 4 k_d Ω_hover (what PX4PID feeds forward).
 """
 
 from __future__ import annotations
@@ -59,6 +60,9 @@ def nominal_vehicle(quad_params: dict[str, Any], **overrides: float) -> NominalV
         "k_m": float(quad_params["k_m"]),
         "rotor_speed_max": float(quad_params["rotor_speed_max"]),
         "rotor_speed_min": float(quad_params["rotor_speed_min"]),
+        # rotorpy's rotor drag −k_d Ω v per rotor (in the rotor plane), linearised at hover;
+        # its parasitic drag c_D v|v| is ~30× smaller at the circle's 1.26 m/s and left out
+        "drag_coefficient": 4.0 * float(quad_params.get("k_d", 0.0)) * hover_rotor_speed(quad_params),
     }
     values.update(overrides)
     return NominalVehicle(**values)

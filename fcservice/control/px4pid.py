@@ -8,9 +8,13 @@ x, y, z subsystems together (world NWU, z up; PX4 works in NED, the signs are tu
                                               part first (PX4's constrainXY), vertically within
                                               [−MPC_Z_VEL_MAX_DN, MPC_Z_VEL_MAX_UP]
     e_v   = v_sp − v
-    a_sp  = a_d + K_p e_v + I − K_d v̇_f       velocity PID (MPC_*_VEL_{P,I,D}_ACC, in m/s²), the D
+    a_sp  = a_d + (c/m) v_d + K_p e_v + I − K_d v̇_f
+                                              velocity PID (MPC_*_VEL_{P,I,D}_ACC, in m/s²), the D
                                               term on the measured acceleration (a backward
-                                              difference through a MPC_VELD_LP low-pass); |I_z| ≤ g
+                                              difference through a MPC_VELD_LP low-pass); |I_z| ≤ g;
+                                              (c/m) v_d: the vehicle's linear drag at the reference
+                                              velocity as feed-forward (not PX4: it has no drag
+                                              model; 0 on a vehicle without drag, the thesis's)
     b_z   = (a_x, a_y, g)/‖·‖, tilt ≤ MPC_TILTMAX_AIR   the body z axis (horizontal and vertical
                                               acceleration decoupled, PX4's default)
     T     = max(m (a_z + g) / b_z,z, T_min)   collective thrust: the hover thrust m g produces g
@@ -79,8 +83,10 @@ class Gains(pid.Gains):
 
     velocity_max_down [m/s] (MPC_Z_VEL_MAX_DN), tilt_max [rad] (MPC_TILTMAX_AIR), hover_thrust,
     thrust_min, thrust_max, thrust_xy_margin (MPC_THR_HOVER/MIN/MAX/XY_MARG, normalised to the
-    vehicle's maximum thrust). axis_index: the AXES positions these gains are for (``select``
-    cuts it with the arrays); x, y, z must be all there or all absent.
+    vehicle's maximum thrust), drag_per_mass [1/s]: c/m of the vehicle's linear drag, whose
+    value at the reference velocity is fed forward (not PX4's). axis_index: the AXES positions
+    these gains are for (``select`` cuts it with the arrays); x, y, z must be all there or all
+    absent.
     """
 
     velocity_max_down: float = MPC_Z_VEL_MAX_DN
@@ -89,11 +95,20 @@ class Gains(pid.Gains):
     thrust_min: float = MPC_THR_MIN
     thrust_max: float = MPC_THR_MAX
     thrust_xy_margin: float = MPC_THR_XY_MARG
+    drag_per_mass: float = 0.0
     axis_index: np.ndarray = field(default_factory=lambda: np.arange(len(AXES)))
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        for name in ("velocity_max_down", "tilt_max", "hover_thrust", "thrust_min", "thrust_max", "thrust_xy_margin"):
+        for name in (
+            "velocity_max_down",
+            "tilt_max",
+            "hover_thrust",
+            "thrust_min",
+            "thrust_max",
+            "thrust_xy_margin",
+            "drag_per_mass",
+        ):
             value = float(getattr(self, name))
             if not math.isfinite(value) or value < 0.0:
                 raise GainError(f"gain {name} must be a finite number >= 0, got {value!r}")
@@ -132,7 +147,7 @@ class Gains(pid.Gains):
 
     @cached_property
     def position_limits(self) -> np.ndarray:
-        """[xy speed, up speed, down speed, tilt limit, hover, T_min, T_max, T_marg] (thrusts
+        """[xy speed, up speed, down speed, tilt limit, hover, T_min, T_max, T_marg, c/m] (thrusts
         normalised), what the kernel reads besides the per-axis gains."""
         at = [int(np.flatnonzero(self.axis_index == i)[0]) for i in _POSITION_AXES]
         return np.array(
@@ -145,6 +160,7 @@ class Gains(pid.Gains):
                 self.thrust_min,
                 self.thrust_max,
                 self.thrust_xy_margin,
+                self.drag_per_mass,
             ]
         )
 
@@ -223,6 +239,7 @@ class Gains(pid.Gains):
             # this vehicle's hover, so a vehicle hovering below 0.12 (rotorpy's Hummingbird:
             # 0.098) still has T_min < hover
             thrust_min=MPC_THR_MIN * vehicle.hover_thrust / vehicle.thrust_max / MPC_THR_HOVER,
+            drag_per_mass=vehicle.drag_coefficient / vehicle.mass,
         )
 
 
@@ -326,7 +343,7 @@ def _position_kernel(
 ) -> None:
     """Runs of three (x, y, z) elements, flat (runs·3,). Writes out (4, runs·3): I, v, v̇_f, U;
     flags (2, runs): thrust saturated, tilt limited."""
-    xy_speed, up_speed, down_speed, tilt_max, hover, thrust_min, thrust_max, margin = (
+    xy_speed, up_speed, down_speed, tilt_max, hover, thrust_min, thrust_max, margin, drag = (
         limits[0],
         limits[1],
         limits[2],
@@ -335,6 +352,7 @@ def _position_kernel(
         limits[5],
         limits[6],
         limits[7],
+        limits[8],
     )
     for r in range(x1.shape[0] // 3):
         k = 3 * r
@@ -357,7 +375,8 @@ def _position_kernel(
             )
             out[1, k + i], out[2, k + i] = x2[k + i], rate
             held = integral[k + i] if i < 2 else min(max(integral[k + i], -gravity), gravity)
-            accel[i] = yd_ddot[k + i] + p[_GAINS.k_p] * error[i] + held - p[_GAINS.k_d] * rate
+            feed_forward = yd_ddot[k + i] + drag * yd_dot[k + i]
+            accel[i] = feed_forward + p[_GAINS.k_p] * error[i] + held - p[_GAINS.k_d] * rate
         # body z from the horizontal acceleration and g (decoupled from a_z), tilt-limited
         bx, by, bz = accel[0], accel[1], gravity
         norm = math.sqrt(bx * bx + by * by + bz * bz)

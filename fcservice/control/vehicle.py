@@ -35,6 +35,7 @@ class NominalVehicle:
     rotor_speed_max: float = 400.0  # rad/s
     rotor_speed_min: float = 40.0  # rad/s, armed idle = 0.1 * rotor_speed_max
     tilt_max: float = math.radians(35.0)  # rad, limit on each arcsin argument of II.29
+    drag_coefficient: float = 0.0  # N s/m, linear translational drag −c·v (the thesis vehicle: none)
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -47,8 +48,9 @@ class NominalVehicle:
         for name in positive:
             if getattr(self, name) <= 0.0:
                 raise VehicleParameterError(f"{name} must be > 0, got {getattr(self, name)!r}")
-        if self.rotor_inertia < 0.0:
-            raise VehicleParameterError(f"rotor_inertia must be >= 0, got {self.rotor_inertia!r}")
+        for name in ("rotor_inertia", "drag_coefficient"):
+            if getattr(self, name) < 0.0:
+                raise VehicleParameterError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         if not 0.0 <= self.rotor_speed_min < self.rotor_speed_max:
             raise VehicleParameterError(
                 f"rotor_speed_min must be in [0, rotor_speed_max={self.rotor_speed_max}), "

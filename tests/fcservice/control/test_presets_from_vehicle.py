@@ -60,6 +60,9 @@ def test_every_preset_on_the_thesis_vehicle_is_what_it_was_before_it_took_a_vehi
     # the one new field: NNFOBC's bound on Ĝ's weights, the old common bound on this vehicle
     for key in [k for k in now if k.endswith(".g_weight_bound")]:
         assert now.pop(key) == snapshot[key.replace("g_weight_bound", "weight_bound")]
+    # and PX4PID's drag feed-forward c/m: none on the thesis vehicle (no drag)
+    for key in [k for k in now if k.endswith(".drag_per_mass")]:
+        assert now.pop(key) == [0.0]
     assert now == snapshot
 
 

@@ -42,6 +42,7 @@ def test_frozen():
         {"ixx": float("nan")},
         {"arm": float("inf")},
         {"rotor_inertia": -1e-6},
+        {"drag_coefficient": -0.1},
         {"rotor_speed_min": 400.0},
         {"rotor_speed_min": -1.0},
         {"tilt_max": 0.0},

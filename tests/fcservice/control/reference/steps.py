@@ -309,7 +309,7 @@ def px4pid_step(gains, state, inputs, dt):
     """PX4's PositionControl on x, y, z (NWU), the PID cascade on φ, θ, ψ: the module doc's
     equations, vectorised over the runs."""
     x = inputs.select(slice(0, 3))
-    xy_speed, up_speed, down_speed, tilt, hover, t_min, t_max, margin = gains.position_limits
+    xy_speed, up_speed, down_speed, tilt, hover, t_min, t_max, margin, drag = gains.position_limits
     gravity, mass = -x.f_nominal[..., 2], 1.0 / x.g_nominal[..., 0]
     newtons = mass * gravity / hover
     position_part = gains.k_outer[:3] * x.e1
@@ -329,7 +329,7 @@ def px4pid_step(gains, state, inputs, dt):
     rate = state.acceleration + dt / (dt + time_constant) * ((x.x2 - state.previous_velocity) / dt - state.acceleration)
     integral = state.integral.copy()
     integral[..., 2] = np.clip(integral[..., 2], -gravity, gravity)
-    accel = x.yd_ddot + gains.k_p[:3] * error + integral - gains.k_d[:3] * rate
+    accel = x.yd_ddot + drag * x.yd_dot + gains.k_p[:3] * error + integral - gains.k_d[:3] * rate
     body = np.stack([accel[..., 0], accel[..., 1], gravity], axis=-1)
     body /= np.linalg.norm(body, axis=-1, keepdims=True)
     limited = body[..., 2] < np.cos(tilt)

@@ -98,6 +98,19 @@ def test_kernel_step_equals_the_numpy_reference_on_randomised_inputs(law, preset
         inputs = _random_inputs(rng, law in BOUNDED)
 
 
+def test_px4pid_kernel_equals_the_numpy_reference_with_the_vehicle_s_drag_fed_forward():
+    """PX4PID on a vehicle with linear drag (rotorpy's Hummingbird's 0.22 N s/m): the kernel's
+    feed-forward (c/m) v_d is the reference's."""
+    rng = np.random.default_rng(7)
+    gains = laws.preset_gains("px4pid", "tuned", NominalVehicle(drag_coefficient=0.22))
+    assert gains.drag_per_mass > 0.0
+    inputs = _random_inputs(rng, True)
+    state = laws.law_module("px4pid").initial_state(gains, inputs, np.zeros((RUNS, 6)))
+    for _ in range(10):
+        state, _ = _compare("px4pid", gains, state, inputs)
+        inputs = _random_inputs(rng, True)
+
+
 @pytest.mark.parametrize("law", laws.LAWS)
 def test_kernel_step_equals_the_numpy_reference_at_varying_intervals(law):
     """Each step over its own interval (0.2 to 5 nominal periods, as the cascade may give): the
