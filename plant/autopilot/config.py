@@ -6,6 +6,7 @@ link URLs and the default telemetry streams per link.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -85,6 +86,7 @@ class PlantConfig:
     estimator: str | None = None  # "model" or "truth"; None: model at px4 fidelity, else truth
     estimator_seed: int = 0
     autopilot: str = "px4"  # the dialect: "px4" (at `fidelity`) or "ardupilot" (ArduCopter)
+    attitude_bandwidth: float | None = None  # [rad/s] roll/pitch (AttitudeLoopGains.with_bandwidth); None: MC_*
 
     def __post_init__(self) -> None:
         if self.autopilot not in AUTOPILOTS:
@@ -98,6 +100,9 @@ class PlantConfig:
             raise ValueError(f"extension {unknown[0]!r} is not one of {', '.join(EXTENSIONS)}")
         if self.estimator is not None and self.estimator not in estimation.ESTIMATORS:
             raise ValueError(f"estimator {self.estimator!r} is not one of {', '.join(estimation.ESTIMATORS)}")
+        bandwidth = self.attitude_bandwidth
+        if bandwidth is not None and not (math.isfinite(bandwidth) and bandwidth > 0.0):
+            raise ValueError(f"attitude bandwidth must be a positive number of rad/s, got {bandwidth:g}")
 
     @property
     def estimator_kind(self) -> str:

@@ -20,6 +20,7 @@ from plant import frames
 from plant.autopilot import ardupilot
 from plant.autopilot import modes as mode_rules
 from plant.autopilot import params as plant_params
+from plant.autopilot.attitude_loop import AttitudeLoopGains
 from plant.autopilot.config import PlantConfig, initial_values
 from plant.autopilot.core import AutopilotCore, Setpoint
 from plant.autopilot.fidelity import Fidelity, fidelity_of
@@ -57,6 +58,16 @@ class Vehicle:
             load_scenario(config.scenario) if config.scenario is not None else None
         )
         self.values = initial_values(config)
+        # The inner loop's gains before the MC_* values: placed at the configured bandwidth for
+        # the vehicle the plant starts with, whose attitude P the MC_ROLL_P/MC_PITCH_P read back.
+        self._inner_loop_base = (
+            AttitudeLoopGains()
+            if config.attitude_bandwidth is None
+            else AttitudeLoopGains().with_bandwidth(
+                config.attitude_bandwidth, plant_params.vehicle_params(self.values).motor_time_constant
+            )
+        )
+        self.values["MC_ROLL_P"], self.values["MC_PITCH_P"] = self._inner_loop_base.attitude_p[:2]
         if config.rig is None and self._configured_scenario is not None:
             self.values["SIM_RIG"] = plant_params.RIGS.index(self._configured_scenario.rig)
         self.fidelity: Fidelity = fidelity_of(config.autopilot, config.fidelity)
@@ -94,7 +105,9 @@ class Vehicle:
         )
         simulator.reset(on_ground=True)
         return AutopilotCore(
-            simulator, control_period=1.0 / self.config.rate_hz, gains=plant_params.attitude_gains(self.values)
+            simulator,
+            control_period=1.0 / self.config.rate_hz,
+            gains=plant_params.attitude_gains(self.values, self._inner_loop_base),
         )
 
     @property
@@ -339,7 +352,7 @@ class Vehicle:
         if name == "SIM_DIST_EN":
             self.core.simulator.disturbances = bool(self.values[name])
         elif name.startswith("MC_"):
-            self.core.gains = plant_params.attitude_gains(self.values)
+            self.core.gains = plant_params.attitude_gains(self.values, self._inner_loop_base)
 
     def start_scenario(self, index: int) -> bool:
         """Scenario time 0 is now, for catalogue entry ``index`` (−1: the current one); whether started."""
