@@ -22,9 +22,9 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from functools import cached_property
-from typing import Sequence
 
 import numpy as np
 from numba import njit
@@ -33,7 +33,7 @@ __all__ = ["AttitudeLoopGains", "BandwidthCapped", "RateLoopState", "attitude_ra
 
 Vector3 = tuple[float, float, float]
 
-_RATE_LOOP_DAMPING = 0.7   # ζ of the rate loop's pole pair in `AttitudeLoopGains.with_bandwidth`
+_RATE_LOOP_DAMPING = 0.7  # ζ of the rate loop's pole pair in `AttitudeLoopGains.with_bandwidth`
 
 
 class BandwidthCapped(UserWarning):
@@ -86,19 +86,27 @@ class AttitudeLoopGains:
             raise ValueError(f"motor time constant must be a positive number of seconds, got {motor_time_constant!r}")
         tau, damping = motor_time_constant, _RATE_LOOP_DAMPING
         if bandwidth > 1.0 / tau:
-            warnings.warn(BandwidthCapped(
-                f"attitude bandwidth {bandwidth:g} rad/s is above the motors' 1/tau_m = {1.0 / tau:g} rad/s "
-                f"(tau_m {tau:g} s): placed at {1.0 / tau:g} rad/s"), stacklevel=2)
+            warnings.warn(
+                BandwidthCapped(
+                    f"attitude bandwidth {bandwidth:g} rad/s is above the motors' 1/tau_m = {1.0 / tau:g} rad/s "
+                    f"(tau_m {tau:g} s): placed at {1.0 / tau:g} rad/s"
+                ),
+                stacklevel=2,
+            )
             bandwidth = 1.0 / tau
         rate_pair = max(3.0 * bandwidth, ((1.0 + self.rate_d[0]) / tau - bandwidth) / (2.0 * damping))
         rate_d = tau * (bandwidth + 2.0 * damping * rate_pair) - 1.0
         rate_p = tau * (2.0 * damping * rate_pair * bandwidth + rate_pair**2)
         attitude_p = tau * bandwidth * rate_pair**2 / rate_p
-        return replace(self, attitude_p=(attitude_p, attitude_p, self.attitude_p[2]),
-                       rate_p=(rate_p, rate_p, self.rate_p[2]), rate_i=(0.8 * rate_p, 0.8 * rate_p, self.rate_i[2]),
-                       rate_d=(rate_d, rate_d, self.rate_d[2]))
+        return replace(
+            self,
+            attitude_p=(attitude_p, attitude_p, self.attitude_p[2]),
+            rate_p=(rate_p, rate_p, self.rate_p[2]),
+            rate_i=(0.8 * rate_p, 0.8 * rate_p, self.rate_i[2]),
+            rate_d=(rate_d, rate_d, self.rate_d[2]),
+        )
 
-    @cached_property   # read every physics step; the gains are frozen
+    @cached_property  # read every physics step; the gains are frozen
     def yaw_weight(self) -> float:
         """How much of the yaw error the attitude loop corrects relative to tilt (PX4)."""
         return min(max(self.attitude_p[2] / self.attitude_p[0], 0.0), 1.0) if self.attitude_p[0] > 0 else 1.0
@@ -115,24 +123,40 @@ class RateLoopState:
 def gain_vector(gains: AttitudeLoopGains) -> np.ndarray:
     """The gains as the kernels take them: P, rate max, rate P, I, D, integrator limit (3 each),
     then the yaw weight."""
-    return np.array([*gains.attitude_p, *gains.rate_max, *gains.rate_p, *gains.rate_i,
-                     *gains.rate_d, *gains.integrator_limit, gains.yaw_weight], dtype=float)
+    return np.array(
+        [
+            *gains.attitude_p,
+            *gains.rate_max,
+            *gains.rate_p,
+            *gains.rate_i,
+            *gains.rate_d,
+            *gains.integrator_limit,
+            gains.yaw_weight,
+        ],
+        dtype=float,
+    )
 
 
 # The kernels below run at the physics rate inside the autopilot core's fused period; their
 # operations keep the order of the scalar maths they replaced (no fastmath).
 
+
 @njit(cache=True)
 def clip_symmetric(value: float, bound: float) -> float:
-    low = -bound if -bound > value else value   # Python's max/min
+    low = -bound if -bound > value else value  # Python's max/min
     return bound if bound < low else low
 
 
 @njit(cache=True)
-def _multiply(aw: float, ax: float, ay: float, az: float, bw: float, bx: float, by: float,
-              bz: float) -> tuple[float, float, float, float]:
-    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
+def _multiply(
+    aw: float, ax: float, ay: float, az: float, bw: float, bx: float, by: float, bz: float
+) -> tuple[float, float, float, float]:
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    )
 
 
 @njit(cache=True)
@@ -149,8 +173,9 @@ def _thrust_axis(w: float, x: float, y: float, z: float) -> tuple[float, float, 
 
 
 @njit(cache=True)
-def rate_setpoint_kernel(q: np.ndarray, q_desired: np.ndarray, ff: np.ndarray, gains: np.ndarray,
-                         out: np.ndarray) -> None:
+def rate_setpoint_kernel(
+    q: np.ndarray, q_desired: np.ndarray, ff: np.ndarray, gains: np.ndarray, out: np.ndarray
+) -> None:
     """`attitude_rate_setpoint` into `out` (3,); `gains` is a `gain_vector`."""
     qw, qx, qy, qz = _unit(q[0], q[1], q[2], q[3])
     dw, dx, dy, dz = _unit(q_desired[0], q_desired[1], q_desired[2], q_desired[3])
@@ -171,8 +196,9 @@ def rate_setpoint_kernel(q: np.ndarray, q_desired: np.ndarray, ff: np.ndarray, g
     w = 1.0 if 1.0 < w else w
     z = -1.0 if -1.0 > yz else yz
     z = 1.0 if 1.0 < z else z
-    gw, gx, gy, gz = _multiply(rw, rx, ry, rz, math.cos(weight * math.acos(w)), 0.0, 0.0,
-                               math.sin(weight * math.asin(z)))
+    gw, gx, gy, gz = _multiply(
+        rw, rx, ry, rz, math.cos(weight * math.acos(w)), 0.0, 0.0, math.sin(weight * math.asin(z))
+    )
     ew, ex, ey, ez = _multiply(qw, -qx, -qy, -qz, gw, gx, gy, gz)
     ew, ex, ey, ez = _unit(ew, ex, ey, ez)
     out[0] = clip_symmetric(2.0 * ex * gains[0] + ff[0], gains[3])
@@ -181,8 +207,15 @@ def rate_setpoint_kernel(q: np.ndarray, q_desired: np.ndarray, ff: np.ndarray, g
 
 
 @njit(cache=True)
-def rate_loop_kernel(memory: np.ndarray, rates: np.ndarray, rate_setpoint: np.ndarray,
-                     inertia: np.ndarray, gains: np.ndarray, dt: float, torque: np.ndarray) -> None:
+def rate_loop_kernel(
+    memory: np.ndarray,
+    rates: np.ndarray,
+    rate_setpoint: np.ndarray,
+    inertia: np.ndarray,
+    gains: np.ndarray,
+    dt: float,
+    torque: np.ndarray,
+) -> None:
     """`rate_loop_step` on `memory` (7,) in place — integral (3), last rates (3), whether there
     are last rates (0/1) — with the torque into `torque` (3,)."""
     have_previous = memory[6] != 0.0
@@ -213,8 +246,13 @@ def attitude_rate_setpoint(
     to ``gains.rate_max``.
     """
     out = np.empty(3)
-    rate_setpoint_kernel(np.asarray(q_nwu_flu, dtype=float), np.asarray(q_desired_nwu_flu, dtype=float),
-                         np.asarray(body_rates_ff, dtype=float), gain_vector(gains), out)
+    rate_setpoint_kernel(
+        np.asarray(q_nwu_flu, dtype=float),
+        np.asarray(q_desired_nwu_flu, dtype=float),
+        np.asarray(body_rates_ff, dtype=float),
+        gain_vector(gains),
+        out,
+    )
     a, b, c = out.tolist()
     return (a, b, c)
 
@@ -231,11 +269,20 @@ def rate_loop_step(
 
     ``inertia`` is the diagonal of J the autopilot assumes (the nominal vehicle's).
     """
-    memory = np.array([*state.integral, *(state.previous_rates or (0.0, 0.0, 0.0)),
-                       0.0 if state.previous_rates is None else 1.0], dtype=float)
+    memory = np.array(
+        [*state.integral, *(state.previous_rates or (0.0, 0.0, 0.0)), 0.0 if state.previous_rates is None else 1.0],
+        dtype=float,
+    )
     torque = np.empty(3)
-    rate_loop_kernel(memory, np.asarray(body_rates, dtype=float), np.asarray(rate_setpoint, dtype=float),
-                     np.asarray(inertia, dtype=float), gain_vector(gains), float(dt), torque)
+    rate_loop_kernel(
+        memory,
+        np.asarray(body_rates, dtype=float),
+        np.asarray(rate_setpoint, dtype=float),
+        np.asarray(inertia, dtype=float),
+        gain_vector(gains),
+        float(dt),
+        torque,
+    )
     i0, i1, i2, r0, r1, r2, _ = memory.tolist()
     t0, t1, t2 = torque.tolist()
     return RateLoopState(integral=(i0, i1, i2), previous_rates=(r0, r1, r2)), (t0, t1, t2)
