@@ -221,16 +221,31 @@ class FlightService:
                     await self.telemetry.close()
                 for task in tasks:
                     task.cancel()
+        except Exception as exc:  # a task's defect ends the run: said, and kept with its traceback
+            self._task_failed(exc)
         finally:
             await self.link.close()
             logging.getLogger("fcservice").removeHandler(handler)
             handler.close()
             self.files.close_tlog()
-            if self.status.system is None:
+            if self.status.system is None and not self.result.startswith("failed:"):
                 self.files.discard()  # the vehicle was never heard: nothing flown, no folder
             else:
                 self.files.write(self.summary(), self.store)
         return self.exit_code
+
+    def _task_failed(self, error: Exception) -> None:
+        """An unexpected exception in one of the service's tasks (a defect, not a flight outcome):
+        one line on the console and in run.json, the traceback in the run folder's service.log.
+        Every task has stopped with it, so has the setpoint stream: the autopilot's offboard-loss
+        failsafe takes the vehicle."""
+        first: BaseException = error
+        while isinstance(first, BaseExceptionGroup):
+            first = first.exceptions[0]
+        log.error("a service task failed", exc_info=error)
+        self.result = f"failed: internal error {type(first).__name__}: {first}"
+        self.event(f"{self.result} (traceback in {self.run_dir / 'service.log'}); the setpoint stream has stopped, "
+                   "the autopilot's offboard-loss failsafe has the vehicle", mavlink.MAV_SEVERITY_CRITICAL)
 
     def _warm_up(self) -> None:
         """The laws' kernels and the scenario's reference signals (their kernels compile on
