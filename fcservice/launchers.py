@@ -5,9 +5,9 @@ A launcher starts a vehicle (a process of its own), says when it is ready and wh
 
 - `PX4Sitl`: a real PX4 SITL from a ``run`` script such as ``../shared/px4-sitl/run`` (``run
   WORKDIR [INSTANCE]``; the API link sends to UDP 14540 + INSTANCE), ready when its console says
-  ``Ready for takeoff``. Booting takes 15–20 s, so one PX4 is kept for several flights unless a
-  fresh one is asked for (``fresh``): each flight ends landed and disarmed, which is where the
-  next one starts from.
+  ``Ready for takeoff``. Booting takes 15–20 s; ``fresh`` boots one per flight, else one PX4 is
+  kept for several (each flight ends landed and disarmed, but the estimate's drift and a vehicle
+  left tilted carry into the next one: docs/px4.md).
 - `Fcplant`: ``fcplant --fidelity px4`` (PX4-faithful) on free local ports, fresh per flight
   (it boots in seconds), lockstep by default: one control period per setpoint, so a loaded
   machine slows the flight down instead of changing it (in real time on a machine at load 18

@@ -58,6 +58,9 @@ __all__ = [
 
 VEHICLES = ("px4-sitl", "fcplant")
 DEFAULT_SCENARIOS = ("iv-hover", "iv-circle")
+# PX4 SIH runs on the wall clock: at 1 the service read its 125 Hz ODOMETRY at 111 Hz with a
+# 2.25 s gap (load 7), at 0.5 at 123 Hz, 60 ms at most (load 9; docs/px4.md)
+PX4_SPEED_FACTOR = 0.5
 _FLIGHT_FILE = "flight.json"
 _STOP_GRACE_S = 90.0  # s a flight stopped at its time-out may take to land (SIGTERM: NAV_LAND)
 CSV_FIELDS = (
@@ -73,6 +76,7 @@ CSV_FIELDS = (
     "rmse_y",
     "rmse_z",
     "state_rate_hz",
+    "vehicle_speed",
     "wall_s",
     "ratio_to_baseline",
     "ratio_to_other_vehicle",
@@ -113,6 +117,7 @@ class FlightResult:
     run_dir: str
     ratio_to_baseline: float = math.nan
     ratio_to_other_vehicle: float = math.nan
+    vehicle_speed: float = math.nan  # vehicle seconds per wall second over the flight (run.json's timing)
 
 
 def landed_by(run: dict[str, Any] | None) -> str:
@@ -169,7 +174,17 @@ def read_result(out: Path, flight: Flight) -> FlightResult | None:
         state_rate_hz=_number(run.get("state_rate_hz") if run else None),
         wall_s=float(record["wall_s"]),
         run_dir=str(runs[-1].parent) if runs else "",
+        vehicle_speed=_vehicle_speed(run),
     )
+
+
+def _vehicle_speed(run: dict[str, Any] | None) -> float:
+    """Vehicle seconds per wall second: the loop's ticks per wall second over its ticks per
+    vehicle second (PX4_SIM_SPEED_FACTOR as achieved; a lockstep plant's pace)."""
+    if run is None:
+        return math.nan
+    per_wall_s, per_vehicle_s = _number(run.get("timing", {}).get("wall_rate_hz")), _number(run.get("state_rate_hz"))
+    return per_wall_s / per_vehicle_s if per_vehicle_s > 0 else math.nan
 
 
 def _service_command(flight: Flight, url: str, runs: Path, duration: float | None) -> list[str]:
@@ -254,6 +269,25 @@ def with_ratios(results: Sequence[FlightResult]) -> list[FlightResult]:
 
 def _f(value: float, digits: int = 3) -> str:
     return f"{value:.{digits}f}" if math.isfinite(value) else "—"
+
+
+def clock_lines(results: Sequence[FlightResult]) -> str:
+    """One line per vehicle: the range over its flights of the state rate the service achieved (per
+    vehicle second) and of the vehicle's clock against the wall — what says whether the laws ran
+    at their rate (a loaded machine starves a real-time vehicle's client)."""
+
+    def span(values: Sequence[float], digits: int) -> str:
+        finite = [v for v in values if math.isfinite(v)]
+        return f"{min(finite):.{digits}f}–{max(finite):.{digits}f}" if finite else "—"
+
+    lines = []
+    for v in dict.fromkeys(r.vehicle for r in results):
+        mine = [r for r in results if r.vehicle == v]
+        lines.append(
+            f"{v}: {len(mine)} flights; states {span([r.state_rate_hz for r in mine], 0)} Hz of vehicle time, "
+            f"vehicle clock {span([r.vehicle_speed for r in mine], 2)}× the wall clock"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def format_table(results: Sequence[FlightResult]) -> str:
@@ -372,12 +406,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="PX4 SITL instance (its API link on UDP 14540+N; default 0)",
     )
     parser.add_argument(
-        "--px4-fresh",
+        "--px4-reuse",
         action="store_true",
-        help="boot a fresh PX4 for every flight (default: one PX4 for all its flights; each ends landed and disarmed)",
+        help="one PX4 for all its flights (faster; but what its estimator drifted to in one flight, and a vehicle "
+        "left tilted, carry into the next: default a fresh PX4 for every flight)",
     )
     parser.add_argument(
-        "--px4-speed-factor", type=float, metavar="N", help="PX4_SIM_SPEED_FACTOR for the SITL (default: real time)"
+        "--px4-speed-factor",
+        type=float,
+        default=PX4_SPEED_FACTOR,
+        metavar="N",
+        help=f"PX4_SIM_SPEED_FACTOR for the SITL (default {PX4_SPEED_FACTOR:g}: PX4 at half speed, so the service "
+        "gets twice the wall time per state on a loaded machine; 1: real time)",
     )
     parser.add_argument(
         "--vehicles",
@@ -437,13 +477,13 @@ def _launchers(args: argparse.Namespace, vehicles: Sequence[str]) -> dict[str, L
             )
         if args.px4_instance < 0:
             raise UserError(f"--px4-instance must be >= 0, got {args.px4_instance}")
-        if args.px4_speed_factor is not None and not args.px4_speed_factor > 0:
+        if not args.px4_speed_factor > 0:
             raise UserError(f"--px4-speed-factor must be > 0, got {args.px4_speed_factor}")
         launchers["px4-sitl"] = PX4Sitl(
             px4_sitl_script(args.px4_sitl),
             args.out / "px4-sitl" / "vehicle",
             args.px4_instance,
-            fresh=args.px4_fresh,
+            fresh=not args.px4_reuse,
             speed_factor=args.px4_speed_factor,
         )
     if "fcplant" in vehicles:
@@ -469,10 +509,10 @@ def run(args: argparse.Namespace) -> int:
     flights = [Flight(v, s, c) for v in vehicles for s in scenarios for c in controllers]
     args.out.mkdir(parents=True, exist_ok=True)
     speed = os.environ.get("PX4_SIM_SPEED_FACTOR")
-    if speed and args.px4_speed_factor is None and "px4-sitl" in vehicles:
+    if speed and "px4-sitl" in vehicles:
         print(
             f"fcservice flights: PX4_SIM_SPEED_FACTOR={speed} in the environment is not passed on "
-            "(--px4-speed-factor N does)",
+            f"(--px4-speed-factor N is; {args.px4_speed_factor:g} now)",
             file=sys.stderr,
         )
     results = fly_flights(
@@ -486,7 +526,7 @@ def run(args: argparse.Namespace) -> int:
         fly=not args.read_only,
     )
     write_csv(results, args.out / "flights.csv")
-    table = format_table(results)
+    table = clock_lines(results) + "\n" + format_table(results)
     (args.out / "table.md").write_text(table)
     print(table, end="")
     print(f"table {args.out / 'table.md'}; CSV {args.out / 'flights.csv'}", file=sys.stderr)

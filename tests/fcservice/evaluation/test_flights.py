@@ -7,6 +7,7 @@ test flies one against fcplant (`test_a_short_table_against_fcplant`).
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -14,7 +15,15 @@ from pathlib import Path
 import pytest
 
 from fcservice.cli import main
-from fcservice.evaluation.flights import FlightResult, format_table, landed_by, with_ratios
+from fcservice.evaluation.flights import (
+    Flight,
+    FlightResult,
+    clock_lines,
+    format_table,
+    landed_by,
+    read_result,
+    with_ratios,
+)
 
 
 def _result(vehicle: str, scenario: str, controller: str, rmse: float, code: int = 0) -> FlightResult:
@@ -90,6 +99,25 @@ def test_ratios_are_to_the_baseline_on_the_same_vehicle_and_to_the_other_vehicle
     assert table[2].endswith("| 2.00 |") and "| — |" in table[4]
 
 
+def test_the_vehicle_clock_is_measured_from_run_json_and_each_vehicle_gets_its_ranges(tmp_path: Path) -> None:
+    # GIVEN a recorded flight whose loop ticked 61 times per wall second and 122 per vehicle second
+    flight = Flight("px4-sitl", "iv-hover", "pid")
+    run_dir = tmp_path / "px4-sitl" / "iv-hover" / "pid" / "runs" / "r1"
+    run_dir.mkdir(parents=True)
+    (run_dir.parent.parent / "flight.json").write_text(json.dumps({"exit_code": 0, "wall_s": 99.0, "why": ""}))
+    run = {"result": "landed", "flown": True, "events": [], "state_rate_hz": 122.0, "timing": {"wall_rate_hz": 61.0}}
+    (run_dir / "run.json").write_text(json.dumps(run))
+    # THEN PX4 ran at half speed, and that is what the clock lines say beside the state rate
+    result = read_result(tmp_path, flight)
+    assert result is not None and result.vehicle_speed == pytest.approx(0.5)
+    slower = dataclasses.replace(result, state_rate_hz=111.4, vehicle_speed=0.25)
+    unknown = dataclasses.replace(_result("fcplant", "iv-hover", "pid", 0.3), state_rate_hz=math.nan)
+    assert clock_lines([result, slower, unknown]).splitlines() == [
+        "px4-sitl: 2 flights; states 111–122 Hz of vehicle time, vehicle clock 0.25–0.50× the wall clock",
+        "fcplant: 1 flights; states — Hz of vehicle time, vehicle clock —× the wall clock",
+    ]
+
+
 @pytest.mark.parametrize(
     "args, message",
     [
@@ -100,6 +128,7 @@ def test_ratios_are_to_the_baseline_on_the_same_vehicle_and_to_the_other_vehicle
         (["--px4-sitl", "/no/such/run"], "--px4-sitl /no/such/run: no such file"),
         (["--vehicles", "ardupilot"], "--vehicles 'ardupilot': unknown ardupilot"),
         (["--duration", "0"], "--duration must be > 0"),
+        (["--px4-sitl", "/bin/sh", "--vehicles", "px4-sitl", "--px4-speed-factor", "0"], "must be > 0, got 0.0"),
         (["--laws", "none", "--no-baseline"], "nothing to fly"),
         (["--read-only", "--again"], "--read-only and --again"),
     ],
@@ -136,6 +165,7 @@ def test_a_short_table_against_fcplant(tmp_path: Path, capsys: pytest.CaptureFix
     # THEN a progress line for the flight, the table on stdout, the same in table.md, one CSV row
     assert "[1/1] fcplant iv-hover autopilot: exit 0, landed by service, RMSE Σ" in err
     assert out == (tmp_path / "table.md").read_text() and "| iv-hover | autopilot | 0 | service |" in out
+    assert out.startswith("fcplant: 1 flights; states ") and "× the wall clock\n\n| scenario" in out
     (row,) = csv.DictReader((tmp_path / "flights.csv").open())
     assert row["exit_code"] == "0" and float(row["rmse_position"]) > 0
     run = json.loads((Path(row["run_dir"]) / "run.json").read_text())
