@@ -220,8 +220,11 @@ class FlightService:
             first = first.exceptions[0]
         log.error("a service task failed", exc_info=error)
         self.result = f"failed: internal error {type(first).__name__}: {first}"
-        self.event(f"{self.result} (traceback in {self.run_dir / 'service.log'}); the setpoint stream has stopped, "
-                   "the autopilot's offboard-loss failsafe has the vehicle", mavlink.MAV_SEVERITY_CRITICAL)
+        self.event(
+            f"{self.result} (traceback in {self.run_dir / 'service.log'}); the setpoint stream has stopped, "
+            "the autopilot's offboard-loss failsafe has the vehicle",
+            mavlink.MAV_SEVERITY_CRITICAL,
+        )
 
     def _warm_up(self) -> None:
         """The laws' kernels and the scenario's reference signals (their kernels compile on
