@@ -15,6 +15,9 @@ from fcservice.service.vehicle.status import VehicleStatus
 __all__ = ["Commander", "OUR_IDS"]
 
 OUR_IDS = (1, 191)  # the service's system and component (MAV_COMP_ID_ONBOARD_COMPUTER)
+# The first try waits 1 s and each retry twice as long as the one before (1 + 2 + 4 s): a vehicle
+# starved of CPU (a lockstep fcplant or a SITL on a loaded machine) answered SET_MESSAGE_INTERVAL
+# and SET_MODE after more than the 3 s that three 1 s tries gave it, and the flight was aborted.
 _COMMAND_TIMEOUT = 1.0
 _COMMAND_RETRIES = 3
 _MAV_RESULTS = frozenset(mavlink.enums["MAV_RESULT"])
@@ -54,7 +57,7 @@ class Commander:
             self.acks[command] = future
             self.link.send(self.link.mav.command_long_encode(*self.status.target, command, attempt, *padded))
             try:
-                async with asyncio.timeout(_COMMAND_TIMEOUT):
+                async with asyncio.timeout(_COMMAND_TIMEOUT * 2**attempt):
                     result = await future
             except TimeoutError:
                 self.check_link()
