@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit
 
 from plant.autopilot.attitude_loop import AttitudeLoopGains, gain_vector
-from plant.autopilot.core import _ATTITUDE, _TORQUE, _inner_loop
+from plant.autopilot.core import _ATTITUDE, _TORQUE, _inner_loop, inner_loop_workspace
 from plant.batch_wind import DrydenGusts, DrydenSpec
 from plant.dynamics import CONDITION_FIELDS, NEWTON_EULER
 from plant.params import VehicleParams
@@ -145,21 +145,32 @@ def _add_gusts(rows: np.ndarray, velocity: np.ndarray, drag: np.ndarray) -> None
 
 
 @njit(cache=True)
-def _fly(x: np.ndarray, landed: np.ndarray, rows: np.ndarray, first: int, counts: np.ndarray,
-         offsets: np.ndarray, constants: np.ndarray, mode: int, command: np.ndarray,
+def _fly(x: np.ndarray, landed: np.ndarray, rows: np.ndarray, first: int, steps: int, done: int,
+         late: np.ndarray, constants: np.ndarray, mode: int, previous: np.ndarray, command: np.ndarray,
          gains: np.ndarray, memory: np.ndarray, status: np.ndarray, active: np.ndarray,
-         finite: np.ndarray, saturated: np.ndarray) -> None:
-    """`counts[r]` inner-loop steps of each active run from row `first + offsets[r]` of its rows."""
+         finite: np.ndarray, saturated: np.ndarray, work: np.ndarray) -> None:
+    """`steps` inner-loop steps of each active, finite run from row `first` of its rows, `done`
+    steps into the control period: those still within its latency `late[r]` under its `previous`
+    setpoint row, the rest under `command`. A non-finite U4 clears `finite[r]` and stops the run.
+    One workspace `work` (`inner_loop_workspace`) serves every run: nothing is allocated."""
     for r in range(x.shape[0]):
-        if not active[r] or counts[r] == 0:
+        if not (active[r] and finite[r]):
             continue
-        start = first + offsets[r]
-        done_landed, _, steps_saturated, _, ok = _inner_loop(
-            NEWTON_EULER, x[r], landed[r], False, True, rows[r, start:start + counts[r]],
-            counts[r], constants[r], mode, command[r], gains, memory[r], status[r])
-        landed[r] = done_landed
-        saturated[r] += steps_saturated
-        finite[r] = ok
+        old = min(max(late[r] - done, 0), steps)
+        for part in range(2):   # the previous setpoint's steps, then the new one's
+            count = old if part == 0 else steps - old
+            if count == 0:
+                continue
+            start = first if part == 0 else first + old
+            setpoint = previous[r] if part == 0 else command[r]
+            done_landed, _, steps_saturated, _, ok = _inner_loop(
+                NEWTON_EULER, x[r], landed[r], False, True, rows[r, start:start + count], count,
+                constants[r], mode, setpoint, gains, memory[r], status[r], work)
+            landed[r] = done_landed
+            saturated[r] += steps_saturated
+            if not ok:
+                finite[r] = False
+                break
 
 
 class BatchPlant:
@@ -195,6 +206,7 @@ class BatchPlant:
         self.active = np.ones(count, dtype=bool)
         self.failed = np.zeros(count, dtype=bool)   # stopped: a non-finite U4 or state
         self.saturated_steps = np.zeros(count, dtype=np.int64)
+        self._work = inner_loop_workspace(self.x.shape[1])
         self._gains = gain_vector(gains)
         self._step_index = 0
         self._rows = np.empty((count, 0, len(CONDITION_FIELDS)))
@@ -300,14 +312,9 @@ class BatchPlant:
             n = min(steps - done, self._rows.shape[1] - index)
             if self._stuck:
                 self._stick(index, n)
-            # the part of this stretch still under the previous setpoint, then the rest
-            old = np.clip(late - done, 0, n)
-            _fly(self.x, self.landed, self._rows, index, old, np.zeros_like(old), self.constants,
-                 mode, previous, self._gains, self.memory, self.status, self.active, finite,
-                 self.saturated_steps)
-            _fly(self.x, self.landed, self._rows, index, n - old, old, self.constants, mode,
-                 command, self._gains, self.memory, self.status, self.active & finite, finite,
-                 self.saturated_steps)
+            _fly(self.x, self.landed, self._rows, index, n, done, late, self.constants, mode, previous,
+                 command, self._gains, self.memory, self.status, self.active, finite,
+                 self.saturated_steps, self._work)
             done += n
             self._step_index += n
         self._previous, self._previous_mode = command.copy(), mode

@@ -143,7 +143,7 @@ def _rotor_terms(o1: float, o2: float, o3: float, o4: float, c: np.ndarray
             c[8] * (f1 - f3), c[4] * s1 - c[5] * s2 + c[6] * s3 - c[7] * s4)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _ne_derivative(x: np.ndarray, o: np.ndarray, c: np.ndarray, out: np.ndarray) -> None:
     thrust, h_rotor, mx, my, mz = _rotor_terms(o[0], o[1], o[2], o[3], c)
     vx, vy, vz = x[3], x[4], x[5]
@@ -165,7 +165,7 @@ def _ne_derivative(x: np.ndarray, o: np.ndarray, c: np.ndarray, out: np.ndarray)
     out[12] = ((ixx - iyy) * p * q + mz + c[22]) / izz
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _thesis_derivative(x: np.ndarray, o: np.ndarray, c: np.ndarray, out: np.ndarray) -> None:
     thrust, h_rotor, mx, my, mz = _rotor_terms(o[0], o[1], o[2], o[3], c)
     phi, theta, psi, dphi, dtheta, dpsi = x[6], x[7], x[8], x[9], x[10], x[11]
@@ -186,7 +186,9 @@ def _thesis_derivative(x: np.ndarray, o: np.ndarray, c: np.ndarray, out: np.ndar
                - c[7] * (o4 * o4) + c[22]) / izz
 
 
-@njit(cache=True)
+# inlined into `_rk4` by numba with the two derivatives: as calls, their array arguments cost
+# more than the arithmetic (measured: an RK4 step ~40 % dearer)
+@njit(cache=True, inline="always")
 def _derivative(kind: int, x: np.ndarray, o: np.ndarray, c: np.ndarray, out: np.ndarray) -> None:
     if kind == NEWTON_EULER:
         _ne_derivative(x, o, c, out)
@@ -194,48 +196,62 @@ def _derivative(kind: int, x: np.ndarray, o: np.ndarray, c: np.ndarray, out: np.
         _thesis_derivative(x, o, c, out)
 
 
+#: Rows of the workspace `step_kernel_into` takes, each as long as the state: the four RK4
+#: slopes, the RK4 stage, and the rotor speeds at the middle (0..3) and end (4..7) of the step.
+STEP_WORK_ROWS = 6
+
+
 @njit(cache=True)
 def _rk4(kind: int, x: np.ndarray, start: np.ndarray, middle: np.ndarray, end: np.ndarray,
-         c: np.ndarray, dt: float, out: np.ndarray) -> None:
-    """Classical RK4 of the rigid body (x without the rotors) into `out`."""
+         c: np.ndarray, dt: float, out: np.ndarray, work: np.ndarray) -> None:
+    """Classical RK4 of the rigid body (x without the rotors) into `out`; `work` (≥ 5, ≥ n)
+    holds the slopes and the stage (its contents do not matter: nothing is read before written).
+    The slopes are taken as 1-D rows: indexing them as one 2-D array costs ~40 % more here."""
     n = x.shape[0]
-    k = np.empty((4, n))
-    stage = np.empty(n)
+    k1, k2, k3, k4, stage = work[0], work[1], work[2], work[3], work[4]
     half = 0.5 * dt
-    _derivative(kind, x, start, c, k[0])
+    _derivative(kind, x, start, c, k1)
     for i in range(n):
-        stage[i] = x[i] + half * k[0, i]
-    _derivative(kind, stage, middle, c, k[1])
+        stage[i] = x[i] + half * k1[i]
+    _derivative(kind, stage, middle, c, k2)
     for i in range(n):
-        stage[i] = x[i] + half * k[1, i]
-    _derivative(kind, stage, middle, c, k[2])
+        stage[i] = x[i] + half * k2[i]
+    _derivative(kind, stage, middle, c, k3)
     for i in range(n):
-        stage[i] = x[i] + dt * k[2, i]
-    _derivative(kind, stage, end, c, k[3])
+        stage[i] = x[i] + dt * k3[i]
+    _derivative(kind, stage, end, c, k4)
     sixth = dt / 6.0
     for i in range(n):
-        out[i] = x[i] + sixth * (k[0, i] + 2.0 * (k[1, i] + k[2, i]) + k[3, i])
+        out[i] = x[i] + sixth * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
 
 
 @njit(cache=True)
 def step_kernel(kind: int, x: np.ndarray, landed: bool, cmd: np.ndarray, c: np.ndarray,
-                  dt: float, gimbal: bool, new: np.ndarray) -> bool:
+                dt: float, gimbal: bool, new: np.ndarray) -> bool:
     """`step` into `new` (the next state); returns whether the vehicle now rests on the ground."""
+    return step_kernel_into(kind, x, landed, cmd, c, dt, gimbal, new,
+                            np.empty((STEP_WORK_ROWS, x.shape[0])))
+
+
+@njit(cache=True)
+def step_kernel_into(kind: int, x: np.ndarray, landed: bool, cmd: np.ndarray, c: np.ndarray,
+                     dt: float, gimbal: bool, new: np.ndarray, work: np.ndarray) -> bool:
+    """`step_kernel` with its workspace passed in (`STEP_WORK_ROWS` rows as long as `x`), so
+    that a caller stepping many times allocates nothing per step."""
     rotor = x.shape[0] - 4
-    end = np.empty(4)
+    middle, end = work[5, 0:4], work[5, 4:8]
     if kind == THESIS:   # instantaneous rotors
         for i in range(4):
             end[i] = cmd[i]
-        _rk4(kind, x[:rotor], end, end, end, c, dt, new[:rotor])
+        _rk4(kind, x[:rotor], end, end, end, c, dt, new[:rotor], work)
     else:
         # First-order motors under a held command, solved exactly: Ω(t) = u + (Ω0 − u)·e^(−t/τ)
         rate = dt * c[_INV_TAU]
         half, full = math.exp(-0.5 * rate), math.exp(-rate)
-        middle = np.empty(4)
         for i in range(4):
             middle[i] = cmd[i] + (x[rotor + i] - cmd[i]) * half
             end[i] = cmd[i] + (x[rotor + i] - cmd[i]) * full
-        _rk4(kind, x[:rotor], x[rotor:], middle, end, c, dt, new[:rotor])
+        _rk4(kind, x[:rotor], x[rotor:], middle, end, c, dt, new[:rotor], work)
     for i in range(4):
         new[rotor + i] = end[i]
     if kind == NEWTON_EULER:
@@ -323,7 +339,7 @@ def _kernel_rk4(kind: int, size: int, x: Sequence[float],
     """One RK4 step of model `kind` (`size` state floats) through the kernel, as a list."""
     out = np.empty(size)
     start, middle, end = (_floats(u) for u in inputs)
-    _rk4(kind, _floats(x), start, middle, end, _floats(c), float(dt), out)
+    _rk4(kind, _floats(x), start, middle, end, _floats(c), float(dt), out, np.empty((5, size)))
     return out.tolist()
 
 

@@ -43,7 +43,7 @@ from plant.autopilot.attitude_loop import (
     rate_loop_kernel,
     rate_setpoint_kernel,
 )
-from plant.dynamics import NEWTON_EULER, step_kernel
+from plant.dynamics import NEWTON_EULER, STEP_WORK_ROWS, step_kernel_into
 from plant.frames import euler_to_quat_row
 from plant.mixer import mix_into
 from plant.autopilot.position_hold import PositionHoldGains, position_hold_setpoint
@@ -126,6 +126,7 @@ class AutopilotCore:
         self._command = np.zeros(11)      # the held setpoint as `_inner_loop` takes it
         self._packed_gains: AttitudeLoopGains | None = None
         self._gain_vector = gain_vector(gains)
+        self._work = inner_loop_workspace(simulator._x.shape[0])   # `_inner_loop`'s, reused
         # The nominal vehicle's constants, read once: the inner loop runs at the physics rate.
         params = simulator.params
         self._torque_max = tuple(params.torque_max.tolist())
@@ -197,7 +198,7 @@ class AutopilotCore:
             landed, done, saturated, last, finite = _inner_loop(
                 simulator._kind, simulator._x, simulator.landed, simulator._gimbal,
                 simulator.armed, rows, n, self._constants, mode, command, self._gain_vector,
-                self._rate_memory, self._status_values)
+                self._rate_memory, self._status_values, self._work)
             simulator._advanced(done, landed, saturated, last)
             self._status = None
             if not finite:
@@ -218,30 +219,43 @@ class AutopilotCore:
 _IDLE, _TORQUE, _ATTITUDE, _RATES = 0, 1, 2, 3   # what `_inner_loop` does with its command
 
 
+#: Rows of the workspace `_inner_loop` takes (`inner_loop_workspace`): `step_kernel_into`'s, the
+#: next state, the attitude (0..3), rates (4..6), rate setpoint (7..9) and torque (10..12), the
+#: rotor command (0..3).
+_INNER_WORK_ROWS = STEP_WORK_ROWS + 3
+
+
+def inner_loop_workspace(state_size: int) -> np.ndarray:
+    """A workspace for `_inner_loop` of a state of `state_size` floats (reused call after call)."""
+    return np.empty((_INNER_WORK_ROWS, state_size))
+
+
 @njit(cache=True)
 def _inner_loop(kind: int, x: np.ndarray, landed: bool, gimbal: bool, armed: bool,
                 rows: np.ndarray, steps: int, constants: np.ndarray, mode: int,
                 command: np.ndarray, gains: np.ndarray, memory: np.ndarray,
-                status: np.ndarray) -> tuple[bool, int, int, bool, bool]:
+                status: np.ndarray, work: np.ndarray) -> tuple[bool, int, int, bool, bool]:
     """`steps` physics steps of the inner loop under one setpoint, `x` stepped in place.
 
     `constants` are the nominal vehicle's (`AutopilotCore._constants`). `command`: the torque
     (3) in torque mode, the attitude (4) and rate feed-forward (3) at 3..9, the normalised
     thrust at 10; `memory` is the rate PID's (`rate_loop_kernel`). Per step: the torque
     (attitude P → rate PID in attitude mode), U4 = [U_z, τx/l, τy/l, τz] (II.17), the nominal mixer, the
-    physics. `status` gets the last step's `InnerLoopStatus` fields. Returns (landed, steps
-    taken, saturated steps, last saturated, U4 finite); a non-finite U4 stops before its step.
+    physics. `status` gets the last step's `InnerLoopStatus` fields. `work` is the caller's
+    (`inner_loop_workspace`; what it holds before does not matter), so a call allocates nothing.
+    Returns (landed, steps taken, saturated steps, last saturated, U4 finite); a non-finite U4
+    stops before its step.
     """
     dt, kf, km, high = constants[0], constants[1], constants[2], constants[3]
     idle, thrust_max, arm = constants[4], constants[5], constants[6]
     inertia = constants[7:10]
     thrust = command[10]
-    scratch = np.empty_like(x)
-    attitude = np.empty(4)
-    rates = np.empty(3)
-    rate_sp = np.zeros(3)
-    torque = np.zeros(3)
-    omega = np.empty(4)
+    scratch = work[STEP_WORK_ROWS]
+    loop = work[STEP_WORK_ROWS + 1]
+    attitude, rates, rate_sp, torque = loop[0:4], loop[4:7], loop[7:10], loop[10:13]
+    omega = work[STEP_WORK_ROWS + 2, 0:4]
+    rate_sp[:] = 0.0
+    torque[:] = 0.0
     saturated_steps = 0
     saturated = False
     rotor = x.shape[0] - 4
@@ -275,7 +289,7 @@ def _inner_loop(kind: int, x: np.ndarray, landed: bool, gimbal: bool, armed: boo
         else:   # disarmed, the rotors are commanded to 0
             omega[:] = 0.0
             saturated = False
-        landed = step_kernel(kind, x, landed, omega, c, dt, gimbal, scratch)
+        landed = step_kernel_into(kind, x, landed, omega, c, dt, gimbal, scratch, work)
         x[:] = scratch
         saturated_steps += saturated
         if mode == _ATTITUDE or mode == _RATES:

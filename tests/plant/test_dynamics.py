@@ -5,7 +5,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from plant.dynamics import CONDITION_FIELDS, MODELS, condition_rows, conditions, rk4, step
+from plant.dynamics import (
+    CONDITION_FIELDS,
+    MODELS,
+    NEWTON_EULER,
+    STEP_WORK_ROWS,
+    THESIS,
+    condition_rows,
+    conditions,
+    rk4,
+    step,
+    step_kernel_into,
+)
 from plant.frames import quat_to_euler, quat_to_rotation
 from plant.mixer import rotor_speeds_to_forces
 from plant.params import VehicleParams
@@ -292,3 +303,24 @@ def test_fused_newton_euler_rk4_is_the_generic_rk4_bit_for_bit(x, rotors, accel,
     c[CONDITION_FIELDS.index("drag_per_mass")] = drag
     inputs = (rotors[0:4], rotors[4:8], rotors[8:12])
     assert NE.integrate(x, inputs, c, 1e-3) == rk4(NE.derivative, x, inputs, c, 1e-3)
+
+
+@BOTH
+def test_the_workspace_step_is_step_whatever_its_workspace_held(model):
+    """`step_kernel_into` (the batched plant's and the autopilot core's, one workspace reused
+    call after call) is `step` bit for bit: it reads nothing of its workspace before writing it.
+    The flight falls onto the ground, rests, then lifts off under uneven rotors."""
+    kind = {"newton-euler": NEWTON_EULER, "thesis": THESIS}[model.name]
+    c = np.array(conditions(P, linear_accel=(0.3, -0.2, 0.0), angular_accel=(0.5, 0.0, -0.4)))
+    x, landed = at(model, position=(0.0, 0.0, 0.05), velocity=(0.2, 0.0, -1.0)), False
+    state, new, into_landed = np.array(x), np.empty(len(x)), False
+    work = np.full((STEP_WORK_ROWS, len(x)), np.nan)
+    rested = False
+    for k in range(600):
+        cmd = [0.5 * H] * 4 if k < 300 else [1.3 * H, 1.2 * H, 1.3 * H, 1.25 * H]
+        x, landed = step(model, x, landed, cmd, list(c), 1e-3)
+        into_landed = step_kernel_into(kind, state, into_landed, np.array(cmd), c, 1e-3, False, new, work)
+        state[:] = new
+        assert state.tolist() == x and into_landed == landed
+        rested = rested or landed
+    assert rested and x[2] > 0.01   # it came down, rested, and went up again
