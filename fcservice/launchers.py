@@ -13,7 +13,14 @@ A launcher starts a vehicle (a process of its own), says when it is ready and wh
   machine slows the flight down instead of changing it (in real time on a machine at load 18
   on 2 cores its physics fell to 35–75 states/s and two laws diverged); real time on request.
 
-An ArduPilot SITL launcher fits the same interface (start → URL, stop).
+- `ArduPilotSitl`: the prebuilt ArduCopter SITL from a ``run`` script such as
+  ``../shared/ardupilot-sitl/run`` (``run WORKDIR INSTANCE UDP_PORT``; it sends to that UDP port),
+  from ArduPilot's defaults (``WIPE=1``) plus the parameters given, at its ``SPEEDUP``. It needs no
+  wait for readiness here: the service waits for its EKF. Kept for all its flights, as PX4 is. It
+  exits by itself when the process that started it dies (it polls its parent's pid), so the
+  launcher's process must live as long as the SITL.
+- `Fcplant` with ``autopilot="ardupilot"``: fcplant as an ArduCopter (``--autopilot ardupilot``),
+  kept for all its flights (its EKF readiness delay, as ArduCopter's, is paid once).
 
 PX4 finds its modules as ``px4-<name>`` symbolic links beside its binary. A copy of the SITL
 folder that lost those links keeps them as small text files, which its ``run`` script does not
@@ -37,7 +44,17 @@ from typing import Protocol
 from fcservice.errors import UserError
 from plant.link import free_local_port
 
-__all__ = ["Launcher", "LaunchError", "PX4Sitl", "Fcplant", "runnable_sitl", "px4_sitl_script", "PX4_READY"]
+__all__ = [
+    "Launcher",
+    "LaunchError",
+    "PX4Sitl",
+    "Fcplant",
+    "ArduPilotSitl",
+    "runnable_sitl",
+    "px4_sitl_script",
+    "ardupilot_sitl_script",
+    "PX4_READY",
+]
 
 PX4_READY = b"Ready for takeoff"
 PX4_API_PORT = 14540  # PX4 SITL's API link sends to this port + its instance
@@ -196,8 +213,11 @@ class Fcplant:
         rate_hz: int = 250,
         estimator_seed: int = 0,
         lockstep_wait: float = 10.0,
+        autopilot: str = "px4",
     ) -> None:
         self.work, self.lockstep, self.rate_hz, self.estimator_seed = work, lockstep, rate_hz, estimator_seed
+        #: "px4" (at PX4 fidelity, fresh per flight) or "ardupilot" (kept for all its flights)
+        self.autopilot = autopilot
         #: wall s without setpoints before lockstep falls back to real time: longer than the service's
         #: stalls on a loaded machine (fcplant's 0.2 s let a load of 20 advance the vehicle 0.6 s unflown,
         #: 2 s let a load of 26 advance it through a 4 s stall: offboard lost in the take-off)
@@ -212,12 +232,12 @@ class Fcplant:
         self.boots += 1
         self.work.mkdir(parents=True, exist_ok=True)
         port = free_local_port()
+        dialect = ["--fidelity", "px4"] if self.autopilot == "px4" else ["--autopilot", self.autopilot]
         command = [
             sys.executable,
             "-m",
             "plant",
-            "--fidelity",
-            "px4",
+            *dialect,
             "--api",
             f"127.0.0.1:{port}",
             "--api-bind",
@@ -242,7 +262,92 @@ class Fcplant:
         return self._url
 
     def after_flight(self) -> None:
-        self.stop()
+        if self.autopilot == "px4":
+            self.stop()
+
+    def stop(self) -> None:
+        _stop_process(self._process)
+        self._process = None
+
+
+def ardupilot_sitl_script(path: str | Path) -> Path:
+    """A user's ``--ardupilot-sitl RUN``, checked: UserError (one line) when it is no run script."""
+    script = Path(path)
+    if not script.is_file():
+        raise UserError(
+            f"--ardupilot-sitl {path}: no such file (give an ArduCopter SITL run script, "
+            "e.g. ../shared/ardupilot-sitl/run)"
+        )
+    if not os.access(script, os.X_OK):
+        raise UserError(f"--ardupilot-sitl {path}: not executable (run WORKDIR INSTANCE UDP_PORT)")
+    if not (script.resolve().parent / "bin" / "arducopter").is_file():
+        raise UserError(f"--ardupilot-sitl {path}: no bin/arducopter beside it")
+    return script
+
+
+class ArduPilotSitl:
+    """The prebuilt ArduCopter SITL from its ``run`` script (module docstring).
+
+    `work`: its folder (``vehicle-<k>`` its parameter store and logs, ``extra-<k>.parm`` the
+    parameters given, ``console-<pid>-<k>.log``). `params`: set on top of ArduPilot's defaults
+    (e.g. ``ARMING_SKIPCHK -1``, ``GUID_OPTIONS 8``). `speedup`: its ``SPEEDUP`` (1: real time;
+    below 1 its clock runs slower than the wall's, so a loaded machine keeps up with it).
+    `udp_port` 0: a free one.
+    """
+
+    name = "ardupilot-sitl"
+
+    def __init__(
+        self,
+        run: Path,
+        work: Path,
+        instance: int = 6,
+        params: dict[str, float] | None = None,
+        speedup: float = 1.0,
+        udp_port: int = 0,
+    ) -> None:
+        self.run, self.work, self.instance = run, work, instance
+        self.params, self.speedup, self.udp_port = dict(params or {}), speedup, udp_port
+        self.boots = 0
+        self._process: subprocess.Popen[bytes] | None = None
+        self._port = 0
+
+    @property
+    def url(self) -> str:
+        return f"udpin:127.0.0.1:{self._port}"
+
+    @property
+    def process(self) -> subprocess.Popen[bytes] | None:
+        """The SITL's process (the ``run`` script exec's the binary: its pid is the SITL's)."""
+        return self._process
+
+    def start(self) -> str:
+        if self._process is not None and self._process.poll() is None:
+            return self.url
+        self.boots += 1
+        self.work.mkdir(parents=True, exist_ok=True)
+        self._port = self.udp_port or free_local_port()
+        parm = self.work / f"extra-{self.boots}.parm"
+        parm.write_text("".join(f"{name} {value:g}\n" for name, value in self.params.items()))
+        env = {**os.environ, "WIPE": "1", "EXTRA_DEFAULTS": str(parm), "SPEEDUP": f"{self.speedup:g}"}
+        log = self.work / f"console-{os.getpid()}-{self.boots}.log"
+        with log.open("wb") as console:  # the SITL writes to its own copy of the descriptor
+            self._process = subprocess.Popen(
+                [str(self.run), str(self.work / f"vehicle-{self.boots}"), str(self.instance), str(self._port)],
+                stdout=console,
+                stderr=subprocess.STDOUT,
+                env=env,
+                start_new_session=True,
+            )
+        time.sleep(1.0)
+        if self._process.poll() is not None:
+            raise LaunchError(
+                f"ArduCopter SITL exited at start ({self._process.returncode}); console {log}:\n{_console_tail(log)}"
+            )
+        return self.url
+
+    def after_flight(self) -> None:
+        pass  # kept: each flight ends landed and disarmed by ArduCopter's LAND
 
     def stop(self) -> None:
         _stop_process(self._process)

@@ -41,7 +41,15 @@ from typing import Any
 from fcservice.control.laws import LAWS
 from fcservice.errors import UserError
 from fcservice.flightlog import AUTOPILOT_BASELINE
-from fcservice.launchers import Fcplant, Launcher, LaunchError, PX4Sitl, px4_sitl_script
+from fcservice.launchers import (
+    ArduPilotSitl,
+    Fcplant,
+    Launcher,
+    LaunchError,
+    PX4Sitl,
+    ardupilot_sitl_script,
+    px4_sitl_script,
+)
 from plant.scenario import ScenarioError, load_scenario
 
 __all__ = [
@@ -56,7 +64,22 @@ __all__ = [
     "VEHICLES",
 ]
 
-VEHICLES = ("px4-sitl", "fcplant")
+VEHICLES = ("px4-sitl", "fcplant", "ardupilot-sitl", "fcplant-ardupilot")
+#: The ArduCopter vehicles (ArduCopter SITL and fcplant as an ArduCopter; docs/ardupilot.md): flown at
+#: 100 Hz (the state rate ArduCopter SITL kept up on the loaded machine) with raw thrust, which the
+#: SITL is started with and fcplant is set to by the user's consent (--set-raw-thrust).
+_ARDUPILOT_RATE_HZ = 100
+_SERVICE_ARGS = {
+    "ardupilot-sitl": ("--rate", str(_ARDUPILOT_RATE_HZ), "--set-raw-thrust"),
+    "fcplant-ardupilot": ("--rate", str(_ARDUPILOT_RATE_HZ), "--set-raw-thrust"),
+}
+#: The other vehicle a vehicle's flights are compared with (its ratio column).
+_COUNTERPART = {
+    "px4-sitl": "fcplant",
+    "fcplant": "px4-sitl",
+    "ardupilot-sitl": "fcplant-ardupilot",
+    "fcplant-ardupilot": "ardupilot-sitl",
+}
 DEFAULT_SCENARIOS = ("iv-hover", "iv-circle")
 _FLIGHT_FILE = "flight.json"
 _STOP_GRACE_S = 90.0  # s a flight stopped at its time-out may take to land (SIGTERM: NAV_LAND)
@@ -117,7 +140,8 @@ class FlightResult:
 
 def landed_by(run: dict[str, Any] | None) -> str:
     """Who landed and disarmed the vehicle, from run.json: "service" (its own sequence),
-    "autopilot (NAV_LAND)" (the landing handed over), "autopilot (Failsafe: …)" when the vehicle
+    "autopilot (NAV_LAND)" (the landing handed over), "autopilot (LAND)" (an autopilot whose
+    landing mode is the service's landing: ArduCopter), "autopilot (Failsafe: …)" when the vehicle
     said its failsafe took over (the service's own sequence then proves nothing), else what is
     known."""
     if run is None:
@@ -128,6 +152,8 @@ def landed_by(run: dict[str, Any] | None) -> str:
         return f"autopilot ({failsafe.removeprefix('vehicle: ')})"
     if result == "landed" and events and events[-1] == "disarmed":
         return "service"
+    if result == "landed" and events and events[-1].startswith("disarmed by the autopilot"):
+        return "autopilot (LAND)"  # an autopilot that lands by itself (ArduCopter's LAND mode)
     if "landing handed to the autopilot" in result:
         return "autopilot (NAV_LAND)" if "the autopilot disarmed" in result else "nobody: still armed"
     if not run.get("flown"):
@@ -194,7 +220,7 @@ def _service_command(flight: Flight, url: str, runs: Path, duration: float | Non
     )
     if duration is not None:
         command += ["--duration", f"{duration:g}"]
-    return command
+    return command + list(_SERVICE_ARGS.get(flight.vehicle, ()))
 
 
 def fly_one(flight: Flight, launcher: Launcher, out: Path, duration: float | None, timeout: float) -> None:
@@ -244,7 +270,8 @@ def with_ratios(results: Sequence[FlightResult]) -> list[FlightResult]:
     for r in results:
         baseline = by_key.get((r.vehicle, r.scenario, AUTOPILOT_BASELINE))
         others = [v for v in vehicles if v != r.vehicle]
-        other = by_key.get((others[0], r.scenario, r.controller)) if len(others) == 1 else None
+        counterpart = _COUNTERPART.get(r.vehicle) if len(others) != 1 else others[0]
+        other = by_key.get((counterpart, r.scenario, r.controller)) if counterpart else None
         to_baseline = ratio(r, baseline) if r.controller != AUTOPILOT_BASELINE else math.nan
         out.append(
             FlightResult(**{**asdict(r), "ratio_to_baseline": to_baseline, "ratio_to_other_vehicle": ratio(r, other)})
@@ -380,9 +407,24 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--px4-speed-factor", type=float, metavar="N", help="PX4_SIM_SPEED_FACTOR for the SITL (default: real time)"
     )
     parser.add_argument(
+        "--ardupilot-sitl",
+        metavar="RUN",
+        help="an ArduCopter SITL run script (run WORKDIR INSTANCE UDP_PORT), e.g. ../shared/ardupilot-sitl/run: "
+        "flies the ardupilot-sitl vehicle (ArduPilot's defaults with ARMING_SKIPCHK -1, GUID_OPTIONS 8)",
+    )
+    parser.add_argument("--ardupilot-instance", type=int, default=6, metavar="N", help="its instance (default 6)")
+    parser.add_argument(
+        "--ardupilot-speedup",
+        type=float,
+        default=1.0,
+        metavar="X",
+        help="its SPEEDUP (default 1: real time; below 1 its clock runs slower, for a loaded machine)",
+    )
+    parser.add_argument(
         "--vehicles",
         metavar="LIST",
-        help=f"comma-separated, of {', '.join(VEHICLES)} (default: px4-sitl,fcplant with --px4-sitl, else fcplant)",
+        help=f"comma-separated, of {', '.join(VEHICLES)} (default: px4-sitl,fcplant with --px4-sitl, "
+        "ardupilot-sitl,fcplant-ardupilot with --ardupilot-sitl, else fcplant)",
     )
     parser.add_argument(
         "--laws",
@@ -448,11 +490,42 @@ def _launchers(args: argparse.Namespace, vehicles: Sequence[str]) -> dict[str, L
         )
     if "fcplant" in vehicles:
         launchers["fcplant"] = Fcplant(args.out / "fcplant" / "vehicle", lockstep=not args.fcplant_realtime)
+    if "ardupilot-sitl" in vehicles:
+        if args.ardupilot_sitl is None:
+            raise UserError(
+                "--vehicles ardupilot-sitl needs --ardupilot-sitl RUN (an ArduCopter SITL run script, "
+                "e.g. ../shared/ardupilot-sitl/run)"
+            )
+        if not args.ardupilot_speedup > 0:
+            raise UserError(f"--ardupilot-speedup must be > 0, got {args.ardupilot_speedup}")
+        launchers["ardupilot-sitl"] = ArduPilotSitl(
+            ardupilot_sitl_script(args.ardupilot_sitl),
+            args.out / "ardupilot-sitl" / "vehicle",
+            args.ardupilot_instance,
+            {"ARMING_SKIPCHK": -1, "GUID_OPTIONS": 8},
+            speedup=args.ardupilot_speedup,
+        )
+    if "fcplant-ardupilot" in vehicles:
+        launchers["fcplant-ardupilot"] = Fcplant(
+            args.out / "fcplant-ardupilot" / "vehicle",
+            lockstep=not args.fcplant_realtime,
+            rate_hz=_ARDUPILOT_RATE_HZ,
+            # ArduCopter's LAND and GUIDED's take-off fly with no setpoint: real time again within a
+            # second, well before the service's 3 s link watchdog (10 s froze the landing: link lost)
+            lockstep_wait=1.0,
+            autopilot="ardupilot",
+        )
     return launchers
 
 
 def run(args: argparse.Namespace) -> int:
-    default = "px4-sitl,fcplant" if args.px4_sitl else "fcplant"
+    default = (
+        "px4-sitl,fcplant"
+        if args.px4_sitl
+        else "ardupilot-sitl,fcplant-ardupilot"
+        if args.ardupilot_sitl
+        else "fcplant"
+    )
     vehicles = _names(args.vehicles or default, "vehicles", VEHICLES)
     laws = [] if args.laws.strip().lower() == "none" else _names(args.laws, "laws", LAWS)
     if not laws and args.no_baseline:

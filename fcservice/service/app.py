@@ -99,6 +99,7 @@ class FlightService:
         self.output_enabled = False
         self.timing = LoopTiming(nominal_period=1.0 / int(self.store["FC_RATE_HZ"]))
         self.last_setpoint: Any = None
+        self._last_sent_time: float | None = None  # vehicle time of the last setpoint sent (`_report_gap`)
         self.scenario_time: float | None = None
         self.skipped_ticks = 0
         self.events: list[dict[str, Any]] = []
@@ -354,6 +355,7 @@ class FlightService:
         try:
             forced = self.options.autopilot
             self.profile = profile_for(autopilot) if forced == "auto" else profile_named(forced)
+            self.profile.position_control = self.options.baseline is not None
         except NoProfileError as exc:
             self.profile, self.notes["autopilot"] = None, str(exc)
             self.event(str(exc), mavlink.MAV_SEVERITY_CRITICAL)
@@ -507,6 +509,7 @@ class FlightService:
             except TimeoutError:
                 if self.output_enabled and self.last_setpoint is not None and not self.lost:
                     self.link.send(self.last_setpoint)
+                    self._last_sent_time = self.status.state_time
                 continue
             self._new_state.clear()
             if not self.output_enabled or self.lost or self.status.state is None:
@@ -541,7 +544,10 @@ class FlightService:
                                            (float(self.store["FC_THR_MIN"]), float(self.store["FC_THR_MAX"])))
             message = profile.setpoint_message(self.link.mav, setpoint, target, t)
         compute_time = time.perf_counter() - started
-        self.link.send(message)
+        if message is not None:  # None: the profile sends nothing now (the autopilot's own take-off flies)
+            self._report_gap(t)
+            self.link.send(message)
+        self._last_sent_time = None if message is None else t
         self.last_setpoint = message
         self.timing = record_tick(self.timing, t, time.monotonic(), compute_time)
         if self.supervisor is not None:
@@ -562,6 +568,19 @@ class FlightService:
             self.telemetry.tick(self, state, reference, command, sample)
         if events:
             self._on_supervisor_events(events)
+
+    def _report_gap(self, t: float) -> None:
+        """Setpoints resuming after a gap (this process stalled or paused, or the flow restarted
+        after a link loss) longer than the vehicle's setpoint-loss time-out: its failsafe flew
+        the vehicle meanwhile, which the user is told (the vehicle itself may say nothing:
+        ArduCopter's GUID_TIMEOUT sends no STATUSTEXT)."""
+        timeout = self.profile.setpoint_timeout if self.profile is not None else None
+        if timeout is None or self._last_sent_time is None or t - self._last_sent_time <= timeout:
+            return
+        assert self.profile is not None
+        self.event(f"setpoints stopped for {t - self._last_sent_time:.1f} s of vehicle time "
+                   f"(from {self._last_sent_time:.2f} s), longer than the vehicle's setpoint-loss time-out "
+                   f"({timeout:g} s): {self.profile.setpoint_failsafe} meanwhile", mavlink.MAV_SEVERITY_WARNING)
 
     @property
     def controller_id(self) -> int:

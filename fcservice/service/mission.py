@@ -55,6 +55,7 @@ _FIRST_WAIT_NOTE = 1.0  # s before saying what the service waits for, then every
 _WAIT_NOTE_EVERY = 5.0
 _DESCENDING = 0.2  # m/s: slower than this, the vehicle has stopped descending
 _SPOOL_UP = 10.0  # s of vehicle time for the motors' spool-up (ArduCopter: ~2 s measured)
+_ON_GROUND_HEIGHT = 0.15  # m: a start lower than this is on the ground (`on_ground`'s estimate)
 NO_DISTURBANCES = "this vehicle cannot apply the scenario's disturbances"
 
 
@@ -113,7 +114,7 @@ class Mission:
         landed = self.service.profile.landed(self._status.landed_state) if self.service.profile else None
         if landed is not None:
             return landed
-        return self._status.state is None or float(self._status.state.position[2]) < 0.15
+        return self._status.state is None or float(self._status.state.position[2]) < _ON_GROUND_HEIGHT
 
     @property
     def gimbal(self) -> bool:
@@ -327,7 +328,7 @@ class Mission:
         `spool_thrust`): its small thrust until the autopilot reports in the air, so no law
         winds up against a vehicle that cannot move yet; bounded, then the law takes off anyway."""
         service, profile = self.service, self.service.profile
-        if not profile.spool_thrust or not self.on_ground():
+        if not profile.spool_thrust or profile.position_control or not self.on_ground():
             return
         profile.spooling = True
         try:
@@ -338,6 +339,25 @@ class Mission:
         service.event("motors spooled up: the vehicle reports in the air" if spun else
                       f"the vehicle did not report in the air within {_SPOOL_UP:g} s of spool-up thrust")
 
+    async def _autopilot_takeoff(self, height: float) -> None:
+        """From the ground, when the autopilot's own position controller takes no targets there
+        (ArduCopter's GUIDED: the profile's `takeoff_command`): its take-off to `height`, the
+        targets held back (`taking_off`) until it reports in the air; bounded as the spool-up."""
+        service, profile = self.service, self.service.profile
+        takeoff = profile.takeoff_command(height)
+        if takeoff is None or not self.on_ground():
+            return
+        profile.taking_off = True
+        try:
+            await service.command_ok("take-off", takeoff[0], *takeoff[1])
+            airborne = await self._vehicle_time_until(lambda: profile.landed(self._status.landed_state) is False,
+                                                      _SPOOL_UP)
+        finally:
+            profile.taking_off = False
+        if not airborne:
+            raise FlightAborted(f"the autopilot's take-off did not leave the ground within {_SPOOL_UP:g} s")
+        service.event(f"the autopilot took off (NAV_TAKEOFF to {height:.2f} m): its position controller flies")
+
     async def _go_to_start(self) -> None:
         service = self.service
         if self.service.scenario is None:
@@ -347,6 +367,8 @@ class Mission:
         else:
             start = np.asarray(service.scenario.initial.position, dtype=float)
             yaw = float(service.scenario.initial.euler[2])
+        if start[2] > _ON_GROUND_HEIGHT:
+            await self._autopilot_takeoff(float(start[2]))
         if service.supervisor is None:
             service.supervisor = Supervisor(service.store, self.gimbal)
         service.phase = phases.transit(self._position(), start, yaw, self._status.state_time)
@@ -367,6 +389,9 @@ class Mission:
         # a flight restarted by a link loss never awaits it: its outcome is then of no interest
         ack.add_done_callback(lambda task: task.cancelled() or task.exception())
         service.event(f"scenario {scenario.name}: t = 0", scenario=scenario.name)
+        reference = phases.phase_reference(service.phase, t0)
+        if reference is not None and reference.position is not None:  # a start on the ground
+            await self._autopilot_takeoff(float(reference.position[2]))
         last_report = 0.0
         async with asyncio.timeout(max(60.0, 20 * duration)):
             while self._status.state_time - t0 < duration and not service.stop_requested:

@@ -14,7 +14,10 @@ differs from PX4's dialect, and what the shell (:mod:`plant.autopilot.server`) d
   GUID_TIMEOUT without a target the copter levels and holds a climb rate of 0;
 - GUIDED also flies SET_POSITION_TARGET_LOCAL_NED, but not while landed (NAV_TAKEOFF first);
 - arming waits for the EKF (:func:`arming_ready`); the land detector says landed after 1 s at
-  rest, and LAND disarms a while after touchdown and stays in LAND.
+  rest, and LAND disarms a while after touchdown and stays in LAND;
+- landed, the first positive thrust in GUIDED(_NOGPS) spools the motors up with the throttle
+  held at zero for :data:`SPOOL_UP_S` (:func:`spooled`); then the land detector says in the air
+  while the thrust stays positive, lifted off or not (measured: IN_AIR at a 0.05 raw thrust).
 """
 
 from __future__ import annotations
@@ -33,11 +36,13 @@ __all__ = [
     "LAND_DISARM_S",
     "NO_SUCH_STREAM_TEXT",
     "RAW_THRUST_OPTION",
+    "SPOOL_UP_S",
     "arming_ready",
     "base_mode",
     "climb_rate_demand",
     "climb_rate_thrust",
     "copter_mode",
+    "spooled",
     "system_status",
 ]
 
@@ -60,6 +65,10 @@ LAND_COMPLETE_S = 1.0  # ArduCopter's LAND_DETECTOR_TRIGGER_SEC at rest before "
 LAND_DISARM_S = 3.0  # LAND: at rest this long → disarmed (measured 3.6 s after z < 5 cm)
 SKIPCHK_READY_S = 9.0  # ARMING_SKIPCHK -1: arming accepted ~9 s after boot (measured)
 CLIMB_VELOCITY_GAIN = 4.0  # [1/s] the vertical velocity loop of a climb-rate demand
+#: s landed at positive thrust with the throttle held at zero (the motors' spool-up) before the
+#: thrust asked applies and the land detector says in the air: liftoff came 1.9 s after arming at
+#: the laws' thrust on ArduCopter SITL, IN_AIR 2.5 s after arming at a 0.05 raw thrust
+SPOOL_UP_S = 1.9
 ARM_NOT_READY_TEXT = "Arm: EKF not ready"  # fcplant's words; ArduCopter says "Arm: ..." (its reason)
 NO_SUCH_STREAM_TEXT = "No ap_message for mavlink id ({})"  # measured, for ODOMETRY (331)
 
@@ -105,3 +114,9 @@ def climb_rate_thrust(climb_rate: float, velocity_up: float, tilt_cos: float, ho
     acceleration = CLIMB_VELOCITY_GAIN * (climb_rate - velocity_up)
     thrust = hover_thrust * (1.0 + acceleration / 9.80665) / max(tilt_cos, math.cos(math.radians(60.0)))
     return min(max(thrust, 0.0), 1.0)
+
+
+def spooled(spool_since: float | None, now: float) -> bool:
+    """Whether the motors have spooled up ``now``: a positive thrust asked since ``spool_since``
+    (None: not asked since arming, or the thrust went back to zero) for :data:`SPOOL_UP_S`."""
+    return spool_since is not None and now - spool_since >= SPOOL_UP_S

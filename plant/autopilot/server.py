@@ -242,6 +242,7 @@ class PlantServer:
         self._last_setpoint_wall = -math.inf
         self._last_target_t = -math.inf    # ArduCopter's GUID_TIMEOUT: when the last target came [sim s]
         self._resting_since: float | None = None   # ArduCopter's land detector: on the ground since
+        self._spool_since: float | None = None     # ArduCopter: positive thrust asked, landed, since
         self._next_heartbeat = 0.0
         self._rejected = 0
         self._accepted = 0
@@ -285,7 +286,8 @@ class PlantServer:
         """On the ground as the autopilot judges it: PX4's land detector, ArduCopter's (at rest for
         a second), or the physics at rest."""
         if self.fidelity.ardupilot:
-            return self._resting_for() >= ardupilot.LAND_COMPLETE_S
+            return self._resting_for() >= ardupilot.LAND_COMPLETE_S \
+                and not ardupilot.spooled(self._spool_since, self.core.state.t)
         return self._land.landed if self.fidelity.land_detector else self.core.state.landed
 
     def _resting_for(self) -> float:
@@ -408,7 +410,7 @@ class PlantServer:
             level = tuple(frames.euler_to_quat([0.0, 0.0, float(state.euler[2])]).tolist())
             target, climb = AttitudeSetpoint(level, 0.0), 0.0  # type: ignore[arg-type]
         elif int(self.values["GUID_OPTIONS"]) & ardupilot.RAW_THRUST_OPTION:
-            return target
+            return self._spooling_up(target)
         else:
             climb = ardupilot.climb_rate_demand(target.thrust_norm, float(self.values["WP_SPD_UP"]),
                                                 float(self.values["WP_SPD_DN"]))
@@ -416,6 +418,20 @@ class PlantServer:
         thrust = ardupilot.climb_rate_thrust(climb, float(state.velocity[2]), 1.0 - 2.0 * (x * x + y * y),
                                              float(self.values["MOT_THST_HOVER"]))
         return replace(target, thrust_norm=thrust)
+
+    def _spooling_up(self, target: AttitudeSetpoint) -> AttitudeSetpoint:
+        """ArduCopter's spool-up: landed, a positive raw thrust first spools the motors up with
+        the throttle at zero (`ardupilot.spooled`); a zero thrust on the ground ends it."""
+        now = self.core.state.t
+        if target.thrust_norm <= 0.0:
+            if self._resting_for() > 0.0:
+                self._spool_since = None
+            return target
+        if self._spool_since is None and self._resting_for() > 0.0:
+            self._spool_since = now
+        if self._spool_since is not None and not ardupilot.spooled(self._spool_since, now):
+            return replace(target, thrust_norm=0.0)
+        return target
 
     def _advance(self) -> None:
         """One control period of physics, then the estimate, modes and telemetry at the new time.
@@ -450,6 +466,8 @@ class PlantServer:
         if self.fidelity.ardupilot:
             self._resting_since = (self._resting_since if self._resting_since is not None else state.t) \
                 if state.landed else None
+            if not state.landed or not self.modes.armed:
+                self._spool_since = None  # lifted off (or disarmed): the next landing is a landing
         if self.fidelity.land_detector:
             thrust = self.core.status.thrust_norm if self.modes.armed else 0.0
             velocity_ned = tuple(frames.nwu_to_ned(estimate.velocity).tolist())

@@ -18,6 +18,11 @@ prebuilt ArduCopter SITL (`../shared/ardupilot-sitl/README.md`, docs/ardupilot.m
   (attitude and thrust), then levels and holds a zero climb rate: its own failsafe, read and
   reported, never changed (measured: the service paused at a 35° tilt, the SITL copter hit the
   ground at 2.7 m/s 2.3 s later, before the failsafe levelled it).
+- Baseline (ArduCopter's own position controller): GUIDED, mode 4, flies
+  SET_POSITION_TARGET_LOCAL_NED (position, velocity and acceleration as feed-forward), but not
+  from the ground: there it answers any target with its ground handling (the motors at idle,
+  the target dropped), and an attitude target ends its take-off. So it takes off with
+  NAV_TAKEOFF while the service sends nothing, and is sent targets once it reports in the air.
 - Landing: LAND mode (9); ArduCopter's land detector disarms it by itself 2–4 s after touchdown.
 - Arming: refused (COMMAND_ACK FAILED) until its pre-arm checks pass — with the default checks
   until the EKF has an origin — so a refusal is asked again for a while before it counts.
@@ -35,14 +40,20 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from fcservice.control.types import VehicleState
-from fcservice.service.vehicle.profile import LandingRules, ParamEncoding, Preparation, Support
+from fcservice.control.types import Reference, VehicleState
+from fcservice.service.vehicle.profile import (
+    LandingRules,
+    ParamEncoding,
+    Preparation,
+    Support,
+    position_target_local_ned,
+)
 from fcservice.setpoint import Setpoint
 from plant.frames import euler_to_quat, flu_to_frd, frd_to_flu, ned_to_nwu, quat_nwu_flu_to_ned_frd
 
-__all__ = ["ArduPilot", "StateJoin", "GUIDED_NOGPS", "LAND", "RAW_THRUST_BIT"]
+__all__ = ["ArduPilot", "StateJoin", "GUIDED", "GUIDED_NOGPS", "LAND", "RAW_THRUST_BIT"]
 
-GUIDED_NOGPS, LAND, ALT_HOLD = 20, 9, 2  # ArduCopter mode numbers (HEARTBEAT.custom_mode)
+GUIDED, GUIDED_NOGPS, LAND, ALT_HOLD = 4, 20, 9, 2  # ArduCopter mode numbers (HEARTBEAT.custom_mode)
 RAW_THRUST_BIT = 8  # GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET.thrust is raw thrust, not a climb rate
 #: s of vehicle time: an attitude older than this beside a position makes no state (its
 #: stream stopped).
@@ -125,17 +136,34 @@ class ArduPilot:
     #: meanwhile winds up (SOSMC to full thrust: 7.4 m over its 2.5 m target). A small thrust
     #: asks for the spool-up first; the law starts once ArduCopter reports in the air.
     spool_thrust = 0.05
+    setpoint_failsafe = "ArduCopter's GUID_TIMEOUT failsafe levelled the copter and held a zero climb rate"
 
     def __init__(self) -> None:
         self._join = StateJoin()
         self.thrust_scale = 1.0  # vehicle thrust per unit of the laws' normalised thrust
         self.spooling = False
+        self.position_control = False  # the baseline: GUIDED and its position controller
+        #: NAV_TAKEOFF asked and the vehicle not in the air yet: no target may be sent (module docstring)
+        self.taking_off = False
+        self.setpoint_timeout: float | None = None  # GUID_TIMEOUT, once read (`prepare`)
+
+    @property
+    def _offboard_mode(self) -> int:
+        return GUIDED if self.position_control else GUIDED_NOGPS
 
     def message_intervals(self, rate_hz: int) -> tuple[tuple[int, float], ...]:
         return tuple((message_id, 1e6 / (hz or rate_hz)) for message_id, hz in _MESSAGE_RATES.items())
 
     def offboard_command(self) -> tuple[int, tuple[float, ...]]:
-        return mavlink.MAV_CMD_DO_SET_MODE, (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(GUIDED_NOGPS))
+        return mavlink.MAV_CMD_DO_SET_MODE, (
+            float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
+            float(self._offboard_mode),
+        )
+
+    def takeoff_command(self, height: float) -> tuple[int, tuple[float, ...]] | None:
+        if not self.position_control:
+            return None  # the laws take off in GUIDED_NOGPS by thrust (after the spool-up step)
+        return mavlink.MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, float(height))
 
     def hold_command(self) -> tuple[int, tuple[float, ...]]:
         return mavlink.MAV_CMD_DO_SET_MODE, (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(ALT_HOLD))
@@ -144,12 +172,20 @@ class ArduPilot:
         return mavlink.MAV_CMD_DO_SET_MODE, (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(LAND))
 
     def in_offboard(self, custom_mode: int) -> bool:
-        return custom_mode == GUIDED_NOGPS
+        return custom_mode == self._offboard_mode
 
     def state_from(self, msg: Any) -> tuple[float, VehicleState] | None:
         return self._join.take(msg)
 
     def prepare(self, params: Mapping[str, float], model_hover: float, consent: bool) -> Preparation:
+        # GUIDED holds a position target however old it is: no failsafe to report
+        self.setpoint_timeout = None if self.position_control else float(params["GUID_TIMEOUT"])
+        if self.position_control:  # GUIDED flies position targets: no thrust field, no scaling
+            return Preparation(
+                None,
+                {},
+                ("ArduCopter's own position controller flies (GUIDED): GUID_OPTIONS' thrust semantics do not matter",),
+            )
         options = int(params["GUID_OPTIONS"])
         changes: dict[str, float] = {}
         notes = [
@@ -189,7 +225,12 @@ class ArduPilot:
         # its attitude loop's feed-forward)
         return mav.set_attitude_target_encode(int(time_s * 1e3), *target, 0, q.tolist(), *rates.tolist(), thrust)
 
+    def position_target_message(self, mav: Any, reference: Reference, target: tuple[int, int], time_s: float) -> Any:
+        return None if self.taking_off else position_target_local_ned(mav, reference, target, time_s)
+
     def idle_message(self, mav: Any, torque_output: bool, yaw: float, target: tuple[int, int], time_s: float) -> Any:
+        if self.position_control:
+            return None  # GUIDED needs no stream on the ground, and an attitude target would end its take-off
         # zero raw thrust: on the ground ArduCopter stays landed (motors at their idle) until a
         # positive thrust arrives (`spooling`: the spool-up's small one)
         q = quat_nwu_flu_to_ned_frd(euler_to_quat([0.0, 0.0, yaw]))

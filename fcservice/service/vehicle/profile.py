@@ -19,11 +19,14 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
 
+import numpy as np
+
 from fcservice.control.types import Reference, VehicleState
 from fcservice.setpoint import Setpoint
+from plant.frames import euler_nwu_to_ned, nwu_to_ned
 
 __all__ = ["AutopilotProfile", "LandingRules", "Support", "Preparation", "ProfileDefaults", "PROFILES",
-           "PROFILE_NAMES", "profile_for", "profile_named", "NoProfileError"]
+           "PROFILE_NAMES", "profile_for", "profile_named", "NoProfileError", "position_target_local_ned"]
 
 
 #: How an INT32 parameter travels in a float field: its bytes (PX4) or its number (ArduPilot).
@@ -97,6 +100,15 @@ class AutopilotProfile(Protocol):
     #: (0: the autopilot needs no spool-up step); `spooling` switches it on.
     spool_thrust: float
     spooling: bool
+    #: The autopilot's own position controller flies (the baseline), not a law: the profile's
+    #: offboard mode and take-off may differ for it (set before the offboard mode is asked).
+    position_control: bool
+    #: The autopilot's own take-off (`takeoff_command`) flies: `position_target_message` sends nothing.
+    taking_off: bool
+    #: s of vehicle time without a setpoint after which the autopilot's own failsafe flies (read
+    #: from the vehicle by `prepare`; None: not known), and what that failsafe does, for the user.
+    setpoint_timeout: float | None
+    setpoint_failsafe: str
     landing: LandingRules
 
     def message_intervals(self, rate_hz: int) -> tuple[tuple[int, float], ...]:
@@ -114,6 +126,11 @@ class AutopilotProfile(Protocol):
     def in_offboard(self, custom_mode: int) -> bool:
         """HEARTBEAT's custom mode says the autopilot is in the offboard mode."""
 
+    def takeoff_command(self, height: float) -> tuple[int, tuple[float, ...]] | None:
+        """The COMMAND_LONG with which the autopilot's own position controller takes off to `height`
+        [m above its origin] from the ground, while no setpoint is sent; None: it follows position
+        targets from the ground (PX4)."""
+
     def state_from(self, msg: Any) -> tuple[float, VehicleState] | None:
         """(vehicle time [s], state NWU/FLU) after one of `state_messages`; None while no whole
         state is known yet; ValueError when invalid."""
@@ -128,11 +145,13 @@ class AutopilotProfile(Protocol):
     def position_target_message(self, mav: Any, reference: Reference, target: tuple[int, int],
                                 time_s: float) -> Any:
         """The autopilot's own position controller asked to fly `reference` (NWU; position,
-        velocity, acceleration, yaw): the baseline the laws are compared with."""
+        velocity, acceleration, yaw): the baseline the laws are compared with; None: send nothing
+        now (the autopilot's own take-off flies)."""
 
     def idle_message(self, mav: Any, torque_output: bool, yaw: float, target: tuple[int, int],
                      time_s: float) -> Any:
-        """A level, minimum-thrust setpoint that keeps the offboard stream alive on the ground."""
+        """A level, minimum-thrust setpoint that keeps the offboard stream alive on the ground;
+        None: nothing to send (the offboard mode needs no stream)."""
 
     def torque_support(self, capabilities: int | None) -> Support:
         """Whether the autopilot takes torque setpoints (from AUTOPILOT_VERSION.capabilities)."""
@@ -161,6 +180,13 @@ class ProfileDefaults:
     param_encoding: ParamEncoding = "bytewise"
     spool_thrust = 0.0
     spooling = False
+    position_control = False
+    taking_off = False
+    setpoint_timeout: float | None = None
+    setpoint_failsafe = "the autopilot's offboard-loss failsafe flew"
+
+    def takeoff_command(self, height: float) -> tuple[int, tuple[float, ...]] | None:
+        return None
 
     def land_command(self) -> tuple[int, tuple[float, ...]]:
         from pymavlink.dialects.v20 import common as mavlink
@@ -179,6 +205,24 @@ class ProfileDefaults:
         if mav_type == 6:
             return float(struct.unpack("<f", struct.pack("<i", int(value)))[0])
         return float(value)
+
+
+def position_target_local_ned(mav: Any, reference: Reference, target: tuple[int, int], time_s: float) -> Any:
+    """SET_POSITION_TARGET_LOCAL_NED of `reference` (NWU → LOCAL_NED): position, velocity,
+    acceleration, yaw and yaw rate, all used (type_mask 0). PX4's and ArduCopter's position
+    controllers both take velocity and acceleration as feed-forward."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    assert reference.position is not None  # free flight: the gimbal rig has no position to fly
+    zero = np.zeros(3)
+    position = nwu_to_ned(reference.position)
+    velocity = nwu_to_ned(zero if reference.velocity is None else reference.velocity)
+    acceleration = nwu_to_ned(zero if reference.acceleration is None else reference.acceleration)
+    yaw = float(euler_nwu_to_ned([0.0, 0.0, float(reference.yaw)])[2])
+    yaw_rate = -float(reference.yaw_rate)  # about up (NWU) → about down (NED)
+    return mav.set_position_target_local_ned_encode(int(time_s * 1e3), *target, mavlink.MAV_FRAME_LOCAL_NED, 0,
+                                                    *position.tolist(), *velocity.tolist(),
+                                                    *acceleration.tolist(), yaw, yaw_rate)
 
 
 def _px4() -> AutopilotProfile:

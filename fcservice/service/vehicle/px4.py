@@ -27,18 +27,9 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from fcservice.control.types import Reference, VehicleState
-from fcservice.service.vehicle.profile import LandingRules, ProfileDefaults, Support
+from fcservice.service.vehicle.profile import LandingRules, ProfileDefaults, Support, position_target_local_ned
 from fcservice.setpoint import Setpoint
-from plant.frames import (
-    euler_nwu_to_ned,
-    euler_to_quat,
-    flu_to_frd,
-    frd_to_flu,
-    ned_to_nwu,
-    nwu_to_ned,
-    quat_nwu_flu_to_ned_frd,
-    quat_to_rotation,
-)
+from plant.frames import euler_to_quat, flu_to_frd, frd_to_flu, ned_to_nwu, quat_nwu_flu_to_ned_frd, quat_to_rotation
 
 __all__ = ["PX4", "odometry_to_state", "OFFBOARD_MAIN_MODE"]
 
@@ -120,16 +111,7 @@ class PX4(ProfileDefaults):
 
     def position_target_message(self, mav: Any, reference: Reference, target: tuple[int, int],
                                 time_s: float) -> Any:
-        assert reference.position is not None  # free flight: the gimbal rig has no position to fly
-        zero = np.zeros(3)
-        position = nwu_to_ned(reference.position)
-        velocity = nwu_to_ned(zero if reference.velocity is None else reference.velocity)
-        acceleration = nwu_to_ned(zero if reference.acceleration is None else reference.acceleration)
-        yaw = float(euler_nwu_to_ned([0.0, 0.0, float(reference.yaw)])[2])
-        yaw_rate = -float(reference.yaw_rate)  # about up (NWU) → about down (NED)
-        return mav.set_position_target_local_ned_encode(int(time_s * 1e3), *target, mavlink.MAV_FRAME_LOCAL_NED, 0,
-                                                        *position.tolist(), *velocity.tolist(),
-                                                        *acceleration.tolist(), yaw, yaw_rate)
+        return position_target_local_ned(mav, reference, target, time_s)
 
     def idle_message(self, mav: Any, torque_output: bool, yaw: float, target: tuple[int, int],
                      time_s: float) -> Any:

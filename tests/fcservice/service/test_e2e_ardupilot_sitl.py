@@ -19,7 +19,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -27,7 +26,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from fcservice.control.laws import law_id
-from support.ardupilot_sitl import free_udp_port, start_ardupilot_sitl
+from support.ardupilot_sitl import ArduPilotSitl
 from support.ground_station import Sender, signer
 from support.sitl_script import sitl_run_script
 
@@ -37,24 +36,15 @@ pytestmark = pytest.mark.e2e
 @pytest.fixture(scope="session")
 def ardupilot_sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[int]:
     """A started ArduCopter SITL; the UDP port the service listens on for it."""
-    script = sitl_run_script("FCS_ARDUPILOT_SITL")
-    port = free_udp_port()
-    sitl = start_ardupilot_sitl(
-        script,
+    sitl = ArduPilotSitl(
+        sitl_run_script("FCS_ARDUPILOT_SITL"),
         tmp_path_factory.mktemp("ardupilot"),
         int(os.environ.get("FCS_ARDUPILOT_INSTANCE", "6")),
-        port,
         {"ARMING_SKIPCHK": -1},
     )
-    time.sleep(1.0)
-    if sitl.poll() is not None:
-        pytest.fail(f"the ArduCopter SITL exited at once ({sitl.returncode})")
-    yield port
-    sitl.terminate()
-    try:
-        sitl.wait(20)
-    except subprocess.TimeoutExpired:
-        sitl.kill()
+    url = sitl.start()
+    yield int(url.rsplit(":", 1)[1])
+    sitl.stop()
 
 
 def _service(port: int, out: Path, *args: str) -> subprocess.Popen[str]:

@@ -50,3 +50,9 @@ def test_parameters_are_ardupilots_and_c_cast() -> None:
         assert name in names
     assert "COM_OF_LOSS_T" not in names and "MPC_LAND_SPEED" not in names
     assert encode_param_value(spec_by_name("GUID_OPTIONS"), 8, bytewise=False) == 8.0
+
+
+def test_the_motors_spool_up_for_a_while_after_the_first_positive_thrust() -> None:
+    assert not ardupilot.spooled(None, 100.0)  # no positive thrust asked since arming
+    assert not ardupilot.spooled(10.0, 10.0 + ardupilot.SPOOL_UP_S - 0.01)
+    assert ardupilot.spooled(10.0, 10.0 + ardupilot.SPOOL_UP_S)

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from fcservice.control.types import Reference
 from fcservice.service.param_server import handle_param_message
 from fcservice.service.params import ParamStore
-from fcservice.service.vehicle.ardupilot import GUIDED_NOGPS, RAW_THRUST_BIT
+from fcservice.service.vehicle.ardupilot import GUIDED, GUIDED_NOGPS, RAW_THRUST_BIT
 from fcservice.service.vehicle.profile import profile_for, profile_named
 from fcservice.setpoint import Setpoint
 from plant.frames import euler_to_quat, quat_nwu_flu_to_ned_frd
@@ -42,6 +43,33 @@ def test_heartbeat_autopilot_3_is_ardupilot_and_guided_nogps_is_its_mode_number(
     asked = dict(ardupilot.message_intervals(100))
     assert mavlink.MAVLINK_MSG_ID_ODOMETRY not in asked
     assert asked[mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION] == asked[mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED] == 1e4
+
+
+def test_the_baseline_flies_guided_takes_off_by_nav_takeoff_then_sends_position_targets():
+    ardupilot = profile_for(mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA)
+    assert ardupilot.takeoff_command(2.0) is None  # a law takes off by thrust in GUIDED_NOGPS
+    # GIVEN a baseline flight: ArduCopter's own position controller flies the reference
+    ardupilot.position_control = True
+    # THEN GUIDED (4), not GUIDED_NOGPS, is the offboard mode, asked and recognised
+    assert ardupilot.offboard_command() == (mavlink.MAV_CMD_DO_SET_MODE, (1.0, float(GUIDED)))
+    assert ardupilot.in_offboard(GUIDED) and not ardupilot.in_offboard(GUIDED_NOGPS)
+    # the take-off is NAV_TAKEOFF to the height (param7), and GUIDED's thrust semantics do not matter
+    assert ardupilot.takeoff_command(2.5) == (mavlink.MAV_CMD_NAV_TAKEOFF, (0.0,) * 6 + (2.5,))
+    assert ardupilot.prepare(SITL_PARAMS, MODEL_HOVER, consent=False).refusal is None
+    # no attitude target on the ground (it would end GUIDED's take-off), none while taking off
+    assert ardupilot.idle_message(VEHICLE, False, 0.0, (1, 1), 1.0) is None
+    reference = Reference(position=np.array([1.0, 2.0, 3.0]), velocity=np.array([0.0, 0.5, 0.2]),
+                          acceleration=np.array([0.1, 0.0, 0.0]), yaw=0.5, yaw_rate=0.25)
+    ardupilot.taking_off = True
+    assert ardupilot.position_target_message(VEHICLE, reference, (1, 1), 1.0) is None
+    # in the air: the same LOCAL_NED target as PX4's (position, velocity, acceleration, yaw, all used)
+    ardupilot.taking_off = False
+    sent = _wire(ardupilot.position_target_message(VEHICLE, reference, (1, 1), 1.0))
+    px4 = _wire(profile_named("px4").position_target_message(VEHICLE, reference, (1, 1), 1.0))
+    assert sent.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and sent.type_mask == 0
+    assert sent.coordinate_frame == mavlink.MAV_FRAME_LOCAL_NED
+    assert sent.to_dict() == px4.to_dict()
+    np.testing.assert_allclose([sent.x, sent.y, sent.z, sent.vy, sent.afx], [1.0, -2.0, -3.0, -0.5, 0.1], atol=1e-6)
 
 
 def test_state_is_made_at_each_position_with_the_same_ticks_attitude_in_nwu_flu():
