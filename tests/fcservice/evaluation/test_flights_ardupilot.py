@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 from fcservice.evaluation.flights import Flight, FlightResult, _service_command, landed_by, with_ratios
 
@@ -26,9 +27,9 @@ def test_arducopters_land_mode_is_the_landing_and_its_flights_get_raw_thrust_at_
     }
     assert landed_by(landed) == "autopilot (LAND)"
     for vehicle in ("ardupilot-sitl", "fcplant-ardupilot"):
-        command = _service_command(Flight(vehicle, "iv-hover", "pid"), "udpin:127.0.0.1:1", "runs", None)
+        command = _service_command(Flight(vehicle, "iv-hover", "pid"), "udpin:127.0.0.1:1", Path("runs"), None)
         assert command[-3:] == ["--rate", "100", "--set-raw-thrust"]
-    assert "--set-raw-thrust" not in _service_command(Flight("px4-sitl", "iv-hover", "pid"), "u", "runs", None)
+    assert "--set-raw-thrust" not in _service_command(Flight("px4-sitl", "iv-hover", "pid"), "u", Path("runs"), None)
 
 
 def test_each_arducopter_flight_is_compared_with_the_same_on_the_other_arducopter() -> None:
