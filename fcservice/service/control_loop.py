@@ -44,6 +44,7 @@ class ControlLoop:
     def __init__(self, service: FlightService) -> None:
         self.service = service
         self.last_setpoint: Any = None  # the last setpoint message sent (sent again after RESEND_AFTER)
+        self._last_sent_time: float | None = None  # vehicle time of the last setpoint sent (`_report_gap`)
         self.skipped_ticks = 0
         self._new_state = asyncio.Event()
         self._t0 = 0.0  # vehicle time of scenario time 0
@@ -65,11 +66,28 @@ class ControlLoop:
             except TimeoutError:
                 if service.output_enabled and self.last_setpoint is not None and not service.lost:
                     service.link.send(self.last_setpoint)
+                    self._last_sent_time = service.status.state_time
                 continue
             self._new_state.clear()
             if not service.output_enabled or service.lost or service.status.state is None:
                 continue
             self.tick(service.status.state, service.status.state_time)
+
+    def _report_gap(self, t: float) -> None:
+        """Setpoints resuming after a gap (this process stalled or paused, or the flow restarted
+        after a link loss) longer than the vehicle's setpoint-loss time-out: its failsafe flew
+        the vehicle meanwhile, which the user is told (the vehicle itself may say nothing:
+        ArduCopter's GUID_TIMEOUT sends no STATUSTEXT)."""
+        profile = self.service.profile
+        timeout = profile.setpoint_timeout if profile is not None else None
+        if profile is None or timeout is None or self._last_sent_time is None or t - self._last_sent_time <= timeout:
+            return
+        self.service.event(
+            f"setpoints stopped for {t - self._last_sent_time:.1f} s of vehicle time "
+            f"(from {self._last_sent_time:.2f} s), longer than the vehicle's setpoint-loss time-out "
+            f"({timeout:g} s): {profile.setpoint_failsafe} meanwhile",
+            mavlink.MAV_SEVERITY_WARNING,
+        )
 
     def tick(self, state: VehicleState, t: float) -> None:
         """One control step on the vehicle's state at vehicle time `t`: the setpoint sent, the
@@ -109,7 +127,10 @@ class ControlLoop:
             )
             message = profile.setpoint_message(link.mav, setpoint, target, t)
         compute_time = time.perf_counter() - started
-        link.send(message)
+        if message is not None:  # None: the profile sends nothing now (the autopilot's own take-off flies)
+            self._report_gap(t)
+            link.send(message)
+        self._last_sent_time = None if message is None else t
         self.last_setpoint = message
         service.timing = record_tick(service.timing, t, time.monotonic(), compute_time)
         if supervisor is not None:

@@ -60,6 +60,7 @@ _STREAM_BEFORE_OFFBOARD = 1.0  # s of setpoints before offboard (PX4 wants a liv
 _SETTLE_BEFORE_SCENARIO = 2.0  # s at the start state before t = 0 (scenarios.md)
 _OFFBOARD_CONFIRM = 3.0  # s of vehicle time for HEARTBEAT to show the offboard mode
 _SPOOL_UP = 10.0  # s of vehicle time for the motors' spool-up (ArduCopter: ~2 s measured)
+_ON_GROUND_HEIGHT = 0.15  # m: a start lower than this is on the ground (`on_ground`'s estimate)
 NO_DISTURBANCES = "this vehicle cannot apply the scenario's disturbances"
 
 
@@ -107,7 +108,7 @@ class Mission:
         landed = self.service.profile.landed(self._status.landed_state) if self.service.profile else None
         if landed is not None:
             return landed
-        return self._status.state is None or float(self._status.state.position[2]) < 0.15
+        return self._status.state is None or float(self._status.state.position[2]) < _ON_GROUND_HEIGHT
 
     @property
     def gimbal(self) -> bool:
@@ -338,7 +339,7 @@ class Mission:
         `spool_thrust`): its small thrust until the autopilot reports in the air, so no law
         winds up against a vehicle that cannot move yet; bounded, then the law takes off anyway."""
         service, profile = self.service, self.profile
-        if not profile.spool_thrust or not self.on_ground():
+        if not profile.spool_thrust or profile.position_control or not self.on_ground():
             return
         profile.spooling = True
         try:
@@ -353,9 +354,31 @@ class Mission:
             else f"the vehicle did not report in the air within {_SPOOL_UP:g} s of spool-up thrust"
         )
 
+    async def _autopilot_takeoff(self, height: float) -> None:
+        """From the ground, when the autopilot's own position controller takes no targets there
+        (ArduCopter's GUIDED: the profile's `takeoff_command`): its take-off to `height`, the
+        targets held back (`taking_off`) until it reports in the air; bounded as the spool-up."""
+        service, profile = self.service, self.profile
+        takeoff = profile.takeoff_command(height)
+        if takeoff is None or not self.on_ground():
+            return
+        profile.taking_off = True
+        try:
+            await service.command_ok("take-off", takeoff[0], *takeoff[1])
+            airborne = await service.vehicle_time_until(
+                lambda: profile.landed(self._status.landed_state) is False, _SPOOL_UP
+            )
+        finally:
+            profile.taking_off = False
+        if not airborne:
+            raise FlightAborted(f"the autopilot's take-off did not leave the ground within {_SPOOL_UP:g} s")
+        service.event(f"the autopilot took off (NAV_TAKEOFF to {height:.2f} m): its position controller flies")
+
     async def _go_to_start(self) -> None:
         service = self.service
         start, yaw = start_pose(service.scenario, self.position(), self.yaw(), float(service.store["FC_HOLD_ALT"]))
+        if start[2] > _ON_GROUND_HEIGHT:
+            await self._autopilot_takeoff(float(start[2]))
         if service.supervisor is None:
             service.supervisor = Supervisor(service.store, self.gimbal)
         service.phase = phases.transit(self.position(), start, yaw, self._status.state_time)
@@ -381,6 +404,9 @@ class Mission:
         # a flight restarted by a link loss never awaits it: its outcome is then of no interest
         ack.add_done_callback(lambda task: task.cancelled() or task.exception())
         service.event(f"scenario {scenario.name}: t = 0", scenario=scenario.name)
+        reference = phases.phase_reference(service.phase, t0)
+        if reference is not None and reference.position is not None:  # a start on the ground
+            await self._autopilot_takeoff(float(reference.position[2]))
         last_report = 0.0
         async with asyncio.timeout(max(60.0, 20 * duration)):
             while self._status.state_time - t0 < duration and not service.stop_requested:

@@ -106,6 +106,7 @@ class Receiver:
         try:
             forced = service.options.autopilot
             service.profile = profile_for(autopilot) if forced == "auto" else profile_named(forced)
+            service.profile.position_control = service.options.baseline is not None
         except NoProfileError as exc:
             service.profile, service.notes["autopilot"] = None, str(exc)
             service.event(str(exc), mavlink.MAV_SEVERITY_CRITICAL)
