@@ -6,21 +6,39 @@ import math
 import subprocess
 import sys
 
-import pytest
-
 import numpy as np
+import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from fcservice.bench import TARGETS, _cpu_per_period, _period_split, _target_for, format_markdown
+from fcservice.bench import TARGETS, format_markdown
+from fcservice.bench.mavlink import _cpu_per_period, _period_split
+from fcservice.bench.report import _target_for
 from fcservice.control.laws import LAWS
 from plant.link import TlogWriter
 
-FIGURES = ("control_step_us", "batch_ns_per_run_step", "fractional_us", "physics_step_us",
-           "sim_realtime_factor", "sim_realtime_factor_cpu", "sim_time_share",
-           "lockstep_realtime_factor", "lockstep_round_trip_ms", "loop_jitter_ms", "latency_ms",
-           "lockstep_period_split_ms", "cpu_percent", "cpu_us_per_period", "latency_split_ms",
-           "mavlink_scenario_attempts", "rss_growth_mb", "peers", "startup_s", "mavlink_ping_pong_us",
-           "lockstep_floor_realtime_factor")
+FIGURES = (
+    "control_step_us",
+    "batch_ns_per_run_step",
+    "fractional_us",
+    "physics_step_us",
+    "sim_realtime_factor",
+    "sim_realtime_factor_cpu",
+    "sim_time_share",
+    "lockstep_realtime_factor",
+    "lockstep_round_trip_ms",
+    "loop_jitter_ms",
+    "latency_ms",
+    "lockstep_period_split_ms",
+    "cpu_percent",
+    "cpu_us_per_period",
+    "latency_split_ms",
+    "mavlink_scenario_attempts",
+    "rss_growth_mb",
+    "peers",
+    "startup_s",
+    "mavlink_ping_pong_us",
+    "lockstep_floor_realtime_factor",
+)
 
 
 def _leaves(value, path):
@@ -33,8 +51,9 @@ def _leaves(value, path):
 
 @pytest.fixture(scope="module")
 def quick_result():
-    done = subprocess.run([sys.executable, "-m", "fcservice", "bench", "--quick", "--json"],
-                          capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        [sys.executable, "-m", "fcservice", "bench", "--quick", "--json"], capture_output=True, text=True, timeout=300
+    )
     assert done.returncode == 0, done.stderr
     assert "bench:" in done.stderr  # progress goes to stderr, stdout is only the JSON
     return json.loads(done.stdout)
@@ -74,11 +93,12 @@ def test_targets_match_the_figures_they_name():
 
 
 def test_markdown_table_says_met_or_missed_and_why_not_measured():
-    result = {"meta": {"machine": "m", "python": "3", "numpy": "2", "load_average": [0], "utc": "now",
-                       "quick": True},
-              "control_step_us": {"bc": {"median": 25.0, "p99": 80.0}, "fobc": {"median": 100.0, "p99": 1.0}},
-              "lockstep_realtime_factor": None,
-              "unavailable": {"lockstep_realtime_factor": "not flown"}}
+    result = {
+        "meta": {"machine": "m", "python": "3", "numpy": "2", "load_average": [0], "utc": "now", "quick": True},
+        "control_step_us": {"bc": {"median": 25.0, "p99": 80.0}, "fobc": {"median": 100.0, "p99": 1.0}},
+        "lockstep_realtime_factor": None,
+        "unavailable": {"lockstep_realtime_factor": "not flown"},
+    }
     table = format_markdown(result)
     assert "| control_step_us.bc.median | 25 | <= 50 | yes (2x) |" in table
     assert "| control_step_us.fobc.median | 100 | <= 50 | no (0.5x) |" in table
@@ -87,8 +107,26 @@ def test_markdown_table_says_met_or_missed_and_why_not_measured():
 
 def _odometry(mav, t_us):
     nan_covariance = [math.nan] + [0.0] * 20
-    return mav.odometry_encode(t_us, 1, 12, 0.0, 0.0, -1.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                               nan_covariance, nan_covariance, 0, 3, 100).pack(mav)
+    return mav.odometry_encode(
+        t_us,
+        1,
+        12,
+        0.0,
+        0.0,
+        -1.0,
+        [1.0, 0.0, 0.0, 0.0],
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        nan_covariance,
+        nan_covariance,
+        0,
+        3,
+        100,
+    ).pack(mav)
 
 
 def _attitude_target(mav, t_ms):
@@ -100,13 +138,13 @@ def test_period_split_pairs_each_state_with_its_answer_across_the_two_tlogs(tmp_
     with TlogWriter(tmp_path / "plant.tlog") as plant, TlogWriter(tmp_path / "service.tlog") as service:
         for k, t0 in enumerate((100.0, 100.002)):
             state_us = 4000 * (k + 1)
-            plant.write(_odometry(plant_mav, state_us), t0)                 # API link
-            service.write(_odometry(plant_mav, state_us), t0 + 0.0002)      # 0.2 ms there
+            plant.write(_odometry(plant_mav, state_us), t0)  # API link
+            service.write(_odometry(plant_mav, state_us), t0 + 0.0002)  # 0.2 ms there
             service.write(_attitude_target(service_mav, state_us // 1000), t0 + 0.0013)  # 1.1 ms of service
             if k == 1:
-                plant.write(_odometry(plant_mav, state_us), t0 + 0.0001)    # the GCS link's copy
+                plant.write(_odometry(plant_mav, state_us), t0 + 0.0001)  # the GCS link's copy
             plant.write(_attitude_target(service_mav, state_us // 1000), t0 + 0.0015)  # 0.2 ms back
-        plant.write(_odometry(plant_mav, 12000), 100.0040)                   # 0.5 ms of plant
+        plant.write(_odometry(plant_mav, 12000), 100.0040)  # 0.5 ms of plant
     split = _period_split(tmp_path / "plant.tlog", tmp_path / "service.tlog", 99.0, 101.0)
     assert split["service"] == pytest.approx(1.1, abs=0.01)
     assert split["transport"] == pytest.approx(0.4, abs=0.01)
