@@ -19,7 +19,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("fcservice.evaluation.matrix", "the scenario x law evaluation matrix"),
     "report": ("fcservice.evaluation.report", "metrics and plots from a run folder or a .tlog"),
     "bench": ("fcservice.bench", "benchmarks of the control step, simulator and MAVLink loop"),
-    "flights": ("fcservice.evaluation.flights", "laws x scenarios on real vehicles, beside the autopilot's controller"),
+    "flights": (
+        "fcservice.evaluation.flights_cli",
+        "laws x scenarios on real vehicles, beside the autopilot's controller",
+    ),
     "campaign": ("fcservice.campaign.command", "a Monte Carlo robustness campaign on Dask (extra [campaign])"),
 }
 
