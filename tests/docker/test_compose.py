@@ -615,6 +615,11 @@ async def refused(port: int, **credentials: str) -> str | None:
         return str(exc)
 
 
+# s a process may take to stop on its signal. CI once saw the plant still running 15 s after
+# SIGINT (cause not found; four runs alone stopped at once), so the bound is about stopping at all.
+_STOP_WAIT_S = 30.0
+
+
 async def run_on_loopback(compose: dict[str, Any], root: Path) -> LoopbackRun:
     loopback = Loopback(compose, root)
     broker_port = loopback.port("mosquitto", 1883)
@@ -647,8 +652,9 @@ async def run_on_loopback(compose: dict[str, Any], root: Path) -> LoopbackRun:
         for name, proc, stop in (("fcservice", service, signal.SIGTERM), ("plant", plant, signal.SIGINT)):
             if proc.returncode is None:  # SIGTERM is `docker compose stop`; the service asks to land
                 proc.send_signal(stop)
+            exit_codes[name] = None  # None: still running after _STOP_WAIT_S
             with contextlib.suppress(TimeoutError):
-                exit_codes[name] = await asyncio.wait_for(proc.wait(), 15)
+                exit_codes[name] = await asyncio.wait_for(proc.wait(), _STOP_WAIT_S)
         await asyncio.sleep(0.5)  # the last messages on their way to the subscriber
     viewer_topics = {line.split(" ", 1)[0] for line in (root / "viewer.log").read_text().splitlines()}
     return LoopbackRun(telemetry, failure, healthy, exit_codes, viewer_topics, law_answered, strangers)
@@ -673,7 +679,7 @@ def test_on_loopback_the_containers_commands_run_publish_and_stop(loopback_run: 
                                     "plant": True, "fcservice": True}
     assert_telemetry_published(loopback_run.telemetry)
     assert {"fcs/1/status", "fcs/1/state", "fcs/1/tracking"} <= loopback_run.viewer_topics
-    assert loopback_run.exit_codes["plant"] == 0
+    assert loopback_run.exit_codes["plant"] == 0, f"the plant did not stop within {_STOP_WAIT_S:g} s of SIGINT"
     assert loopback_run.exit_codes["fcservice"] is not None, "the service did not stop on SIGTERM"
     statuses = loopback_run.telemetry.messages["fcs/1/status"]
     assert any(isinstance(m, dict) and m.get("state") == "offline" for m in statuses), "no 'offline' status on the way out"
