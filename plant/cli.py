@@ -254,8 +254,13 @@ async def _run(config: PlantConfig) -> None:
     print(_banner(config, server), flush=True)
     serving = asyncio.current_task()
     assert serving is not None
-    # docker stop / kill send SIGTERM: shut down as cleanly as on Ctrl-C.
-    asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, serving.cancel)
+    # docker stop / kill send SIGTERM, Ctrl-C SIGINT: both shut down cleanly. SIGINT is handled
+    # here, not left to Python: a process started in the background of a shell without job
+    # control inherits SIGINT ignored, and Python then never raises KeyboardInterrupt (the
+    # compose test's SIGINT left such a plant running).
+    loop = asyncio.get_running_loop()
+    for stop in (signal.SIGTERM, signal.SIGINT):
+        loop.add_signal_handler(stop, serving.cancel)
     try:
         await server.serve()
     except asyncio.CancelledError:

@@ -615,8 +615,7 @@ async def refused(port: int, **credentials: str) -> str | None:
         return str(exc)
 
 
-# s a process may take to stop on its signal. CI once saw the plant still running 15 s after
-# SIGINT (cause not found; four runs alone stopped at once), so the bound is about stopping at all.
+# s a process may take to stop on its signal: the bound is about stopping at all
 _STOP_WAIT_S = 30.0
 
 
